@@ -1,0 +1,28 @@
+"""The physics core of tiremu: brush model, estimator, conditioning, input chain, filters.
+
+Pure functions and small stateful filter objects on numpy arrays; no bus, file or clock.
+"""
+
+from estimator.brush import BrushForces, brush_forces, brush_theta, sliding_limit_angle
+from estimator.closed_form import adhesion_from_trail, cubic_residual, trail_from_adhesion
+from estimator.conditioning import SensorNoise, dmu_dx_over_mu, kappa_x
+from estimator.estimate import Estimate, EstimatorConfig, estimate
+from estimator.status import STATUS_WORDS, Status
+
+__all__ = [
+    "STATUS_WORDS",
+    "BrushForces",
+    "Estimate",
+    "EstimatorConfig",
+    "SensorNoise",
+    "Status",
+    "adhesion_from_trail",
+    "brush_forces",
+    "brush_theta",
+    "cubic_residual",
+    "dmu_dx_over_mu",
+    "estimate",
+    "kappa_x",
+    "sliding_limit_angle",
+    "trail_from_adhesion",
+]

@@ -1,0 +1,7 @@
+"""``python -m tiremu``."""
+
+import sys
+
+from tiremu.cli import main
+
+sys.exit(main())

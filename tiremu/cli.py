@@ -1,0 +1,72 @@
+"""The ``tiremu`` command: a thin dispatcher that imports a subcommand only when it runs.
+
+Each subcommand lives in its own module with two functions:
+``add_arguments(parser)`` and ``run(args) -> int``. Startup stays fast because
+``tiremu run`` never imports what ``tiremu sim`` needs, and vice versa.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+from typing import NamedTuple
+
+from tiremu import __version__
+
+
+class UsageError(Exception):
+    """Bad input from the user: printed as one line, exit status 2."""
+
+
+class Subcommand(NamedTuple):
+    name: str
+    module: str
+    help: str
+
+
+SUBCOMMANDS: tuple[Subcommand, ...] = (
+    Subcommand("mu", "tiremu.mu_command", "estimate mu from Fy, Fz, Mz and a (values or a CSV)"),
+    Subcommand("demo", "tiremu.demo_command", "demonstrate the estimator on the brush model"),
+    Subcommand("sim", "sim.cli", "TreadSim tire model: sweeps and the paper's assessment"),
+)
+
+
+def _build_parser(argv: Sequence[str]) -> tuple[argparse.ArgumentParser, Subcommand | None]:
+    parser = argparse.ArgumentParser(
+        prog="tiremu",
+        description="Tire-road friction potential (mu) from wheel forces, moments and slip.",
+    )
+    parser.add_argument("--version", action="version", version=f"tiremu {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    chosen = next((c for c in SUBCOMMANDS if c.name in argv[:1]), None)
+    for command in SUBCOMMANDS:
+        p = sub.add_parser(command.name, help=command.help, description=command.help)
+        if command is chosen:
+            importlib.import_module(command.module).add_arguments(p)
+    return parser, chosen
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``tiremu`` console script."""
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    parser, chosen = _build_parser(args_list)
+    args = parser.parse_args(args_list)
+    if chosen is None:
+        parser.print_help()
+        return 2
+    module = importlib.import_module(chosen.module)
+    try:
+        return int(module.run(args))
+    except UsageError as err:
+        print(f"tiremu {chosen.name}: error: {err}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:
+        return 0
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
