@@ -24,6 +24,7 @@ _CBRT2 = 2.0 ** (1.0 / 3.0)
 _3SQRT3 = 3.0 * np.sqrt(3.0)
 
 FloatArray = NDArray[np.float64]
+BLOCK = 4096  # samples per block: the temporaries stay in the L2 cache
 
 
 def trail_from_adhesion(lam: ArrayLike) -> FloatArray:
@@ -38,9 +39,11 @@ def adhesion_from_trail(x: ArrayLike) -> FloatArray:
     Defined for every finite x; lambda(0) = 0. Non-finite x gives NaN.
     """
     x = np.asarray(x, dtype=np.float64)
-    out = np.empty_like(x)
-    cubic_root_into(x, out)
-    return out
+    flat = np.ascontiguousarray(x).reshape(-1)
+    out = np.empty_like(flat)
+    for start in range(0, flat.size, BLOCK):  # cache-sized blocks: no large temporaries
+        cubic_root_into(flat[start : start + BLOCK], out[start : start + BLOCK])
+    return out.reshape(x.shape)
 
 
 def cubic_root_into(x: FloatArray, out: FloatArray) -> None:

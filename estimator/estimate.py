@@ -18,14 +18,11 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from estimator.closed_form import cubic_root_into
+from estimator.closed_form import BLOCK, cubic_root_into
 from estimator.conditioning import SensorNoise
-from estimator.status import Status
 
 FloatArray = NDArray[np.float64]
 TrailForm = Literal["sign-aware", "magnitude"]
-
-BLOCK = 4096  # samples per block: about 30 float64 temporaries stay in L2
 
 
 @dataclass(frozen=True)
@@ -39,7 +36,9 @@ class EstimatorConfig:
 
     def __post_init__(self) -> None:
         if self.trail_form not in ("sign-aware", "magnitude"):
-            raise ValueError(f"trail_form must be 'sign-aware' or 'magnitude', got {self.trail_form!r}")
+            raise ValueError(
+                f"trail_form must be 'sign-aware' or 'magnitude', got {self.trail_form!r}"
+            )
         if not 0.0 < self.x_max < 1.0 / 3.0:
             raise ValueError(f"x_max must lie in (0, 1/3), got {self.x_max!r}")
         if not self.std_max > 0.0:
@@ -167,6 +166,12 @@ def _estimate_block(
 
         invalid = ~(np.isfinite(fy) & np.isfinite(mz) & (fz > 0.0) & (fz < np.inf))
         invalid |= ~((a > 0.0) & (a < np.inf))
+        # non-physical magnitudes (|Fy|/Fz or the propagated noise overflow double precision)
+        overflow = ~np.isfinite(mu)
+        overflow |= np.isnan(mu_std)
+        overflow &= x_out < 1.0 / 3.0
+        overflow &= abs_fy > 0.0
+        invalid |= overflow
         no_root = x_out >= 1.0 / 3.0
         no_root |= abs_fy == 0.0
         no_root |= invalid

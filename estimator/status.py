@@ -12,7 +12,8 @@ class Status(IntEnum):
     LOW_EXCITATION  small slip: x_pa > x_max (ill-conditioned, spec 1.5), x_pa >= 1/3
                     (no root in the physical domain), Fy = 0, or mu_std > std_max.
     FULL_SLIDING    x_pa <= 0: the whole patch slides; mu = |Fy|/Fz is a lower bound.
-    INVALID_INPUT   NaN or infinite input, Fz <= 0 or a <= 0.
+    INVALID_INPUT   NaN or infinite input, Fz <= 0 or a <= 0, or magnitudes so absurd
+                    that mu or mu_std overflow.
     """
 
     VALID = 0

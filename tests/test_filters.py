@@ -1,0 +1,76 @@
+"""Streaming low-pass filters with explicit state (can-interface.md sections 3 and 6)."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy import signal
+
+from estimator.filters import (
+    StreamingLowPass,
+    butterworth_sos,
+    group_delay_at_dc,
+    zero_phase_low_pass,
+)
+
+FS = 500.0
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.integers(0, 40), min_size=1, max_size=30))
+def test_output_does_not_depend_on_block_sizes(sizes):
+    x = np.random.default_rng(0).normal(size=sum(sizes) + 1) + 5.0
+    whole = StreamingLowPass(10.0, FS).process(x)
+    f = StreamingLowPass(10.0, FS)
+    parts, start = [], 0
+    for n in [*sizes, 1]:
+        parts.append(f.process(x[start : start + n]))
+        start += n
+    np.testing.assert_array_equal(np.concatenate(parts), whole)
+
+
+def test_starts_at_steady_state_for_the_first_sample():
+    y = StreamingLowPass(5.0, FS, order=4).process(np.full(200, 4000.0))
+    np.testing.assert_allclose(y, 4000.0, rtol=1e-12)
+
+
+def test_reset_restarts_from_the_next_sample():
+    f = StreamingLowPass(5.0, FS)
+    f.process(np.zeros(50))
+    f.reset()
+    assert not f.started
+    np.testing.assert_allclose(f.process(np.full(10, 3.0)), 3.0, rtol=1e-12)
+
+
+def test_matches_scipy_lfilter_reference():
+    x = np.random.default_rng(1).normal(size=300)
+    sos = butterworth_sos(20.0, FS, order=3)
+    b, a = signal.sos2tf(sos)
+    ref = signal.lfilter(b, a, x, zi=signal.lfilter_zi(b, a) * x[0])[0]
+    np.testing.assert_allclose(StreamingLowPass(20.0, FS, order=3).process(x), ref, atol=1e-10)
+
+
+@pytest.mark.parametrize(("order", "cutoff"), [(1, 10.0), (2, 10.0), (4, 20.0)])
+def test_group_delay_at_dc_against_scipy(order, cutoff):
+    sos = butterworth_sos(cutoff, FS, order)
+    _, gd = signal.group_delay(signal.sos2tf(sos), w=[1e-5], fs=FS)
+    assert group_delay_at_dc(sos, FS) == pytest.approx(gd[0] / FS, rel=1e-6)
+
+
+def test_group_delay_is_the_lag_of_a_slow_ramp():
+    f = StreamingLowPass(10.0, FS)
+    t = np.arange(4000) / FS
+    y = f.process(t)  # a ramp: the output lags by the group delay once settled
+    assert t[-1] - y[-1] == pytest.approx(f.group_delay_s, rel=1e-6)
+
+
+def test_zero_phase_has_no_lag():
+    t = np.arange(2000) / FS
+    x = np.sin(2 * np.pi * 1.0 * t)
+    y = zero_phase_low_pass(x, 10.0, FS)
+    assert np.max(np.abs(y[200:-200] - x[200:-200])) < 1e-3
+
+
+def test_bad_settings_are_rejected():
+    with pytest.raises(ValueError, match="cutoff"):
+        StreamingLowPass(300.0, FS)
