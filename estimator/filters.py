@@ -40,7 +40,11 @@ def group_delay_at_dc(sos: ArrayLike, sample_rate_hz: float) -> float:
 
 
 class StreamingLowPass:
-    """A low-pass filter for one signal, fed a block at a time; state carried between calls."""
+    """A low-pass filter fed a block at a time; state carried between calls.
+
+    A block is 1-D (one signal) or 2-D with samples along axis 0 and one column per signal
+    (several signals of one input at the same rate, filtered in one ``sosfilt`` call).
+    """
 
     def __init__(self, cutoff_hz: float, sample_rate_hz: float, order: int = 2) -> None:
         self.sos = butterworth_sos(cutoff_hz, sample_rate_hz, order)
@@ -59,12 +63,15 @@ class StreamingLowPass:
 
     def process(self, block: ArrayLike) -> FloatArray:
         """Filter the samples that arrived since the last call; returns as many outputs."""
-        x = np.asarray(block, dtype=np.float64).reshape(-1)
-        if x.size == 0:
+        x = np.asarray(block, dtype=np.float64)
+        if x.ndim not in (1, 2):
+            raise ValueError(f"a block is 1-D or 2-D (samples, signals), got shape {x.shape}")
+        if x.shape[0] == 0:
             return x
         if self._zi is None:
-            self._zi = self._zi_unit * x[0]
-        y, self._zi = signal.sosfilt(self.sos, x, zi=self._zi)
+            unit = self._zi_unit if x.ndim == 1 else self._zi_unit[:, :, np.newaxis]
+            self._zi = unit * x[0]
+        y, self._zi = signal.sosfilt(self.sos, x, axis=0, zi=self._zi)
         return np.asarray(y)
 
 

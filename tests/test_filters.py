@@ -74,3 +74,11 @@ def test_zero_phase_has_no_lag():
 def test_bad_settings_are_rejected():
     with pytest.raises(ValueError, match="cutoff"):
         StreamingLowPass(300.0, FS)
+
+
+def test_several_signals_in_one_call_equal_separate_filters():
+    x = np.random.default_rng(2).normal(size=(120, 3)) + np.array([1.0, -4000.0, 20.0])
+    joint = StreamingLowPass(15.0, FS)
+    y = np.concatenate([joint.process(x[:50]), joint.process(x[50:])])
+    for k in range(3):
+        np.testing.assert_allclose(y[:, k], StreamingLowPass(15.0, FS).process(x[:, k]), rtol=1e-14)
