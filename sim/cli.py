@@ -1,0 +1,164 @@
+"""``tiremu sim``: slip-angle sweeps to CSV/Parquet, and the paper's assessment with figures.
+
+This is the only layer of sim/ that touches files. Bad input becomes a one-line UsageError.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sim.errors import ConvergenceError, ParameterError
+from sim.presets import Preset, load_preset, parse_wear, preset_names
+from tiremu.cli import UsageError
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Subcommands ``sweep`` and ``assess``."""
+    sub = parser.add_subparsers(dest="sim_command", metavar="SUBCOMMAND", required=True)
+    sw = sub.add_parser("sweep", help="slip-angle sweeps by pressure, wear and preset")
+    sw.add_argument(
+        "--preset",
+        nargs="+",
+        default=["paper"],
+        help=f"names ({', '.join(preset_names())}) or TOML files",
+    )
+    sw.add_argument("--pressure", nargs="+", type=float, default=[2.0, 2.4, 2.8], help="bar")
+    sw.add_argument(
+        "--wear", nargs="+", default=["new", "worn"], help="new, worn or a fraction 0..1"
+    )
+    sw.add_argument("--alpha-min", type=float, default=0.0, help="deg")
+    sw.add_argument("--alpha-max", type=float, default=15.0, help="deg")
+    sw.add_argument("--alpha-step", type=float, default=0.05, help="deg")
+    sw.add_argument("--fz", type=float, default=None, help="vertical load [N] (preset default)")
+    sw.add_argument("--speed", type=float, default=None, help="contact-centre speed [m/s]")
+    sw.add_argument("--mu0", type=float, default=None, help="friction level of the new tyre")
+    sw.add_argument("--extrapolate", action="store_true", help="allow pressures outside Table 1")
+    sw.add_argument("--format", choices=("csv", "parquet"), default=None, help="default: by suffix")
+    sw.add_argument("-o", "--output", default="-", help="output file, '-' for CSV on stdout")
+    asm = sub.add_parser("assess", help="the paper's assessment: figures, summary.json, report.md")
+    asm.add_argument("--preset", default="paper", help="preset name or TOML file")
+    asm.add_argument("-o", "--output", required=True, help="output directory")
+    asm.add_argument("--no-figures", action="store_true", help="only summary.json and report.md")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Dispatch to the subcommand; map parameter and convergence errors to UsageError."""
+    try:
+        if args.sim_command == "sweep":
+            return _sweep(args)
+        return _assess(args)
+    except (ParameterError, ConvergenceError) as err:
+        raise UsageError(str(err)) from err
+
+
+def _alpha_grid(args: argparse.Namespace) -> np.ndarray:
+    lo, hi, step = args.alpha_min, args.alpha_max, args.alpha_step
+    if not (np.isfinite([lo, hi, step]).all() and step > 0 and lo <= hi):
+        raise UsageError("need --alpha-step > 0 and --alpha-min <= --alpha-max")
+    if max(abs(lo), abs(hi)) >= 89.0:
+        raise UsageError("slip angles must lie within +-89 deg")
+    n = int(np.floor((hi - lo) / step + 1e-9)) + 1
+    if n > 1_000_000:
+        raise UsageError(f"the slip-angle grid has {n} points; use a larger --alpha-step")
+    return np.asarray(np.radians(np.round(lo + step * np.arange(n), 10)), dtype=np.float64)
+
+
+def _check_inputs(args: argparse.Namespace) -> None:
+    if args.fz is not None and not args.fz > 0:
+        raise UsageError(f"--fz must be a positive load in N, got {args.fz:g}")
+    if args.speed is not None and not args.speed > 0:
+        raise UsageError(f"--speed must be > 0 m/s, got {args.speed:g}")
+    if args.mu0 is not None and not args.mu0 > 0:
+        raise UsageError(f"--mu0 must be > 0, got {args.mu0:g}")
+    for w in args.wear:
+        parse_wear(w)
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from sim.sweep import cases_of, run_sweep
+    from sim.table import sweep_columns
+
+    _check_inputs(args)
+    alpha = _alpha_grid(args)
+    wears = [w if w in ("new", "worn") else parse_wear(w) for w in args.wear]
+    presets: list[Preset] = [load_preset(p) for p in args.preset]
+    tables = []
+    for preset in presets:
+        sweep = run_sweep(
+            preset,
+            cases_of(args.pressure, wears),
+            alpha,
+            fz=args.fz,
+            v_c=args.speed,
+            mu0=args.mu0,
+            extrapolate=args.extrapolate,
+        )
+        tables.append(sweep_columns(sweep))
+    columns = {k: np.concatenate([t[k] for t in tables]) for k in tables[0]}
+    fmt = args.format or ("parquet" if str(args.output).endswith(".parquet") else "csv")
+    _write_table(columns, args.output, fmt)
+    return 0
+
+
+def _write_table(columns: dict[str, np.ndarray], output: str, fmt: str) -> None:
+    if fmt == "parquet":
+        if output == "-":
+            raise UsageError("Parquet output needs a file name (-o FILE.parquet)")
+        try:
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+        except ImportError:
+            raise UsageError("Parquet output needs pyarrow (pip install tiremu[parquet])") from None
+        pq.write_table(pa.table({k: pa.array(v) for k, v in columns.items()}), output)
+        return
+    names = list(columns)
+    rows = zip(*(columns[k].tolist() for k in names), strict=True)
+    if output == "-":
+        _write_csv(sys.stdout, names, rows)
+        return
+    try:
+        with open(output, "w", newline="") as f:
+            _write_csv(f, names, rows)
+    except OSError as err:
+        raise UsageError(f"cannot write {output}: {err.strerror}") from err
+
+
+def _write_csv(f: Any, names: list[str], rows: Any) -> None:
+    w = csv.writer(f)
+    w.writerow(names)
+    for row in rows:
+        w.writerow([f"{v:.10g}" if isinstance(v, float) else v for v in row])
+
+
+def _assess(args: argparse.Namespace) -> int:
+    from sim.assessment import assess, summary
+    from sim.report import report_markdown
+
+    preset = load_preset(args.preset)
+    out = Path(args.output)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise UsageError(f"cannot create {out}: {err.strerror}") from err
+    result = assess(preset)
+    figures: list[tuple[str, str]] = []
+    if not args.no_figures:
+        from sim.figures import FIGURES
+
+        for file, caption, make in FIGURES:
+            fig = make(result.evaluation)
+            fig.savefig(out / file, dpi=110)
+            figures.append((file, caption))
+    data = summary(result)
+    (out / "summary.json").write_text(json.dumps(data, indent=2) + "\n")
+    (out / "report.md").write_text(report_markdown(data, figures) + "\n")
+    failed = [c["name"] for c in data["checks"] if not c["pass"]]
+    print(f"{out}: {len(data['checks'])} checks, {len(failed)} failed {' '.join(failed)}".rstrip())
+    return 0
