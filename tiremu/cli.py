@@ -21,14 +21,32 @@ class UsageError(Exception):
 
 
 class Subcommand(NamedTuple):
+    """A subcommand: its module and the names of its two functions there."""
+
     name: str
     module: str
     help: str
+    add_arguments: str = "add_arguments"
+    run: str = "run"
 
 
 SUBCOMMANDS: tuple[Subcommand, ...] = (
     Subcommand("mu", "tiremu.mu_command", "estimate mu from Fy, Fz, Mz and a (values or a CSV)"),
     Subcommand("demo", "tiremu.demo_command", "demonstrate the estimator on the brush model"),
+    Subcommand(
+        "run",
+        "daemon.cli",
+        "run the estimation service on the configured buses",
+        "add_run_arguments",
+        "run_service",
+    ),
+    Subcommand(
+        "check-config",
+        "daemon.cli",
+        "validate a service config and print the mapping",
+        "add_check_arguments",
+        "run_check",
+    ),
     Subcommand("sim", "sim.cli", "TreadSim tire model: sweeps and the paper's assessment"),
 )
 
@@ -44,7 +62,7 @@ def _build_parser(argv: Sequence[str]) -> tuple[argparse.ArgumentParser, Subcomm
     for command in SUBCOMMANDS:
         p = sub.add_parser(command.name, help=command.help, description=command.help)
         if command is chosen:
-            importlib.import_module(command.module).add_arguments(p)
+            getattr(importlib.import_module(command.module), command.add_arguments)(p)
     return parser, chosen
 
 
@@ -56,9 +74,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if chosen is None:
         parser.print_help()
         return 2
-    module = importlib.import_module(chosen.module)
+    run = getattr(importlib.import_module(chosen.module), chosen.run)
     try:
-        return int(module.run(args))
+        return int(run(args))
     except UsageError as err:
         print(f"tiremu {chosen.name}: error: {err}", file=sys.stderr)
         return 2

@@ -1,0 +1,104 @@
+"""``tiremu run`` (the service) and ``tiremu check-config``."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from daemon.config import DEFAULT_CONFIG, ServiceConfig, describe, load_config
+from daemon.schema import ConfigError
+from tiremu.cli import UsageError
+
+
+def add_check_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = "Validate a service config and its DBC files; print the resolved mapping."
+    parser.add_argument(
+        "config",
+        type=Path,
+        nargs="?",
+        default=DEFAULT_CONFIG,
+        help=f"the config file (default: the shipped example {DEFAULT_CONFIG.name})",
+    )
+
+
+def run_check(args: argparse.Namespace) -> int:
+    try:
+        config = load_config(args.config)
+        from daemon.config import load_databases
+
+        load_databases(config.buses)
+    except ConfigError as err:
+        raise UsageError(str(err)) from None
+    print(describe(config))
+    return 0
+
+
+def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = (
+        "Run the friction estimation service: read the configured buses, publish mu per wheel "
+        "every tick, notify systemd (Type=notify, watchdog). Stops cleanly on SIGTERM/SIGINT."
+    )
+    parser.add_argument(
+        "--config",
+        type=Path,
+        default=Path("/etc/tiremu/tiremu.toml"),
+        help="the config file (default: /etc/tiremu/tiremu.toml)",
+    )
+    parser.add_argument("--interface", help="override the interface of every bus (e.g. virtual)")
+    parser.add_argument("--channel", help="override the channel of every bus (e.g. vcan0)")
+    parser.add_argument("--duration", type=float, help="stop after this many seconds")
+    parser.add_argument(
+        "--record",
+        type=Path,
+        metavar="DIR",
+        help="record to MCAP in DIR (overrides the config's recording)",
+    )
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+
+
+def run_service(args: argparse.Namespace) -> int:
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        format="%(levelname)s %(name)s: %(message)s",
+        stream=sys.stderr,
+    )
+    try:
+        config = load_config(args.config)
+    except ConfigError as err:
+        raise UsageError(str(err)) from None
+    config = _override(config, args)
+    from daemon.runner import build_service
+
+    try:
+        service = build_service(config, record_dir=args.record)
+    except ConfigError as err:
+        raise UsageError(str(err)) from None
+    service.install_signal_handlers()
+    stats = service.run(duration_s=args.duration)
+    logging.getLogger("tiremu.service").info(
+        "stopped: %d ticks, %d frames in, %d sent, %d send failures",
+        stats.ticks,
+        stats.frames,
+        stats.sent,
+        stats.send_failures,
+    )
+    return 0
+
+
+def _override(config: ServiceConfig, args: argparse.Namespace) -> ServiceConfig:
+    """--interface/--channel replace those of every bus (e.g. virtual, vcan0)."""
+    import dataclasses
+
+    if not (args.interface or args.channel):
+        return config
+    buses = {
+        name: dataclasses.replace(
+            bus,
+            interface=args.interface or bus.interface,
+            channel=args.channel or bus.channel,
+        )
+        for name, bus in config.buses.items()
+    }
+    return dataclasses.replace(config, buses=buses)

@@ -1,0 +1,205 @@
+"""The deterministic core of the service: events in, frames to send out.
+
+No threads, sockets or clock reads: every event carries its monotonic time in ns. Fed the
+same events, it returns byte-identical frames; the service loop and the offline tools
+(``tiremu estimate``) both drive this object.
+
+Events: :meth:`Core.frame` (a received frame), :meth:`Core.bus_opened`,
+:meth:`Core.bus_closed`, :meth:`Core.send_result`, :meth:`Core.recording_state` and
+:meth:`Core.tick`, which returns the frames to send: one estimate frame per wheel every
+tick (can-interface.md section 3) and the status frame every status cycle (section 4).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import Counter
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from daemon.config import InputConfig, ServiceConfig
+from daemon.frames import EstimateFields, StatusFields, encode_estimate, encode_status
+from daemon.inputs import Frame, InputDecoder, Reject, Screen, bus_state_from_error_frame
+from daemon.wheel import NS, InputState, WheelProcessor
+from dbc import WHEELS
+from dbc.e2e import COUNTER_MAX
+from dbc.quality import BusState, Gate, Quality, RecordingState, ServiceState
+from tiremu import __version__
+
+if TYPE_CHECKING:
+    from cantools.database.can import Database
+
+log = logging.getLogger("tiremu.core")
+
+SEND_FAULT_S = 1.0  # BUS_FAULT while the service's own send failed less than this ago
+
+
+@dataclass(frozen=True)
+class OutFrame:
+    """A frame the core asks the service to send on the output bus."""
+
+    arbitration_id: int
+    data: bytes
+    kind: str  # "estimate" or "status"
+    wheel: str | None = None
+    fields: EstimateFields | None = None  # what an estimate frame carries, for recordings
+
+
+class Core:
+    """The service's processing, driven by events (see the module docstring)."""
+
+    def __init__(
+        self, config: ServiceConfig, databases: dict[str, Database], start_ns: int
+    ) -> None:
+        self.config = config
+        self.start_ns = start_ns
+        self.bus_open = {name: False for name in config.buses}
+        self.bus_state = {name: BusState.NOT_OPEN for name in config.buses}
+        self.last_send_failure_ns: int | None = None
+        self.recording = RecordingState.OFF
+        self.missed_ticks = 0
+        self.error_frames = 0
+        self.counters: dict[int, int] = {}
+        self._status_page = 0
+        self._next_status_ns = start_ns
+        self._by_bus: dict[str, dict[tuple[int, bool], InputState]] = {b: {} for b in config.buses}
+        self.wheels: list[WheelProcessor] = []
+        for wheel in config.wheels:
+            states = []
+            for inp in wheel.inputs:
+                message = databases[inp.bus].get_message_by_frame_id(inp.frame_id)
+                state = InputState(
+                    InputDecoder(inp, message),
+                    start_ns,
+                    config.filter_cutoff_hz,
+                    config.filter_order,
+                )
+                self._by_bus[inp.bus][(inp.frame_id, inp.extended)] = state
+                states.append(state)
+            self.wheels.append(WheelProcessor(wheel, config, states, start_ns))
+        self.screens = {
+            b: Screen({k: s.config for k, s in states.items()}, config.buses[b].fd)
+            for b, states in self._by_bus.items()
+        }
+
+    # -- events ---------------------------------------------------------------------------
+    def frame(self, t_ns: int, bus: str, frame: Frame) -> None:
+        """A frame received on ``bus`` at monotonic time ``t_ns``."""
+        if frame.is_error_frame:
+            self.error_frames += 1
+            self.bus_state[bus] = bus_state_from_error_frame(frame, self.bus_state[bus])
+            return
+        cfg: InputConfig | None = self.screens[bus].admit(frame)
+        if cfg is None:
+            return
+        self._by_bus[bus][(cfg.frame_id, cfg.extended)].add(t_ns, frame.data)
+
+    def bus_opened(self, t_ns: int, bus: str) -> None:
+        """The bus was (re)created: its inputs' deadlines count from now."""
+        self.bus_open[bus] = True
+        self.bus_state[bus] = BusState.ERROR_ACTIVE
+        for state in self._by_bus[bus].values():
+            state.restart_deadline(t_ns)
+
+    def bus_closed(self, t_ns: int, bus: str) -> None:
+        del t_ns
+        self.bus_open[bus] = False
+        self.bus_state[bus] = BusState.NOT_OPEN
+
+    def send_result(self, t_ns: int, arbitration_id: int, ok: bool) -> None:
+        """Outcome of sending a frame returned by :meth:`tick`: the counter advances on success."""
+        if ok:
+            self.counters[arbitration_id] = (self.counters.get(arbitration_id, 0) + 1) % (
+                COUNTER_MAX + 1
+            )
+        else:
+            self.last_send_failure_ns = t_ns
+
+    def recording_state(self, t_ns: int, state: RecordingState) -> None:
+        del t_ns
+        self.recording = state
+
+    @property
+    def rejected(self) -> Counter[Reject]:
+        total: Counter[Reject] = Counter()
+        for screen in self.screens.values():
+            total.update(screen.rejected)
+        return total
+
+    # -- the tick -------------------------------------------------------------------------
+    def tick(self, t_ns: int, missed: int = 0) -> list[OutFrame]:
+        """Process a tick at ``t_ns`` (``missed`` ticks were skipped before it)."""
+        self.missed_ticks += missed
+        send_fault = (
+            self.last_send_failure_ns is not None
+            and t_ns - self.last_send_failure_ns < SEND_FAULT_S * NS
+        )
+        out = []
+        for wheel in self.wheels:
+            needed = {i.config.bus for i in wheel.inputs} | {self.config.output_bus}
+            bus_fault = send_fault or any(
+                not self.bus_open[b]
+                or self.bus_state[b] in (BusState.BUS_OFF, BusState.ERROR_PASSIVE)
+                for b in needed
+            )
+            try:
+                fields = wheel.tick(t_ns, bus_fault)
+            except Exception:
+                log.exception("wheel %s: processing failed at t=%d ns", wheel.config.position, t_ns)
+                fields = wheel.error_fields()
+            fid = wheel.config.estimate_id
+            data = encode_estimate(fields, self.counters.get(fid, 0), wheel.config.data_id)
+            out.append(OutFrame(fid, data, "estimate", wheel.config.position, fields))
+        if t_ns >= self._next_status_ns:
+            self._next_status_ns += int(self.config.status_cycle_s * NS)
+            if self._next_status_ns <= t_ns:  # after a stall: no burst, the next cycle from now
+                self._next_status_ns = t_ns + int(self.config.status_cycle_s * NS)
+            fid = self.config.status_id
+            data = encode_status(
+                self.status_fields(),
+                self._status_page,
+                self.counters.get(fid, 0),
+                self.config.status_data_id,
+            )
+            self._status_page ^= 1
+            out.append(OutFrame(fid, data, "status"))
+        return out
+
+    def status_fields(self) -> StatusFields:
+        by_pos = {w.config.position: w.report for w in self.wheels}
+
+        def per_wheel(attr: str, default: bool) -> tuple[bool, bool, bool, bool]:
+            vals = [getattr(by_pos[w], attr) if w in by_pos else default for w in WHEELS]
+            return (vals[0], vals[1], vals[2], vals[3])
+
+        gates = [by_pos[w].gate if w in by_pos else Gate.NONE for w in WHEELS]
+        if not all(self.bus_open.values()):
+            service = ServiceState.WAITING_FOR_BUS
+        elif any(
+            r.quality
+            in (
+                Quality.ERROR,
+                Quality.BUS_FAULT,
+                Quality.HELD_INPUT_TIMEOUT,
+                Quality.HELD_INPUT_INVALID,
+                Quality.NOT_AVAILABLE,
+            )
+            for r in by_pos.values()
+        ) or self.recording in (RecordingState.STOPPED_DISK_FULL, RecordingState.STOPPED_ERROR):
+            service = ServiceState.DEGRADED
+        else:
+            service = ServiceState.RUNNING
+        version = tuple(int(p) for p in __version__.split(".")[:3])
+        return StatusFields(
+            service=service,
+            recording=self.recording,
+            bus_states=tuple(self.bus_state.values()),
+            healthy_wft=per_wheel("healthy_wft", False),
+            healthy_slip=per_wheel("healthy_slip", False),
+            nominal_pressure=per_wheel("nominal_pressure", False),
+            nominal_camber=per_wheel("nominal_camber", False),
+            version=(version[0], version[1], version[2]),
+            first_failing_gate=(gates[0], gates[1], gates[2], gates[3]),
+            rejected_frames=sum(self.rejected.values()),
+            missed_ticks=self.missed_ticks,
+        )

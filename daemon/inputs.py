@@ -1,0 +1,173 @@
+"""Input frames: screening before decoding, decoding by role, and the bus state from error
+frames (can-interface.md sections 2, 3 and 6).
+
+A frame is dropped before decoding, and counted by reason, when it is an error frame (it
+updates the bus state instead), a remote frame, of the wrong ID type, CAN FD where classic
+is expected (or the reverse), of the wrong length, or of an ID no input uses. Decoding uses
+raw values (no named choices): the two highest raw codes of an unsigned field are "not
+available" and "error" (section 2) and, like values outside the DBC range, make the sample
+invalid; invalid samples never enter the filters.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+from enum import Enum
+from typing import TYPE_CHECKING, Protocol, cast
+
+from daemon.config import InputConfig
+from dbc.quality import BusState
+from estimator.axes import QUANTITIES
+
+if TYPE_CHECKING:
+    from cantools.database.can import Message
+
+
+class Frame(Protocol):
+    """What the core needs of a received frame (python-can's Message has all of it)."""
+
+    arbitration_id: int
+    is_extended_id: bool
+    is_error_frame: bool
+    is_remote_frame: bool
+    is_fd: bool
+    dlc: int
+    data: bytes | bytearray
+
+
+class Reject(Enum):
+    """Why a frame was dropped before decoding."""
+
+    REMOTE = "remote"
+    ID_TYPE = "id_type"
+    FD = "fd"
+    LENGTH = "length"
+    UNKNOWN_ID = "unknown_id"
+
+
+# Linux SocketCAN error frames (linux/can/error.h): class bits in the ID, details in data[1].
+CAN_ERR_CRTL = 0x004
+CAN_ERR_BUSOFF = 0x040
+CAN_ERR_RESTARTED = 0x100
+CAN_ERR_CRTL_RX_PASSIVE = 0x10
+CAN_ERR_CRTL_TX_PASSIVE = 0x20
+CAN_ERR_CRTL_ACTIVE = 0x40
+
+
+def bus_state_from_error_frame(frame: Frame, current: BusState) -> BusState:
+    """The bus state an error frame reports (bus-off, error passive, back to active)."""
+    error_class = frame.arbitration_id
+    if error_class & CAN_ERR_BUSOFF:
+        return BusState.BUS_OFF
+    if error_class & CAN_ERR_RESTARTED:
+        return BusState.ERROR_ACTIVE
+    if error_class & CAN_ERR_CRTL and len(frame.data) > 1:
+        detail = frame.data[1]
+        if detail & (CAN_ERR_CRTL_RX_PASSIVE | CAN_ERR_CRTL_TX_PASSIVE):
+            return BusState.ERROR_PASSIVE
+        if detail & CAN_ERR_CRTL_ACTIVE:
+            return BusState.ERROR_ACTIVE
+    return current
+
+
+@dataclass(frozen=True)
+class _SignalSpec:
+    role: str
+    signal: str
+    reserved: tuple[int, int] | None  # (not available, error) raw codes, unsigned fields only
+    factor: float
+    offset: float
+    minimum: float | None
+    maximum: float | None
+
+
+class Sample(Enum):
+    """Outcome of decoding one input frame."""
+
+    OK = "ok"
+    INVALID = "invalid"
+
+
+class InputDecoder:
+    """Decodes one input message into internal-convention role values (axis map applied)."""
+
+    def __init__(self, config: InputConfig, message: Message) -> None:
+        self.config = config
+        self._message = message
+        specs = []
+        for role, name in config.signals.items():
+            sig = message.get_signal_by_name(name)
+            reserved = None
+            if not sig.is_signed and sig.length >= 2:
+                top = (1 << sig.length) - 1
+                reserved = (top, top - 1)
+            specs.append(
+                _SignalSpec(
+                    role,
+                    name,
+                    reserved,
+                    float(sig.scale),
+                    float(sig.offset),
+                    sig.minimum,
+                    sig.maximum,
+                )
+            )
+        self._specs = tuple(specs)
+        # internal role -> (sensor role, sign), only where the source is in this input
+        self._axes = tuple(
+            (q, src, sign) for q, (src, sign) in config.axes.terms.items() if src in config.signals
+        )
+        self.roles = tuple(
+            [q for q, _, _ in self._axes] + [r for r in config.signals if r not in QUANTITIES]
+        )
+
+    def decode(self, data: bytes | bytearray) -> tuple[Sample, tuple[float, ...]]:
+        """Role values in ``self.roles`` order, or INVALID (reserved code, out of range)."""
+        raw = cast(
+            "dict[str, int]", self._message.decode(bytes(data), decode_choices=False, scaling=False)
+        )
+        sensor: dict[str, float] = {}
+        for spec in self._specs:
+            r = int(raw[spec.signal])
+            if spec.reserved is not None and r in spec.reserved:
+                return Sample.INVALID, ()
+            value = r * spec.factor + spec.offset
+            if (spec.minimum is not None and value < spec.minimum - 1e-9 * abs(spec.minimum)) or (
+                spec.maximum is not None and value > spec.maximum + 1e-9 * abs(spec.maximum)
+            ):
+                return Sample.INVALID, ()
+            sensor[spec.role] = value
+        internal = [sign * sensor[src] for _, src, sign in self._axes]
+        internal += [sensor[r] for r in self.roles[len(self._axes) :]]
+        return Sample.OK, tuple(internal)
+
+
+class Screen:
+    """Drops frames that must never reach a decoder, counting them by reason."""
+
+    def __init__(self, inputs: dict[tuple[int, bool], InputConfig], bus_fd: bool) -> None:
+        self._inputs = inputs
+        self._bus_fd = bus_fd
+        self.rejected: Counter[Reject] = Counter()
+
+    def admit(self, frame: Frame) -> InputConfig | None:
+        """The input a data frame belongs to, or None (counted) when it must be dropped."""
+        reason = self._reason(frame)
+        if reason is not None:
+            self.rejected[reason] += 1
+            return None
+        return self._inputs[(frame.arbitration_id, frame.is_extended_id)]
+
+    def _reason(self, frame: Frame) -> Reject | None:
+        if frame.is_remote_frame:
+            return Reject.REMOTE
+        cfg = self._inputs.get((frame.arbitration_id, frame.is_extended_id))
+        if cfg is None:
+            other = self._inputs.get((frame.arbitration_id, not frame.is_extended_id))
+            return Reject.ID_TYPE if other is not None else Reject.UNKNOWN_ID
+        if frame.is_fd != cfg.fd or (frame.is_fd and not self._bus_fd):
+            return Reject.FD
+        if len(frame.data) != cfg.length:
+            return Reject.LENGTH
+        return None

@@ -1,0 +1,265 @@
+"""The service loop: buses in, the deterministic core, frames out, on the monotonic clock.
+
+A thin layer around :class:`daemon.core.Core`. Ticks are scheduled on absolute monotonic
+deadlines (can-interface.md section 1); a stall is not made up with a burst: the missed
+ticks are counted and the next tick is the next one on the grid. Frames received up to the
+tick time are handed to the core before the tick, later ones after it. The systemd
+watchdog is pinged from this loop after each completed tick, never from another thread.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import queue
+import signal
+import threading
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import can
+
+from daemon.config import ServiceConfig, load_databases
+from daemon.core import Core, OutFrame
+from daemon.frames import Code, EstimateFields
+from daemon.notify import Notifier
+from daemon.ratelimit import RateLimitedLog
+from daemon.supervisor import BusEvent, BusFactory, BusSupervisor, open_python_can_bus
+from dbc.quality import Quality, RecordingState
+
+log = logging.getLogger("tiremu.service")
+RECORDER_STATES = {
+    "off": RecordingState.OFF,
+    "on": RecordingState.ON,
+    "stopped_disk_full": RecordingState.STOPPED_DISK_FULL,
+    "stopped_error": RecordingState.STOPPED_ERROR,
+}
+STATUS_LINE_S = 1.0
+
+
+class Recording(Protocol):
+    """What the loop feeds a recorder (daemon.recording.Recorder); it must never block."""
+
+    def frame(self, bus: str, msg: Any, t_mono_ns: int, t_wall_ns: int) -> None: ...
+    def tx(self, bus: str, msg: Any, t_mono_ns: int, t_wall_ns: int) -> None: ...
+    def tick(self, t_mono_ns: int, t_wall_ns: int, missed: int) -> None: ...
+    def event(self, kind: str, t_mono_ns: int, t_wall_ns: int, **fields: Any) -> None: ...
+    def estimate(
+        self, wheel: str, t_mono_ns: int, t_wall_ns: int, fields: Mapping[str, Any]
+    ) -> None: ...
+    def close(self) -> None: ...
+    @property
+    def state(self) -> str: ...
+
+
+@dataclass
+class LoopStats:
+    ticks: int = 0
+    frames: int = 0
+    sent: int = 0
+    send_failures: int = 0
+    max_tick_late_ns: int = 0
+    tick_late_ns: list[int] = field(default_factory=list)
+
+
+class Service:
+    """Runs the core against live buses until :meth:`stop` (or SIGTERM/SIGINT)."""
+
+    def __init__(
+        self,
+        config: ServiceConfig,
+        *,
+        bus_factory: BusFactory = open_python_can_bus,
+        clock: Callable[[], int] = time.monotonic_ns,
+        notifier: Notifier | None = None,
+        recorder: Recording | None = None,
+        keep_tick_lateness: bool = False,
+    ) -> None:
+        self.config = config
+        self.clock = clock
+        self.notifier = notifier or Notifier.from_environment()
+        self.recorder = recorder
+        self.events: queue.Queue[BusEvent] = queue.Queue(maxsize=50_000)
+        self.start_ns = clock()
+        self.core = Core(config, load_databases(config.buses), self.start_ns)
+        self.supervisors = {
+            name: BusSupervisor(
+                bus,
+                [
+                    {"can_id": fid, "can_mask": 0x1FFFFFFF if ext else 0x7FF, "extended": ext}
+                    for fid, ext in config.input_ids(name)
+                ],
+                self.events,
+                bus_factory,
+                clock,
+            )
+            for name, bus in config.buses.items()
+        }
+        self.stats = LoopStats()
+        self._keep_lateness = keep_tick_lateness
+        self._stop = threading.Event()
+        self._warn = RateLimitedLog(log)
+        self._carry: list[BusEvent] = []
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def install_signal_handlers(self) -> None:
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, lambda *_: self.stop())
+
+    def run(self, duration_s: float | None = None) -> LoopStats:
+        """The main loop; returns when stopped (or after ``duration_s``)."""
+        for sup in self.supervisors.values():
+            sup.start()
+        tick_ns = int(self.config.tick_s * 1e9)
+        next_tick = self.start_ns + tick_ns
+        end = None if duration_s is None else self.start_ns + int(duration_s * 1e9)
+        last_status = self.start_ns
+        self.notifier.ready()
+        try:
+            while not self._stop.is_set():
+                now = self.clock()
+                if end is not None and now >= end:
+                    break
+                if now < next_tick:
+                    with contextlib.suppress(queue.Empty):
+                        self._handle(self.events.get(timeout=(next_tick - now) / 1e9))
+                    continue
+                t_tick = self.clock()
+                self._drain_until(t_tick)
+                missed = (t_tick - next_tick) // tick_ns
+                self._tick(t_tick, int(missed), t_tick - next_tick)
+                next_tick += (missed + 1) * tick_ns
+                for ev in self._carry:
+                    self._handle(ev)
+                self._carry.clear()
+                self.notifier.watchdog(self.clock())
+                if t_tick - last_status >= STATUS_LINE_S * 1e9:
+                    last_status = t_tick
+                    self.notifier.status(self.status_line())
+        finally:
+            self.notifier.stopping()
+            for sup in self.supervisors.values():
+                sup.stop()
+            if self.recorder is not None:
+                self.recorder.close()
+        return self.stats
+
+    def _drain_until(self, t_tick: int) -> None:
+        """Hand the core every queued event up to the tick; keep later ones for after it."""
+        while True:
+            try:
+                ev = self.events.get_nowait()
+            except queue.Empty:
+                return
+            if ev.t_ns <= t_tick:
+                self._handle(ev)
+            else:
+                self._carry.append(ev)
+
+    def _handle(self, ev: BusEvent) -> None:
+        wall = ev.t_wall_ns or time.time_ns()
+        if ev.kind == "frame":
+            self.stats.frames += 1
+            if self.recorder is not None:
+                self.recorder.frame(ev.bus, ev.message, ev.t_ns, wall)
+            self.core.frame(ev.t_ns, ev.bus, ev.message)
+            return
+        if self.recorder is not None:
+            self.recorder.event(f"bus_{ev.kind}", ev.t_ns, wall, bus=ev.bus, error=ev.error)
+        if ev.kind == "opened":
+            self.core.bus_opened(ev.t_ns, ev.bus)
+        elif ev.kind == "closed":
+            self.core.bus_closed(ev.t_ns, ev.bus)
+
+    def _tick(self, t_tick: int, missed: int, late_ns: int) -> None:
+        self.stats.ticks += 1
+        self.stats.max_tick_late_ns = max(self.stats.max_tick_late_ns, late_ns)
+        if self._keep_lateness:
+            self.stats.tick_late_ns.append(late_ns)
+        wall = time.time_ns()
+        if self.recorder is not None:
+            self.recorder.tick(t_tick, wall, missed)
+        if missed:
+            self._warn.warning("missed", "missed %d output tick(s): the loop stalled", missed)
+        out: list[OutFrame] = self.core.tick(t_tick, missed)
+        if self.supervisors[self.config.output_bus].bus is not None:
+            self._send(out, t_tick, wall)
+        # else nothing can be sent; the wheels report BUS_FAULT (bus not open)
+        if self.recorder is not None:
+            self._follow_recorder(t_tick)
+
+    def _send(self, out: list[OutFrame], t_tick: int, wall: int) -> None:
+        sup = self.supervisors[self.config.output_bus]
+        for frame in out:
+            msg = can.Message(
+                arbitration_id=frame.arbitration_id, data=frame.data, is_extended_id=False
+            )
+            try:
+                sup.send(msg)
+                ok = True
+                self.stats.sent += 1
+            except Exception as err:
+                ok = False
+                self.stats.send_failures += 1
+                self._warn.warning("send", "send of %#x failed: %s", frame.arbitration_id, err)
+            t_sent = self.clock()
+            self.core.send_result(t_sent, frame.arbitration_id, ok)
+            if self.recorder is None:
+                continue
+            if ok:
+                self.recorder.tx(self.config.output_bus, msg, t_sent, time.time_ns())
+            else:
+                self.recorder.event(
+                    "send_failed", t_sent, time.time_ns(), arbitration_id=frame.arbitration_id
+                )
+            if frame.fields is not None and frame.wheel is not None:
+                self.recorder.estimate(frame.wheel, t_tick, wall, estimate_record(frame.fields))
+
+    def _follow_recorder(self, t_ns: int) -> None:
+        """Recording state changes are events for the core (status frame), and recorded."""
+        assert self.recorder is not None
+        state = RECORDER_STATES.get(self.recorder.state, RecordingState.STOPPED_ERROR)
+        if state is not self.core.recording:
+            self.core.recording_state(t_ns, state)
+            self.recorder.event("recording_state", t_ns, time.time_ns(), state=state.name)
+
+    def set_recording_state(self, state: RecordingState) -> None:
+        self.core.recording_state(self.clock(), state)
+
+    def status_line(self) -> str:
+        parts = []
+        for w in self.core.wheels:
+            parts.append(f"{w.config.position} {w.report.quality.name}")
+        rejected = sum(self.core.rejected.values())
+        buses = ", ".join(
+            f"{b} {'open' if o else 'not open'}" for b, o in self.core.bus_open.items()
+        )
+        return (
+            f"{'; '.join(parts)}; buses: {buses}; {self.stats.frames} frames in, "
+            f"{rejected} rejected, {self.core.missed_ticks} ticks missed"
+        )
+
+
+def wheel_qualities(core: Core) -> dict[str, Quality]:
+    """The last quality of every wheel (for tests and status)."""
+    return {w.config.position: w.report.quality for w in core.wheels}
+
+
+def estimate_record(fields: EstimateFields) -> dict[str, Any]:
+    """The decoded estimate for ``/tiremu/estimate/<wheel>`` (can-interface.md section 7)."""
+
+    def value(v: float | Code) -> float | str:
+        return v.name if isinstance(v, Code) else v
+
+    return {
+        "mu": value(fields.mu),
+        "quality": fields.quality.name,
+        "mu_std": value(fields.mu_std),
+        "age": value(fields.age_s),
+        "slip_angle": value(fields.slip_deg),
+        "lower_bound": fields.lower_bound,
+    }

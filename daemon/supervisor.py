@@ -1,0 +1,171 @@
+"""The bus supervisor: opens a python-can bus, reads it on a thread, re-creates it on error.
+
+One reader thread per bus timestamps every frame with the monotonic clock as it returns
+from ``recv`` and hands it to the service loop through a bounded queue (a full queue blocks
+the reader, so the kernel's receive buffer takes the back-pressure; memory stays bounded).
+Any receive or send error closes the bus and re-creates it with exponential backoff
+(can-interface.md section 6: after ENODEV a socket receives nothing, forever).
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import socket
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from daemon.config import BusConfig
+
+log = logging.getLogger("tiremu.bus")
+
+BACKOFF_MIN_S = 0.1
+BACKOFF_MAX_S = 2.0
+RECV_TIMEOUT_S = 0.05
+
+
+@dataclass(frozen=True)
+class BusEvent:
+    """Something a reader thread saw: a frame, or the bus opening or closing."""
+
+    kind: str  # "frame" | "opened" | "closed"
+    t_ns: int
+    bus: str
+    message: Any = None  # can.Message for frames
+    t_wall_ns: int = 0
+    error: str = ""
+
+
+BusFactory = Callable[[BusConfig, list[dict[str, int | bool]]], Any]
+
+
+def open_python_can_bus(config: BusConfig, filters: list[dict[str, int | bool]]) -> Any:
+    """The default factory: ``can.Bus`` with kernel filters and a raised receive buffer."""
+    import can
+
+    kwargs: dict[str, Any] = {"interface": config.interface, "channel": config.channel}
+    if config.interface == "socketcan" and filters:
+        # kernel filters; error frames pass them (CAN_RAW_ERR_FILTER). Other interfaces
+        # filter in Python, where a filter list would also drop the error frames.
+        kwargs["can_filters"] = filters
+    if config.fd:
+        kwargs["fd"] = True
+    if config.bitrate:
+        kwargs["bitrate"] = config.bitrate
+    bus = can.Bus(**kwargs)
+    sock = getattr(bus, "socket", None)
+    if isinstance(sock, socket.socket):
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, config.receive_buffer_bytes)
+        got = sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+        log.info(
+            "bus %s: receive buffer %d bytes (asked %d; the kernel doubles the value and "
+            "caps it at net.core.rmem_max)",
+            config.name,
+            got,
+            config.receive_buffer_bytes,
+        )
+    return bus
+
+
+class BusSupervisor:
+    """Keeps one bus open; frames and state changes go into ``events``."""
+
+    def __init__(
+        self,
+        config: BusConfig,
+        filters: list[dict[str, int | bool]],
+        events: queue.Queue[BusEvent],
+        factory: BusFactory = open_python_can_bus,
+        clock: Callable[[], int] = time.monotonic_ns,
+    ) -> None:
+        self.config = config
+        self.filters = filters
+        self.events = events
+        self.factory = factory
+        self.clock = clock
+        self.bus: Any = None
+        self.recreations = 0
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._failed = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"bus-{config.name}", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self._close("stopped")
+
+    def send(self, message: Any) -> None:
+        """Send on this bus from the service loop; an error marks the bus for re-creation."""
+        bus = self.bus
+        if bus is None:
+            raise OSError(f"bus {self.config.name} is not open")
+        try:
+            bus.send(message, timeout=0.005)
+        except Exception:
+            self._failed.set()
+            raise
+
+    def _close(self, why: str) -> None:
+        with self._lock:
+            bus, self.bus = self.bus, None
+        if bus is not None:
+            try:
+                bus.shutdown()
+            except Exception as err:
+                log.debug("bus %s: shutdown failed: %s", self.config.name, err)
+            self._put(BusEvent("closed", self.clock(), self.config.name, error=why))
+
+    def _put(self, event: BusEvent) -> None:
+        """Block while the service loop is behind (bounded memory), but never past a stop."""
+        while not self._stop.is_set():
+            try:
+                self.events.put(event, timeout=0.1)
+                return
+            except queue.Full:
+                continue
+
+    def _run(self) -> None:
+        backoff = BACKOFF_MIN_S
+        name = self.config.name
+        while not self._stop.is_set():
+            if self.bus is None:
+                try:
+                    bus = self.factory(self.config, self.filters)
+                except Exception as err:
+                    log.warning(
+                        "bus %s: cannot open %s %s: %s (retry in %.1f s)",
+                        name,
+                        self.config.interface,
+                        self.config.channel,
+                        err,
+                        backoff,
+                    )
+                    self._stop.wait(backoff)
+                    backoff = min(backoff * 2, BACKOFF_MAX_S)
+                    continue
+                with self._lock:
+                    self.bus = bus
+                self._failed.clear()
+                self._put(BusEvent("opened", self.clock(), name))
+                self.recreations += 1
+                log.info("bus %s: open (%s %s)", name, self.config.interface, self.config.channel)
+            try:
+                msg = self.bus.recv(timeout=RECV_TIMEOUT_S)
+                if self._failed.is_set():
+                    raise OSError("a send on this bus failed")
+            except Exception as err:
+                log.warning("bus %s: %s; re-creating it in %.1f s", name, err, backoff)
+                self._close(str(err))
+                self._stop.wait(backoff)
+                backoff = min(backoff * 2, BACKOFF_MAX_S)
+                continue
+            if msg is not None:
+                backoff = BACKOFF_MIN_S
+                self._put(BusEvent("frame", self.clock(), name, msg, time.time_ns()))

@@ -1,0 +1,297 @@
+"""One wheel's processing at each tick: deadlines, filters, estimate, gates and quality.
+
+The rule of can-interface.md section 3, evaluated per wheel at every tick; first match wins:
+ERROR, BUS_FAULT, INITIALISING, HELD_INPUT_INVALID, HELD_INPUT_TIMEOUT, FULL_SLIDING, VALID,
+HELD_LOW_EXCITATION. A held state shows NOT_AVAILABLE when there is no held value or its
+age exceeds the hold time. No clock is read here: every time is an argument (ns).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from daemon.config import GateConfig, InputConfig, ServiceConfig, WheelConfig
+from daemon.frames import Code, EstimateFields
+from daemon.inputs import InputDecoder, Sample
+from dbc.quality import Gate, Quality
+from estimator import EstimatorConfig, Status, estimate
+from estimator.contact import contact_half_length
+from estimator.filters import StreamingLowPass
+
+NS = 1_000_000_000
+
+
+class InputState:
+    """Samples since the last tick, the deadline and the filter of one input message."""
+
+    def __init__(self, decoder: InputDecoder, start_ns: int, cutoff_hz: float, order: int) -> None:
+        self.decoder = decoder
+        self.config: InputConfig = decoder.config
+        self.roles = decoder.roles
+        slow = set(self.roles) <= {"pressure", "camber"}
+        # slow optional inputs (pressure, camber) use their latest sample, unfiltered
+        self.filter = None if slow else StreamingLowPass(cutoff_hz, self.config.rate_hz, order)
+        self.group_delay_s = 0.0 if self.filter is None else self.filter.group_delay_s
+        self.pending_t: list[int] = []
+        self.pending_v: list[tuple[float, ...]] = []
+        self.invalid_since_tick = False
+        self.last_rx_ns: int | None = None
+        self.deadline_ref_ns = start_ns
+        self.value: np.ndarray | None = None
+        self.value_t_ns = 0
+
+    def add(self, t_ns: int, data: bytes | bytearray) -> None:
+        status, values = self.decoder.decode(data)
+        self.last_rx_ns = t_ns
+        if status is Sample.INVALID:
+            self.invalid_since_tick = True
+            return
+        self.pending_t.append(t_ns)
+        self.pending_v.append(values)
+
+    def restart_deadline(self, t_ns: int) -> None:
+        """The bus was (re)created: the deadline counts from now (section 3)."""
+        self.deadline_ref_ns = t_ns
+
+    def timed_out(self, t_ns: int) -> bool:
+        base = self.deadline_ref_ns
+        if self.last_rx_ns is not None and self.last_rx_ns > base:
+            base = self.last_rx_ns
+        return t_ns - base > self.config.timeout_s * NS
+
+    def flush(self) -> None:
+        """Filter the samples since the last tick in one call; keep the latest output."""
+        if not self.pending_v:
+            return
+        block = np.asarray(self.pending_v, dtype=np.float64)
+        out = block if self.filter is None else self.filter.process(block)
+        self.value = out[-1]
+        self.value_t_ns = self.pending_t[-1]
+        self.pending_t.clear()
+        self.pending_v.clear()
+
+    def restart(self) -> None:
+        """Forget the value and the filter state: a stale input is never held."""
+        self.value = None
+        if self.filter is not None:
+            self.filter.reset()
+
+
+@dataclass
+class Held:
+    mu: float
+    mu_std: float
+    lower_bound: bool
+    t_info_ns: float  # the oldest required sample time minus the filter's group delay
+
+
+@dataclass(frozen=True)
+class WheelReport:
+    """What the status frame needs of a wheel after a tick."""
+
+    quality: Quality
+    gate: Gate
+    healthy_wft: bool
+    healthy_slip: bool
+    nominal_pressure: bool
+    nominal_camber: bool
+
+
+class WheelProcessor:
+    """The per-wheel part of the deterministic core."""
+
+    def __init__(
+        self, config: WheelConfig, service: ServiceConfig, inputs: list[InputState], start_ns: int
+    ) -> None:
+        self.config = config
+        self.service = service
+        self.inputs = inputs
+        self.gates: GateConfig = service.gates
+        self.estimator = EstimatorConfig(
+            trail_form=service.trail_form,  # type: ignore[arg-type]
+            x_max=service.gates.x_max,
+            std_max=service.gates.std_max,
+            noise=service.noise,
+        )
+        self.required = [i for i in inputs if i.config.required]
+        self.group_delay_s = max(i.group_delay_s for i in self.required)
+        self.initialised = False
+        self.healthy_since_ns: int | None = None
+        self.alpha_passed = False
+        self.held: Held | None = None
+        self.report = WheelReport(Quality.INITIALISING, Gate.NONE, False, False, True, True)
+        self._wft = [i for i in inputs if set(i.roles) & {"fx", "fy", "fz", "mx", "my", "mz"}]
+        self._slip = [i for i in inputs if set(i.roles) & {"alpha", "speed"}]
+
+    def _value(self, role: str) -> float | None:
+        for i in self.inputs:
+            if role in i.roles and i.value is not None:
+                return float(i.value[i.roles.index(role)])
+        return None
+
+    def tick(self, t_ns: int, bus_fault: bool) -> EstimateFields:
+        try:
+            return self._tick(t_ns, bus_fault)
+        except Exception:
+            # section 3: ERROR, the held value dropped and the filters restarted
+            self.held = None
+            for i in self.inputs:
+                i.restart()
+                i.pending_t.clear()
+                i.pending_v.clear()
+            self.report = WheelReport(Quality.ERROR, Gate.NONE, False, False, False, False)
+            raise
+
+    def error_fields(self) -> EstimateFields:
+        return EstimateFields(Code.ERROR, Quality.ERROR, Code.ERROR, Code.ERROR, Code.ERROR, False)
+
+    def _tick(self, t_ns: int, bus_fault: bool) -> EstimateFields:
+        for i in self.inputs:
+            i.flush()
+        timed_out = {id(i) for i in self.inputs if i.timed_out(t_ns)}
+        invalid = {id(i) for i in self.inputs if i.invalid_since_tick}
+        for i in self.inputs:
+            i.invalid_since_tick = False
+        req_timeout = any(id(i) in timed_out for i in self.required)
+        req_invalid = any(id(i) in invalid for i in self.required)
+        if req_timeout:
+            # section 3: filters restart and the slip-angle hysteresis resets
+            for i in self.inputs:
+                i.restart()
+            self.alpha_passed = False
+        for i in self.inputs:
+            if id(i) in timed_out and not i.config.required:
+                i.value = None  # optional inputs fall back to their nominal value
+        healthy = {id(i) for i in self.inputs if id(i) not in timed_out and id(i) not in invalid}
+        all_healthy = all(id(i) in healthy for i in self.required)
+        if not self.initialised:
+            if all_healthy:
+                if self.healthy_since_ns is None:
+                    self.healthy_since_ns = t_ns
+                if t_ns - self.healthy_since_ns >= self.service.startup_window_s * NS:
+                    self.initialised = True
+            else:
+                self.healthy_since_ns = None
+
+        pressure = self._value("pressure")
+        camber = self._value("camber")
+        fresh, gate = self._estimate(t_ns, pressure) if all_healthy else (None, Gate.NONE)
+
+        if bus_fault:
+            quality = Quality.BUS_FAULT
+        elif not self.initialised:
+            quality = Quality.INITIALISING
+        elif req_invalid or (fresh is not None and fresh[0] == "invalid"):
+            quality = Quality.HELD_INPUT_INVALID
+        elif req_timeout:
+            quality = Quality.HELD_INPUT_TIMEOUT
+        elif fresh is not None and fresh[0] in ("sliding", "valid"):
+            quality = Quality.FULL_SLIDING if fresh[0] == "sliding" else Quality.VALID
+        else:
+            quality = Quality.HELD_LOW_EXCITATION
+
+        slip_input = next((i for i in self._slip if "alpha" in i.roles), None)
+        slip: float | Code = Code.NOT_AVAILABLE
+        if slip_input is not None and id(slip_input) in invalid:
+            slip = Code.ERROR
+        elif slip_input is not None and id(slip_input) in healthy and slip_input.value is not None:
+            slip = float(slip_input.value[slip_input.roles.index("alpha")])
+
+        self.report = WheelReport(
+            quality,
+            gate,
+            all(id(i) in healthy for i in self._wft),
+            all(id(i) in healthy for i in self._slip),
+            pressure is None,
+            camber is None,
+        )
+        if quality in (Quality.VALID, Quality.FULL_SLIDING):
+            assert fresh is not None
+            _, mu, mu_std, t_info = fresh
+            lower = quality is Quality.FULL_SLIDING
+            self.held = Held(mu, mu_std, lower, t_info)
+            age = (t_ns - t_info) / NS
+            return EstimateFields(mu, quality, mu_std, age, slip, lower)
+        if quality in (Quality.INITIALISING,):
+            return EstimateFields(
+                Code.NOT_AVAILABLE, quality, Code.NOT_AVAILABLE, Code.NOT_AVAILABLE, slip, False
+            )
+        # held states (4-7)
+        held = self.held
+        if held is not None and (t_ns - held.t_info_ns) / NS > self.service.hold_time_s:
+            self.held = held = None
+        if held is None:
+            return EstimateFields(
+                Code.NOT_AVAILABLE,
+                Quality.NOT_AVAILABLE,
+                Code.NOT_AVAILABLE,
+                Code.NOT_AVAILABLE,
+                slip,
+                False,
+            )
+        age = (t_ns - held.t_info_ns) / NS
+        return EstimateFields(held.mu, quality, held.mu_std, age, slip, held.lower_bound)
+
+    def _estimate(
+        self, t_ns: int, pressure: float | None
+    ) -> tuple[tuple[str, float, float, float] | None, Gate]:
+        """(kind, mu, mu_std, t_info) of this tick's estimate, and the first failing gate."""
+        found = [self._value(r) for r in ("fx", "fy", "fz", "mz", "speed", "alpha")]
+        values = [v for v in found if v is not None]
+        if len(values) < len(found):
+            return None, Gate.NONE
+        fx, fy, fz, mz, speed, alpha = values
+        a = self._contact_half_length(pressure)
+        e = estimate(fy, fz, mz, a, self.estimator)
+        status = Status(int(e.status))
+        mu, mu_std, x_pa = float(e.mu), float(e.mu_std), float(e.x_pa)
+        t_oldest = min(i.value_t_ns for i in self.required)
+        t_info = t_oldest - self.group_delay_s * NS
+        if status is Status.INVALID_INPUT:
+            return ("invalid", mu, mu_std, t_info), Gate.NONE
+        gate = self._first_failing_gate(fx, fy, fz, speed, alpha, x_pa, mu, mu_std)
+        # FULL_SLIDING: every gate but conditioning and mu_std passes (section 3)
+        sliding_gates_pass = gate in (Gate.NONE, Gate.CONDITIONING, Gate.MU_STD)
+        if status is Status.FULL_SLIDING and sliding_gates_pass and mu <= self.gates.mu_max:
+            return ("sliding", mu, mu_std, t_info), gate
+        if status is Status.VALID and gate is Gate.NONE:
+            return ("valid", mu, mu_std, t_info), gate
+        return ("low", mu, mu_std, t_info), gate
+
+    def _contact_half_length(self, pressure: float | None) -> float:
+        c = self.config.contact
+        if c.source == "fixed":
+            assert c.fixed_m is not None
+            return c.fixed_m
+        p = self.config.nominal_pressure_bar if pressure is None else pressure
+        return float(contact_half_length(p, c.wear, extrapolate=c.extrapolate))
+
+    def _first_failing_gate(
+        self,
+        fx: float,
+        fy: float,
+        fz: float,
+        speed: float,
+        alpha: float,
+        x_pa: float,
+        mu: float,
+        mu_std: float,
+    ) -> Gate:
+        """The gates of section 3 in their order; the slip-angle gate has hysteresis."""
+        g = self.gates
+        threshold = g.alpha_min_deg - (g.alpha_hysteresis_deg if self.alpha_passed else 0.0)
+        self.alpha_passed = abs(alpha) >= threshold
+        checks = (
+            (Gate.SPEED, speed >= g.v_min),
+            (Gate.FZ, fz >= g.fz_min),
+            (Gate.FX, abs(fx) <= g.fx_max * fz),
+            (Gate.FY, abs(fy) >= g.fy_min * fz),
+            (Gate.SLIP_ANGLE, self.alpha_passed),
+            (Gate.CONDITIONING, x_pa <= g.x_max),
+            (Gate.MU_STD, math.isfinite(mu_std) and mu_std <= g.std_max),
+            (Gate.MU_MAX, math.isfinite(mu) and mu <= g.mu_max),
+        )
+        return next((gate for gate, ok in checks if not ok), Gate.NONE)

@@ -1,0 +1,310 @@
+"""The deterministic core: quality states, deadlines, hold, gates, frames (can-interface.md 3-5).
+
+Time is injected: every event carries its monotonic time, so the expected tick of every
+transition is computed exactly.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable
+
+import can
+import pytest
+
+from daemon.config import load_config, load_databases
+from daemon.core import Core, OutFrame
+from dbc.e2e import E2EReceiver, E2EStatus
+from dbc.quality import Quality
+from tests.brush_frames import Point, decode_estimate, wheel_frames
+from tests.daemon_configs import write_config
+
+MS = 1_000_000
+TICK = 10 * MS
+STEP = 2 * MS
+
+
+@pytest.fixture
+def make_core(tmp_path):
+    def make(wheels=("FR",)) -> Core:
+        cfg = load_config(write_config(tmp_path, wheels=wheels))
+        core = Core(cfg, load_databases(cfg.buses), start_ns=0)
+        core.bus_opened(0, "meas")
+        return core
+
+    return make
+
+
+class Drive:
+    """Feeds a core the reference frame schedule and ticks it, recording the outputs."""
+
+    def __init__(self, core: Core) -> None:
+        self.core = core
+        self.t = 0
+        self.outputs: list[tuple[int, list[OutFrame]]] = []
+
+    def run(
+        self,
+        until_ns: int,
+        points: dict[str, Point],
+        drop: Callable[[can.Message, int], bool] = lambda m, t: False,
+        send_ok: bool = True,
+    ) -> None:
+        while self.t < until_ns:
+            self.t += STEP
+            for wheel, p in points.items():
+                for msg in wheel_frames(wheel, p, self.t / 1e9):
+                    if not drop(msg, self.t):
+                        self.core.frame(self.t, "meas", msg)
+            if self.t % TICK == 0:
+                out = self.core.tick(self.t)
+                for f in out:
+                    self.core.send_result(self.t, f.arbitration_id, send_ok)
+                self.outputs.append((self.t, out))
+
+    def estimates(self, wheel: str = "FR") -> list[tuple[int, dict]]:
+        return [
+            (t, decode_estimate(f.data, wheel))
+            for t, out in self.outputs
+            for f in out
+            if f.kind == "estimate" and f.wheel == wheel
+        ]
+
+    def qualities(self, wheel: str = "FR") -> list[tuple[int, str]]:
+        return [(t, str(d["Quality"])) for t, d in self.estimates(wheel)]
+
+
+def _first(qualities, name, after=0):
+    return next(t for t, q in qualities if q == name and t > after)
+
+
+def test_startup_sequence_then_valid_estimate(make_core):
+    d = Drive(make_core())
+    d.run(600 * MS, {"FR": Point(alpha_deg=4.0, mu=0.9)})
+    q = d.qualities()
+    # healthy from the first tick (10 ms); the 0.2 s start-up window ends at 210 ms
+    assert {name for t, name in q if t < 210 * MS} == {"INITIALISING"}
+    assert _first(q, "VALID") == 210 * MS
+    last = d.estimates()[-1][1]
+    assert last["Mu"] == pytest.approx(0.9, abs=0.003)
+    assert last["MuLowerBound"] == 0
+    assert last["SlipAngle"] == pytest.approx(4.0, abs=0.02)
+    # age = (tick - oldest required sample used) + the filter's group delay
+    gd = max(i.group_delay_s for i in d.core.wheels[0].required)
+    assert last["Age"] == pytest.approx(gd, abs=0.006)
+
+
+def test_two_wheels_are_estimated_independently(make_core):
+    d = Drive(make_core(("FL", "FR")))
+    d.run(500 * MS, {"FL": Point(3.0, 0.6), "FR": Point(5.0, 1.1)})
+    assert d.estimates("FL")[-1][1]["Mu"] == pytest.approx(0.6, abs=0.003)
+    assert d.estimates("FR")[-1][1]["Mu"] == pytest.approx(1.1, abs=0.003)
+
+
+def test_full_sliding_is_a_lower_bound(make_core):
+    d = Drive(make_core())
+    d.run(400 * MS, {"FR": Point(alpha_deg=12.0, mu=0.8)})
+    last = d.estimates()[-1][1]
+    assert last["Quality"] == "FULL_SLIDING"
+    assert last["MuLowerBound"] == 1
+    assert last["Mu"] == pytest.approx(0.8, abs=0.003)
+
+
+def test_small_slip_holds_then_is_not_available(make_core):
+    d = Drive(make_core())
+    d.run(400 * MS, {"FR": Point(alpha_deg=4.0, mu=0.9)})
+    d.run(1200 * MS, {"FR": Point(alpha_deg=0.8, mu=0.9)})
+    q = d.qualities()
+    held = _first(q, "HELD_LOW_EXCITATION")
+    assert held > 400 * MS
+    est = dict(d.estimates())
+    last_valid = max(t for t, name in q if name == "VALID" and t < held)
+    assert est[held]["Mu"] == est[last_valid]["Mu"]  # the held value is the last VALID one
+    assert est[held]["Age"] > est[last_valid]["Age"]  # and its age keeps growing
+    gone = _first(q, "NOT_AVAILABLE", after=held)
+    assert est[gone]["Mu"] == "NOT_AVAILABLE"
+    assert est[gone - TICK]["Age"] <= 0.5 + 1e-9
+
+
+def test_input_timeout_then_hold_expiry_exact_ticks(make_core):
+    """HELD_INPUT_TIMEOUT at the first tick after the deadline; NOT_AVAILABLE at the first
+    tick at which the held value's age exceeds the hold time (0.5 s)."""
+    d = Drive(make_core())
+    stop = 400 * MS
+    d.run(stop, {"FR": Point(alpha_deg=4.0, mu=0.9)})
+    last_slip = max(t for t in range(0, stop + 1, STEP) if (t // STEP) % 2 == 0)
+    d.run(1200 * MS, {"FR": Point(4.0, 0.9)}, drop=lambda m, t: m.arbitration_id == 0x121)
+    q = dict(d.qualities())
+    est = dict(d.estimates())
+    timeout_tick = next(t for t in sorted(q) if t - last_slip > 40 * MS)
+    assert q[timeout_tick] == "HELD_INPUT_TIMEOUT"
+    assert q[timeout_tick - TICK] == "VALID"
+    assert est[timeout_tick]["SlipAngle"] == "NOT_AVAILABLE"  # never held at its last value
+    # the held value was computed at the last VALID tick; its age keeps growing
+    held_t_info = (timeout_tick - TICK) - est[timeout_tick - TICK]["Age"] * 1e9
+    expiry = next(
+        t for t in sorted(q) if t > timeout_tick and (t - held_t_info) / 1e9 > 0.5 + 0.005
+    )
+    assert q[expiry] == "NOT_AVAILABLE"
+    assert all(q[t] == "HELD_INPUT_TIMEOUT" for t in q if timeout_tick <= t < expiry - TICK)
+
+
+def test_invalid_sample_gives_held_input_invalid(make_core):
+    d = Drive(make_core())
+    d.run(400 * MS, {"FR": Point(4.0, 0.9)})
+    bad = can.Message(arbitration_id=0x101, data=b"\xff" * 8, is_extended_id=False)  # NA codes
+    d.core.frame(d.t + 1, "meas", bad)
+    d.run(d.t + TICK, {"FR": Point(4.0, 0.9)})
+    assert d.qualities()[-1][1] == "HELD_INPUT_INVALID"
+    d.run(d.t + TICK, {"FR": Point(4.0, 0.9)})
+    assert d.qualities()[-1][1] == "VALID"
+
+
+def test_precedence_bus_fault_over_timeout_and_invalid_over_timeout(make_core):
+    d = Drive(make_core())
+    d.run(400 * MS, {"FR": Point(4.0, 0.9)})
+    d.run(500 * MS, {"FR": Point(4.0, 0.9)}, drop=lambda m, t: m.arbitration_id == 0x121)
+    assert d.qualities()[-1][1] == "HELD_INPUT_TIMEOUT"
+    d.core.frame(
+        d.t + 1, "meas", can.Message(arbitration_id=0x109, data=b"\xff" * 8, is_extended_id=False)
+    )
+    d.run(d.t + TICK, {"FR": Point(4.0, 0.9)}, drop=lambda m, t: m.arbitration_id == 0x121)
+    assert d.qualities()[-1][1] == "HELD_INPUT_INVALID"
+    d.core.bus_closed(d.t + 1, "meas")
+    d.run(d.t + TICK, {"FR": Point(4.0, 0.9)}, drop=lambda m, t: m.arbitration_id == 0x121)
+    assert d.qualities()[-1][1] == "BUS_FAULT"
+
+
+def test_error_frame_is_never_decoded_and_reports_bus_off(make_core):
+    d = Drive(make_core())
+    d.run(300 * MS, {"FR": Point(4.0, 0.9)})
+    state = d.core.wheels[0].inputs[0]
+    before = state.last_rx_ns
+    for fid in (0x040, 0x101):  # bus-off class; and one that collides with an input's ID
+        err = can.Message(
+            arbitration_id=fid | 0x040, data=bytes(8), is_error_frame=True, is_extended_id=False
+        )
+        d.core.frame(d.t + 1, "meas", err)
+    assert state.last_rx_ns == before and not state.pending_v
+    d.run(d.t + TICK, {"FR": Point(4.0, 0.9)})
+    assert d.qualities()[-1][1] == "BUS_FAULT"
+    restarted = can.Message(arbitration_id=0x100, data=bytes(8), is_error_frame=True)
+    d.core.frame(d.t + 1, "meas", restarted)
+    d.run(d.t + TICK, {"FR": Point(4.0, 0.9)})
+    assert d.qualities()[-1][1] == "VALID"
+
+
+def test_malformed_frames_are_dropped_and_counted(make_core):
+    d = Drive(make_core())
+    d.run(300 * MS, {"FR": Point(4.0, 0.9)})
+    junk = [
+        can.Message(arbitration_id=0x101, data=bytes(4), is_extended_id=False),  # length
+        can.Message(arbitration_id=0x101, is_remote_frame=True, is_extended_id=False),
+        can.Message(arbitration_id=0x101, data=bytes(8), is_extended_id=True),  # ID type
+        can.Message(arbitration_id=0x101, data=bytes(8), is_fd=True, is_extended_id=False),
+        can.Message(arbitration_id=0x555, data=bytes(8), is_extended_id=False),  # unknown
+    ]
+    for m in junk:
+        d.core.frame(d.t + 1, "meas", m)
+    d.run(d.t + 50 * MS, {"FR": Point(4.0, 0.9)})
+    assert {r.value: n for r, n in d.core.rejected.items()} == {
+        "length": 1,
+        "remote": 1,
+        "id_type": 1,
+        "fd": 1,
+        "unknown_id": 1,
+    }
+    assert d.qualities()[-1][1] == "VALID"
+    assert d.estimates()[-1][1]["Mu"] == pytest.approx(0.9, abs=0.003)
+
+
+def test_every_output_frame_passes_e2e_and_the_counter_advances(make_core):
+    d = Drive(make_core())
+    d.run(300 * MS, {"FR": Point(4.0, 0.9)})
+    rx = {0x301: E2EReceiver(0x301), 0x310: E2EReceiver(0x310)}
+    statuses = [rx[f.arbitration_id].receive(f.data) for _, out in d.outputs for f in out]
+    assert statuses[0] is E2EStatus.INITIAL
+    assert set(statuses[2:]) == {E2EStatus.OK}
+    # a failed send does not advance the counter: the frame is rebuilt with the same one
+    d.run(d.t + TICK, {"FR": Point(4.0, 0.9)}, send_ok=False)
+    d.run(d.t + TICK, {"FR": Point(4.0, 0.9)})
+    a, b = (next(f for f in out if f.arbitration_id == 0x301) for _, out in d.outputs[-2:])
+    assert a.data[1] & 0x0F == b.data[1] & 0x0F
+    assert d.qualities()[-1][1] == "BUS_FAULT"  # own send failed less than 1 s ago
+
+
+def test_same_events_give_byte_identical_output(make_core):
+    runs = []
+    for _ in range(2):
+        d = Drive(make_core())
+        d.run(400 * MS, {"FR": Point(3.0, 0.7)})
+        runs.append([f.data for _, out in d.outputs for f in out])
+    assert runs[0] == runs[1]
+
+
+def test_processing_error_gives_error_state_and_recovers(make_core, monkeypatch):
+    d = Drive(make_core())
+    d.run(300 * MS, {"FR": Point(4.0, 0.9)})
+    import daemon.wheel
+
+    def boom(*a, **k):
+        raise RuntimeError("injected")
+
+    monkeypatch.setattr(daemon.wheel, "estimate", boom)
+    d.run(d.t + TICK, {"FR": Point(4.0, 0.9)})
+    last = d.estimates()[-1][1]
+    assert last["Quality"] == "ERROR"
+    assert last["Mu"] == "ERROR" and last["SlipAngle"] == "ERROR" and last["Age"] == "ERROR"
+    monkeypatch.undo()
+    d.run(d.t + 100 * MS, {"FR": Point(4.0, 0.9)})
+    assert d.qualities()[-1][1] == "VALID"
+
+
+def test_status_frame_every_100_ms_alternating_pages(make_core):
+    d = Drive(make_core())
+    d.run(500 * MS, {"FR": Point(4.0, 0.9)})
+    status = [(t, f) for t, out in d.outputs for f in out if f.kind == "status"]
+    times = [t for t, _ in status]
+    assert times[0] == TICK  # the first tick, then every 100 ms on the grid
+    assert all(b - a == 100 * MS for a, b in itertools.pairwise(times[1:]))
+    from tests.brush_frames import DB
+
+    decoded = [DB.get_message_by_name("STATUS").decode(f.data) for _, f in status]
+    assert [s["Page"] for s in decoded[:4]] == [0, 1, 0, 1]
+    page0 = [s for s in decoded if s["Page"] == 0][-1]
+    assert page0["Healthy_WFT_FR"] == 1 and page0["Healthy_SLIP_FR"] == 1
+    assert page0["Nominal_Pressure_FR"] == 0 and page0["ServiceState"] == "RUNNING"
+
+
+def test_gates_in_order_with_slip_angle_hysteresis(make_core):
+    d = Drive(make_core())
+    d.run(400 * MS, {"FR": Point(2.5, 1.0)})
+    assert d.qualities()[-1][1] == "VALID"
+    d.run(d.t + 100 * MS, {"FR": Point(1.85, 1.0, fz=4000.0)})  # above 2.0 - 0.3: still passes
+    assert d.core.wheels[0].report.gate.name in ("NONE", "CONDITIONING", "MU_STD")
+    d.run(d.t + 100 * MS, {"FR": Point(1.6, 1.0)})
+    assert d.core.wheels[0].report.gate.name == "SLIP_ANGLE"
+    d.run(d.t + 100 * MS, {"FR": Point(4.0, 1.0, speed=2.0)})
+    assert d.core.wheels[0].report.gate.name == "SPEED"
+    d.run(d.t + 100 * MS, {"FR": Point(4.0, 1.0, fx=800.0)})
+    assert d.core.wheels[0].report.gate.name == "FX"
+
+
+def test_bus_recreation_restarts_deadlines(make_core):
+    core = make_core()
+    d = Drive(core)
+    d.run(300 * MS, {"FR": Point(4.0, 0.9)})
+    core.bus_closed(d.t, "meas")
+    core.bus_opened(d.t + 1, "meas")
+    reopened = d.t + 1
+    d.t += 100 * MS  # nothing arrives after the re-creation
+    out = core.tick(d.t)
+    assert decode_estimate(out[0].data)["Quality"] == "HELD_INPUT_TIMEOUT"
+    assert d.t - reopened > 40 * MS
+
+
+def test_quality_enum_codes_on_the_wire(make_core):
+    d = Drive(make_core())
+    d.run(100 * MS, {"FR": Point(4.0, 0.9)})
+    raw = d.outputs[-1][1][0].data
+    assert (int.from_bytes(raw, "little") >> 27) & 0xF == Quality.INITIALISING

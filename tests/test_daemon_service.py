@@ -1,0 +1,298 @@
+"""The real service loop on python-can's virtual bus (and on a failing test bus)."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import uuid
+
+import can
+import pytest
+
+from daemon.config import load_config
+from daemon.core import Core
+from daemon.notify import Notifier
+from daemon.service import Service
+from dbc.e2e import E2EReceiver, E2EStatus
+from tests.brush_frames import Point, decode_estimate, wheel_frames
+from tests.daemon_configs import write_config
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ALLOWED = {0x300, 0x301, 0x310}
+
+
+class Feeder(threading.Thread):
+    """Sends the reference schedule for some wheels on a virtual channel, on deadlines."""
+
+    def __init__(self, channel: str, points: dict[str, Point], seconds: float) -> None:
+        super().__init__(daemon=True)
+        self.bus = can.Bus(interface="virtual", channel=channel)
+        self.points, self.seconds = points, seconds
+        self.stop_event = threading.Event()
+
+    def run(self) -> None:
+        t0 = time.monotonic()
+        k = 0
+        while not self.stop_event.is_set() and k * 0.002 < self.seconds:
+            k += 1
+            delay = t0 + k * 0.002 - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            for wheel, p in self.points.items():
+                for msg in wheel_frames(wheel, p, k * 0.002):
+                    self.bus.send(msg)
+        self.bus.shutdown()
+
+
+class Listener:
+    """Everything the service sends, as seen by another participant on the channel."""
+
+    def __init__(self, channel: str) -> None:
+        self.bus = can.Bus(interface="virtual", channel=channel)
+        self.frames: list[can.Message] = []
+
+    def collect(self) -> list[can.Message]:
+        while (m := self.bus.recv(timeout=0)) is not None:
+            self.frames.append(m)
+        return self.frames
+
+
+def test_service_estimates_each_wheel_and_sends_only_its_frames(tmp_path):
+    channel = uuid.uuid4().hex
+    cfg = load_config(write_config(tmp_path, wheels=("FL", "FR"), channel=channel))
+    listener = Listener(channel)
+    feeder = Feeder(channel, {"FL": Point(3.0, 0.7), "FR": Point(5.0, 1.05)}, seconds=1.6)
+    service = Service(cfg, notifier=Notifier(None))
+    feeder.start()
+    stats = service.run(duration_s=1.5)
+    feeder.stop_event.set()
+    frames = [m for m in listener.collect() if m.arbitration_id >= 0x300]
+    # nothing outside the allow-list is ever sent (inputs come from the feeder)
+    assert {m.arbitration_id for m in listener.frames} - ALLOWED <= {
+        m.arbitration_id for m in listener.frames if m.arbitration_id < 0x300
+    }
+    assert {m.arbitration_id for m in frames} == ALLOWED
+    for wheel, fid, mu in (("FL", 0x300, 0.7), ("FR", 0x301, 1.05)):
+        mine = [m for m in frames if m.arbitration_id == fid]
+        decoded = [decode_estimate(bytes(m.data), wheel) for m in mine]
+        assert [d["Quality"] for d in decoded[:3]] == ["INITIALISING"] * 3
+        assert decoded[-1]["Quality"] == "VALID"
+        assert decoded[-1]["Mu"] == pytest.approx(mu, abs=0.005)
+        rx = E2EReceiver(fid)
+        states = [rx.receive(bytes(m.data)) for m in mine]
+        assert states[0] is E2EStatus.INITIAL and set(states[1:]) == {E2EStatus.OK}
+    # the tick grid is kept: processed ticks plus the counted missed ones cover the run
+    assert stats.ticks + service.core.missed_ticks >= 145 and stats.send_failures == 0
+
+
+def test_malformed_frames_do_not_stop_the_service(tmp_path):
+    channel = uuid.uuid4().hex
+    cfg = load_config(write_config(tmp_path, channel=channel))
+    feeder = Feeder(channel, {"FR": Point(4.0, 0.9)}, seconds=1.2)
+    junk = can.Bus(interface="virtual", channel=channel)
+    service = Service(cfg, notifier=Notifier(None))
+
+    def send_junk() -> None:
+        time.sleep(0.5)
+        for _ in range(50):
+            junk.send(can.Message(arbitration_id=0x101, data=b"\x01\x02", is_extended_id=False))
+            junk.send(can.Message(arbitration_id=0x109, data=os.urandom(8), is_extended_id=False))
+        junk.send(can.Message(arbitration_id=0x040, data=bytes(8), is_error_frame=True))
+        junk.send(can.Message(arbitration_id=0x100, data=bytes(8), is_error_frame=True))
+
+    feeder.start()
+    threading.Thread(target=send_junk, daemon=True).start()
+    service.run(duration_s=1.1)
+    assert service.core.rejected.most_common(1)[0][1] == 50
+    assert service.core.error_frames == 2
+    assert service.core.wheels[0].report.quality.name == "VALID"
+    junk.shutdown()
+
+
+class FailingBus:
+    """A bus whose recv raises what python-can raises when the interface goes away."""
+
+    def __init__(self, error_code: int, fail_after: int) -> None:
+        self.error_code, self.calls, self.fail_after = error_code, 0, fail_after
+
+    def recv(self, timeout: float | None = None) -> None:
+        self.calls += 1
+        if self.calls > self.fail_after:
+            raise can.CanOperationError("Failed to receive", error_code=self.error_code)
+        time.sleep(timeout or 0)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        pass
+
+    def shutdown(self) -> None:
+        pass
+
+
+@pytest.mark.parametrize("error_code", [100, 19])  # ENETDOWN, ENODEV
+def test_receive_error_makes_the_supervisor_recreate_the_bus(tmp_path, error_code):
+    cfg = load_config(write_config(tmp_path))
+    created: list[FailingBus] = []
+
+    def factory(config, filters):
+        created.append(FailingBus(error_code, fail_after=3))
+        return created[-1]
+
+    service = Service(cfg, bus_factory=factory, notifier=Notifier(None))
+    service.run(duration_s=0.8)
+    assert len(created) >= 3  # opened, failed, re-created (with backoff), ...
+    assert service.supervisors["meas"].recreations == len(created)
+
+
+def test_service_waits_for_a_missing_bus_and_reports_bus_fault(tmp_path):
+    cfg = load_config(write_config(tmp_path))
+    attempts = []
+
+    def factory(config, filters):
+        attempts.append(time.monotonic())
+        if len(attempts) < 3:
+            raise OSError(19, "No such device")
+        return FailingBus(0, fail_after=10**9)
+
+    service = Service(cfg, bus_factory=factory, notifier=Notifier(None))
+    seen = []
+    original = Core.tick
+
+    def spy(self, t_ns, missed=0):
+        out = original(self, t_ns, missed)
+        seen.append(self.wheels[0].report.quality.name)
+        return out
+
+    Core.tick = spy  # type: ignore[method-assign]
+    try:
+        service.run(duration_s=0.6)
+    finally:
+        Core.tick = original  # type: ignore[method-assign]
+    assert seen[0] == "BUS_FAULT"
+    assert "INITIALISING" in seen or "HELD_INPUT_TIMEOUT" in seen  # once the bus opened
+    assert len(attempts) == 3
+
+
+def test_watchdog_pings_stop_when_the_loop_hangs(tmp_path):
+    path = str(tmp_path / "notify.sock")
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(path)
+    sock.settimeout(0.05)
+    cfg = load_config(write_config(tmp_path, channel=uuid.uuid4().hex))
+    hang = threading.Event()
+    release = threading.Event()
+    holder: dict[str, Service] = {}
+
+    def run() -> None:
+        env = {"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "100000"}
+        service = Service(cfg, notifier=Notifier.from_environment(env))
+        holder["s"] = service
+        original = service.core.tick
+
+        def tick(t_ns, missed=0):
+            if hang.is_set():
+                release.wait(5)
+            return original(t_ns, missed)
+
+        service.core.tick = tick  # type: ignore[method-assign]
+        service.run(duration_s=3.0)
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+
+    def pings(seconds: float) -> list[bytes]:
+        end, got = time.monotonic() + seconds, []
+        while time.monotonic() < end:
+            with contextlib.suppress(TimeoutError):
+                got.append(sock.recv(4096))
+        return got
+
+    before = pings(0.6)
+    assert any(b"READY=1" in m for m in before)
+    assert sum(m == b"WATCHDOG=1" for m in before) >= 4  # every 50 ms
+    hang.set()
+    time.sleep(0.1)
+    during = pings(0.6)
+    assert b"WATCHDOG=1" not in during
+    release.set()
+    hang.clear()
+    assert b"WATCHDOG=1" in pings(0.5)
+    holder["s"].stop()
+    thread.join(5)
+
+
+def _run_cli(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "tiremu", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=ROOT,
+    )
+
+
+def test_bad_config_is_one_line_and_exit_2(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[buses.meas]\ninterface = "virtual"\nchannle = "x"\n')
+    for command in (["check-config", str(bad)], ["run", "--config", str(bad)]):
+        r = _run_cli(*command)
+        assert r.returncode == 2
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1, r.stderr
+        assert "bad.toml: buses.meas.channle: unknown key (did you mean 'channel'?)" in lines[0]
+
+
+def test_world_writable_config_is_refused(tmp_path):
+    path = write_config(tmp_path)
+    path.chmod(0o666)
+    r = _run_cli("check-config", str(path))
+    assert r.returncode == 2 and "writable by others" in r.stderr
+
+
+def test_check_config_prints_the_mapping(tmp_path):
+    r = _run_cli("check-config")
+    assert r.returncode == 0, r.stderr
+    assert "WFT_F_FR 0x101" in r.stdout and "estimate 0x301" in r.stdout
+
+
+@pytest.mark.slow
+def test_run_subprocess_stops_on_sigterm_and_leaves_a_finished_recording(tmp_path):
+    from replay.mcap_reader import read_records
+
+    cfg = write_config(tmp_path, channel="idle")
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "tiremu",
+            "run",
+            "--config",
+            str(cfg),
+            "--record",
+            str(tmp_path / "rec"),
+        ],
+        cwd=ROOT,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and not list((tmp_path / "rec").glob("*.part")):
+        time.sleep(0.05)
+    time.sleep(1.0)  # an idle bus: the service still sends every tick
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    proc.wait(10)
+    assert time.monotonic() - t0 < 1.0
+    assert proc.returncode == 0, proc.stderr.read() if proc.stderr else ""
+    files = list((tmp_path / "rec").glob("*.mcap"))
+    assert len(files) == 1 and not list((tmp_path / "rec").glob("*.part"))
+    records = list(read_records(files[0]))
+    tx = [r for r in records if r[0] == "/can/meas/tx"]
+    assert len(tx) >= 50
+    ids = {r[3]["id"] for r in tx}
+    assert ids == {0x301, 0x310}
