@@ -17,8 +17,10 @@ from typing import TYPE_CHECKING, Any
 from daemon.schema import ConfigError, Table
 from dbc import WHEELS
 from estimator.axes import CONVENTIONS, AxisMap
+from estimator.calibration import Calibration, load_calibration
 from estimator.conditioning import SensorNoise
 from estimator.contact import contact_half_length
+from estimator.contact_load import LAWS, ContactLoadModel
 
 if TYPE_CHECKING:
     from cantools.database.can import Database, Message
@@ -67,12 +69,14 @@ class InputConfig:
 
 @dataclass(frozen=True)
 class ContactConfig:
-    """Where the contact half-length comes from: Table 1 by pressure and wear, or fixed."""
+    """Where the contact half-length comes from: Table 1 by pressure and wear, or fixed;
+    and how it follows the load (estimator.contact_load; ``fixed`` keeps Table 1's value)."""
 
     source: str  # "table1" | "fixed"
     fixed_m: float | None
     wear: str | float
     extrapolate: bool
+    load_model: ContactLoadModel
 
 
 @dataclass(frozen=True)
@@ -82,7 +86,6 @@ class WheelConfig:
     data_id: int
     inputs: tuple[InputConfig, ...]
     nominal_pressure_bar: float
-    nominal_camber_deg: float
     contact: ContactConfig
 
 
@@ -128,6 +131,8 @@ class ServiceConfig:
     gates: GateConfig
     wheels: tuple[WheelConfig, ...]
     recording: RecordingConfig = field(default_factory=RecordingConfig)
+    calibration: Calibration | None = None  # the input chain (docs/input-chain.md)
+    calibration_file: Path | None = None
 
     def input_ids(self, bus: str) -> list[tuple[int, bool]]:
         """(frame ID, extended) of every input on ``bus``: the kernel filter list."""
@@ -229,6 +234,18 @@ def _resolve(root: Table, path: Path, check_permissions: bool) -> ServiceConfig:
     if len(set(data_ids)) != len(data_ids):
         raise root.error("wheels", f"E2E Data IDs are not unique: {[hex(i) for i in data_ids]}")
     recording = _recording(root.table("recording"), base)
+    calibration_file = None
+    calibration = None
+    if root.has("calibration"):
+        calibration_file = base / root.require("calibration", str)
+        if not calibration_file.is_file():
+            raise root.error("calibration", f"{calibration_file}: no such file")
+        if check_permissions:
+            _check_not_world_writable(calibration_file, "the calibration file")
+        try:
+            calibration = load_calibration(calibration_file, required=[w.position for w in wheels])
+        except ValueError as err:
+            raise ConfigError(str(err)) from None
     root.finish()
     return ServiceConfig(
         source=path,
@@ -247,6 +264,8 @@ def _resolve(root: Table, path: Path, check_permissions: bool) -> ServiceConfig:
         gates=gates,
         wheels=tuple(wheels),
         recording=recording,
+        calibration=calibration,
+        calibration_file=calibration_file,
     )
 
 
@@ -328,7 +347,6 @@ def _wheel(t: Table, position: str, buses: dict[str, BusConfig], cutoff: float) 
     if not 0 <= data_id <= 0xFFF:
         raise t.error("data_id", f"{data_id:#x} is not a 12-bit Data ID")
     pressure = t.number("nominal_pressure_bar", 2.4, lambda v: 0.5 <= v <= 6, "0.5..6 bar")
-    camber = t.number("nominal_camber_deg", 0.0, lambda v: abs(v) <= 10, "|camber| <= 10 deg")
     contact = _contact(t.table("contact"), pressure)
     inputs_table = t.table("inputs", required=True)
     inputs = [
@@ -343,7 +361,7 @@ def _wheel(t: Table, position: str, buses: dict[str, BusConfig], cutoff: float) 
     if missing:
         raise inputs_table.error("", f"required role(s) {', '.join(missing)} not mapped")
     t.finish()
-    return WheelConfig(position, estimate_id, data_id, tuple(inputs), pressure, camber, contact)
+    return WheelConfig(position, estimate_id, data_id, tuple(inputs), pressure, contact)
 
 
 def _contact(t: Table, nominal_pressure: float) -> ContactConfig:
@@ -355,13 +373,22 @@ def _contact(t: Table, nominal_pressure: float) -> ContactConfig:
         raise t.error("half_length_m", "a fixed contact half-length of 0.02..0.2 m is required")
     wear_value = t.get("wear", (str, float), "new")
     extrapolate = t.get("extrapolate", bool, False)
+    law = t.get("load_law", str, "de-hoogh")
+    try:
+        load_model = ContactLoadModel(
+            law=law,  # type: ignore[arg-type]
+            exponent=t.get("load_exponent", float, 0.0) or None,
+            reference_load_n=t.get("reference_load_n", float, 4000.0),
+        )
+    except ValueError as err:
+        raise t.error("load_law", f"{err} (laws: {', '.join(LAWS)})") from None
     if source == "table1":
         try:
             contact_half_length(nominal_pressure, wear_value, extrapolate=extrapolate)
         except ValueError as err:
             raise t.error("wear", str(err)) from None
     t.finish()
-    return ContactConfig(source, fixed, wear_value, extrapolate)
+    return ContactConfig(source, fixed, wear_value, extrapolate, load_model)
 
 
 def _input(t: Table, name: str, buses: dict[str, BusConfig], cutoff: float) -> InputConfig:
@@ -472,7 +499,7 @@ def describe(config: ServiceConfig) -> str:
         lines.append(
             f"wheel {w.position}: estimate {w.estimate_id:#05x} (Data ID {w.data_id:#05x}); "
             f"contact {w.contact.source} (wear {w.contact.wear}, "
-            f"nominal {w.nominal_pressure_bar} bar)"
+            f"load law {w.contact.load_model.law}, nominal {w.nominal_pressure_bar} bar)"
         )
         for i in w.inputs:
             roles = ", ".join(f"{r}={s}" for r, s in i.signals.items())
@@ -481,6 +508,8 @@ def describe(config: ServiceConfig) -> str:
                 f"  {i.name}: {i.message} {i.frame_id:#05x} on {i.bus}, {i.rate_hz:g} Hz, "
                 f"timeout {i.timeout_s * ms:g} ms, {need}; {roles}"
             )
+    chain = config.calibration_file or "none (the transducer reports at the contact patch)"
+    lines.append(f"input chain: calibration {chain}")
     lines.append(
         f"status frame {config.status_id:#05x} (Data ID {config.status_data_id:#05x}), "
         f"every {config.status_cycle_s * ms:g} ms"

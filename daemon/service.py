@@ -28,6 +28,7 @@ from daemon.notify import Notifier
 from daemon.ratelimit import RateLimitedLog
 from daemon.supervisor import BusEvent, BusFactory, BusSupervisor, open_python_can_bus
 from dbc.quality import Quality, RecordingState
+from tiremu import __version__
 
 log = logging.getLogger("tiremu.service")
 RECORDER_STATES = {
@@ -50,6 +51,7 @@ class Recording(Protocol):
         self, wheel: str, t_mono_ns: int, t_wall_ns: int, fields: Mapping[str, Any]
     ) -> None: ...
     def close(self) -> None: ...
+    def new_drops(self) -> int: ...
     @property
     def state(self) -> str: ...
 
@@ -118,6 +120,10 @@ class Service:
         next_tick = self.start_ns + tick_ns
         end = None if duration_s is None else self.start_ns + int(duration_s * 1e9)
         last_status = self.start_ns
+        if self.recorder is not None:  # offline estimation starts the core at this time
+            self.recorder.event(
+                "start", self.start_ns, time.time_ns(), tick_ns=tick_ns, version=__version__
+            )
         self.notifier.ready()
         try:
             while not self._stop.is_set():
@@ -222,6 +228,12 @@ class Service:
     def _follow_recorder(self, t_ns: int) -> None:
         """Recording state changes are events for the core (status frame), and recorded."""
         assert self.recorder is not None
+        drops = self.recorder.new_drops()
+        if drops:
+            self._warn.warning(
+                "drops", "recording dropped %d record(s): the writer is behind", drops
+            )
+            self.recorder.event("recording_drops", t_ns, time.time_ns(), count=drops)
         state = RECORDER_STATES.get(self.recorder.state, RecordingState.STOPPED_ERROR)
         if state is not self.core.recording:
             self.core.recording_state(t_ns, state)

@@ -9,7 +9,7 @@ age exceeds the hold time. No clock is read here: every time is an argument (ns)
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -18,7 +18,8 @@ from daemon.frames import Code, EstimateFields
 from daemon.inputs import InputDecoder, Sample
 from dbc.quality import Gate, Quality
 from estimator import EstimatorConfig, Status, estimate
-from estimator.contact import contact_half_length
+from estimator.chain import InputChain
+from estimator.contact_load import contact_half_length_at_load, scale_to_load
 from estimator.filters import StreamingLowPass
 
 NS = 1_000_000_000
@@ -115,6 +116,11 @@ class WheelProcessor:
             x_max=service.gates.x_max,
             std_max=service.gates.std_max,
             noise=service.noise,
+        )
+        self.chain = (
+            None
+            if service.calibration is None
+            else InputChain.from_calibration(service.calibration, config.position)
         )
         self.required = [i for i in inputs if i.config.required]
         self.group_delay_s = max(i.group_delay_s for i in self.required)
@@ -239,13 +245,25 @@ class WheelProcessor:
         self, t_ns: int, pressure: float | None
     ) -> tuple[tuple[str, float, float, float] | None, Gate]:
         """(kind, mu, mu_std, t_info) of this tick's estimate, and the first failing gate."""
-        found = [self._value(r) for r in ("fx", "fy", "fz", "mz", "speed", "alpha")]
+        names = ("fx", "fy", "fz", "mx", "my", "mz", "speed", "alpha")
+        found = [self._value(r) for r in names]
         values = [v for v in found if v is not None]
         if len(values) < len(found):
             return None, Gate.NONE
-        fx, fy, fz, mz, speed, alpha = values
-        a = self._contact_half_length(pressure)
-        e = estimate(fy, fz, mz, a, self.estimator)
+        fx, fy, fz, mx, my, mz, speed, alpha = values
+        if self.chain is not None:
+            # the input chain (docs/input-chain.md): hub, transducer axes -> contact, road axes
+            camber = self._value("camber")
+            c = self.chain.to_contact(
+                {"fx": fx, "fy": fy, "fz": fz, "mx": mx, "my": my, "mz": mz}, camber_deg=camber
+            )
+            fx, fy, fz, mz = (float(c[k]) for k in ("fx", "fy", "fz", "mz"))
+        a, a_rel = self._contact_half_length(pressure, fz)
+        noise = self.estimator.noise
+        config = self.estimator
+        if a_rel is not None:  # the load law's own uncertainty enters mu_std (issue 4 item 4)
+            config = replace(config, noise=replace(noise, a_rel=max(noise.a_rel, a_rel)))
+        e = estimate(fy, fz, mz, a, config)
         status = Status(int(e.status))
         mu, mu_std, x_pa = float(e.mu), float(e.mu_std), float(e.x_pa)
         t_oldest = min(i.value_t_ns for i in self.required)
@@ -261,13 +279,23 @@ class WheelProcessor:
             return ("valid", mu, mu_std, t_info), gate
         return ("low", mu, mu_std, t_info), gate
 
-    def _contact_half_length(self, pressure: float | None) -> float:
+    def _contact_half_length(self, pressure: float | None, fz: float) -> tuple[float, float | None]:
+        """a [m] and, under a load law, its relative uncertainty (estimator.contact_load)."""
         c = self.config.contact
         if c.source == "fixed":
             assert c.fixed_m is not None
-            return c.fixed_m
+            if c.load_model.law == "fixed":
+                return c.fixed_m, None
+            scaled = scale_to_load(c.fixed_m, max(fz, 1.0), c.load_model)
+            return float(scaled.a), float(scaled.a_rel)
         p = self.config.nominal_pressure_bar if pressure is None else pressure
-        return float(contact_half_length(p, c.wear, extrapolate=c.extrapolate))
+        if not c.extrapolate:
+            p = min(max(p, 2.0), 2.8)  # outside Table 1 the nearest row (config: extrapolate)
+        length = contact_half_length_at_load(
+            max(fz, 1.0), p, c.wear, c.load_model, extrapolate=c.extrapolate
+        )
+        rel = None if c.load_model.law == "fixed" else float(length.a_rel)
+        return float(length.a), rel
 
     def _first_failing_gate(
         self,

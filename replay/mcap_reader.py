@@ -1,0 +1,751 @@
+"""Read tiremu's MCAP recordings (can-interface.md section 7), also when damaged.
+
+A finished file (with footer and summary) is read through its index: the summary is
+found with :class:`mcap.reader.SeekingReader` and every chunk is read at its indexed
+offset. A file without a valid footer (the ``.part`` file of a killed writer) is read
+record by record from the start, as :class:`mcap.stream_reader.StreamReader` does, up to
+its last complete record. Chunks are checked (decompression, CRC, sizes); records come
+out in file order, which for tiremu's writer is sequence order (checked).
+
+Damage stops the reading with one :class:`RecordingError` naming the file and the byte
+offset, after everything before it was yielded; ``tolerant=True`` skips damaged chunks
+and records instead, and counts them in :class:`ReadStats`. :func:`recover` rebuilds a
+valid, indexed file from what survives.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import json
+import os
+import struct
+import time
+import zlib
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any, Final, NamedTuple
+
+import can
+from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
+from mcap.reader import SeekingReader
+from mcap.records import (
+    Attachment,
+    Channel,
+    Chunk,
+    Message,
+    Metadata,
+    Schema,
+)
+from mcap.stream_reader import breakup_chunk
+from mcap.writer import CompressionType, Writer
+
+from daemon import mcap_format as fmt
+
+__all__ = [
+    "AttachmentRecord",
+    "Frame",
+    "ReadStats",
+    "Record",
+    "RecordReader",
+    "RecordingError",
+    "RecoverReport",
+    "attachments",
+    "metadata",
+    "read_frames",
+    "read_records",
+    "recover",
+]
+
+MAGIC: Final = b"\x89MCAP0\r\n"
+_FOOTER_LEN: Final = 9 + 20  # opcode, length, summary_start, summary_offset_start, crc
+_KNOWN_OPCODES: Final = frozenset(int(op) for op in Opcode)
+_MAX_UNCOMPRESSED: Final = 1 << 30
+_SEQ_SPAN: Final = 1 << 32
+
+
+class RecordingError(Exception):
+    """A recording that cannot be read further; names the file and the byte offset."""
+
+    def __init__(self, path: str | os.PathLike[str], offset: int | None, message: str) -> None:
+        """``message`` may hold ``{where}``, replaced by " at byte offset N" (or nothing)."""
+        where = f" at byte offset {offset}" if offset is not None else ""
+        super().__init__(f"{os.fspath(path)}: {message.replace('{where}', where)}")
+        self.path = Path(path)
+        self.offset = offset
+
+
+class Record(NamedTuple):
+    """One decoded message: topic, sequence (unwrapped), log_time (wall ns), JSON dict."""
+
+    topic: str
+    sequence: int
+    log_time: int
+    data: dict[str, Any]
+
+
+class Frame(NamedTuple):
+    """One CAN frame of a ``/can/<bus>`` topic with both its times."""
+
+    bus: str
+    tx: bool
+    msg: can.Message  # msg.timestamp = t_wall_ns / 1e9, msg.channel = bus
+    t_mono_ns: int | None  # None in logs converted from other formats
+    t_wall_ns: int
+    sequence: int
+
+
+class AttachmentRecord(NamedTuple):
+    """An attachment with the SHA-256 of its data."""
+
+    name: str
+    media_type: str
+    data: bytes
+    sha256: str
+    log_time: int
+    create_time: int
+
+
+@dataclass
+class ReadStats:
+    """What a reading saw; damage counts are non-zero only with ``tolerant=True``."""
+
+    indexed: bool = False  # read through the footer's index (else sequentially)
+    messages: int = 0  # messages yielded
+    skipped_chunks: int = 0
+    skipped_messages: int = 0  # in skipped chunks, as far as their message index tells
+    bad_messages: int = 0  # undecodable JSON, unknown channel
+    foreign_messages: int = 0  # channels not JSON-encoded: not tiremu records, passed over
+    out_of_order: int = 0
+    truncated_at: int | None = None  # offset of the incomplete last record, if any
+    problems: list[str] = field(default_factory=list)
+
+
+class _DamageError(Exception):
+    """Internal: a damaged record at ``offset``; ``kind`` is 'chunk', 'record' or 'truncated'."""
+
+    def __init__(self, kind: str, offset: int, reason: str) -> None:
+        super().__init__(reason)
+        self.kind = kind
+        self.offset = offset
+        self.reason = reason
+
+
+@dataclass
+class _Msg:
+    message: Message
+    chunk_offset: int | None
+
+
+@dataclass
+class _ChunkLost:
+    offset: int
+    messages: int
+
+
+_Event = Schema | Channel | _Msg | Attachment | Metadata | _ChunkLost | _DamageError
+
+
+def _parse(body: bytes, reader: Any) -> Any:
+    return reader(ReadDataStream(io.BytesIO(body)))
+
+
+def _decode_chunk(body: bytes, offset: int) -> list[Any]:
+    """The records inside a chunk record's body; ``_DamageError`` if anything is wrong."""
+    try:
+        chunk: Chunk = _parse(body, Chunk.read)
+        if chunk.compression not in ("", "zstd", "lz4"):
+            raise ValueError(f"unsupported compression {chunk.compression!r}")
+        if chunk.uncompressed_size > _MAX_UNCOMPRESSED:
+            raise ValueError(f"implausible uncompressed size {chunk.uncompressed_size}")
+        records = breakup_chunk(chunk, validate_crc=True)
+    except Exception as exc:
+        raise _DamageError("chunk", offset, f"{type(exc).__name__}: {exc}") from None
+    return list(records)
+
+
+def _attachment(body: bytes, offset: int) -> Attachment:
+    try:
+        record: Attachment = _parse(body, Attachment.read)
+        (crc,) = struct.unpack("<I", body[-4:])
+        if crc != 0 and crc != zlib.crc32(body[:-4]):
+            raise ValueError("CRC mismatch")
+    except Exception as exc:
+        raise _DamageError("record", offset, f"attachment: {type(exc).__name__}: {exc}") from None
+    return record
+
+
+def _count_index_entries(body: bytes) -> int:
+    with contextlib.suppress(Exception):
+        _channel, length = struct.unpack("<HI", body[:6])
+        return int(length // 16)
+    return 0
+
+
+class _File:
+    """Raw record access with byte offsets."""
+
+    def __init__(self, path: Path, f: IO[bytes]) -> None:
+        self.path = path
+        self.f = f
+        self.size = os.fstat(f.fileno()).st_size
+
+    def record_at(self, offset: int, limit: int | None = None) -> tuple[int, bytes]:
+        """Opcode and body of the record at ``offset``; ``_DamageError`` if incomplete/invalid."""
+        end = self.size if limit is None else limit
+        self.f.seek(offset)
+        head = self.f.read(9)
+        if len(head) < 9:
+            raise _DamageError("truncated", offset, f"incomplete record header ({len(head)} bytes)")
+        opcode, length = struct.unpack("<BQ", head)
+        if opcode not in _KNOWN_OPCODES and opcode < 0x80:
+            raise _DamageError("record", offset, f"invalid record opcode {opcode:#04x}")
+        if offset + 9 + length > end:
+            name = Opcode(opcode).name if opcode in _KNOWN_OPCODES else hex(opcode)
+            kind = "truncated" if limit is None else "record"
+            raise _DamageError(
+                kind,
+                offset,
+                f"incomplete {name} record: {9 + length} bytes, {end - offset} left",
+            )
+        return opcode, self.f.read(length)
+
+    def summary(self) -> Any | None:
+        """The summary if the file ends with a valid footer and summary, else ``None``."""
+        if self.size < len(MAGIC) * 2 + _FOOTER_LEN:
+            return None
+        self.f.seek(self.size - len(MAGIC) - _FOOTER_LEN)
+        tail = self.f.read(len(MAGIC) + _FOOTER_LEN)
+        if tail[-8:] != MAGIC or tail[0] != Opcode.FOOTER:
+            return None
+        length, start, _offsets, crc = struct.unpack("<QQQI", tail[1:29])
+        footer_at = self.size - len(MAGIC) - _FOOTER_LEN
+        if length != 20 or not len(MAGIC) < start <= footer_at:
+            return None
+        if crc != 0:
+            self.f.seek(start)
+            if zlib.crc32(tail[:25], zlib.crc32(self.f.read(footer_at - start))) != crc:
+                return None
+        try:
+            self.f.seek(0)
+            summary = SeekingReader(self.f).get_summary()
+        except Exception:
+            return None
+        if summary is None or not summary.chunk_indexes:
+            return None
+        self.summary_start = start
+        return summary
+
+
+def _events(path: Path, f: IO[bytes], tolerant: bool, stats: ReadStats) -> Iterator[_Event]:
+    """Schemas, channels, messages, attachments, metadata of a file, in file order."""
+    raw = _File(path, f)
+    f.seek(0)
+    if f.read(8) != MAGIC:
+        raise RecordingError(path, 0, "not an MCAP file (bad magic){where}")
+    summary = raw.summary()
+    if summary is not None:
+        stats.indexed = True
+        yield from summary.schemas.values()
+        yield from summary.channels.values()
+        yield from _indexed_events(raw, summary, tolerant, stats)
+    else:
+        yield from _sequential_events(raw, tolerant, stats)
+
+
+def _chunk_events(records: list[Any], offset: int) -> Iterator[_Event]:
+    for r in records:
+        if isinstance(r, Message):
+            yield _Msg(r, offset)
+        elif isinstance(r, Schema | Channel):
+            yield r
+
+
+def _indexed_events(raw: _File, summary: Any, tolerant: bool, stats: ReadStats) -> Iterator[_Event]:
+    items: list[tuple[int, str, Any]] = [
+        (c.chunk_start_offset, "chunk", c) for c in summary.chunk_indexes
+    ]
+    items += [(a.offset, "attachment", a) for a in summary.attachment_indexes]
+    items += [(m.offset, "metadata", m) for m in summary.metadata_indexes]
+    limit = raw.summary_start
+    for offset, kind, index in sorted(items, key=lambda t: t[0]):
+        try:
+            opcode, body = raw.record_at(offset, limit)
+            if kind == "chunk":
+                if opcode != Opcode.CHUNK or 9 + len(body) != index.chunk_length:
+                    raise _DamageError(
+                        "chunk", offset, "the index points at no chunk of that length"
+                    )
+                try:
+                    records = _decode_chunk(body, offset)
+                except _DamageError:
+                    lost = 0
+                    end = offset + index.chunk_length
+                    with contextlib.suppress(_DamageError):
+                        pos = end
+                        while pos < end + index.message_index_length:
+                            op, ibody = raw.record_at(pos, limit)
+                            if op == Opcode.MESSAGE_INDEX:
+                                lost += _count_index_entries(ibody)
+                            pos += 9 + len(ibody)
+                    if not tolerant:
+                        raise
+                    yield _ChunkLost(offset, lost)
+                    continue
+                yield from _chunk_events(records, offset)
+            elif kind == "attachment":
+                if opcode != Opcode.ATTACHMENT:
+                    raise _DamageError("record", offset, "the index points at no attachment")
+                yield _attachment(body, offset)
+            else:
+                if opcode != Opcode.METADATA:
+                    raise _DamageError("record", offset, "the index points at no metadata")
+                try:
+                    yield _parse(body, Metadata.read)
+                except Exception as exc:
+                    raise _DamageError("record", offset, f"metadata: {exc}") from None
+        except _DamageError as damage:
+            if not tolerant:
+                raise
+            yield damage
+
+
+def _sequential_events(raw: _File, tolerant: bool, stats: ReadStats) -> Iterator[_Event]:
+    pos = len(MAGIC)
+    lost: _ChunkLost | None = None
+    while pos < raw.size:
+        try:
+            opcode, body = raw.record_at(pos)
+        except _DamageError as damage:
+            if lost is not None:
+                yield lost
+            if damage.kind == "truncated":
+                stats.truncated_at = pos
+            if not tolerant:
+                raise
+            yield damage
+            return  # the record framing is lost: nothing after it can be found
+        offset, pos = pos, pos + 9 + len(body)
+        if opcode == Opcode.MESSAGE_INDEX:
+            if lost is not None:
+                lost.messages += _count_index_entries(body)
+            continue
+        if lost is not None:
+            yield lost
+            lost = None
+        try:
+            if opcode == Opcode.CHUNK:
+                try:
+                    records = _decode_chunk(body, offset)
+                except _DamageError:
+                    if not tolerant:
+                        raise
+                    lost = _ChunkLost(offset, 0)
+                    continue
+                yield from _chunk_events(records, offset)
+            elif opcode == Opcode.SCHEMA:
+                yield _parse(body, Schema.read)
+            elif opcode == Opcode.CHANNEL:
+                yield _parse(body, Channel.read)
+            elif opcode == Opcode.MESSAGE:
+                yield _Msg(Message.read(ReadDataStream(io.BytesIO(body)), len(body)), None)
+            elif opcode == Opcode.ATTACHMENT:
+                yield _attachment(body, offset)
+            elif opcode == Opcode.METADATA:
+                yield _parse(body, Metadata.read)
+            elif opcode in (Opcode.DATA_END, Opcode.FOOTER):
+                return
+        except _DamageError as damage:
+            if not tolerant:
+                raise
+            yield damage
+        except Exception as exc:
+            bad = _DamageError("record", offset, f"{Opcode(opcode).name}: {exc}")
+            if not tolerant:
+                raise bad from None
+            yield bad
+    if lost is not None:
+        yield lost
+
+
+class _Channels:
+    """Channel and schema tables, from channel records and ``tiremu.channel`` metadata."""
+
+    def __init__(self) -> None:
+        self.channels: dict[int, Channel] = {}
+        self.schemas: dict[int, Schema] = {}
+        self.named: dict[int, str] = {}  # channel id -> topic from tiremu.channel metadata
+
+    def add(self, event: Schema | Channel | Metadata) -> None:
+        if isinstance(event, Schema):
+            self.schemas[event.id] = event
+        elif isinstance(event, Channel):
+            self.channels[event.id] = event
+        elif event.name == "tiremu.channel":
+            with contextlib.suppress(KeyError, ValueError):
+                self.named[int(event.metadata["id"])] = event.metadata["topic"]
+
+    def lookup(self, channel_id: int) -> tuple[str, str] | None:
+        """``(topic, message encoding)`` of a channel, if known."""
+        ch = self.channels.get(channel_id)
+        if ch is not None:
+            return ch.topic, ch.message_encoding
+        topic = self.named.get(channel_id)
+        return (topic, fmt.MESSAGE_ENCODING) if topic is not None else None
+
+
+def _error(path: Path, damage: _DamageError, before: int) -> RecordingError:
+    what = {"chunk": "corrupt chunk", "record": "corrupt record", "truncated": "truncated"}
+    hint = " (an unfinished file: recover() rebuilds it)" if damage.kind == "truncated" else ""
+    return RecordingError(
+        path,
+        damage.offset,
+        what[damage.kind]
+        + "{where}: "
+        + damage.reason
+        + f"; {before} records were read before it"
+        + hint,
+    )
+
+
+class RecordReader:
+    """Iterates the records of one recording; :attr:`stats` tells what it saw."""
+
+    def __init__(self, path: str | os.PathLike[str], *, tolerant: bool = False) -> None:
+        self.path = Path(path)
+        self.tolerant = tolerant
+        self.stats = ReadStats()
+        self.metadata: dict[str, dict[str, str]] = {}
+
+    def __iter__(self) -> Iterator[Record]:
+        self.stats = ReadStats()  # each iteration reads the file anew
+        path, stats, tolerant = self.path, self.stats, self.tolerant
+        tables = _Channels()
+        last: int | None = None
+        try:
+            f = open(path, "rb")  # noqa: SIM115 - closed below, also when the caller stops early
+        except OSError as exc:
+            raise RecordingError(path, None, f"cannot open: {exc.strerror}") from None
+        with f:
+            try:
+                for event in _events(path, f, tolerant, stats):
+                    if isinstance(event, Schema | Channel):
+                        tables.add(event)
+                    elif isinstance(event, Metadata):
+                        tables.add(event)
+                        self.metadata[event.name] = dict(event.metadata)
+                        if event.name == "tiremu" and last is None:
+                            with contextlib.suppress(KeyError, ValueError):
+                                last = int(event.metadata["first_sequence"]) - 1
+                    elif isinstance(event, _ChunkLost):
+                        stats.skipped_chunks += 1
+                        stats.skipped_messages += event.messages
+                        stats.problems.append(
+                            f"skipped corrupt chunk at byte offset {event.offset} "
+                            f"({event.messages} messages)"
+                        )
+                    elif isinstance(event, _DamageError):
+                        stats.problems.append(
+                            f"{event.kind} at byte offset {event.offset}: {event.reason}"
+                        )
+                    elif isinstance(event, _Msg):
+                        record = self._decode(event, tables, last)
+                        if record is None:
+                            continue
+                        if last is not None and record.sequence < last:
+                            if not tolerant:
+                                raise RecordingError(
+                                    path,
+                                    event.chunk_offset,
+                                    f"record {record.sequence} on {record.topic} after record "
+                                    f"{last} (chunk{{where}}): not in sequence order",
+                                )
+                            stats.out_of_order += 1
+                        last = record.sequence if last is None else max(last, record.sequence)
+                        stats.messages += 1
+                        yield record
+            except _DamageError as damage:
+                raise _error(path, damage, stats.messages) from None
+
+    def _decode(self, event: _Msg, tables: _Channels, last: int | None) -> Record | None:
+        m = event.message
+        found = tables.lookup(m.channel_id)
+        problem = None
+        data: Any = None
+        if found is None:
+            problem = f"message on unknown channel {m.channel_id}"
+        elif found[1] != fmt.MESSAGE_ENCODING:
+            self.stats.foreign_messages += 1
+            return None
+        else:
+            try:
+                data = json.loads(m.data)
+            except ValueError as exc:
+                problem = f"message on {found[0]} is not JSON: {exc}"
+            else:
+                if not isinstance(data, dict):
+                    problem = f"message on {found[0]} is not a JSON object"
+        if problem is not None:
+            if not self.tolerant:
+                raise RecordingError(
+                    self.path,
+                    event.chunk_offset,
+                    f"{problem} (chunk{{where}}, sequence {m.sequence})",
+                )
+            self.stats.bad_messages += 1
+            self.stats.problems.append(f"{problem} (sequence {m.sequence})")
+            return None
+        assert found is not None
+        return Record(found[0], _unwrap(m.sequence, last), m.log_time, data)
+
+
+def _unwrap(raw: int, last: int | None) -> int:
+    """The full sequence number of a 32-bit MCAP sequence, continuing from ``last``."""
+    if last is None or last < 0:
+        return raw
+    candidate = (last & ~(_SEQ_SPAN - 1)) | raw
+    if candidate < last - _SEQ_SPAN // 2:
+        candidate += _SEQ_SPAN
+    elif candidate > last + _SEQ_SPAN // 2 and candidate >= _SEQ_SPAN:
+        candidate -= _SEQ_SPAN
+    return candidate
+
+
+def read_records(path: str | os.PathLike[str], *, tolerant: bool = False) -> RecordReader:
+    """The records of a recording in sequence order (iterate the result).
+
+    Damage raises :class:`RecordingError` with the byte offset after the records before
+    it were yielded; with ``tolerant=True`` damaged parts are skipped and counted in the
+    result's ``stats``.
+    """
+    return RecordReader(path, tolerant=tolerant)
+
+
+def read_frames(
+    path: str | os.PathLike[str], *, include_tx: bool = False, tolerant: bool = False
+) -> Iterator[Frame]:
+    """The CAN frames of the ``/can/<bus>`` topics (and ``/can/<bus>/tx`` if asked)."""
+    for record in read_records(path, tolerant=tolerant):
+        parsed = fmt.parse_can_topic(record.topic)
+        if parsed is None or (parsed[1] and not include_tx):
+            continue
+        try:
+            msg, t_mono = fmt.frame_from_record(record.data, record.log_time, tx=parsed[1])
+        except ValueError as exc:
+            if tolerant:
+                continue
+            raise RecordingError(
+                path, None, f"record {record.sequence} on {record.topic}: {exc}"
+            ) from None
+        yield Frame(parsed[0], parsed[1], msg, t_mono, record.log_time, record.sequence)
+
+
+def _side_records(path: str | os.PathLike[str], tolerant: bool) -> Iterator[Attachment | Metadata]:
+    p = Path(path)
+    stats = ReadStats()
+    try:
+        f = open(p, "rb")  # noqa: SIM115
+    except OSError as exc:
+        raise RecordingError(p, None, f"cannot open: {exc.strerror}") from None
+    with f:
+        try:
+            for event in _events(p, f, tolerant, stats):
+                if isinstance(event, Attachment | Metadata):
+                    yield event
+        except _DamageError as damage:
+            raise _error(p, damage, 0) from None
+
+
+def attachments(path: str | os.PathLike[str], *, tolerant: bool = False) -> list[AttachmentRecord]:
+    """The attachments of a recording, with the SHA-256 of each."""
+    return [
+        AttachmentRecord(
+            a.name,
+            a.media_type,
+            a.data,
+            hashlib.sha256(a.data).hexdigest(),
+            a.log_time,
+            a.create_time,
+        )
+        for a in _side_records(path, tolerant)
+        if isinstance(a, Attachment)
+    ]
+
+
+def metadata(path: str | os.PathLike[str], *, tolerant: bool = False) -> dict[str, dict[str, str]]:
+    """The metadata records of a recording by name (a later record of a name wins)."""
+    return {
+        m.name: dict(m.metadata) for m in _side_records(path, tolerant) if isinstance(m, Metadata)
+    }
+
+
+@dataclass
+class RecoverReport:
+    """What :func:`recover` kept and what it lost."""
+
+    src: Path
+    dst: Path
+    indexed: bool  # the source had a valid footer and index
+    kept: int  # messages written to dst
+    dropped: int  # messages known lost (in corrupt chunks, undecodable)
+    corrupt_chunks: int
+    truncated_at: int | None
+    sequence_gaps: int  # missing sequence numbers between the first and last kept message
+    attachments: list[str]
+    metadata: list[str]
+    problems: list[str]
+
+
+def recover(
+    src: str | os.PathLike[str], dst: str | os.PathLike[str], *, file_mode: int = 0o640
+) -> RecoverReport:
+    """Rebuild a valid, indexed MCAP file ``dst`` from a truncated or partly corrupt ``src``.
+
+    Everything readable is copied as it was (times, sequence numbers, channels,
+    attachments, metadata); metadata ``tiremu.recovered`` tells what was lost. ``dst`` must
+    not exist; it is written as ``dst.part`` and renamed when complete.
+    """
+    s, d = Path(src), Path(dst)
+    if d.exists():
+        raise RecordingError(d, None, "exists already; recover() does not overwrite")
+    if s.resolve() == d.resolve():
+        raise RecordingError(d, None, "is the source itself")
+    stats = ReadStats()
+    part = d.with_name(d.name + ".part")
+    tables = _Channels()
+    try:
+        fin = open(s, "rb")  # noqa: SIM115
+    except OSError as exc:
+        raise RecordingError(s, None, f"cannot open: {exc.strerror}") from None
+    try:
+        fd = os.open(part, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC, file_mode)
+        os.fchmod(fd, file_mode)
+    except OSError as exc:
+        fin.close()
+        raise RecordingError(part, None, f"cannot create: {exc.strerror}") from None
+    try:
+        report = _copy(s, d, fin, fd, tables, stats)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            part.unlink()
+        raise
+    os.rename(part, d)
+    return report
+
+
+def _copy(
+    s: Path, d: Path, fin: IO[bytes], fd: int, tables: _Channels, stats: ReadStats
+) -> RecoverReport:
+    """The body of :func:`recover`: copy what survives from ``fin`` into the file ``fd``."""
+    schema_map: dict[int, int] = {}
+    channel_map: dict[int, int] = {}
+    named_schemas: dict[str, int] = {}
+    kept = dropped = gaps = 0
+    last_seq: int | None = None
+    kept_attachments: list[str] = []
+    kept_metadata: list[str] = []
+    with fin, os.fdopen(fd, "wb") as fout:
+        writer = Writer(fout, compression=CompressionType.ZSTD)
+        writer.start(profile="", library="tiremu recover")
+
+        def out_channel(channel_id: int) -> int | None:
+            if channel_id in channel_map:
+                return channel_map[channel_id]
+            ch = tables.channels.get(channel_id)
+            topic = ch.topic if ch is not None else tables.named.get(channel_id)
+            if topic is None:
+                return None
+            schema_id = 0
+            src_schema = tables.schemas.get(ch.schema_id) if ch is not None else None
+            if src_schema is not None:
+                if src_schema.id not in schema_map:
+                    schema_map[src_schema.id] = writer.register_schema(
+                        src_schema.name, src_schema.encoding, src_schema.data
+                    )
+                schema_id = schema_map[src_schema.id]
+            else:
+                with contextlib.suppress(ValueError):
+                    name = fmt.schema_name_for_topic(topic)
+                    if name not in named_schemas:
+                        named_schemas[name] = writer.register_schema(
+                            name, fmt.SCHEMA_ENCODING, fmt.schema_bytes(name)
+                        )
+                    schema_id = named_schemas[name]
+            channel_map[channel_id] = writer.register_channel(
+                topic,
+                ch.message_encoding if ch is not None else fmt.MESSAGE_ENCODING,
+                schema_id,
+                dict(ch.metadata) if ch is not None else {},
+            )
+            # as the recorder does: the channel's topic outside the chunks, with dst's id
+            writer.add_metadata(
+                "tiremu.channel", {"id": str(channel_map[channel_id]), "topic": topic}
+            )
+            return channel_map[channel_id]
+
+        for event in _events(s, fin, True, stats):
+            if isinstance(event, Schema | Channel):
+                tables.add(event)
+            elif isinstance(event, Metadata):
+                tables.add(event)
+                if event.name != "tiremu.channel":  # src's channel ids: rewritten for dst
+                    writer.add_metadata(event.name, dict(event.metadata))
+                    kept_metadata.append(event.name)
+            elif isinstance(event, Attachment):
+                writer.add_attachment(
+                    event.create_time, event.log_time, event.name, event.media_type, event.data
+                )
+                kept_attachments.append(event.name)
+            elif isinstance(event, _ChunkLost):
+                stats.problems.append(
+                    f"corrupt chunk at byte offset {event.offset}: {event.messages} messages lost"
+                )
+                stats.skipped_chunks += 1
+                dropped += event.messages
+            elif isinstance(event, _DamageError):
+                stats.problems.append(f"{event.kind} at byte offset {event.offset}: {event.reason}")
+            elif isinstance(event, _Msg):
+                m = event.message
+                cid = out_channel(m.channel_id)
+                if cid is None:
+                    dropped += 1
+                    stats.problems.append(f"message {m.sequence} on unknown channel {m.channel_id}")
+                    continue
+                seq = _unwrap(m.sequence, last_seq)
+                if last_seq is not None and seq > last_seq + 1:
+                    gaps += seq - last_seq - 1
+                last_seq = seq if last_seq is None else max(seq, last_seq)
+                writer.add_message(cid, m.log_time, m.data, m.publish_time, m.sequence)
+                kept += 1
+        report = RecoverReport(
+            src=s,
+            dst=d,
+            indexed=stats.indexed,
+            kept=kept,
+            dropped=dropped,
+            corrupt_chunks=stats.skipped_chunks,
+            truncated_at=stats.truncated_at,
+            sequence_gaps=gaps,
+            attachments=kept_attachments,
+            metadata=kept_metadata,
+            problems=stats.problems,
+        )
+        writer.add_metadata(
+            "tiremu.recovered",
+            {
+                "source": str(s),
+                "recovered_wall_ns": str(time.time_ns()),
+                "kept": str(kept),
+                "dropped": str(dropped),
+                "corrupt_chunks": str(stats.skipped_chunks),
+                "truncated_at": "" if stats.truncated_at is None else str(stats.truncated_at),
+                "sequence_gaps": str(gaps),
+            },
+        )
+        writer.finish()  # type: ignore[no-untyped-call]
+        fout.flush()
+        os.fsync(fout.fileno())
+    return report
