@@ -78,9 +78,13 @@ class Service:
         notifier: Notifier | None = None,
         recorder: Recording | None = None,
         keep_tick_lateness: bool = False,
+        speed: float = 1.0,
     ) -> None:
+        """``clock`` gives monotonic ns; ``speed`` says how much faster than real time it
+        runs (the demo's simulated time), so that waits can be converted to real ones."""
         self.config = config
         self.clock = clock
+        self.speed = speed
         self.notifier = notifier or Notifier.from_environment()
         self.recorder = recorder
         self.events: queue.Queue[BusEvent] = queue.Queue(maxsize=50_000)
@@ -132,7 +136,8 @@ class Service:
                     break
                 if now < next_tick:
                     with contextlib.suppress(queue.Empty):
-                        self._handle(self.events.get(timeout=(next_tick - now) / 1e9))
+                        wait_s = (next_tick - now) / 1e9 / self.speed
+                        self._handle(self.events.get(timeout=wait_s))
                     continue
                 t_tick = self.clock()
                 self._drain_until(t_tick)

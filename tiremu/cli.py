@@ -31,8 +31,6 @@ class Subcommand(NamedTuple):
 
 
 SUBCOMMANDS: tuple[Subcommand, ...] = (
-    Subcommand("mu", "tiremu.mu_command", "estimate mu from Fy, Fz, Mz and a (values or a CSV)"),
-    Subcommand("demo", "tiremu.demo_command", "demonstrate the estimator on the brush model"),
     Subcommand(
         "run",
         "daemon.cli",
@@ -47,7 +45,17 @@ SUBCOMMANDS: tuple[Subcommand, ...] = (
         "add_check_arguments",
         "run_check",
     ),
-    Subcommand("sim", "sim.cli", "TreadSim tire model: sweeps and the paper's assessment"),
+    Subcommand("demo", "tiremu.demo_command", "virtual vehicle and service on a virtual bus"),
+    Subcommand("feed", "replay.feed_cli", "drive a bus (or a log) from a simulated scenario"),
+    Subcommand("estimate", "replay.estimate_cli", "offline estimation over a log, as the service"),
+    Subcommand("replay", "replay.replay_cli", "replay a log onto a bus with its original timing"),
+    Subcommand("record", "replay.record_cli", "record a bus into MCAP or a candump log"),
+    Subcommand("recover", "replay.record_cli", "rebuild a valid MCAP file from a damaged one", "add_recover_arguments", "run_recover"),
+    Subcommand("tare", "replay.tare_cli", "transducer offsets from a lifted-wheel stretch of a log"),
+    Subcommand("mu", "tiremu.mu_command", "estimate mu from Fy, Fz, Mz and a (values or a CSV)"),
+    Subcommand(
+        "sim", "sim.cli", "TreadSim tire model: sweeps, the paper's assessment, sensitivity"
+    ),
 )
 
 

@@ -1,0 +1,295 @@
+"""``tiremu estimate``: offline estimation over a log through the service's own core."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from daemon.config import DEFAULT_CONFIG, ServiceConfig, load_config
+from daemon.schema import ConfigError
+from replay import truth as truth_io
+from replay.accuracy import band_errors
+from replay.offline import OfflineResult, replay_log, replay_recording, rows_as_columns
+from tiremu.cli import UsageError
+
+FRESH = ("VALID", "FULL_SLIDING")
+COLUMNS = ("t_s", "wheel", "mu", "quality", "mu_std", "age", "slip_angle", "lower_bound")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = (
+        "Run the service's deterministic core over a log. A tiremu recording (MCAP) is "
+        "replayed exactly: the output equals what the service sent, byte for byte, when the "
+        "recording dropped nothing. Any other log (.log .asc .blf .trc .csv .mf4 .mcap) uses "
+        "its timestamps as the time base."
+    )
+    parser.add_argument("log", type=Path, help="the log or recording")
+    parser.add_argument(
+        "--config",
+        type=Path,
+        help="service config (default: the recording's attached config, "
+        f"else the shipped example {DEFAULT_CONFIG.name})",
+    )
+    parser.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        required=True,
+        help="estimates per tick and wheel: .csv, .parquet or .mcap",
+    )
+    parser.add_argument("--plot", type=Path, metavar="PNG", help="figure against time and slip")
+    parser.add_argument(
+        "--truth", type=Path, help="ground-truth CSV (default: LOG's .truth.csv or /truth topics)"
+    )
+    parser.add_argument(
+        "--tolerant", action="store_true", help="skip damaged records, report counts, exit 0"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    log: Path = args.log
+    if not log.is_file():
+        raise UsageError(f"{log}: no such file")
+    if args.output.suffix not in (".csv", ".parquet", ".mcap"):
+        raise UsageError(f"{args.output}: unknown output format (use .csv, .parquet or .mcap)")
+    truth: truth_io.Truth = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        result, _, error = _run_core(log, args.config, Path(tmp), args.tolerant, truth)
+    if args.truth is not None:
+        try:
+            truth = truth_io.read_csv(args.truth)
+        except (OSError, ValueError) as err:
+            raise UsageError(str(err)) from None
+    elif not truth and truth_io.sibling_csv(log).is_file():
+        truth = truth_io.read_csv(truth_io.sibling_csv(log))
+    columns = _columns(result)
+    _write(args.output, columns)
+    _report(result, columns, truth)
+    if args.plot is not None:
+        _plot(args.plot, columns, truth, log.name)
+    if error is not None:
+        print(f"tiremu estimate: error: {error}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _config(path: Path | None, log: Path, tmp: Path) -> ServiceConfig:
+    try:
+        if path is not None:
+            return load_config(path)
+        if log.suffix == ".mcap":
+            from replay.mcap_reader import attachments
+
+            files = attachments(log, tolerant=True)
+            tomls = [a for a in files if a.name.endswith(".toml")]
+            if tomls:
+                for a in files:  # the config and the DBC files it names, side by side
+                    (tmp / Path(a.name).name).write_bytes(a.data)
+                return load_config(tmp / Path(tomls[0].name).name, check_permissions=False)
+        return load_config(DEFAULT_CONFIG)
+    except ConfigError as err:
+        raise UsageError(str(err)) from None
+
+
+def _is_recording(log: Path) -> bool:
+    if log.suffix != ".mcap":
+        return False
+    from daemon import mcap_format as fmt
+    from replay.mcap_reader import RecordingError, read_records
+
+    try:
+        for i, rec in enumerate(read_records(log, tolerant=True)):
+            if rec.topic == fmt.EVENTS_TOPIC and rec.data.get("kind") == "start":
+                return True
+            if i > 1000:
+                return False
+    except RecordingError:
+        return False
+    return False
+
+
+def _run_core(
+    log: Path, config_path: Path | None, tmp: Path, tolerant: bool, truth: truth_io.Truth
+) -> tuple[OfflineResult, ServiceConfig, str | None]:
+    """Run the core; a damaged log gives the result up to the damage and the error line."""
+    config = _config(config_path, log, tmp)
+    if _is_recording(log):
+        from replay.mcap_reader import RecordingError, read_records
+
+        records = []
+        error = None
+        try:
+            for rec in read_records(log, tolerant=tolerant):
+                records.append(rec)
+        except RecordingError as err:
+            error = str(err)
+        truth.update(_truth_from_records(records))
+        return replay_recording(records, config), config, error
+    from replay.logs import LogError, read_log
+
+    frames: list[tuple[float, str | None, Any]] = []
+    error = None
+    try:
+        for f in read_log(log, tolerant=tolerant):
+            frames.append((f.t_s, f.channel, f.msg))
+    except LogError as err:
+        error = str(err)
+    if log.suffix == ".mcap":
+        truth.update(_truth_from_mcap(log))
+    if not frames and error is not None:
+        raise UsageError(error)
+    return replay_log(frames, config), config, error
+
+
+def _truth_from_records(records: list[Any]) -> truth_io.Truth:
+    rows: dict[str, dict[str, list[float]]] = {}
+    for rec in records:
+        if rec.topic.startswith(truth_io.TRUTH_PREFIX):
+            d = rec.data
+            cols = rows.setdefault(d["wheel"], {c: [] for c in truth_io.COLUMNS if c != "wheel"})
+            cols["t_s"].append(rec.log_time / 1e9)
+            for c in truth_io.COLUMNS[2:]:
+                cols[c].append(float(d[c]))
+    return {w: {c: np.asarray(v) for c, v in cols.items()} for w, cols in rows.items()}
+
+
+def _truth_from_mcap(log: Path) -> truth_io.Truth:
+    from replay.mcap_reader import RecordingError, read_records
+
+    try:
+        return _truth_from_records(list(read_records(log, tolerant=True)))
+    except RecordingError:
+        return {}
+
+
+def _columns(result: OfflineResult) -> dict[str, dict[str, np.ndarray]]:
+    """Per wheel: arrays of every output column (NaN where a field is not available)."""
+    per: dict[str, dict[str, list[Any]]] = {}
+    for row in rows_as_columns(result.rows):
+        cols = per.setdefault(row["wheel"], {c: [] for c in COLUMNS})
+        for c in COLUMNS:
+            v = row[c]
+            cols[c].append(np.nan if isinstance(v, str) and c != "quality" and c != "wheel" else v)
+    return {w: {c: np.asarray(v) for c, v in cols.items()} for w, cols in per.items()}
+
+
+def _write(path: Path, columns: dict[str, dict[str, np.ndarray]]) -> None:
+    part = path.with_name(path.name + ".part")
+    try:
+        if path.suffix == ".csv":
+            with part.open("w", newline="") as f:
+                w = csv.writer(f, lineterminator="\n")
+                w.writerow(COLUMNS)
+                for cols in columns.values():
+                    for i in range(cols["t_s"].size):
+                        w.writerow(
+                            [
+                                ""
+                                if isinstance(cols[c][i], float) and np.isnan(cols[c][i])
+                                else cols[c][i]
+                                for c in COLUMNS
+                            ]
+                        )
+        elif path.suffix == ".parquet":
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+
+            tables = [pa.table({c: cols[c] for c in COLUMNS}) for cols in columns.values()]
+            pq.write_table(pa.concat_tables(tables) if tables else pa.table({}), part)
+        else:
+            _write_mcap(part, columns)
+        part.replace(path)
+    except OSError as err:
+        raise UsageError(f"{path}: {err.strerror}") from None
+
+
+def _write_mcap(path: Path, columns: dict[str, dict[str, np.ndarray]]) -> None:
+    from mcap.writer import Writer
+
+    from daemon import mcap_format as fmt
+
+    with path.open("wb") as f:
+        writer = Writer(f)
+        writer.start(profile="", library="tiremu")
+        schema = writer.register_schema(
+            fmt.ESTIMATE_SCHEMA_NAME,
+            fmt.SCHEMA_ENCODING,
+            fmt.schema_bytes(fmt.ESTIMATE_SCHEMA_NAME),
+        )
+        seq = 0
+        for wheel, cols in columns.items():
+            channel = writer.register_channel(
+                fmt.estimate_topic(wheel), fmt.MESSAGE_ENCODING, schema
+            )
+            for i in range(cols["t_s"].size):
+                seq += 1
+                t = round(float(cols["t_s"][i]) * 1e9)
+                record = {c: _jsonable(cols[c][i]) for c in COLUMNS if c not in ("t_s",)}
+                record["t_mono_ns"] = t
+                writer.add_message(
+                    channel,
+                    log_time=t,
+                    publish_time=t,
+                    sequence=seq,
+                    data=json.dumps(record).encode(),
+                )
+        writer.finish()
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float) and np.isnan(v):
+        return "NOT_AVAILABLE"
+    return v
+
+
+def _report(
+    result: OfflineResult, columns: dict[str, dict[str, np.ndarray]], truth: truth_io.Truth
+) -> None:
+    err = sys.stderr
+    print(f"tiremu estimate: {result.frames} frames, {result.ticks} ticks", file=err)
+    if result.reproduced is not None:
+        same = "identical to" if result.reproduced else "DIFFERENT from"
+        print(
+            f"output frames: {len(result.sent)}, {same} the {len(result.recorded_tx)} the "
+            f"service sent (recording gaps: {result.dropped_records} records)",
+            file=err,
+        )
+    for wheel, cols in columns.items():
+        q = cols["quality"]
+        counts = {name: int((q == name).sum()) for name in np.unique(q)}
+        print(f"{wheel}: " + ", ".join(f"{n} {k}" for k, n in sorted(counts.items())), file=err)
+        t = truth_io.at(truth, wheel, cols["t_s"])
+        if t is None:
+            continue
+        for band in band_errors(t["slip_angle_deg"], cols["mu"], t["mu"], np.isin(q, FRESH)):
+            print(f"  {band.line()}", file=err)
+
+
+def _plot(
+    path: Path, columns: dict[str, dict[str, np.ndarray]], truth: truth_io.Truth, title: str
+) -> None:
+    from replay.estimate_plot import plot_estimates
+
+    wheels = {}
+    for wheel, cols in columns.items():
+        d = {
+            "t_s": cols["t_s"],
+            "mu": cols["mu"].astype(float),
+            "quality": cols["quality"],
+            "slip_deg": cols["slip_angle"].astype(float),
+        }
+        t = truth_io.at(truth, wheel, cols["t_s"])
+        if t is not None:
+            d["mu_true"] = t["mu"]
+            d["slip_true_deg"] = t["slip_angle_deg"]
+        wheels[wheel] = d
+    plot_estimates(path, wheels, f"tiremu estimate: {title}")

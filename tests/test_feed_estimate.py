@@ -1,0 +1,188 @@
+"""The virtual vehicle (tiremu feed), offline estimation (tiremu estimate) and the demo."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+import threading
+import uuid
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+from daemon.config import load_config
+from daemon.runner import build_service
+from dbc import load_reference
+from replay.feed import FeedOptions, simulate
+from replay.mcap_reader import read_records
+from replay.offline import replay_recording
+from replay.vehicle_frames import encode_many
+from tests.brush_frames import Point
+from tests.daemon_configs import write_config
+from tests.test_daemon_service import Feeder
+from tiremu.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_vectorised_encoding_equals_cantools_on_every_message():
+    db = load_reference()
+    rng = np.random.default_rng(5)
+    for m in db.messages:
+        n = 50
+        values = {}
+        for s in m.signals:
+            if s.multiplexer_ids:
+                continue
+            lo = s.minimum if s.minimum is not None else 0
+            hi = s.maximum if s.maximum is not None else 2**s.length - 1
+            values[s.name] = rng.uniform(lo, hi, n)
+        if m.is_multiplexed():
+            continue  # the status frame is built by daemon.frames, not the feeder
+        fast = encode_many(m, values)
+        for i in range(n):
+            ref = m.encode({k: float(v[i]) for k, v in values.items()}, scaling=True)
+            assert bytes(fast[i]) == ref, m.name
+
+
+def test_feed_is_deterministic_for_a_seed():
+    a = simulate(FeedOptions(seed=3, duration=2.0))
+    b = simulate(FeedOptions(seed=3, duration=2.0))
+    c = simulate(FeedOptions(seed=4, duration=2.0))
+    assert a.payloads == b.payloads and np.array_equal(a.t, b.t)
+    assert a.payloads != c.payloads
+
+
+def _read_csv(path: Path) -> list[dict[str, str]]:
+    with path.open() as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("suffix", [".log", ".blf"])
+def test_feed_then_estimate_recovers_the_true_mu(tmp_path, capsys, suffix):
+    log = tmp_path / f"drive{suffix}"
+    assert main(["feed", "-o", str(log), "--seed", "2"]) == 0
+    assert (tmp_path / "drive.truth.csv").is_file()
+    out = tmp_path / "est.csv"
+    assert main(["estimate", str(log), "-o", str(out), "--plot", str(tmp_path / "p.png")]) == 0
+    assert (tmp_path / "p.png").stat().st_size > 10_000
+    rows = _read_csv(out)
+    truth = _read_csv(tmp_path / "drive.truth.csv")
+    t_true = np.array([float(r["t_s"]) for r in truth])
+    mu_true = np.array([float(r["mu"]) for r in truth])
+    slip_true = np.array([float(r["slip_angle_deg"]) for r in truth])
+    valid = [r for r in rows if r["quality"] == "VALID"]
+    assert len(valid) > 300
+    t = np.array([float(r["t_s"]) for r in valid])
+    err = np.interp(t, t_true, mu_true) - np.array([float(r["mu"]) for r in valid])
+    slip = np.abs(np.interp(t, t_true, slip_true))
+    # the paper's findings (spec 3.2 P3) allow 0.10 from 2 deg on; faithful TreadSim is exact
+    assert np.all(slip >= 2.0 - 0.3)  # the gate (with its hysteresis) held small slip back
+    assert np.max(np.abs(err)) <= 0.05
+    assert abs(np.mean(err)) <= 0.01
+    report = capsys.readouterr().err
+    assert "2-3    deg" in report and "VALID" in report
+
+
+def test_estimate_reproduces_the_service_byte_for_byte(tmp_path):
+    channel = uuid.uuid4().hex
+    cfg = load_config(write_config(tmp_path, wheels=("FL", "FR"), channel=channel))
+    service = build_service(cfg, record_dir=tmp_path / "rec")
+    feeder = Feeder(channel, {"FL": Point(3.0, 0.7), "FR": Point(5.0, 1.05)}, seconds=1.3)
+    feeder.start()
+    service.run(duration_s=1.2)
+    recording = next((tmp_path / "rec").glob("*.mcap"))
+    result = replay_recording(read_records(recording), cfg)
+    assert result.dropped_records == 0
+    assert len(result.recorded_tx) > 100
+    first = next(
+        (
+            i
+            for i, (a, b) in enumerate(zip(result.sent, result.recorded_tx, strict=False))
+            if a != b
+        ),
+        None,
+    )
+    assert result.reproduced is True, (
+        first,
+        len(result.sent),
+        len(result.recorded_tx),
+        result.sent[first - 1 : first + 2] if first else None,
+        result.recorded_tx[first - 1 : first + 2] if first else None,
+    )
+    # and through the command, with the recording's attached config
+    out = tmp_path / "est.parquet"
+    assert main(["estimate", str(recording), "-o", str(out)]) == 0
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(out)
+    assert set(table.column("wheel").to_pylist()) == {"FL", "FR"}
+
+
+def test_estimate_of_a_truncated_log_keeps_what_came_before(tmp_path, capsys):
+    log = tmp_path / "drive.log"
+    assert main(["feed", "-o", str(log), "--duration", "3"]) == 0
+    lines = log.read_text().splitlines()
+    log.write_text("\n".join(lines[:2000]) + "\n(garbage line\n" + "\n".join(lines[2000:]) + "\n")
+    out = tmp_path / "est.csv"
+    assert main(["estimate", str(log), "-o", str(out)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "drive.log" in err and "line 2001" in err
+    rows = _read_csv(out)
+    assert 0 < float(rows[-1]["t_s"]) < 3.0
+
+
+def test_estimate_bad_input_is_one_line(tmp_path, capsys):
+    assert main(["estimate", str(tmp_path / "nope.log"), "-o", str(tmp_path / "x.csv")]) == 2
+    assert "nope.log: no such file" in capsys.readouterr().err
+    bad = tmp_path / "x.log"
+    bad.write_text("(0.0) vcan0 101#00\n")
+    assert main(["estimate", str(bad), "-o", str(tmp_path / "x.txt")]) == 2
+    assert "unknown output format" in capsys.readouterr().err
+
+
+def test_feed_on_a_virtual_bus_sends_the_drive(tmp_path):
+    channel = uuid.uuid4().hex
+    listener = can.Bus(interface="virtual", channel=channel)
+    args = [
+        "feed",
+        "--interface",
+        "virtual",
+        "--channel",
+        channel,
+        "--duration",
+        "1.0",
+        "--speed",
+        "5",
+    ]
+    done = threading.Thread(target=main, args=(args,))
+    done.start()
+    done.join(30)
+    got = []
+    while (m := listener.recv(timeout=0)) is not None:
+        got.append(m)
+    listener.shutdown()
+    expected = simulate(FeedOptions(duration=1.0))
+    assert [m.arbitration_id for m in got] == [int(i) for i in expected.ids]
+    assert [bytes(m.data) for m in got] == expected.payloads
+
+
+@pytest.mark.slow
+def test_demo_prints_the_live_view_and_writes_its_files(tmp_path):
+    r = subprocess.run(
+        [sys.executable, "-m", "tiremu", "demo", "-o", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        cwd=ROOT,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "VALID" in r.stdout and "summary FR" in r.stdout
+    assert (tmp_path / "demo.png").stat().st_size > 10_000
+    records = list(read_records(tmp_path / "demo.mcap"))
+    topics = {rec.topic for rec in records}
+    assert {"/can/meas", "/can/meas/tx", "/tiremu/tick", "/tiremu/estimate/FR"} <= topics
