@@ -165,6 +165,11 @@ class Core:
             out.append(OutFrame(fid, data, "status"))
         return out
 
+    def wheel_inputs(self) -> dict[str, dict[str, float | None]]:
+        """Each wheel's latest filtered inputs (internal convention), for offline analysis."""
+        roles = ("fx", "fy", "fz", "mz", "alpha", "speed", "pressure")
+        return {w.config.position: {r: w.latest(r) for r in roles} for w in self.wheels}
+
     def status_fields(self) -> StatusFields:
         by_pos = {w.config.position: w.report for w in self.wheels}
 

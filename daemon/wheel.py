@@ -132,6 +132,10 @@ class WheelProcessor:
         self._wft = [i for i in inputs if set(i.roles) & {"fx", "fy", "fz", "mx", "my", "mz"}]
         self._slip = [i for i in inputs if set(i.roles) & {"alpha", "speed"}]
 
+    def latest(self, role: str) -> float | None:
+        """The latest filtered value of a role, None when its input has none (timed out)."""
+        return self._value(role)
+
     def _value(self, role: str) -> float | None:
         for i in self.inputs:
             if role in i.roles and i.value is not None:

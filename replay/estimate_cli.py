@@ -49,6 +49,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--truth", type=Path, help="ground-truth CSV (default: LOG's .truth.csv or /truth topics)"
     )
     parser.add_argument(
+        "--compare-model",
+        metavar="PRESET",
+        help="also plot Fy/Fz and Mz against slip angle with the TreadSim sweep of PRESET "
+        "(faithful, paper) for the log's pressure and wear (the paper's Fig 6), as "
+        "NAME.model-WHEEL.png next to --plot (or the output)",
+    )
+    parser.add_argument(
         "--tolerant", action="store_true", help="skip damaged records, report counts, exit 0"
     )
 
@@ -61,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"{args.output}: unknown output format (use .csv, .parquet or .mcap)")
     truth: truth_io.Truth = {}
     with tempfile.TemporaryDirectory() as tmp:
-        result, _, error = _run_core(log, args.config, Path(tmp), args.tolerant, truth)
+        result, config, error = _run_core(log, args.config, Path(tmp), args.tolerant, truth)
     if args.truth is not None:
         try:
             truth = truth_io.read_csv(args.truth)
@@ -74,6 +81,8 @@ def run(args: argparse.Namespace) -> int:
     _report(result, columns, truth)
     if args.plot is not None:
         _plot(args.plot, columns, truth, log.name)
+    if args.compare_model is not None:
+        _compare(args, result, config)
     if error is not None:
         print(f"tiremu estimate: error: {error}", file=sys.stderr)
         return 1
@@ -293,3 +302,36 @@ def _plot(
             d["slip_true_deg"] = t["slip_angle_deg"]
         wheels[wheel] = d
     plot_estimates(path, wheels, f"tiremu estimate: {title}")
+
+
+def _compare(args: argparse.Namespace, result: OfflineResult, config: ServiceConfig) -> None:
+    from replay.model_compare import measured_curves, plot_comparison
+    from sim.errors import ParameterError
+
+    base = args.plot or args.output
+    for wheel in config.wheels:
+        measured = measured_curves(result.inputs, wheel.position, wheel.nominal_pressure_bar)
+        if measured.alpha_deg.size == 0:
+            print(
+                f"tiremu estimate: {wheel.position}: no complete inputs to compare", file=sys.stderr
+            )
+            continue
+        png = base.with_name(f"{base.stem}.model-{wheel.position}.png")
+        fz = float(
+            np.median(
+                np.asarray(
+                    [
+                        v[wheel.position]["fz"]
+                        for _, v in result.inputs
+                        if v[wheel.position]["fz"] is not None
+                    ]
+                )
+            )
+        )
+        try:
+            plot_comparison(
+                png, measured, args.compare_model, wheel.contact.wear, wheel.position, fz
+            )
+        except ParameterError as err:
+            raise UsageError(f"--compare-model {args.compare_model}: {err}") from None
+        print(f"tiremu estimate: wrote {png}", file=sys.stderr)

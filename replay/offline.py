@@ -41,6 +41,7 @@ class OfflineResult:
     sent: list[tuple[int, bytes]] = field(default_factory=list)
     recorded_tx: list[tuple[int, bytes]] = field(default_factory=list)  # what the service sent
     dropped_records: int = 0  # sequence gaps in the recording
+    inputs: list[tuple[int, dict[str, dict[str, float | None]]]] = field(default_factory=list)
     frames: int = 0
     ticks: int = 0
 
@@ -52,7 +53,8 @@ class OfflineResult:
         return self.sent == self.recorded_tx
 
 
-def _collect(result: OfflineResult, t_ns: int, out: list[OutFrame]) -> None:
+def _collect(result: OfflineResult, t_ns: int, out: list[OutFrame], core: Core) -> None:
+    result.inputs.append((t_ns, core.wheel_inputs()))
     for f in out:
         if f.fields is not None and f.wheel is not None:
             result.rows.append(EstimateRow(t_ns, f.wheel, estimate_record(f.fields)))
@@ -91,7 +93,7 @@ def replay_recording(records: Iterable[Record], config: ServiceConfig) -> Offlin
         elif rec.topic == fmt.TICK_TOPIC:
             pending = core.tick(t, int(data.get("missed", 0)))
             result.ticks += 1
-            _collect(result, t, pending)
+            _collect(result, t, pending, core)
         elif rec.topic == fmt.EVENTS_TOPIC:
             _event(core, pending, data, t)
     return result
@@ -152,7 +154,7 @@ def _tick(core: Core, t: int, result: OfflineResult) -> None:
     for f in out:
         core.send_result(t, f.arbitration_id, True)
         result.sent.append((f.arbitration_id, f.data))
-    _collect(result, t, out)
+    _collect(result, t, out, core)
 
 
 def rows_as_columns(rows: list[EstimateRow]) -> Iterator[dict[str, Any]]:

@@ -186,3 +186,29 @@ def test_demo_prints_the_live_view_and_writes_its_files(tmp_path):
     records = list(read_records(tmp_path / "demo.mcap"))
     topics = {rec.topic for rec in records}
     assert {"/can/meas", "/can/meas/tx", "/tiremu/tick", "/tiremu/estimate/FR"} <= topics
+
+
+@pytest.mark.slow
+def test_compare_model_writes_the_fig_6_figure(tmp_path, capsys):
+    log = tmp_path / "drive.log"
+    assert main(["feed", "-o", str(log), "--duration", "14"]) == 0
+    out = tmp_path / "est.csv"
+    assert main(["estimate", str(log), "-o", str(out), "--compare-model", "faithful"]) == 0
+    png = tmp_path / "est.model-FR.png"
+    assert png.stat().st_size > 10_000
+    assert main(["estimate", str(log), "-o", str(out), "--compare-model", "nope"]) == 2
+    assert "--compare-model nope" in capsys.readouterr().err
+
+
+def test_measured_curves_fold_both_slip_signs():
+    from replay.model_compare import measured_curves
+
+    inputs = [
+        (0, {"FR": {"fy": -1000.0, "fz": 4000.0, "mz": 20.0, "alpha": 1.0, "pressure": 2.3}}),
+        (1, {"FR": {"fy": 1000.0, "fz": 4000.0, "mz": -20.0, "alpha": -1.0, "pressure": None}}),
+        (2, {"FR": {"fy": None, "fz": 4000.0, "mz": -20.0, "alpha": -1.0, "pressure": None}}),
+    ]
+    m = measured_curves(inputs, "FR", 2.4)
+    assert list(m.alpha_deg) == [1.0, 1.0]
+    assert list(m.fy_fz) == [0.25, 0.25] and list(m.mz) == [20.0, 20.0]
+    assert m.pressure_bar == 2.3

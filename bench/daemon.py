@@ -1,0 +1,216 @@
+"""The service's pipeline on python-can's virtual bus: per-frame and per-tick cost, the
+highest sustained input rate, and the latency from an input frame to the next estimate.
+
+    .venv/bin/python bench/daemon.py           # full run (about 1 minute), writes BENCHMARKS.md
+    .venv/bin/python bench/daemon.py --quick   # smoke run for CI, no file update
+
+Measured on one core (the service is one Python process; the feeder runs as a thread in
+the same process because the virtual bus is in-process, so paced figures include its cost).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import threading
+import time
+import uuid
+from pathlib import Path
+
+import can
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench.report import machine_line, update_section  # noqa: E402
+from daemon.config import load_config, load_databases  # noqa: E402
+from daemon.core import Core  # noqa: E402
+from daemon.notify import Notifier  # noqa: E402
+from daemon.service import Service  # noqa: E402
+from tests.brush_frames import Point, wheel_frames  # noqa: E402
+from tests.daemon_configs import write_config  # noqa: E402
+
+WHEELS = ("FL", "FR", "RL", "RR")
+MS = 1_000_000
+
+
+def _frames(seconds: float, wheels: tuple[str, ...]) -> list[tuple[float, can.Message]]:
+    """The reference schedule (WFT 500 Hz, slip 250 Hz, pressure 10 Hz) for some wheels."""
+    out = []
+    points = {w: Point(3.0 + i, 0.9) for i, w in enumerate(wheels)}
+    for k in range(1, int(seconds / 0.002) + 1):
+        for w, p in points.items():
+            out.extend((k * 0.002, m) for m in wheel_frames(w, p, k * 0.002))
+    return out
+
+
+def per_frame_and_tick(config_dir: Path, quick: bool) -> dict[str, float]:
+    cfg = load_config(write_config(config_dir, wheels=WHEELS))
+    core = Core(cfg, load_databases(cfg.buses), 0)
+    core.bus_opened(0, "meas")
+    frames = _frames(0.5 if quick else 4.0, WHEELS)
+    frame_us, tick_us = [], []
+    next_tick = 10 * MS
+    for t_s, msg in frames:
+        t = int(t_s * 1e9)
+        if t > next_tick:
+            t0 = time.perf_counter_ns()
+            core.tick(next_tick)
+            tick_us.append((time.perf_counter_ns() - t0) / 1e3)
+            next_tick += 10 * MS
+        t0 = time.perf_counter_ns()
+        core.frame(t, "meas", msg)
+        frame_us.append((time.perf_counter_ns() - t0) / 1e3)
+    return {
+        "frame_median_us": statistics.median(frame_us),
+        "tick_median_us": statistics.median(tick_us[30:]),
+        "tick_p99_us": float(np.percentile(tick_us[30:], 99)),
+        "frames_per_tick": len(frame_us) / max(len(tick_us), 1),
+    }
+
+
+def drain_rate(config_dir: Path, n_frames: int) -> dict[str, float]:
+    """Frames/s the service loop absorbs from a pre-loaded virtual bus while it ticks."""
+    channel = uuid.uuid4().hex
+    cfg = load_config(write_config(config_dir, wheels=WHEELS, channel=channel))
+    sender = can.Bus(interface="virtual", channel=channel)
+    service = Service(cfg, notifier=Notifier(None))
+    done = threading.Event()
+    frames = [m for _, m in _frames(n_frames / 1500 / 4, WHEELS)][:n_frames]
+    service_thread = threading.Thread(target=lambda: (service.run(duration_s=120), done.set()))
+    service_thread.start()
+    time.sleep(0.3)
+    t0 = time.perf_counter()
+    for m in frames:
+        sender.send(m)
+    while service.stats.frames < len(frames) and time.perf_counter() - t0 < 100:
+        time.sleep(0.01)
+    elapsed = time.perf_counter() - t0
+    service.stop()
+    service_thread.join(10)
+    sender.shutdown()
+    return {"frames": float(len(frames)), "rate": len(frames) / elapsed, "ticks": service.stats.ticks}
+
+
+def paced(config_dir: Path, rate: float, seconds: float) -> dict[str, float]:
+    """A feeder thread at ``rate`` frames/s; backlog, tick lateness and latency."""
+    channel = uuid.uuid4().hex
+    cfg = load_config(write_config(config_dir, wheels=WHEELS, channel=channel))
+    sender = can.Bus(interface="virtual", channel=channel)
+    listener = can.Bus(interface="virtual", channel=channel)
+    service = Service(cfg, notifier=Notifier(None), keep_tick_lateness=True)
+    base = [m for _, m in _frames(1.0, WHEELS)]
+    backlog = [0]
+    sends: list[int] = []
+    stop = threading.Event()
+
+    def feed() -> None:
+        period = 1.0 / rate
+        t0 = time.perf_counter()
+        k = 0
+        while not stop.is_set():
+            due = t0 + k * period
+            now = time.perf_counter()
+            if due > now:
+                time.sleep(max(due - now - 0.0002, 0))
+                while time.perf_counter() < due:
+                    pass
+            m = base[k % len(base)]
+            sender.send(m)
+            if m.arbitration_id == 0x101:
+                sends.append(time.monotonic_ns())
+            backlog[0] = max(backlog[0], service.events.qsize())
+            k += 1
+
+    svc = threading.Thread(target=service.run, kwargs={"duration_s": seconds + 0.5})
+    svc.start()
+    time.sleep(0.3)
+    feeder = threading.Thread(target=feed)
+    feeder.start()
+    est_times = []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        m = listener.recv(timeout=0.01)
+        if m is not None and m.arbitration_id == 0x301:
+            est_times.append(time.monotonic_ns())
+    stop.set()
+    feeder.join()
+    svc.join(10)
+    sender.shutdown()
+    listener.shutdown()
+    late = np.array(service.stats.tick_late_ns[10:]) / 1e6
+    est = np.array(est_times)
+    lat = []
+    for s in sends[::20]:
+        i = np.searchsorted(est, s)
+        if i < est.size:
+            lat.append((est[i] - s) / 1e6)
+    return {
+        "rate": rate,
+        "received": service.stats.frames / seconds,
+        "backlog_max": float(backlog[0]),
+        "tick_late_p99_ms": float(np.percentile(late, 99)) if late.size else float("nan"),
+        "tick_late_max_ms": float(late.max()) if late.size else float("nan"),
+        "missed": float(service.core.missed_ticks),
+        "latency_median_ms": float(np.median(lat)) if lat else float("nan"),
+        "latency_p90_ms": float(np.percentile(lat, 90)) if lat else float("nan"),
+        "latency_p99_ms": float(np.percentile(lat, 99)) if lat else float("nan"),
+    }
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        d = Path(tmp)
+        cost = per_frame_and_tick(d, args.quick)
+        drain = drain_rate(d, 5_000 if args.quick else 60_000)
+        rates = [2000.0] if args.quick else [4000.0, 8000.0, 16000.0]
+        runs = [paced(d, r, 1.0 if args.quick else 4.0) for r in rates]
+    assert drain["frames"] > 0 and all(r["received"] > 0 for r in runs)
+    lines = [
+        "## Daemon pipeline (virtual bus, one process)",
+        "",
+        f"Command: `.venv/bin/python bench/daemon.py{' --quick' if args.quick else ''}`; "
+        f"machine: {machine_line()}. Four instrumented wheels (reference schedule: 3 frames "
+        "at 500 Hz, 1 at 250 Hz and 1 at 10 Hz per wheel), 10 ms tick.",
+        "",
+        f"- Core, per input frame (screen + decode + buffer): median "
+        f"{cost['frame_median_us']:.1f} us.",
+        f"- Core, per tick (filters, input chain, estimator, gates, 4 estimate frames + status):"
+        f" median {cost['tick_median_us']:.0f} us, p99 {cost['tick_p99_us']:.0f} us "
+        f"({cost['frames_per_tick']:.0f} input frames per tick).",
+        f"- Whole service loop (virtual bus receive thread, queue, core, sends), draining a "
+        f"pre-loaded bus: {drain['rate']:,.0f} frames/s sustained while ticking.",
+        "",
+        "Paced input (a feeder thread in the same process):",
+        "",
+        "| input rate [frames/s] | received [frames/s] | max backlog [frames] | tick lateness "
+        "p99 / max [ms] | missed ticks | input-to-estimate latency median / p90 / p99 [ms] |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in runs:
+        lines.append(
+            f"| {r['rate']:,.0f} | {r['received']:,.0f} | {r['backlog_max']:.0f} | "
+            f"{r['tick_late_p99_ms']:.2f} / {r['tick_late_max_ms']:.2f} | {r['missed']:.0f} | "
+            f"{r['latency_median_ms']:.2f} / {r['latency_p90_ms']:.2f} / "
+            f"{r['latency_p99_ms']:.2f} |"
+        )
+    lines += [
+        "",
+        "Goal (issue 5): a saturated 1 Mbit/s bus (about 8,000 frames/s) with at least 2x "
+        "headroom on one core, i.e. 16,000 frames/s sustained with a bounded backlog and the "
+        "tick jitter within one cycle (10 ms).",
+    ]
+    text = "\n".join(lines)
+    print(text)
+    if not args.quick:
+        update_section("daemon", text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
