@@ -1,4 +1,5 @@
-"""``tiremu sim``: slip-angle sweeps to CSV/Parquet, and the paper's assessment with figures.
+"""``tiremu sim``: slip-angle sweeps to CSV/Parquet, the paper's assessment and the input-chain
+sensitivity study, with figures.
 
 This is the only layer of sim/ that touches files. Bad input becomes a one-line UsageError.
 """
@@ -20,7 +21,7 @@ from tiremu.cli import UsageError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Subcommands ``sweep`` and ``assess``."""
+    """Subcommands ``sweep``, ``assess`` and ``sensitivity``."""
     sub = parser.add_subparsers(dest="sim_command", metavar="SUBCOMMAND", required=True)
     sw = sub.add_parser("sweep", help="slip-angle sweeps by pressure, wear and preset")
     sw.add_argument(
@@ -46,6 +47,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     asm.add_argument("--preset", default="paper", help="preset name or TOML file")
     asm.add_argument("-o", "--output", required=True, help="output directory")
     asm.add_argument("--no-figures", action="store_true", help="only summary.json and report.md")
+    sen = sub.add_parser(
+        "sensitivity", help="estimation error versus slip when input-chain parameters are wrong"
+    )
+    sen.add_argument("-o", "--output", required=True, help="output directory")
+    sen.add_argument("--no-figures", action="store_true", help="only summary.json")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -53,6 +59,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         if args.sim_command == "sweep":
             return _sweep(args)
+        if args.sim_command == "sensitivity":
+            return _sensitivity(args)
         return _assess(args)
     except (ParameterError, ConvergenceError) as err:
         raise UsageError(str(err)) from err
@@ -137,16 +145,42 @@ def _write_csv(f: Any, names: list[str], rows: Any) -> None:
         w.writerow([f"{v:.10g}" if isinstance(v, float) else v for v in row])
 
 
+def _output_dir(path: str) -> Path:
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise UsageError(f"cannot create {out}: {err.strerror}") from err
+    return out
+
+
+def _sensitivity(args: argparse.Namespace) -> int:
+    from sim.sensitivity import run_sensitivity, summary
+
+    out = _output_dir(args.output)
+    report = run_sensitivity()
+    if not args.no_figures:
+        from sim.sensitivity_figures import figures
+
+        for file, _caption, fig in figures(report):
+            fig.savefig(out / file, dpi=110)
+    data = summary(report)
+    (out / "summary.json").write_text(json.dumps(data, indent=2) + "\n")
+    must_fail = [c["name"] for c in data["checks"] if not c["pass"]]
+    verdict = "pass" if data["compensated_pass"] else "FAIL"
+    print(
+        f"{out}: {len(data['checks'])} cases; compensated and clean cases {verdict}; "
+        f"{len(must_fail)} outside the clean tolerance (ignored or wrong parameters)"
+    )
+    return 0 if data["compensated_pass"] else 1
+
+
 def _assess(args: argparse.Namespace) -> int:
     from sim.assessment import assess, summary
     from sim.report import report_markdown
 
     preset = load_preset(args.preset)
-    out = Path(args.output)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise UsageError(f"cannot create {out}: {err.strerror}") from err
+    out = _output_dir(args.output)
     result = assess(preset)
     figures: list[tuple[str, str]] = []
     if not args.no_figures:

@@ -10,16 +10,28 @@ Outputs use ISO 8855 wheel axes: positive slip angle gives Fy < 0 and Mz > 0. Fr
 frame (spec 0): alpha_ISO = -alpha_Pacejka with Fy and Mz unchanged, so
 Fy_ISO = -sgn(alpha_ISO) Fy_table(|alpha|), Mz_ISO = -sgn(alpha_ISO) Mz_table(|alpha|).
 Pure functions of their arguments and the seed: no clock, no files, no bus.
+
+``ScenarioConfig.faults`` gives instrumented wheels an installation (camber, mounting
+angles, transducer offsets, spin-axis lever) and tyre residuals (conicity, ply steer):
+their transducer stream then carries what the transducer reads, by the inverse input chain
+(sim.faults). The camber is geometric only: the tyre model has no camber thrust.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
+from sim.faults import (
+    TRANSDUCER,
+    SensorFaults,
+    check_sensors,
+    contact_loads,
+    transducer_values,
+)
 from sim.presets import load_preset
 from sim.response import ResponseTable, build_table
 from sim.sensors import SensorSpec, SensorStream, default_sensors, sample
@@ -89,6 +101,9 @@ class ScenarioConfig:
     vehicle: Vehicle = field(default_factory=Vehicle)
     base_rate_hz: float = 100.0
     seed: int = 0
+    # wheel -> installation faults; the transducer stream of such a wheel carries what the
+    # transducer reads (sim.faults), the truth stays at the contact centre in road axes
+    faults: Mapping[str, SensorFaults] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -185,8 +200,19 @@ def run_scenario(profile: DriveProfile, config: ScenarioConfig | None = None) ->
         t, at_limit = t[:end], at_limit[:end]
         truth = {wh: {k: v[:end] for k, v in ch.items()} for wh, ch in truth.items()}
     rng = np.random.default_rng(cfg.seed)
+    faulty = [wh for wh in cfg.instrumented if wh in cfg.faults]
+    check_sensors(cfg.sensors, faulty)
+    # without faults the transducer is ideal: the contact-centre loads in road axes
+    readings = {
+        wh: transducer_values(truth[wh], wh, cfg.faults[wh])
+        if wh in cfg.faults
+        else contact_loads(truth[wh], SensorFaults())
+        for wh in cfg.instrumented
+    }
     streams = tuple(
-        sample(spec, wh, t, truth[wh], rng) for wh in cfg.instrumented for spec in cfg.sensors
+        sample(spec, wh, t, readings[wh] if spec.name == TRANSDUCER else truth[wh], rng)
+        for wh in cfg.instrumented
+        for spec in cfg.sensors
     )
     return ScenarioResult(profile.name, t, truth, streams, at_limit)
 

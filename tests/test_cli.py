@@ -24,7 +24,9 @@ def test_version_and_help():
     assert r.returncode == 0 and "mu" in r.stdout and "demo" in r.stdout
 
 
-@pytest.mark.parametrize("command", ["mu", "demo", "sim"])
+@pytest.mark.parametrize(
+    "command", ["run", "check-config", "demo", "feed", "estimate", "mu", "sim", "tare"]
+)
 def test_every_subcommand_has_help(command):
     r = _tiremu(command, "--help")
     assert r.returncode == 0, r.stderr
@@ -135,8 +137,8 @@ def test_mu_csv_missing_file(tmp_path, capsys):
     assert "nope.csv" in capsys.readouterr().err
 
 
-def test_demo_prints_its_table(capsys):
-    assert main(["demo", "--samples", "200"]) == 0
+def test_demo_brush_table(capsys):
+    assert main(["demo", "--brush-table", "--samples", "200"]) == 0
     out = capsys.readouterr().out
     assert "low_excitation" in out and "valid" in out and "full_sliding" in out
     rows = [line.split() for line in out.splitlines() if line.split() and line.split()[0] == "3.00"]

@@ -50,8 +50,17 @@ SUBCOMMANDS: tuple[Subcommand, ...] = (
     Subcommand("estimate", "replay.estimate_cli", "offline estimation over a log, as the service"),
     Subcommand("replay", "replay.replay_cli", "replay a log onto a bus with its original timing"),
     Subcommand("record", "replay.record_cli", "record a bus into MCAP or a candump log"),
-    Subcommand("recover", "replay.record_cli", "rebuild a valid MCAP file from a damaged one", "add_recover_arguments", "run_recover"),
-    Subcommand("tare", "replay.tare_cli", "transducer offsets from a lifted-wheel stretch of a log"),
+    Subcommand(
+        "recover",
+        "replay.record_cli",
+        "rebuild a valid MCAP file from a damaged one",
+        "add_recover_arguments",
+        "run_recover",
+    ),
+    Subcommand(
+        "tare", "replay.tare_cli", "transducer offsets from a lifted-wheel stretch of a log"
+    ),
+    Subcommand("decode", "replay.decode_cli", "decode a log to physical signals (CSV, Parquet, MCAP)"),
     Subcommand("mu", "tiremu.mu_command", "estimate mu from Fy, Fz, Mz and a (values or a CSV)"),
     Subcommand(
         "sim", "sim.cli", "TreadSim tire model: sweeps, the paper's assessment, sensitivity"

@@ -1,0 +1,1118 @@
+"""One reader API for every CAN log format tiremu handles.
+
+:func:`read_log` yields :class:`LogFrame` objects from candump ``.log`` (own vectorised
+parser), ``.asc``, ``.trc``, ``.csv`` (python-can's readers), ``.blf`` (own parser of
+Vector's container format, byte offsets in errors, checked against python-can's reader
+in the tests), ``.mf4`` (python-can's reader, needs asammdf) and ``.mcap`` (tiremu's
+raw-frame recordings, via :mod:`replay.mcap_reader`). :func:`read_log_array` returns the
+same frames as numpy arrays (:class:`FrameArray`) for bulk decoding.
+
+Damage (a truncated or corrupt file) stops the reading with one :class:`LogError`
+``"{path}: {what} at {position}"`` (``line N`` for text formats, ``byte offset N`` for
+BLF, ``record N`` for MCAP, ``frame N`` for MF4) after every frame before it was
+yielded; :func:`read_log_array` attaches those frames to the error as ``partial``. With
+``tolerant=True`` damaged lines, containers and records are skipped and counted in
+:class:`ReadStats`. A text log whose last line has no newline counts as truncated.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import struct
+import zlib
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Final
+
+import can
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "SUPPORTED",
+    "FrameArray",
+    "LogError",
+    "LogFrame",
+    "ReadStats",
+    "read_log",
+    "read_log_array",
+    "write_log",
+]
+
+SUPPORTED: Final = (".log", ".asc", ".blf", ".trc", ".csv", ".mf4", ".mcap")
+WRITABLE: Final = (".log", ".asc", ".blf", ".trc", ".csv", ".mcap")
+
+CAN_ERR_FLAG: Final = 0x20000000
+_CHUNK_BYTES: Final = 8 << 20
+_MAX_ERRORS: Final = 100  # problems kept in ReadStats.errors (all are counted)
+
+
+@dataclass(frozen=True)
+class LogFrame:
+    """One frame of a log: the log's timestamp, channel, message and (MCAP only) times."""
+
+    t_s: float
+    channel: str | None
+    msg: can.Message
+    t_mono_ns: int | None = None
+    sequence: int | None = None
+
+
+class LogError(Exception):
+    """A log that cannot be read further: one line ``"{path}: {what} at {position}"``."""
+
+    def __init__(self, path: str | os.PathLike[str], what: str, position: str) -> None:
+        self.path = Path(path)
+        self.what = " ".join(what.split())
+        self.position = position
+        self.partial: FrameArray | None = None  # frames before the damage (read_log_array)
+        super().__init__(f"{os.fspath(path)}: {self.what} at {position}")
+
+
+@dataclass
+class ReadStats:
+    """What a reading saw: frames yielded, damaged items skipped (tolerant), problems."""
+
+    frames: int = 0
+    skipped: int = 0
+    errors: list[str] = field(default_factory=list)
+
+    def problem(self, text: str) -> None:
+        """Count one skipped item and keep its description (the first 100)."""
+        self.skipped += 1
+        if len(self.errors) < _MAX_ERRORS:
+            self.errors.append(text)
+
+
+@dataclass
+class FrameArray:
+    """Frames as columns; ``dlc`` is the payload length in bytes, ``data`` zero padded.
+
+    ``data`` has 8 columns, or 64 if any frame is longer than 8 bytes. ``channel`` indexes
+    ``channels``. ``id`` of an error frame is its error class.
+    """
+
+    t: NDArray[np.float64]
+    id: NDArray[np.uint32]
+    extended: NDArray[np.bool_]
+    dlc: NDArray[np.uint8]
+    data: NDArray[np.uint8]
+    error: NDArray[np.bool_]
+    remote: NDArray[np.bool_]
+    fd: NDArray[np.bool_]
+    channel: NDArray[np.uint16]
+    channels: tuple[str, ...] = ()
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    @classmethod
+    def empty(cls, width: int = 8) -> FrameArray:
+        """No frames."""
+        return cls(
+            t=np.empty(0, np.float64),
+            id=np.empty(0, np.uint32),
+            extended=np.empty(0, np.bool_),
+            dlc=np.empty(0, np.uint8),
+            data=np.empty((0, width), np.uint8),
+            error=np.empty(0, np.bool_),
+            remote=np.empty(0, np.bool_),
+            fd=np.empty(0, np.bool_),
+            channel=np.empty(0, np.uint16),
+        )
+
+    def take(self, index: NDArray[Any] | slice) -> FrameArray:
+        """The frames selected by a boolean mask, index array or slice."""
+        return FrameArray(
+            self.t[index],
+            self.id[index],
+            self.extended[index],
+            self.dlc[index],
+            self.data[index],
+            self.error[index],
+            self.remote[index],
+            self.fd[index],
+            self.channel[index],
+            self.channels,
+        )
+
+    @classmethod
+    def concat(cls, parts: Iterable[FrameArray]) -> FrameArray:
+        """All frames of ``parts`` in order (channel tables merged, data widened)."""
+        parts = [p for p in parts if len(p)]
+        if not parts:
+            return cls.empty()
+        if len(parts) == 1:
+            return parts[0]
+        channels: dict[str, int] = {}
+        codes = []
+        for p in parts:
+            table = np.array([channels.setdefault(c, len(channels)) for c in p.channels] or [0])
+            codes.append(table[p.channel].astype(np.uint16))
+        width = max(p.data.shape[1] for p in parts)
+        data = np.zeros((sum(len(p) for p in parts), width), np.uint8)
+        row = 0
+        for p in parts:
+            data[row : row + len(p), : p.data.shape[1]] = p.data
+            row += len(p)
+        return cls(
+            t=np.concatenate([p.t for p in parts]),
+            id=np.concatenate([p.id for p in parts]),
+            extended=np.concatenate([p.extended for p in parts]),
+            dlc=np.concatenate([p.dlc for p in parts]),
+            data=data,
+            error=np.concatenate([p.error for p in parts]),
+            remote=np.concatenate([p.remote for p in parts]),
+            fd=np.concatenate([p.fd for p in parts]),
+            channel=np.concatenate(codes),
+            channels=tuple(channels),
+        )
+
+    @classmethod
+    def from_messages(cls, frames: Iterable[LogFrame]) -> FrameArray:
+        """Columns of python-can messages (slow path for the per-frame readers)."""
+        t: list[float] = []
+        ids: list[int] = []
+        flags: list[tuple[bool, bool, bool, bool]] = []
+        dlcs: list[int] = []
+        payloads: list[bytes] = []
+        chans: list[int] = []
+        table: dict[str, int] = {}
+        for f in frames:
+            m = f.msg
+            t.append(f.t_s)
+            ids.append(m.arbitration_id)
+            flags.append((m.is_extended_id, m.is_error_frame, m.is_remote_frame, m.is_fd))
+            payload = bytes(m.data) if m.data is not None else b""
+            payloads.append(payload)
+            dlcs.append(len(payload) if not m.is_remote_frame else min(m.dlc, 64))
+            chans.append(table.setdefault(f.channel or "", len(table)))
+        n = len(t)
+        width = 64 if any(len(p) > 8 for p in payloads) else 8
+        data = np.zeros((n, width), np.uint8)
+        if n:
+            joined = b"".join(p.ljust(width, b"\0")[:width] for p in payloads)
+            data[:] = np.frombuffer(joined, np.uint8).reshape(n, width)
+        fl = np.array(flags, np.bool_).reshape(n, 4)
+        return cls(
+            t=np.array(t, np.float64),
+            id=np.array(ids, np.uint32),
+            extended=fl[:, 0].copy(),
+            dlc=np.array(dlcs, np.uint8),
+            data=data,
+            error=fl[:, 1].copy(),
+            remote=fl[:, 2].copy(),
+            fd=fl[:, 3].copy(),
+            channel=np.array(chans, np.uint16),
+            channels=tuple(table),
+        )
+
+    def messages(self) -> Iterator[LogFrame]:
+        """The frames as :class:`LogFrame` objects with python-can messages."""
+        chans = self.channels
+        for i in range(len(self)):
+            n = int(self.dlc[i])
+            remote = bool(self.remote[i])
+            channel = chans[self.channel[i]] if chans else None
+            msg = can.Message(
+                timestamp=float(self.t[i]),
+                arbitration_id=int(self.id[i]),
+                is_extended_id=bool(self.extended[i]),
+                is_remote_frame=remote,
+                is_error_frame=bool(self.error[i]),
+                is_fd=bool(self.fd[i]),
+                dlc=n,
+                data=b"" if remote else self.data[i, :n].tobytes(),
+                channel=channel,
+                check=False,
+            )
+            yield LogFrame(float(self.t[i]), channel, msg)
+
+
+# --------------------------------------------------------------------------- candump
+
+
+def _lut(chars: bytes, values: Iterable[int]) -> NDArray[np.uint8]:
+    table = np.full(256, 255, np.uint8)
+    for c, v in zip(chars, values, strict=True):
+        table[c] = v
+    return table
+
+
+_HEX: Final = _lut(b"0123456789abcdefABCDEF", [*range(16), *range(10, 16)])
+_DEC: Final = _lut(b"0123456789", range(10))
+_POW10: Final = 10 ** np.arange(19, dtype=np.int64)
+
+
+_PAD: Final = 136  # bytes of padding on both sides of a chunk: every window stays inside
+
+
+def _windows(buf: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    """Zero-copy view: row i is the 128 bytes starting at padded position i."""
+    return np.lib.stride_tricks.sliding_window_view(buf, 128)
+
+
+def _gather(win: NDArray[np.uint8], start: NDArray[np.int64], width: int) -> NDArray[np.uint8]:
+    """``width`` bytes from every (chunk) position ``start`` (a row copy per start)."""
+    return win[start + _PAD, :width]
+
+
+def _at(positions: NDArray[np.int64], j: NDArray[np.int64], k: int) -> NDArray[np.int64]:
+    """positions[j + k], or a huge value where past the end."""
+    big = np.iinfo(np.int64).max
+    ext = np.concatenate([positions, np.full(k + 1, big, np.int64)])
+    return ext[j + k]
+
+
+def _digits(chars: NDArray[np.uint8], count: NDArray[np.int64], table: NDArray[np.uint8],
+            base: int, ok: NDArray[np.bool_]) -> NDArray[np.float64]:  # fmt: skip
+    """Value of right-aligned digits (the last ``count`` columns of ``chars``), exact < 2**53."""
+    width = chars.shape[1]
+    vals = table[chars]
+    mask = np.arange(width) >= (width - count)[:, None]
+    ok &= ~np.any(mask & (vals == 255), axis=1)
+    vals[~mask] = 0
+    weights = float(base) ** np.arange(width - 1, -1, -1, dtype=np.float64)
+    return vals.astype(np.float64) @ weights
+
+
+@dataclass
+class _Parsed:
+    frames: FrameArray
+    line: NDArray[np.int64]  # line number of every frame
+    bad: NDArray[np.int64]  # line numbers of malformed lines
+
+
+def _channel_codes(cbytes: NDArray[np.uint8]) -> tuple[NDArray[np.intp], tuple[str, ...]]:
+    if cbytes.shape[0] and bool(np.all(cbytes == cbytes[0])):
+        name = cbytes[0].tobytes().rstrip(b"\0").decode("ascii", "replace")
+        return np.zeros(cbytes.shape[0], np.intp), (name,)
+    names, codes = np.unique(np.ascontiguousarray(cbytes).view("S16").ravel(), return_inverse=True)
+    return codes.reshape(-1), tuple(n.decode("ascii", "replace") for n in names)
+
+
+def _parse_candump(data: bytes, line0: int) -> _Parsed:
+    """Frames of complete candump lines (``data`` ends with a newline); line0 = lines before."""
+    pad = np.zeros(_PAD, np.uint8)
+    buf = np.frombuffer(data, np.uint8)
+    win = _windows(np.concatenate([pad, buf, pad]))
+    nl = np.flatnonzero(buf == 10)
+    starts = np.empty_like(nl)
+    starts[0] = 0
+    starts[1:] = nl[:-1] + 1
+    ends = nl.copy()
+    cr = (ends > starts) & (buf[np.maximum(ends - 1, 0)] == 13)
+    ends[cr] -= 1
+    lines = line0 + 1 + np.arange(nl.shape[0], dtype=np.int64)
+    keep = ends > starts  # empty lines are skipped, as by candump/canplayer
+    starts, ends, lines = starts[keep], ends[keep], lines[keep]
+    n = starts.shape[0]
+    spaces = np.flatnonzero(buf == 32)
+    js = np.searchsorted(spaces, starts)
+    sp1, sp2, sp3, sp4 = (_at(spaces, js, k) for k in range(4))
+    ok = (sp2 < ends) & (sp4 >= ends) & (buf[starts] == 40)
+    has_dir = sp3 < ends
+    tok_end = np.where(has_dir, sp3, ends)
+    last = buf[np.maximum(ends - 1, 0)]
+    ok &= ~has_dir | ((ends - sp3 == 2) & np.isin(last, np.frombuffer(b"RTrt", np.uint8)))
+    sp1 = np.minimum(sp1, ends)
+    sp2 = np.minimum(sp2, ends)
+    ok &= buf[np.maximum(sp1 - 1, 0)] == 41
+    # timestamp "(int.frac)"
+    dots = np.flatnonzero(buf == 46)
+    dot = np.minimum(_at(dots, np.searchsorted(dots, starts), 0), ends)
+    ni = dot - starts - 1
+    nf = sp1 - 2 - dot
+    ok &= (ni >= 1) & (ni <= 10) & (nf >= 1) & (nf <= 9)
+    ni, nf = np.clip(ni, 0, 10), np.clip(nf, 0, 9)
+    whole = _digits(_gather(win, dot - 10, 10), ni, _DEC, 10, ok)
+    frac = _digits(_gather(win, sp1 - 10, 9), nf, _DEC, 10, ok)  # the 9 bytes before ")"
+    scale = _POW10[nf]
+    t = (whole.astype(np.int64) * scale + frac.astype(np.int64)).astype(np.float64) / scale
+    # channel name
+    clen = sp2 - sp1 - 1
+    ok &= (clen >= 1) & (clen <= 16)
+    cbytes = _gather(win, sp1 + 1, 16)
+    cbytes[np.arange(16) >= clen[:, None]] = 0
+    chan, channels = _channel_codes(cbytes)
+    # identifier
+    hashes = np.flatnonzero(buf == 35)
+    jh = np.searchsorted(hashes, sp2)
+    h = np.minimum(_at(hashes, jh, 0), ends)
+    ok &= h < tok_end
+    idlen = np.clip(h - sp2 - 1, 0, 8)
+    ok &= (h - sp2 - 1 >= 1) & (h - sp2 - 1 <= 8)
+    raw_id = _digits(_gather(win, h - 8, 8), idlen, _HEX, 16, ok).astype(np.int64)
+    extended = idlen > 3
+    error = extended & (idlen == 8) & ((raw_id & CAN_ERR_FLAG) != 0)
+    arb = np.where(error, raw_id & 0x1FFFFFFF, raw_id)
+    ok &= (arb <= np.where(extended, 0x1FFFFFFF, 0x7FF)) & (raw_id >> 30 == 0)
+    extended &= ~error
+    # payload: "##F" marks FD (one flags digit), "R[dlc]" a remote frame
+    after = _gather(win, h + 1, 3)
+    fd = (h + 1 < tok_end) & (after[:, 0] == 35)
+    ok &= ~fd | ((h + 2 < tok_end) & (_HEX[after[:, 1]] != 255))
+    d0 = np.where(fd, h + 3, h + 1)
+    c0 = np.where(fd, after[:, 2], after[:, 0])
+    remote = (d0 < tok_end) & ((c0 == 82) | (c0 == 114))
+    nchar = tok_end - d0
+    rdlc = _DEC[buf[np.minimum(d0 + 1, buf.shape[0] - 1)]]
+    ok &= ~remote | (nchar == 1) | ((nchar == 2) & (rdlc <= 8))
+    ok &= remote | ((nchar >= 0) & (nchar % 2 == 0) & (nchar <= np.where(fd, 128, 16)))
+    nbytes = np.where(remote, np.where(nchar == 2, rdlc, 0), nchar // 2)
+    hexd = _HEX[_gather(win, d0, 16)]
+    dmask = np.arange(16) < np.where(remote, 0, nchar)[:, None]
+    ok &= ~np.any(dmask & (hexd == 255), axis=1)
+    hexd[~dmask] = 0
+    wide = np.flatnonzero(fd & ~remote & (nchar > 16))
+    width = 64 if wide.size else 8
+    payload = np.zeros((n, width), np.uint8)
+    payload[:, :8] = (hexd[:, 0::2] << 4) | hexd[:, 1::2]
+    if wide.size:
+        whex = _HEX[_gather(win, d0[wide], 128)]
+        wmask = np.arange(128) < nchar[wide, None]
+        ok[wide[np.any(wmask & (whex == 255), axis=1)]] = False
+        whex[~wmask] = 0
+        payload[wide] = (whex[:, 0::2] << 4) | whex[:, 1::2]
+    frames = FrameArray(
+        t=t[ok],
+        id=arb[ok].astype(np.uint32),
+        extended=extended[ok],
+        dlc=nbytes[ok].astype(np.uint8),
+        data=payload[ok],
+        error=error[ok],
+        remote=remote[ok],
+        fd=fd[ok],
+        channel=chan[ok].astype(np.uint16),
+        channels=channels,
+    )
+    return _Parsed(frames, lines[ok], lines[~ok])
+
+
+def _candump_chunks(
+    path: Path, tolerant: bool, stats: ReadStats, progress: Callable[[int, int], None] | None
+) -> Iterator[FrameArray]:
+    """Parsed chunks of a candump log; raises LogError (strict) after the good part."""
+    try:
+        f = open(path, "rb")  # noqa: SIM115 - closed below
+    except OSError as exc:
+        raise LogError(path, f"cannot open: {exc.strerror}", "byte offset 0") from None
+    with f:
+        size = os.fstat(f.fileno()).st_size
+        lines_before = 0
+        rest = b""
+        done = 0
+        while True:
+            block = f.read(_CHUNK_BYTES)
+            data = rest + block
+            if not block:
+                if data.strip():
+                    where = f"line {lines_before + 1}"
+                    text = f"truncated (last line has no newline: {data[:60]!r})"
+                    if not tolerant:
+                        raise LogError(path, text, where)
+                    stats.problem(f"{where}: {text}")
+                return
+            cut = data.rfind(b"\n") + 1
+            data, rest = data[:cut], data[cut:]
+            if not data:
+                continue
+            parsed = _parse_candump(data, lines_before)
+            done += len(data)
+            if parsed.bad.size:
+                first = int(parsed.bad[0])
+                if not tolerant:
+                    good = parsed.frames.take(parsed.line < first)
+                    stats.frames += len(good)
+                    if len(good):
+                        yield good
+                    line = data.split(b"\n")[first - lines_before - 1]
+                    raise LogError(path, f"malformed candump line {line[:60]!r}", f"line {first}")
+                for b in parsed.bad:
+                    line = (
+                        data.split(b"\n")[int(b) - lines_before - 1]
+                        if len(stats.errors) < 5
+                        else b""
+                    )
+                    stats.problem(f"line {int(b)}: malformed candump line {line[:60]!r}")
+            lines_before += data.count(b"\n")
+            stats.frames += len(parsed.frames)
+            if progress is not None:
+                progress(done, size)
+            yield parsed.frames
+
+
+def write_candump(path: str | os.PathLike[str], frames: Iterable[can.Message], channel: str) -> int:
+    """Write a candump ``.log`` (``(sec.usec) iface ID#DATA``); returns the frame count."""
+    n = 0
+    out: list[str] = []
+    with open(path, "w", encoding="ascii", newline="\n") as f:
+        for m in frames:
+            ch = channel if m.channel is None else str(m.channel)
+            if ch.isdigit():
+                ch = f"can{ch}"
+            if m.is_error_frame:
+                ident = f"{CAN_ERR_FLAG | (m.arbitration_id & 0x1FFFFFFF):08X}"
+            elif m.is_extended_id:
+                ident = f"{m.arbitration_id:08X}"
+            else:
+                ident = f"{m.arbitration_id:03X}"
+            if m.is_remote_frame:
+                body = "R" if not m.dlc else f"R{m.dlc}"
+            elif m.is_fd:
+                flags = (1 if m.bitrate_switch else 0) | (2 if m.error_state_indicator else 0)
+                body = f"#{flags:X}{bytes(m.data).hex().upper()}"
+            else:
+                body = bytes(m.data).hex().upper()
+            out.append(f"({m.timestamp or 0.0:.6f}) {ch} {ident}#{body}\n")
+            n += 1
+            if len(out) >= 65536:
+                f.write("".join(out))
+                out.clear()
+        f.write("".join(out))
+    return n
+
+
+# --------------------------------------------------------------------------- BLF
+
+_BLF_FILE_HEADER: Final = struct.Struct("<4sLBBBBBBBBQQLL8H8H")
+_OBJ_BASE: Final = struct.Struct("<4sHHLL")
+_OBJ_V1: Final = struct.Struct("<LHHQ")
+_OBJ_V2: Final = struct.Struct("<LBxHQ8x")
+_CONTAINER: Final = struct.Struct("<H6xL4x")
+_CAN_MSG: Final = struct.Struct("<HBBL8s")
+_CAN_FD: Final = struct.Struct("<HBBLLBBB5x64s")
+_CAN_FD64: Final = struct.Struct("<BBBBLLLLLLLHBBL")
+_CAN_ERR_EXT: Final = struct.Struct("<HHLBBBxLLH2x8s")
+_LOG_CONTAINER, _CAN_MESSAGE, _CAN_MESSAGE2, _CAN_ERROR_EXT = 10, 1, 86, 73
+_CAN_FD_MESSAGE, _CAN_FD_MESSAGE_64 = 100, 101
+_MSG_EXT: Final = 0x80000000
+_DLC2LEN: Final = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
+
+
+class _BlfDamageError(Exception):
+    def __init__(self, offset: int, what: str) -> None:
+        super().__init__(what)
+        self.offset = offset
+        self.what = what
+
+
+class _BlfObjects:
+    """Accumulates parsed objects of the uncompressed BLF stream as columns."""
+
+    def __init__(self, start_ts: float) -> None:
+        self.start = start_ts
+        self.parts: list[FrameArray] = []
+        self.rows: list[tuple[float, int, bool, int, bytes, bool, bool, bool, int]] = []
+
+    def flush_rows(self) -> None:
+        if not self.rows:
+            return
+        n = len(self.rows)
+        width = 64 if any(len(r[4]) > 8 for r in self.rows) else 8
+        data = np.frombuffer(
+            b"".join(r[4].ljust(width, b"\0")[:width] for r in self.rows), np.uint8
+        ).reshape(n, width)
+        cols = list(zip(*self.rows, strict=True))
+        self.parts.append(
+            _blf_part(
+                np.array(cols[0], np.float64),
+                np.array(cols[1], np.uint32),
+                np.array(cols[2], np.bool_),
+                np.array(cols[3], np.uint8),
+                data,
+                np.array(cols[5], np.bool_),
+                np.array(cols[6], np.bool_),
+                np.array(cols[7], np.bool_),
+                np.array(cols[8], np.int64),
+            )
+        )
+        self.rows.clear()
+
+    def run(self, block: NDArray[np.uint8], version: int) -> None:
+        """A run of equal-sized CAN_MESSAGE objects (rows of ``block``)."""
+        self.flush_rows()
+        h = 32 if version == 1 else 40
+        flags = np.ascontiguousarray(block[:, 16:20]).view("<u4").ravel()
+        ts = np.ascontiguousarray(block[:, 24:32]).view("<u8").ravel()
+        t = np.where(flags == 1, ts / 1e5, ts / 1e9) + self.start
+        chan = np.ascontiguousarray(block[:, h : h + 2]).view("<u2").ravel().astype(np.int64) - 1
+        mflags = block[:, h + 2]
+        dlc = block[:, h + 3]
+        can_id = np.ascontiguousarray(block[:, h + 4 : h + 8]).view("<u4").ravel()
+        data = block[:, h + 8 : h + 16].copy()
+        n = np.minimum(dlc, 8)
+        data[np.arange(8) >= n[:, None]] = 0
+        remote = (mflags & 0x80) != 0
+        self.parts.append(
+            _blf_part(
+                t,
+                can_id & 0x1FFFFFFF,
+                (can_id & _MSG_EXT) != 0,
+                np.where(remote, dlc, n).astype(np.uint8),
+                data,
+                np.zeros(len(t), np.bool_),
+                remote,
+                np.zeros(len(t), np.bool_),
+                chan,
+            )
+        )
+
+    def single(self, stream: bytes, pos: int, version: int, otype: int, osize: int) -> None:
+        """One object at ``pos`` parsed with struct (error, FD, or a run breaker)."""
+        if version == 1:
+            flags, _, _, ts = _OBJ_V1.unpack_from(stream, pos + 16)
+            p = pos + 32
+        else:
+            flags, _, _, ts = _OBJ_V2.unpack_from(stream, pos + 16)
+            p = pos + 16 + _OBJ_V2.size
+        t = (ts / 1e5 if flags == 1 else ts / 1e9) + self.start
+        if otype in (_CAN_MESSAGE, _CAN_MESSAGE2):
+            ch, fl, dlc, cid, data = _CAN_MSG.unpack_from(stream, p)
+            remote = bool(fl & 0x80)
+            self.rows.append(
+                (t, cid & 0x1FFFFFFF, bool(cid & _MSG_EXT), dlc if remote else min(dlc, 8),
+                 data[:dlc], False, remote, False, ch - 1)
+            )  # fmt: skip
+        elif otype == _CAN_ERROR_EXT:
+            m = _CAN_ERR_EXT.unpack_from(stream, p)
+            dlc = min(m[5], 8)
+            self.rows.append(
+                (t, m[7] & 0x1FFFFFFF, bool(m[7] & _MSG_EXT), dlc, m[9][:dlc], True, False,
+                 False, m[0] - 1)
+            )  # fmt: skip
+        elif otype == _CAN_FD_MESSAGE:
+            ch, fl, dlc, cid, _, _, fdf, valid, data = _CAN_FD.unpack_from(stream, p)
+            remote = bool(fl & 0x80)
+            n = min(valid, 64)
+            self.rows.append(
+                (t, cid & 0x1FFFFFFF, bool(cid & _MSG_EXT), _DLC2LEN[dlc & 15] if remote else n,
+                 data[:n], False, remote, bool(fdf & 1), ch - 1)
+            )  # fmt: skip
+        elif otype == _CAN_FD_MESSAGE_64:
+            m = _CAN_FD64.unpack_from(stream, p)
+            ch, dlc, valid, cid, fdf, ext = m[0], m[1], m[2], m[4], m[6], m[13]
+            hsize = struct.unpack_from("<H", stream, pos + 4)[0]
+            length = min(valid, (ext or osize) - hsize - _CAN_FD64.size, 64)
+            start = p + _CAN_FD64.size
+            data = stream[start : start + max(length, 0)].ljust(min(valid, 64), b"\0")
+            remote = bool(fdf & 0x10)
+            self.rows.append(
+                (t, cid & 0x1FFFFFFF, bool(cid & _MSG_EXT),
+                 _DLC2LEN[dlc & 15] if remote else len(data), data, False, remote,
+                 bool(fdf & 0x1000), ch - 1)
+            )  # fmt: skip
+
+    def result(self) -> FrameArray:
+        self.flush_rows()
+        return FrameArray.concat(self.parts)
+
+
+def _blf_part(
+    t: NDArray[np.float64],
+    ids: NDArray[Any],
+    ext: NDArray[np.bool_],
+    dlc: NDArray[np.uint8],
+    data: NDArray[np.uint8],
+    error: NDArray[np.bool_],
+    remote: NDArray[np.bool_],
+    fd: NDArray[np.bool_],
+    chan: NDArray[np.int64],
+) -> FrameArray:
+    names, codes = np.unique(chan, return_inverse=True)
+    return FrameArray(
+        t=t.astype(np.float64),
+        id=ids.astype(np.uint32),
+        extended=ext,
+        dlc=dlc,
+        data=data,
+        error=error,
+        remote=remote,
+        fd=fd,
+        channel=codes.reshape(-1).astype(np.uint16),
+        channels=tuple(str(int(c)) for c in names),
+    )
+
+
+def _blf_objects(stream: bytes, objs: _BlfObjects, base: int, resync: bool = False) -> int:
+    """Parse the complete objects of ``stream``; returns the offset of the first incomplete.
+
+    Raises _BlfDamageError with the stream offset (plus ``base``) of a corrupt object.
+    """
+    arr = np.frombuffer(stream, np.uint8)
+    size = len(stream)
+    pos = 0
+    if resync:  # after a skipped container: the stream may start inside an object
+        pos = max(stream.find(b"LOBJ"), 0) if b"LOBJ" in stream else size
+    while pos + 16 <= size:
+        if stream[pos : pos + 4] != b"LOBJ":
+            nxt = stream.find(b"LOBJ", pos, pos + 8)
+            if nxt < 0:
+                if pos + 8 > size:
+                    return pos
+                raise _BlfDamageError(base + pos, "corrupt BLF object (no LOBJ signature)")
+            pos = nxt
+            if pos + 16 > size:
+                return pos
+        _, hsize, version, osize, otype = _OBJ_BASE.unpack_from(stream, pos)
+        if osize < 16 or version not in (1, 2) or hsize < 16 + (16 if version == 1 else 24):
+            if osize >= 16 and version not in (1, 2):
+                pos += osize  # unknown header version: skipped, as python-can does
+                continue
+            raise _BlfDamageError(base + pos, f"corrupt BLF object header (size {osize})")
+        if pos + osize > size:
+            return pos
+        if otype in (_CAN_MESSAGE, _CAN_MESSAGE2) and osize == hsize + 16 and osize % 4 == 0:
+            m = (size - pos) // osize
+            block = arr[pos : pos + m * osize].reshape(m, osize)
+            same = np.all(block[:, :16] == block[0, :16], axis=1)
+            k = int(m if same.all() else np.argmin(same))
+            objs.run(block[:k], version)
+            pos += k * osize
+            continue
+        try:
+            objs.single(stream, pos, version, otype, osize)
+        except struct.error:
+            raise _BlfDamageError(base + pos, f"corrupt BLF object of type {otype}") from None
+        pos += osize
+    return pos
+
+
+def _blf_array(
+    path: Path, tolerant: bool, stats: ReadStats, progress: Callable[[int, int], None] | None
+) -> Iterator[FrameArray]:
+    """Frames of a BLF file, one FrameArray per log container."""
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise LogError(path, f"cannot open: {exc.strerror}", "byte offset 0") from None
+    if len(raw) < _BLF_FILE_HEADER.size or raw[:4] != b"LOGG":
+        raise LogError(path, "not a BLF file (no LOGG header)", "byte offset 0")
+    header = _BLF_FILE_HEADER.unpack_from(raw)
+    from can.io.blf import systemtime_to_timestamp
+
+    start = systemtime_to_timestamp(header[14:22])
+    pos = header[1]
+    tail = b""
+    tail_base = 0
+    size = len(raw)
+    resync = False
+
+    def damage(offset: int, what: str) -> None:
+        if not tolerant:
+            raise LogError(path, what, f"byte offset {offset}")
+        stats.problem(f"byte offset {offset}: {what}")
+
+    while pos < size:
+        if pos + 16 > size:
+            damage(pos, f"truncated BLF file (incomplete object header, {size - pos} bytes)")
+            break
+        sig, _, _, osize, otype = _OBJ_BASE.unpack_from(raw, pos)
+        if sig != b"LOBJ" or osize < 16:
+            damage(pos, "corrupt BLF file (no LOBJ object where one must start)")
+            nxt = raw.find(b"LOBJ", pos + 1)
+            if nxt < 0:
+                break
+            pos, tail = nxt, b""
+            continue
+        body = raw[pos + 16 : pos + osize]
+        truncated = pos + osize > size
+        here, pos = pos, pos + osize + osize % 4
+        if otype != _LOG_CONTAINER:
+            if truncated:
+                damage(here, "truncated BLF file (incomplete object)")
+            continue
+        objs = _BlfObjects(start)
+        problem = None
+        try:
+            method, _usize = _CONTAINER.unpack_from(body)
+            payload = body[_CONTAINER.size :]
+            if method == 0:
+                chunk = payload
+            elif method == 2:
+                d = zlib.decompressobj()
+                chunk = d.decompress(payload)
+                if not d.eof:
+                    problem = "incomplete compressed data"
+            else:
+                chunk = b""
+                problem = f"unknown compression method {method}"
+        except (zlib.error, struct.error) as exc:
+            chunk, problem = b"", f"{type(exc).__name__}: {exc}"
+        if truncated:
+            problem = f"truncated BLF file (log container of {osize} bytes, {size - here} left)"
+        stream = tail + chunk
+        try:
+            used = _blf_objects(stream, objs, here, resync)
+        except _BlfDamageError as bad:
+            part = objs.result()
+            stats.frames += len(part)
+            if len(part):
+                yield part
+            damage(here, f"corrupt BLF object in the log container ({bad.what})")
+            tail, resync = b"", True
+            continue
+        tail, tail_base, resync = stream[used:], here, False
+        part = objs.result()
+        stats.frames += len(part)
+        if len(part):
+            yield part
+        if problem is not None:
+            what = (
+                problem if problem.startswith("truncated") else f"corrupt log container: {problem}"
+            )
+            damage(here, what)
+            tail, resync = b"", True
+        if progress is not None:
+            progress(pos, size)
+    if len(tail) >= 16:
+        damage(tail_base, "truncated BLF file (incomplete object at the end)")
+    elif size < header[10]:
+        damage(size, f"truncated BLF file (the header says {header[10]} bytes, {size} found)")
+
+
+# --------------------------------------------------------------------------- python-can text
+
+
+class _Lines:
+    """Line iterator for python-can's text readers: counts lines, flags a truncated end."""
+
+    def __init__(self, lines: list[str], start: int = 0, prefix: list[str] | None = None) -> None:
+        self.lines = lines
+        self.prefix = prefix or []
+        self.index = start  # index of the next line of ``lines``
+        self.current = 0  # line number (1-based) of the line handed out last
+        self.truncated = False
+
+    def __iter__(self) -> _Lines:
+        return self
+
+    def __next__(self) -> str:
+        if self.prefix:
+            return self.prefix.pop(0)
+        if self.index >= len(self.lines):
+            raise StopIteration
+        line = self.lines[self.index]
+        self.index += 1
+        self.current = self.index
+        if not line.endswith("\n") and line.strip():
+            self.truncated = True
+            raise StopIteration
+        return line
+
+    def readline(self) -> str:
+        return next(self, "")
+
+    def close(self) -> None:
+        pass
+
+
+_ASC_KEYWORDS: Final = (
+    "//", "date", "base", "internal events", "no internal events", "begin triggerblock",
+    "end triggerblock",
+)  # fmt: skip
+_ASC_TIME: Final = re.compile(r"\d+\.\d+\s")
+_ASC_FRAME: Final = re.compile(r"\d+\.\d+\s+(\d+\s+[0-9A-Fa-f]+x?\s+(Rx|Tx)|CANFD)\s", re.I)
+
+
+def _asc_ignored(line: str) -> bool:
+    """True for lines python-can's ASC reader may skip (events, comments, headers)."""
+    s = line.strip()
+    if not s or s.lower().startswith(_ASC_KEYWORDS):
+        return True
+    return bool(_ASC_TIME.match(s)) and not _ASC_FRAME.match(s)
+
+
+def _trc_ignored(line: str) -> bool:
+    s = line.strip()
+    return not s or s.startswith(";")
+
+
+def _csv_ignored(line: str) -> bool:
+    return not line.strip()
+
+
+_IGNORED: Final[dict[str, Callable[[str], bool]]] = {
+    ".asc": _asc_ignored,
+    ".trc": _trc_ignored,
+    ".csv": _csv_ignored,
+}
+
+
+def _text_frames(
+    path: Path, reader_cls: Any, tolerant: bool, stats: ReadStats
+) -> Iterator[LogFrame]:
+    """Frames from a python-can text reader; lines it silently skipped are checked too."""
+    try:
+        with open(path, encoding="utf-8", errors="replace", newline="") as f:
+            lines = f.read().splitlines(keepends=True)
+    except OSError as exc:
+        raise LogError(path, f"cannot open: {exc.strerror}", "line 1") from None
+    lines = [ln[:-2] + "\n" if ln.endswith("\r\n") else ln for ln in lines]
+    kind = path.suffix[1:].upper()
+    ignored = _IGNORED[path.suffix.lower()]
+    feed = _Lines(lines)
+    header: list[str] | None = None
+    seen = 0  # index of the first line not yet accounted for
+
+    def check_skipped(upto: int) -> None:
+        for i in range(seen, upto):
+            if not ignored(lines[i]):
+                what = f"unreadable {kind} line {lines[i].strip()[:60]!r}"
+                if not tolerant:
+                    raise LogError(path, what, f"line {i + 1}")
+                stats.problem(f"line {i + 1}: {what}")
+
+    while True:
+        try:
+            reader = reader_cls(feed)
+            for msg in reader:
+                here = feed.current  # 1-based line of this message
+                if header is None:
+                    header = lines[: max(here - 1, 0)]
+                else:
+                    check_skipped(here - 1)
+                seen = here
+                stats.frames += 1
+                ch = None if msg.channel is None else str(msg.channel)
+                yield LogFrame(float(msg.timestamp), ch, msg)
+        except LogError:
+            raise
+        except Exception as exc:
+            where = f"line {max(feed.current, 1)}"
+            what = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+            what = f"unreadable {kind} line ({what})"
+            if not tolerant or feed.current == 0:
+                raise LogError(path, what, where) from None
+            if header is not None:
+                check_skipped(feed.current - 1)
+            stats.problem(f"{where}: {what}")
+            seen = feed.current
+            feed = _Lines(lines, feed.current, list(header or []))
+            continue
+        if header is not None:
+            check_skipped(feed.current - 1 if feed.truncated else len(lines))
+        if feed.truncated:
+            what = "truncated (last line has no newline)"
+            if not tolerant:
+                raise LogError(path, what, f"line {feed.current}")
+            stats.problem(f"line {feed.current}: {what}")
+        return
+
+
+# --------------------------------------------------------------------------- MF4, MCAP
+
+
+def _mf4_frames(path: Path, tolerant: bool, stats: ReadStats) -> Iterator[LogFrame]:
+    try:
+        import asammdf  # noqa: F401
+    except ImportError:
+        raise LogError(
+            path, "reading MF4 needs asammdf (pip install 'tiremu[mf4]')", "frame 0"
+        ) from None
+    from can.io.mf4 import MF4Reader
+
+    n = 0
+    try:
+        for msg in MF4Reader(str(path)):
+            n += 1
+            stats.frames += 1
+            ch = None if msg.channel is None else str(msg.channel)
+            yield LogFrame(float(msg.timestamp), ch, msg)
+    except Exception as exc:
+        what = f"unreadable MF4 file ({type(exc).__name__}: {exc})"
+        if not tolerant:
+            raise LogError(path, what, f"frame {n + 1}") from None
+        stats.problem(f"frame {n + 1}: {what}")
+
+
+_MCAP_OFFSET: Final = re.compile(r" at byte offset (\d+)")
+
+
+def _mcap_frames(
+    path: Path, tolerant: bool, stats: ReadStats, include_tx: bool
+) -> Iterator[LogFrame]:
+    from daemon import mcap_format as fmt
+    from replay.mcap_reader import RecordingError, read_records
+
+    reader = read_records(path, tolerant=tolerant)
+    n = 0
+    try:
+        for record in reader:
+            n += 1
+            parsed = fmt.parse_can_topic(record.topic)
+            if parsed is None or (parsed[1] and not include_tx):
+                continue
+            try:
+                msg, t_mono = fmt.frame_from_record(record.data, record.log_time, tx=parsed[1])
+            except ValueError as exc:
+                what = f"bad frame on {record.topic} ({exc})"
+                if not tolerant:
+                    raise LogError(path, what, f"record {n}") from None
+                stats.problem(f"record {n}: {what}")
+                continue
+            stats.frames += 1
+            yield LogFrame(record.log_time / 1e9, parsed[0], msg, t_mono, record.sequence)
+    except RecordingError as exc:
+        text = str(exc)
+        prefix = f"{os.fspath(path)}: "
+        text = text[len(prefix) :] if text.startswith(prefix) else text
+        found = _MCAP_OFFSET.search(text)
+        if found:
+            text = text.replace(found.group(0), f" (byte offset {found.group(1)})", 1)
+        raise LogError(path, text, f"record {n + 1}") from None
+    finally:
+        rs = reader.stats
+        lost = rs.skipped_chunks + rs.bad_messages + (rs.truncated_at is not None)
+        if tolerant and lost:
+            stats.skipped += lost
+            stats.errors.extend(rs.problems[: max(0, _MAX_ERRORS - len(stats.errors))])
+
+
+# --------------------------------------------------------------------------- public API
+
+
+def _suffix(path: Path, allowed: tuple[str, ...]) -> str:
+    suffix = path.suffix.lower()
+    if suffix not in allowed:
+        raise LogError(
+            path,
+            f"unknown log format {path.suffix or '(no extension)'!r}; supported: "
+            + " ".join(allowed),
+            "byte offset 0",
+        )
+    return suffix
+
+
+def _text_reader(suffix: str) -> Any:
+    if suffix == ".asc":
+        return lambda f: can.ASCReader(f, relative_timestamp=False)
+    return {".trc": can.TRCReader, ".csv": can.CSVReader}[suffix]
+
+
+def read_log(
+    path: str | os.PathLike[str],
+    *,
+    tolerant: bool = False,
+    stats: ReadStats | None = None,
+    include_tx: bool = False,
+) -> Iterator[LogFrame]:
+    """The frames of a log in file order; see the module docstring for errors.
+
+    ``include_tx`` adds the ``/can/<bus>/tx`` frames of an MCAP recording.
+    """
+    p = Path(path)
+    suffix = _suffix(p, SUPPORTED)
+    st = stats if stats is not None else ReadStats()
+    if suffix == ".log":
+        for part in _candump_chunks(p, tolerant, st, None):
+            yield from part.messages()
+    elif suffix == ".blf":
+        for part in _blf_array(p, tolerant, st, None):
+            yield from part.messages()
+    elif suffix == ".mcap":
+        yield from _mcap_frames(p, tolerant, st, include_tx)
+    elif suffix == ".mf4":
+        yield from _mf4_frames(p, tolerant, st)
+    else:
+        yield from _text_frames(p, _text_reader(suffix), tolerant, st)
+
+
+def read_log_array(
+    path: str | os.PathLike[str],
+    *,
+    tolerant: bool = False,
+    stats: ReadStats | None = None,
+    include_tx: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> FrameArray:
+    """All frames of a log as columns (fast for candump and BLF).
+
+    On damage (strict) the :class:`LogError` carries the frames before it as ``partial``.
+    ``progress(done, total)`` is called with bytes read (candump, BLF) as reading goes.
+    """
+    p = Path(path)
+    suffix = _suffix(p, SUPPORTED)
+    st = stats if stats is not None else ReadStats()
+    parts: list[FrameArray] = []
+    frames: list[LogFrame] = []
+    try:
+        if suffix == ".log":
+            for part in _candump_chunks(p, tolerant, st, progress):
+                parts.append(part)
+        elif suffix == ".blf":
+            for part in _blf_array(p, tolerant, st, progress):
+                parts.append(part)
+        else:
+            for frame in read_log(p, tolerant=tolerant, stats=st, include_tx=include_tx):
+                frames.append(frame)
+            parts.append(FrameArray.from_messages(frames))
+    except LogError as exc:
+        if frames:
+            parts.append(FrameArray.from_messages(frames))
+        exc.partial = FrameArray.concat(parts)
+        raise
+    return FrameArray.concat(parts)
+
+
+def write_log(
+    path: str | os.PathLike[str], frames: Iterable[can.Message], channel: str = "can0"
+) -> int:
+    """Write frames to a log whose format follows the extension; returns the frame count.
+
+    ``channel`` is used for frames without one. ``.mcap`` writes tiremu's raw-frame schema
+    (topic ``/can/<channel>``, no monotonic times).
+    """
+    p = Path(path)
+    suffix = _suffix(p, WRITABLE)
+    if suffix == ".log":
+        return write_candump(p, frames, channel)
+    if suffix == ".mcap":
+        return _write_mcap(p, frames, channel)
+    writers: dict[str, Any] = {
+        ".asc": can.ASCWriter,
+        ".blf": can.BLFWriter,
+        ".csv": can.CSVWriter,
+        ".trc": can.TRCWriter,
+    }
+    n = 0
+    writer = writers[suffix](str(p))
+    try:
+        for m in frames:
+            writer.on_message_received(m)
+            n += 1
+    finally:
+        writer.stop()
+    return n
+
+
+def _write_mcap(path: Path, frames: Iterable[can.Message], channel: str) -> int:
+    from mcap.writer import Writer
+
+    from daemon import mcap_format as fmt
+
+    n = 0
+    with open(path, "wb") as f:
+        w = Writer(f, chunk_size=256 << 10)
+        w.start(profile="", library="tiremu replay.logs")
+        schema = w.register_schema(
+            fmt.CAN_FRAME_SCHEMA_NAME,
+            fmt.SCHEMA_ENCODING,
+            fmt.schema_bytes(fmt.CAN_FRAME_SCHEMA_NAME),
+        )
+        chans: dict[str, int] = {}
+        for m in frames:
+            bus = channel if m.channel is None else str(m.channel)
+            if bus not in chans:
+                chans[bus] = w.register_channel(fmt.can_topic(bus), fmt.MESSAGE_ENCODING, schema)
+            t_ns = round((m.timestamp or 0.0) * 1e9)
+            data = fmt.frame_json(
+                bus, m.arbitration_id, m.is_extended_id, m.is_fd, m.is_remote_frame,
+                m.is_error_frame, m.dlc, bytes(m.data), None,
+            )  # fmt: skip
+            w.add_message(chans[bus], log_time=t_ns, data=data, publish_time=t_ns, sequence=n)
+            n += 1
+        w.finish()  # type: ignore[no-untyped-call]
+    return n

@@ -1,0 +1,298 @@
+"""``tiremu tare``: transducer offsets from a lifted-wheel stretch of a log, as a calibration.
+
+    tiremu tare LOG --wheel FR --from 12 --to 20 -o cal.toml [--base old.toml]
+                    [--config tiremu.toml | --dbc my.dbc ...] [--channels fx,mx,my,mz]
+
+The frames of the wheel's force transducer are decoded exactly as the service decodes them
+(daemon.inputs.InputDecoder: reserved codes and out-of-range values make a sample invalid,
+the input's axis map is applied), by the role mapping of the service config (``--config``:
+the wheel's inputs that carry fx ... mz), or from the DBC's ``WFT_F_<wheel>`` and
+``WFT_M_<wheel>`` frames (signals Fx, Fy, Fz and Mx, My, Mz, ISO axes; default: the
+reference DBC). The offsets are in the transducer's axes after the axis map, which is what
+the calibration file's offsets are (docs/input-chain.md, step 2).
+
+``--from`` and ``--to`` are seconds from the log's first frame. The math and the refusals
+are in :mod:`estimator.tare`; every problem is one UsageError line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tomllib
+from collections.abc import Iterator, Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from tiremu.cli import UsageError
+
+if TYPE_CHECKING:
+    from cantools.database.can import Database, Message
+
+    from daemon.config import InputConfig
+    from estimator.tare import Tare
+
+READ_PAST_S = 5.0  # stop reading this long past the stretch (logs are in time order)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("log", metavar="LOG", help="CAN log (.log .asc .blf .trc .csv .mf4 .mcap)")
+    parser.add_argument("--wheel", required=True, help="FL, FR, RL or RR")
+    parser.add_argument(
+        "--from", dest="t_from", type=float, required=True, help="start [s from the first frame]"
+    )
+    parser.add_argument("--to", dest="t_to", type=float, required=True, help="end [s]")
+    src = parser.add_mutually_exclusive_group()
+    src.add_argument("--config", help="service config: decode by the wheel's role mapping")
+    src.add_argument(
+        "--dbc", nargs="+", help="DBC files with WFT_F_<wheel>, WFT_M_<wheel> (default: reference)"
+    )
+    parser.add_argument(
+        "--channels",
+        help="tare only these (comma-separated, e.g. fx,mx,my,mz: allowed on the ground)",
+    )
+    parser.add_argument("--base", help="calibration to take every other value from")
+    parser.add_argument("-o", "--output", required=True, help="calibration file to write")
+    parser.add_argument("--log-channel", help="only frames of this log channel (e.g. can0)")
+    parser.add_argument("--tolerant", action="store_true", help="skip damaged parts of the log")
+    parser.add_argument("--max-fz", type=float, default=150.0, help="load check [N] (150)")
+    parser.add_argument("--max-force-spread", type=float, default=50.0, help="[N] (50)")
+    parser.add_argument("--max-moment-spread", type=float, default=5.0, help="[Nm] (5)")
+
+
+def _channels(text: str | None) -> tuple[str, ...]:
+    from estimator.chain import CHANNELS
+
+    if text is None:
+        return CHANNELS
+    names = tuple(dict.fromkeys(c.strip().lower() for c in text.split(",") if c.strip()))
+    bad = [c for c in names if c not in CHANNELS]
+    if bad or not names:
+        raise UsageError(f"--channels {text!r}: expected names among {', '.join(CHANNELS)}")
+    return names
+
+
+def _reference_inputs(wheel: str, dbc: Sequence[str] | None) -> list[tuple[InputConfig, Message]]:
+    """The WFT_F_/WFT_M_ frames of ``wheel`` from the DBC files, as service inputs (ISO)."""
+    from cantools.database.can import Database
+
+    from daemon.config import InputConfig
+    from dbc import reference_dbc_path
+    from estimator.axes import AxisMap
+
+    db = Database(strict=True)
+    for path in dbc or [str(reference_dbc_path())]:
+        try:
+            db.add_dbc_file(path)
+        except OSError as err:
+            raise UsageError(f"{path}: {err.strerror}") from None
+        except Exception as err:  # cantools raises several types for bad files
+            raise UsageError(f"{path}: cannot load DBC: {err}") from None
+    out = []
+    for kind, roles in (("F", ("fx", "fy", "fz")), ("M", ("mx", "my", "mz"))):
+        name = f"WFT_{kind}_{wheel}"
+        try:
+            msg = db.get_message_by_name(name)
+        except KeyError:
+            raise UsageError(f"{name} is not in the DBC files (use --config to map)") from None
+        signals = {r: r.capitalize() for r in roles}
+        missing = [s for s in signals.values() if s not in [x.name for x in msg.signals]]
+        if missing:
+            raise UsageError(f"{name} has no signal(s) {', '.join(missing)}")
+        cfg = InputConfig(
+            name=name.lower(),
+            bus="log",
+            message=name,
+            frame_id=msg.frame_id,
+            extended=msg.is_extended_frame,
+            length=msg.length,
+            fd=bool(getattr(msg, "is_fd", False)),
+            signals=signals,
+            rate_hz=1.0,
+            timeout_s=1.0,
+            axes=AxisMap.named("iso"),
+            required=True,
+        )
+        out.append((cfg, msg))
+    return out
+
+
+def _config_inputs(path: str, wheel: str) -> list[tuple[InputConfig, Message]]:
+    """The inputs of ``wheel`` in a service config that carry transducer channels."""
+    from daemon.config import load_config, load_databases
+    from daemon.schema import ConfigError
+    from estimator.chain import CHANNELS
+
+    try:
+        cfg = load_config(Path(path), check_permissions=False)
+        dbs: dict[str, Database] = load_databases(cfg.buses)
+    except ConfigError as err:
+        raise UsageError(str(err)) from None
+    wc = next((w for w in cfg.wheels if w.position == wheel), None)
+    if wc is None:
+        configured = ", ".join(w.position for w in cfg.wheels)
+        raise UsageError(f"{path}: wheel {wheel} is not configured (it has {configured})")
+    inputs = [i for i in wc.inputs if set(i.signals) & set(CHANNELS)]
+    return [(i, dbs[i.bus].get_message_by_name(i.message)) for i in inputs]
+
+
+def _frames(args: argparse.Namespace) -> Iterator[tuple[float, Any]]:
+    """(seconds from the first frame, message) of the log inside the stretch."""
+    from replay.logs import LogError, read_log
+
+    t0: float | None = None
+    try:
+        for frame in read_log(args.log, tolerant=args.tolerant):
+            if t0 is None:
+                t0 = frame.t_s
+            t = frame.t_s - t0
+            if t > args.t_to + READ_PAST_S:
+                return
+            if args.log_channel is not None and frame.channel != args.log_channel:
+                continue
+            if args.t_from <= t <= args.t_to:
+                yield t, frame.msg
+    except LogError as err:
+        raise UsageError(str(err)) from None
+    except (OSError, ValueError) as err:
+        raise UsageError(f"{args.log}: {err}") from None
+
+
+def collect(
+    args: argparse.Namespace, inputs: list[tuple[InputConfig, Message]]
+) -> tuple[dict[str, list[float]], str]:
+    """Decoded channel samples of the stretch, and what was dropped (for the messages)."""
+    from daemon.inputs import InputDecoder, Reject, Sample, Screen
+    from estimator.chain import CHANNELS
+
+    decoders = {(c.frame_id, c.extended): InputDecoder(c, m) for c, m in inputs}
+    screen = Screen({(c.frame_id, c.extended): c for c, _ in inputs}, bus_fd=True)
+    values: dict[str, list[float]] = {q: [] for q in CHANNELS}
+    invalid = 0
+    for _t, msg in _frames(args):
+        if msg.is_error_frame:
+            continue
+        cfg = screen.admit(msg)
+        if cfg is None:
+            continue
+        dec = decoders[(cfg.frame_id, cfg.extended)]
+        status, out = dec.decode(msg.data)
+        if status is Sample.INVALID:
+            invalid += 1
+            continue
+        for role, v in zip(dec.roles, out, strict=True):
+            if role in values:
+                values[role].append(v)
+    dropped = [f"{invalid} invalid samples"] if invalid else []
+    dropped += [
+        f"{n} frames of wrong {r.value.replace('_', ' ')}"
+        for r, n in screen.rejected.items()
+        if n and r is not Reject.UNKNOWN_ID
+    ]
+    return values, ", ".join(dropped) or "nothing"
+
+
+def _notes(result: Tare, base_name: str | None) -> dict[str, str]:
+    from estimator.tare import OFFSET_KEYS
+
+    notes = {}
+    for q, key in OFFSET_KEYS.items():
+        c = result.channels.get(q)
+        if c is not None:
+            notes[key] = (
+                f"tared: spread {c.spread:.4g} {c.unit}, n = {c.samples}, "
+                f"standard error {c.stderr:.2g} {c.unit}"
+            )
+        else:
+            notes[key] = f"not tared: from {base_name}" if base_name else "not tared (neutral)"
+    return notes
+
+
+def run(args: argparse.Namespace) -> int:
+    from estimator.calibration import WHEELS, Calibration, load_calibration, parse_calibration
+    from estimator.tare import (
+        TareLimits,
+        TareRefusedError,
+        calibration_toml,
+        neutral_wheel,
+        tare,
+    )
+
+    wheel = args.wheel.upper()
+    if wheel not in WHEELS:
+        raise UsageError(f"--wheel {args.wheel!r}: expected one of {', '.join(WHEELS)}")
+    if not (args.t_from >= 0.0 and args.t_to > args.t_from):
+        raise UsageError(f"need 0 <= --from < --to, got {args.t_from:g} and {args.t_to:g}")
+    channels = _channels(args.channels)
+    try:
+        limits = TareLimits(args.max_fz, args.max_force_spread, args.max_moment_spread)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    base = None
+    if args.base:
+        try:
+            base = load_calibration(args.base, required=(wheel,))
+        except OSError as err:
+            raise UsageError(f"{args.base}: {err.strerror}") from None
+        except ValueError as err:
+            raise UsageError(str(err)) from None
+    if not Path(args.log).is_file():
+        raise UsageError(f"{args.log}: no such file")
+    if args.config:
+        inputs = _config_inputs(args.config, wheel)
+    else:
+        inputs = _reference_inputs(wheel, args.dbc)
+    values, dropped = collect(args, inputs)
+    stretch = f"{args.log} [{args.t_from:g}, {args.t_to:g}] s"
+    missing = [q for q in (*channels, "fz") if not values[q]]
+    if missing:
+        frames = ", ".join(c.message for c, _ in inputs)
+        raise UsageError(
+            f"{stretch}: no valid {', '.join(dict.fromkeys(missing))} samples "
+            f"({frames} frames; dropped: {dropped})"
+        )
+    try:
+        result = tare(values, channels, limits)
+    except TareRefusedError as err:
+        raise UsageError(f"refusing {stretch}: {err}") from None
+
+    wc = base.wheel(wheel) if base else neutral_wheel()
+    try:
+        wc = replace(wc, offsets=result.offsets(wc.offsets))
+    except ValueError as err:
+        raise UsageError(f"{stretch}: {err}") from None
+    wheels = dict(base.wheels) if base else {}
+    wheels[wheel] = wc
+    ordered = {w: wheels[w] for w in WHEELS if w in wheels}
+    source = f"base {args.base}" if args.base else "neutral defaults (camber, lever, mounting, r_l)"
+    description = base.description if base else ""
+    cal = Calibration(ordered, description=description or f"{wheel} tared from {args.log}")
+    text = calibration_toml(
+        cal,
+        notes={wheel: _notes(result, args.base)},
+        header=[
+            f"tiremu tare: {wheel} offsets ({', '.join(channels)}) from {stretch}",
+            f"other values: {source}",
+        ],
+    )
+    parse_calibration(tomllib.loads(text), required=(wheel,), source=args.output)  # round trip
+    try:
+        Path(args.output).write_text(text)
+    except OSError as err:
+        raise UsageError(f"cannot write {args.output}: {err.strerror}") from None
+    for c in result.channels.values():
+        print(
+            f"{wheel} {c.channel}: offset {c.offset:+.4g} {c.unit}, spread {c.spread:.3g} "
+            f"{c.unit}, n = {c.samples}, standard error {c.stderr:.2g} {c.unit}"
+        )
+    if dropped != "nothing":
+        print(f"dropped in the stretch: {dropped}", file=sys.stderr)
+    if "mx" in channels and abs(result.mean_fz) > limits.fz_max_n:
+        print(
+            f"note: on the ground Mx reads the spin-axis lever times the load "
+            f"(mean Fz {result.mean_fz:.0f} N); its tare absorbs it",
+            file=sys.stderr,
+        )
+    print(f"wrote {args.output}")
+    return 0
