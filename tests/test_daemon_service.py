@@ -144,7 +144,7 @@ def test_receive_error_makes_the_supervisor_recreate_the_bus(tmp_path, error_cod
         return created[-1]
 
     service = Service(cfg, bus_factory=factory, notifier=Notifier(None))
-    service.run(duration_s=0.8)
+    service.run(duration_s=1.5)  # fail after 3 receives (0.15 s), back off 0.1, 0.2, 0.4 s
     assert len(created) >= 3  # opened, failed, re-created (with backoff), ...
     assert service.supervisors["meas"].recreations == len(created)
 
