@@ -79,6 +79,13 @@ def run(args: argparse.Namespace) -> int:
     columns = _columns(result)
     _write(args.output, columns)
     _report(result, columns, truth)
+    if args.plot is not None or args.compare_model is not None:
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            raise UsageError(
+                "--plot and --compare-model need matplotlib: pip install 'tiremu[plot]'"
+            ) from None
     if args.plot is not None:
         _plot(args.plot, columns, truth, log.name)
     if args.compare_model is not None:

@@ -60,7 +60,9 @@ SUBCOMMANDS: tuple[Subcommand, ...] = (
     Subcommand(
         "tare", "replay.tare_cli", "transducer offsets from a lifted-wheel stretch of a log"
     ),
-    Subcommand("decode", "replay.decode_cli", "decode a log to physical signals (CSV, Parquet, MCAP)"),
+    Subcommand(
+        "decode", "replay.decode_cli", "decode a log to physical signals (CSV, Parquet, MCAP)"
+    ),
     Subcommand("mu", "tiremu.mu_command", "estimate mu from Fy, Fz, Mz and a (values or a CSV)"),
     Subcommand(
         "sim", "sim.cli", "TreadSim tire model: sweeps, the paper's assessment, sensitivity"

@@ -37,9 +37,11 @@ UPDATE_S = 1.0  # simulated seconds between two lines of the live view
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.description = __doc__.strip().splitlines()[0] + (
-        " A virtual skid pad and the service on python-can's virtual bus; prints true and "
-        "estimated mu, a summary, and writes demo.mcap and demo.png."
+    parser.description = (
+        "The main job on an embedded default, with no CAN hardware: a virtual skid pad and "
+        "the service on python-can's virtual bus, faster than real time; prints true and "
+        "estimated mu as they arrive, a summary of the error per slip-angle band, and writes "
+        "demo.mcap (the service's recording) and demo.png."
     )
     parser.add_argument("--interface", default="virtual", help="python-can interface")
     parser.add_argument("--channel", help="channel (default: a private virtual channel)")
@@ -293,5 +295,12 @@ def _summary(seen: Seen, drive: Drive, png: Path, mcap_path: Path) -> None:
             f"  {int(valid.sum())} VALID of {len(frames)} frames; below 2 deg the estimator is "
             "held back (ill-conditioned, spec 1.5)"
         )
-    plot_estimates(png, columns, "tiremu demo: skid pad on a virtual bus")
+    try:
+        plot_estimates(png, columns, "tiremu demo: skid pad on a virtual bus")
+    except ImportError:
+        print(
+            f"\nwrote {mcap_path} (open it in Foxglove); demo.png needs matplotlib: "
+            "pip install 'tiremu[plot]'"
+        )
+        return
     print(f"\nwrote {mcap_path} (open it in Foxglove) and {png}")
