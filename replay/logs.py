@@ -266,10 +266,21 @@ def _at(positions: NDArray[np.int64], j: NDArray[np.int64], k: int) -> NDArray[n
     return ext[j + k]
 
 
-def _digits(chars: NDArray[np.uint8], count: NDArray[np.int64], table: NDArray[np.uint8],
-            base: int, ok: NDArray[np.bool_]) -> NDArray[np.float64]:  # fmt: skip
+def _digits(
+    chars: NDArray[np.uint8],
+    count: NDArray[np.int64],
+    table: NDArray[np.uint8],
+    base: int,
+    ok: NDArray[np.bool_],
+) -> NDArray[np.float64]:
     """Value of right-aligned digits (the last ``count`` columns of ``chars``), exact < 2**53."""
     width = chars.shape[1]
+    lo, hi = (int(count.min()), int(count.max())) if count.size else (0, 0)
+    if lo == hi:  # the usual case: one width for the whole chunk, no masks
+        vals = table[chars[:, width - lo :]]
+        ok &= ~np.any(vals == 255, axis=1)
+        weights = float(base) ** np.arange(lo - 1, -1, -1, dtype=np.float64)
+        return vals.astype(np.float64) @ weights
     vals = table[chars]
     mask = np.arange(width) >= (width - count)[:, None]
     ok &= ~np.any(mask & (vals == 255), axis=1)
@@ -286,11 +297,22 @@ class _Parsed:
 
 
 def _channel_codes(cbytes: NDArray[np.uint8]) -> tuple[NDArray[np.intp], tuple[str, ...]]:
-    if cbytes.shape[0] and bool(np.all(cbytes == cbytes[0])):
-        name = cbytes[0].tobytes().rstrip(b"\0").decode("ascii", "replace")
-        return np.zeros(cbytes.shape[0], np.intp), (name,)
-    names, codes = np.unique(np.ascontiguousarray(cbytes).view("S16").ravel(), return_inverse=True)
-    return codes.reshape(-1), tuple(n.decode("ascii", "replace") for n in names)
+    """Codes of the (zero padded, 16-byte) channel names and the name table."""
+    words = np.ascontiguousarray(cbytes).view("<u8")
+    codes = np.full(cbytes.shape[0], -1, np.intp)
+    names: list[str] = []
+    while len(names) < 8:  # a few channels: one pass each, no sort
+        todo = np.flatnonzero(codes < 0)
+        if not todo.size:
+            return codes, tuple(names)
+        first = todo[0]
+        same = (words[:, 0] == words[first, 0]) & (words[:, 1] == words[first, 1])
+        codes[same] = len(names)
+        names.append(cbytes[first].tobytes().rstrip(b"\0").decode("ascii", "replace"))
+    table, inverse = np.unique(
+        np.ascontiguousarray(cbytes).view("S16").ravel(), return_inverse=True
+    )
+    return inverse.reshape(-1), tuple(n.decode("ascii", "replace") for n in table)
 
 
 def _parse_candump(data: bytes, line0: int) -> _Parsed:

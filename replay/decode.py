@@ -1,0 +1,328 @@
+"""Vectorised DBC decoding of whole logs (the engine of ``tiremu decode``).
+
+Frames (:class:`replay.logs.FrameArray`) are grouped by (ID, extended flag); the payloads
+of a group are viewed as little- and big-endian unsigned 64-bit integers, and every signal
+is one shift and mask (a window of nine bytes for signals of longer frames), two's
+complement sign extension, an IEEE float view for float signals, then ``raw * scale +
+offset``: the same arithmetic as cantools' ``decode(..., decode_choices=False)``, which
+the tests check signal by signal.
+
+- ``VAL_`` codes (e.g. NOT_AVAILABLE) come out as the raw code scaled like any other
+  value; the decoder does not range-check.
+- A multiplexed signal is decoded only in rows whose multiplexer (and its multiplexer,
+  for nested multiplexing) selects it; elsewhere its value is NaN. Rows with a
+  multiplexer value that selects nothing keep the unmultiplexed signals (cantools
+  raises DecodeError on them).
+- Signals longer than 53 bits are scaled with Python integers (exact, like cantools; slow).
+- Frames shorter than the DBC length are counted as bad length and not decoded (longer
+  ones are decoded, as cantools does); error and remote frames and unknown IDs are
+  counted.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from replay.logs import FrameArray
+
+__all__ = [
+    "DecodeResult",
+    "Decoder",
+    "MessageTable",
+    "SignalSpec",
+]
+
+
+@dataclass(frozen=True)
+class SignalSpec:
+    """Bit layout and scaling of one signal, taken from cantools."""
+
+    name: str
+    start: int  # cantools start bit (LSB for Intel, MSB in DBC numbering for Motorola)
+    length: int
+    big_endian: bool
+    signed: bool
+    is_float: bool
+    scale: float
+    offset: float
+    multiplexer_signal: str | None = None
+    multiplexer_ids: tuple[int, ...] = ()
+    unit: str = ""
+
+    @classmethod
+    def from_cantools(cls, s: Any) -> SignalSpec:
+        """The spec of a cantools signal."""
+        return cls(
+            name=s.name,
+            start=int(s.start),
+            length=int(s.length),
+            big_endian=s.byte_order == "big_endian",
+            signed=bool(s.is_signed),
+            is_float=bool(s.is_float),
+            scale=s.scale,
+            offset=s.offset,
+            multiplexer_signal=s.multiplexer_signal,
+            multiplexer_ids=tuple(s.multiplexer_ids or ()),
+            unit=s.unit or "",
+        )
+
+    def first_bit(self) -> int:
+        """Position of the signal's first bit in MSB-first numbering (big endian only)."""
+        return 8 * (self.start // 8) + 7 - self.start % 8
+
+    def extract(self, data: NDArray[np.uint8], le: NDArray[np.uint64] | None,
+                be: NDArray[np.uint64] | None) -> NDArray[np.uint64]:  # fmt: skip
+        """Raw unsigned bits of every row (``le``/``be``: the 8-byte words, if length <= 8)."""
+        n = self.length
+        mask = np.uint64((1 << n) - 1) if n < 64 else np.uint64(0xFFFFFFFFFFFFFFFF)
+        if self.big_endian:
+            j = self.first_bit()
+            if be is not None and j + n <= 64:
+                return (be >> np.uint64(64 - j - n)) & mask
+            b0, r = divmod(j, 8)
+            word = _window(data, b0, big=True)
+            if r + n <= 64:
+                return (word >> np.uint64(64 - r - n)) & mask
+            extra = data[:, b0 + 8].astype(np.uint64)
+            hi = word << np.uint64(r + n - 64)
+            return (hi | (extra >> np.uint64(72 - r - n))) & mask
+        s = self.start
+        if le is not None and s + n <= 64:
+            return (le >> np.uint64(s)) & mask
+        b0, r = divmod(s, 8)
+        word = _window(data, b0, big=False) >> np.uint64(r)
+        if r + n > 64:
+            extra = data[:, b0 + 8].astype(np.uint64)
+            word |= extra << np.uint64(64 - r)
+        return word & mask
+
+    def physical(self, raw: NDArray[np.uint64]) -> NDArray[np.float64]:
+        """Scaled values of raw bits, as cantools computes them."""
+        n = self.length
+        if self.is_float:
+            with np.errstate(invalid="ignore"):
+                if n == 32:
+                    val: NDArray[Any] = raw.astype(np.uint32).view(np.float32).astype(np.float64)
+                else:
+                    val = raw.view(np.float64)
+        elif self.signed:
+            shift = np.uint64(64 - n)  # two's complement: move the sign bit to bit 63
+            val = (raw << shift).view(np.int64) >> np.int64(64 - n)
+        else:
+            val = raw
+        if n > 53 and not self.is_float:  # beyond float64's integers: Python's arithmetic
+            scale, offset = self.scale, self.offset
+            return np.array([float(r * scale + offset) for r in val.tolist()], np.float64)
+        with np.errstate(invalid="ignore", over="ignore"):
+            return val.astype(np.float64) * float(self.scale) + float(self.offset)
+
+
+def _window(data: NDArray[np.uint8], b0: int, big: bool) -> NDArray[np.uint64]:
+    w = np.ascontiguousarray(data[:, b0 : b0 + 8]).view(">u8" if big else "<u8").ravel()
+    return w.astype(np.uint64)
+
+
+@dataclass
+class MessageTable:
+    """Decoded rows of one message: frame times, channels and one column per signal."""
+
+    name: str
+    frame_id: int
+    extended: bool
+    t: NDArray[np.float64]
+    channel: NDArray[np.uint16]
+    columns: dict[str, NDArray[np.float64]]
+    units: dict[str, str] = field(default_factory=dict)
+    row: NDArray[np.int64] = field(default_factory=lambda: np.empty(0, np.int64))
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+
+@dataclass
+class DecodeResult:
+    """What decoding a log produced and passed over."""
+
+    tables: list[MessageTable]
+    channels: tuple[str, ...]
+    frames: int = 0  # frames looked at
+    decoded: int = 0  # frames decoded
+    unknown: dict[tuple[int, bool], int] = field(default_factory=dict)
+    error_frames: int = 0
+    remote_frames: int = 0
+    bad_length: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def values(self) -> int:
+        """Number of signal values (non-NaN)."""
+        return sum(
+            int(np.count_nonzero(~np.isnan(c))) for t in self.tables for c in t.columns.values()
+        )
+
+    def summary(self) -> str:
+        """One line for stderr: decoded, unknown, error, remote and bad-length counts."""
+        parts = [f"decoded {self.decoded} of {self.frames} frames into {len(self.tables)} messages"]
+        unknown = sum(self.unknown.values())
+        parts.append(f"{unknown} frames with unknown IDs ({len(self.unknown)} distinct)")
+        parts.append(f"{self.error_frames} error frames")
+        parts.append(f"{self.remote_frames} remote frames")
+        bad = sum(self.bad_length.values())
+        detail = ", ".join(f"{k} {v}" for k, v in sorted(self.bad_length.items()))
+        parts.append(f"{bad} too short for the DBC" + (f" ({detail})" if detail else ""))
+        return "; ".join(parts)
+
+
+@dataclass
+class _Plan:
+    name: str
+    frame_id: int
+    extended: bool
+    length: int
+    signals: list[SignalSpec]
+    wanted: set[str]
+
+
+class Decoder:
+    """Decodes :class:`FrameArray` objects with the messages of cantools databases.
+
+    ``signals``: a regex; only signals whose name (or ``Message.Signal``) matches it are
+    output (multiplexers they depend on are still decoded). ``ValueError`` if it matches
+    nothing.
+    """
+
+    def __init__(self, databases: Iterable[Any], signals: str | None = None) -> None:
+        pattern = re.compile(signals) if signals is not None else None
+        self.plans: dict[tuple[int, bool], _Plan] = {}
+        for db in databases:
+            for m in db.messages:
+                key = (int(m.frame_id), bool(m.is_extended_frame))
+                if key in self.plans:
+                    raise ValueError(
+                        f"message {m.name} has the ID {m.frame_id:#x} of {self.plans[key].name}"
+                    )
+                specs = [SignalSpec.from_cantools(s) for s in m.signals]
+                wanted = {
+                    s.name
+                    for s in specs
+                    if pattern is None
+                    or pattern.search(s.name)
+                    or pattern.search(f"{m.name}.{s.name}")
+                }
+                self.plans[key] = _Plan(m.name, key[0], key[1], int(m.length), specs, wanted)
+        if pattern is not None and not any(p.wanted for p in self.plans.values()):
+            raise ValueError(f"--signals {signals!r} matches no signal of the DBC")
+        self.plans = {k: p for k, p in self.plans.items() if p.wanted}
+
+    def decode(
+        self, frames: FrameArray, progress: Callable[[int, int], None] | None = None
+    ) -> DecodeResult:
+        """Decode every frame of a known message; count the rest."""
+        result = DecodeResult([], frames.channels, frames=len(frames))
+        special = frames.error | frames.remote
+        result.error_frames = int(np.count_nonzero(frames.error))
+        result.remote_frames = int(np.count_nonzero(frames.remote & ~frames.error))
+        key = frames.id.astype(np.int64) | (frames.extended.astype(np.int64) << 32)
+        key[special] = -1
+        order = np.argsort(key, kind="stable")
+        sorted_keys = key[order]
+        uniq, first = np.unique(sorted_keys, return_index=True)
+        bounds = [*first.tolist(), len(order)]
+        tables: dict[tuple[int, bool], MessageTable] = {}
+        for i, k in enumerate(uniq.tolist()):
+            if k < 0:
+                continue
+            rows = order[bounds[i] : bounds[i + 1]]
+            ident = (k & 0xFFFFFFFF, bool(k >> 32))
+            plan = self.plans.get(ident)
+            if plan is None:
+                result.unknown[ident] = len(rows)
+                continue
+            short = frames.dlc[rows] < plan.length
+            if short.any():
+                result.bad_length[plan.name] = int(np.count_nonzero(short))
+                rows = rows[~short]
+            if rows.size:
+                tables[ident] = self._decode_group(plan, frames, rows)
+                result.decoded += int(rows.size)
+            if progress is not None:
+                progress(bounds[i + 1], len(order))
+        result.tables = [tables[k] for k in self.plans if k in tables]
+        return result
+
+    def _decode_group(self, plan: _Plan, frames: FrameArray, rows: NDArray[Any]) -> MessageTable:
+        width = max(plan.length, 8) + 8
+        data = np.zeros((rows.size, width), np.uint8)
+        cols = min(frames.data.shape[1], width - 8)
+        data[:, :cols] = frames.data[rows, :cols]
+        if plan.length <= 8:
+            word = np.ascontiguousarray(data[:, :8])
+            le: NDArray[np.uint64] | None = word.view("<u8").ravel().astype(np.uint64)
+            be: NDArray[np.uint64] | None = word.view(">u8").ravel().astype(np.uint64)
+        else:
+            le = be = None
+        raws: dict[str, NDArray[np.uint64]] = {}
+        active: dict[str, NDArray[np.bool_] | None] = {}
+        columns: dict[str, NDArray[np.float64]] = {}
+        needed = _needed(plan)
+        for s in plan.signals:
+            if s.name not in needed:
+                continue
+            raw = s.extract(data, le, be)
+            raws[s.name] = raw
+            sel: NDArray[np.bool_] | None = None
+            if s.multiplexer_signal is not None:
+                mux = s.multiplexer_signal
+                sel = np.isin(raws[mux], np.array(s.multiplexer_ids, np.uint64))
+                parent = active.get(mux)
+                if parent is not None:
+                    sel &= parent
+            active[s.name] = sel
+            if s.name in plan.wanted:
+                value = s.physical(raw)
+                if sel is not None:
+                    value[~sel] = np.nan
+                columns[s.name] = value
+        return MessageTable(
+            name=plan.name,
+            frame_id=plan.frame_id,
+            extended=plan.extended,
+            t=frames.t[rows],
+            channel=frames.channel[rows],
+            columns=columns,
+            units={s.name: s.unit for s in plan.signals if s.name in columns},
+            row=rows.astype(np.int64),
+        )
+
+
+def _needed(plan: _Plan) -> set[str]:
+    """The wanted signals and every multiplexer they depend on."""
+    by_name = {s.name: s for s in plan.signals}
+    needed: set[str] = set()
+    for name in plan.wanted:
+        s: SignalSpec | None = by_name[name]
+        while s is not None and s.name not in needed:
+            needed.add(s.name)
+            s = by_name.get(s.multiplexer_signal) if s.multiplexer_signal else None
+    return needed
+
+
+def load_databases(paths: Sequence[str]) -> list[Any]:
+    """Load DBC files with cantools (strict); ``ValueError`` one line naming the file."""
+    import cantools
+
+    dbs = []
+    for p in paths:
+        try:
+            dbs.append(cantools.database.load_file(p, database_format="dbc", strict=True))
+        except FileNotFoundError:
+            raise ValueError(f"{p}: no such file") from None
+        except Exception as exc:
+            text = " ".join(str(exc).split()) or type(exc).__name__
+            raise ValueError(f"{p}: not a valid DBC: {text[:300]}") from None
+    return dbs
