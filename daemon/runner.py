@@ -16,7 +16,8 @@ def build_service(config: ServiceConfig, record_dir: Path | None = None) -> Serv
         from daemon.recording import Recorder
 
         dbc_files = sorted({p for bus in config.buses.values() for p in bus.dbc_files})
-        attachments = [config.source, *dbc_files]
+        calibration = [config.calibration_file] if config.calibration_file else []
+        attachments = [config.source, *dbc_files, *calibration]
         tire_state = {
             w.position: {
                 "nominal_pressure_bar": w.nominal_pressure_bar,
