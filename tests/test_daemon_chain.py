@@ -1,0 +1,100 @@
+"""The service with an input chain: hub-mounted, tilted, offset transducers on a cambered
+wheel. Frames are built by the chain's exact inverse from brush-model contact forces; the
+service, configured with the same calibration, must recover mu as if measured at the patch."""
+
+from __future__ import annotations
+
+import tomllib
+
+import can
+import numpy as np
+import pytest
+
+from daemon.config import load_config, load_databases
+from daemon.core import Core
+from estimator import brush_forces
+from estimator.calibration import parse_calibration
+from estimator.chain import InputChain
+from estimator.contact_load import contact_half_length_at_load
+from tests.brush_frames import C_P, decode_estimate, message
+from tests.daemon_configs import config_text
+
+CALIBRATION = """
+covers = ["FR"]
+[wheels.FR]
+camber_deg = -1.5
+outboard_offset_m = 0.055
+[wheels.FR.offsets]
+fx_n = 30.0
+fy_n = -80.0
+fz_n = 60.0
+mx_nm = 8.0
+my_nm = -3.0
+mz_nm = 2.0
+[wheels.FR.mounting]
+roll_deg = 0.4
+pitch_deg = -0.3
+yaw_deg = 0.2
+[wheels.FR.radius]
+loaded_m = 0.300
+"""
+
+
+def _sensor_frames(chain: InputChain, alpha_deg: float, mu: float, fz: float) -> list[can.Message]:
+    a = float(contact_half_length_at_load(fz, 2.4, "new").a)
+    f = brush_forces(np.deg2rad(alpha_deg), mu, fz, a, C_P)
+    contact = {"fx": 150.0, "fy": float(f.fy), "fz": fz, "mx": 0.0, "my": 0.0, "mz": float(f.mz)}
+    s = {k: float(v) for k, v in chain.to_sensor(contact).items()}
+    return [
+        message("WFT_F_FR", Fx=s["fx"], Fy=s["fy"], Fz=s["fz"]),
+        message("WFT_M_FR", Mx=s["mx"], My=s["my"], Mz=s["mz"]),
+        message("SLIP_FR", Speed=20.0, Vx=20.0, Vy=0.0, SlipAngle=alpha_deg),
+    ]
+
+
+def _run(tmp_path, with_calibration: bool, alpha_deg: float, mu: float, fz: float) -> dict:
+    cal_path = tmp_path / "cal.toml"
+    cal_path.write_text(CALIBRATION)
+    head = 'calibration = "cal.toml"\n' if with_calibration else ""
+    path = tmp_path / "tiremu.toml"
+    path.write_text(head + config_text(wheels=("FR",)))
+    cfg = load_config(path)
+    core = Core(cfg, load_databases(cfg.buses), 0)
+    core.bus_opened(0, "meas")
+    calibration = parse_calibration(tomllib.loads(CALIBRATION), required=["FR"])
+    chain = InputChain.from_calibration(calibration, "FR")
+    frames = _sensor_frames(chain, alpha_deg, mu, fz)
+    last = None
+    for k in range(1, 251):
+        t = k * 2_000_000
+        for m in frames[: 2 if k % 2 else 3]:
+            core.frame(t, "meas", m)
+        if k % 5 == 0:
+            out = core.tick(t)
+            for f in out:
+                core.send_result(t, f.arbitration_id, True)
+            last = decode_estimate(out[0].data)
+    assert last is not None
+    return last
+
+
+@pytest.mark.parametrize(("alpha", "mu", "fz"), [(3.0, 0.9, 4000.0), (4.0, 1.0, 2500.0)])
+def test_chain_configured_recovers_mu(tmp_path, alpha, mu, fz):
+    est = _run(tmp_path, True, alpha, mu, fz)
+    assert est["Quality"] == "VALID"
+    assert est["Mu"] == pytest.approx(mu, abs=0.004)
+
+
+def test_without_the_chain_the_same_frames_are_wrong(tmp_path):
+    est = _run(tmp_path, False, 3.0, 0.9, 4000.0)
+    assert not (est["Quality"] == "VALID" and abs(est["Mu"] - 0.9) < 0.02)
+
+
+def test_bad_calibration_is_one_config_error(tmp_path):
+    from daemon.schema import ConfigError
+
+    (tmp_path / "cal.toml").write_text(CALIBRATION.replace("roll_deg = 0.4", "roll_deg = 7.0"))
+    path = tmp_path / "tiremu.toml"
+    path.write_text('calibration = "cal.toml"\n' + config_text())
+    with pytest.raises(ConfigError, match=r"cal.toml: wheels.FR.mounting.roll_deg = 7.0"):
+        load_config(path)
