@@ -615,6 +615,8 @@ def recover(
         raise RecordingError(d, None, "is the source itself")
     stats = ReadStats()
     part = d.with_name(d.name + ".part")
+    if part.resolve() == s.resolve():  # recover("X.mcap.part", "X.mcap") must not eat X.mcap.part
+        part = d.with_name(d.name + ".recovering")
     tables = _Channels()
     try:
         fin = open(s, "rb")  # noqa: SIM115

@@ -2,9 +2,12 @@
 
 :class:`DeadlineScheduler` turns a sequence of relative times (log seconds) into absolute
 deadlines on ``time.monotonic_ns`` and waits for each: a coarse ``time.sleep`` up to about
-``spin_s`` before the deadline (the sleep's usual overshoot, learnt as it goes, is taken
-off), then a busy spin for the rest. Deadlines never drift: each is ``anchor + (t -
-anchor_t) / speed``, never "previous send + period".
+``spin_s`` (0.1 ms) before the deadline (the sleep's usual overshoot, learnt as it goes, is
+taken off), then a busy spin for the rest, so the spin covers about the last 0.1-0.2 ms.
+The waiting thread's timer slack is lowered to 1 ns (Linux), which cuts the sleep's
+overshoot from about 80 to about 25 us: at 5 kHz it can still sleep between frames, which
+uses less CPU and holds up better on a loaded machine than spinning. Deadlines never
+drift: each is ``anchor + (t - anchor_t) / speed``, never "previous send + period".
 
 The anchor moves in two cases only, both counted:
 
@@ -29,17 +32,20 @@ Typical use::
 
 from __future__ import annotations
 
+import ctypes
 import math
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Final, Literal
 
-__all__ = ["DeadlineScheduler", "Lateness", "LatenessSummary"]
+__all__ = ["DeadlineScheduler", "Lateness", "LatenessSummary", "set_timer_slack"]
 
 Clock = Callable[[], int]
 Sleep = Callable[[float], None]
 
+_PR_SET_TIMERSLACK: Final = 29
 _HIST_US: Final = 100_000  # exact 1-us bins below 100 ms; larger values are kept as they are
 
 
@@ -118,13 +124,29 @@ class Lateness:
         )
 
 
+def set_timer_slack(ns: int = 1) -> bool:
+    """Set the calling thread's timer slack (Linux ``PR_SET_TIMERSLACK``; 0 = the default).
+
+    The default slack of 50 us makes ``time.sleep`` overshoot by about 80 us here; with
+    1 ns it overshoots by about 25 us, so the scheduler can sleep for most of an interval
+    and spin only briefly. Returns whether it worked (``False`` elsewhere than on Linux).
+    """
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return bool(libc.prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(ns), 0, 0, 0) == 0)
+    except (OSError, AttributeError):
+        return False
+
+
 class DeadlineScheduler:
     """Absolute deadlines for relative times, with gap shortening, stall re-anchoring, speed.
 
     ``speed`` > 0 divides every interval (2.0 = twice as fast). ``max_gap_s`` (log
     seconds, ``None`` = never) shortens longer gaps; ``stall_s`` (real seconds, default
     ``max_gap_s``, ``None`` = never) re-anchors when a deadline is that far in the past.
-    ``clock`` (ns) and ``sleep`` (s) are injectable for tests.
+    ``spin_s`` is the busy-wait margin before a deadline; ``low_timer_slack`` lowers the
+    waiting thread's timer slack (see :func:`set_timer_slack`). ``clock`` (ns) and
+    ``sleep`` (s) are injectable for tests.
     """
 
     def __init__(
@@ -133,7 +155,8 @@ class DeadlineScheduler:
         speed: float = 1.0,
         max_gap_s: float | None = 1.0,
         stall_s: float | Literal["max_gap"] | None = "max_gap",
-        spin_s: float = 0.0002,
+        spin_s: float = 0.0001,
+        low_timer_slack: bool = True,
         clock: Clock = time.monotonic_ns,
         sleep: Sleep = time.sleep,
     ) -> None:
@@ -151,6 +174,8 @@ class DeadlineScheduler:
         self.max_gap_s = max_gap_s
         self.stall_ns = None if stall_s is None else int(stall_s * 1e9)
         self.spin_ns = int(spin_s * 1e9)
+        self.low_timer_slack = low_timer_slack and sleep is time.sleep
+        self._slack_thread: int | None = None
         self.clock = clock
         self.sleep = sleep
         self.lateness = Lateness()
@@ -217,6 +242,9 @@ class DeadlineScheduler:
             remaining = deadline_ns - clock()
         coarse = remaining - self.spin_ns - self._overshoot_ns
         if coarse > 0:
+            if self.low_timer_slack and self._slack_thread != threading.get_ident():
+                self._slack_thread = threading.get_ident()
+                set_timer_slack(1)
             before = clock()
             self.sleep(coarse / 1e9)
             after = clock()

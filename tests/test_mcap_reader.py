@@ -269,3 +269,22 @@ def test_32_bit_sequence_numbers_are_unwrapped(tmp_path: Path) -> None:
     top = 2**32
     _write_plain(path, [(top - 2, FRAME), (top - 1, FRAME), (0, FRAME), (1, FRAME)])
     assert [r.sequence for r in read_records(path)] == [top - 2, top - 1, top, top + 1]
+
+
+def test_recover_a_part_file_into_its_final_name_keeps_the_source(tmp_path):
+    from daemon.recording import Recorder
+    from replay.mcap_reader import recover
+
+    rec = Recorder(tmp_path, prefix="r")
+    rec.start()
+    import can
+
+    for i in range(50):
+        rec.frame("meas", can.Message(arbitration_id=0x101, data=bytes(8)), i, i)
+    rec.close()
+    final = next(tmp_path.glob("*.mcap"))
+    part = final.with_name(final.name + ".part")
+    final.rename(part)
+    report = recover(part, final)
+    assert part.is_file() and final.is_file()
+    assert report.kept >= 50
