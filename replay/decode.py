@@ -158,16 +158,33 @@ class DecodeResult:
     remote_frames: int = 0
     bad_length: dict[str, int] = field(default_factory=dict)
 
+    counted_values: int = 0  # values of absorbed results (their tables dropped)
+    counted_messages: set[str] = field(default_factory=set)
+
     @property
     def values(self) -> int:
         """Number of signal values (non-NaN)."""
-        return sum(
+        return self.counted_values + sum(
             int(np.count_nonzero(~np.isnan(c))) for t in self.tables for c in t.columns.values()
         )
 
+    def absorb(self, other: DecodeResult) -> None:
+        """Add the counts of ``other`` (a later batch of the log) but not its tables."""
+        self.frames += other.frames
+        self.decoded += other.decoded
+        self.error_frames += other.error_frames
+        self.remote_frames += other.remote_frames
+        for k, v in other.unknown.items():
+            self.unknown[k] = self.unknown.get(k, 0) + v
+        for name, v in other.bad_length.items():
+            self.bad_length[name] = self.bad_length.get(name, 0) + v
+        self.counted_values += other.values
+        self.counted_messages |= {t.name for t in other.tables} | other.counted_messages
+
     def summary(self) -> str:
         """One line for stderr: decoded, unknown, error, remote and bad-length counts."""
-        parts = [f"decoded {self.decoded} of {self.frames} frames into {len(self.tables)} messages"]
+        messages = len(self.counted_messages | {t.name for t in self.tables})
+        parts = [f"decoded {self.decoded} of {self.frames} frames into {messages} messages"]
         unknown = sum(self.unknown.values())
         parts.append(f"{unknown} frames with unknown IDs ({len(self.unknown)} distinct)")
         parts.append(f"{self.error_frames} error frames")
@@ -227,14 +244,9 @@ class Decoder:
         special = frames.error | frames.remote
         result.error_frames = int(np.count_nonzero(frames.error))
         result.remote_frames = int(np.count_nonzero(frames.remote & ~frames.error))
-        key = frames.id.astype(np.int64) | (frames.extended.astype(np.int64) << 32)
-        key[special] = -1
-        order = np.argsort(key, kind="stable")
-        sorted_keys = key[order]
-        uniq, first = np.unique(sorted_keys, return_index=True)
-        bounds = [*first.tolist(), len(order)]
+        order, uniq, bounds = _group(frames, special)
         tables: dict[tuple[int, bool], MessageTable] = {}
-        for i, k in enumerate(uniq.tolist()):
+        for i, k in enumerate(uniq):
             if k < 0:
                 continue
             rows = order[bounds[i] : bounds[i + 1]]
@@ -298,6 +310,45 @@ class Decoder:
             units={s.name: s.unit for s in plan.signals if s.name in columns},
             row=rows.astype(np.int64),
         )
+
+
+def _group(
+    frames: FrameArray, special: NDArray[np.bool_]
+) -> tuple[NDArray[np.intp], list[int], list[int]]:
+    """Frame indexes grouped by key (ID | extended << 32, -1 for error and remote frames),
+    frame order within a group; the sorted keys and the group bounds in the index.
+
+    Standard IDs are their own small codes and the rest are numbered, so the stable sort
+    is numpy's O(n) radix sort of 16-bit codes.
+    """
+    n = len(frames)
+    std = ~(special | frames.extended)
+    codes = np.empty(n, np.int64)
+    codes[std] = frames.id[std]
+    other = np.flatnonzero(~std)
+    key_other = frames.id[other].astype(np.int64) | (1 << 32)
+    key_other[special[other]] = -1
+    extra, inverse = np.unique(key_other, return_inverse=True)
+    if extra.size > 65536 - 2048:
+        key = frames.id.astype(np.int64) | (frames.extended.astype(np.int64) << 32)
+        key[special] = -1
+        order = np.argsort(key, kind="stable")
+        uniq, first = np.unique(key[order], return_index=True)
+        return order, uniq.tolist(), [*first.tolist(), n]
+    codes[other] = 2048 + inverse.reshape(-1)
+    small = codes.astype(np.uint16)
+    order = np.argsort(small, kind="stable")
+    counts = np.bincount(small, minlength=2048 + extra.size)
+    present = np.flatnonzero(counts)
+    ends = np.cumsum(counts)[present]
+    keys = [c if c < 2048 else int(extra[c - 2048]) for c in present.tolist()]
+    pairs = sorted(zip(keys, (ends - counts[present]).tolist(), ends.tolist(), strict=True))
+    # regroup in key order (-1 first): one index per group, bounds recomputed
+    parts = [order[a:b] for _, a, b in pairs]
+    lengths = [b - a for _, a, b in pairs]
+    bounds = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64).tolist() if pairs else [0]
+    joined = np.concatenate(parts) if parts else np.empty(0, np.intp)
+    return joined, [k for k, _, _ in pairs], bounds
 
 
 def _needed(plan: _Plan) -> set[str]:

@@ -36,6 +36,7 @@ __all__ = [
     "LogError",
     "LogFrame",
     "ReadStats",
+    "iter_log_arrays",
     "read_log",
     "read_log_array",
     "write_log",
@@ -297,37 +298,53 @@ class _Parsed:
 
 
 def _channel_codes(cbytes: NDArray[np.uint8]) -> tuple[NDArray[np.intp], tuple[str, ...]]:
-    """Codes of the (zero padded, 16-byte) channel names and the name table."""
-    words = np.ascontiguousarray(cbytes).view("<u8")
-    codes = np.full(cbytes.shape[0], -1, np.intp)
+    """Codes of the (zero padded, at most 16-byte) channel names and the name table."""
+    m, k = cbytes.shape
+    if k == 8 and cbytes.flags.c_contiguous:
+        keys = [cbytes.view("<u8").ravel()]
+    elif k <= 8:
+        key = np.zeros(m, np.uint64)
+        for j in range(k):
+            key |= cbytes[:, j].astype(np.uint64) << np.uint64(8 * j)
+        keys = [key]
+    else:
+        padded = np.zeros((m, 16), np.uint8)
+        padded[:, :k] = cbytes
+        words = padded.view("<u8")
+        keys = [words[:, 0], words[:, 1]]
+    codes = np.full(m, -1, np.intp)
     names: list[str] = []
     while len(names) < 8:  # a few channels: one pass each, no sort
         todo = np.flatnonzero(codes < 0)
         if not todo.size:
             return codes, tuple(names)
         first = todo[0]
-        same = (words[:, 0] == words[first, 0]) & (words[:, 1] == words[first, 1])
+        same = keys[0] == keys[0][first]
+        for w in keys[1:]:
+            same &= w == w[first]
         codes[same] = len(names)
         names.append(cbytes[first].tobytes().rstrip(b"\0").decode("ascii", "replace"))
-    table, inverse = np.unique(
-        np.ascontiguousarray(cbytes).view("S16").ravel(), return_inverse=True
-    )
+    padded = np.zeros((m, 16), np.uint8)
+    padded[:, :k] = cbytes
+    table, inverse = np.unique(padded.view("S16").ravel(), return_inverse=True)
     return inverse.reshape(-1), tuple(n.decode("ascii", "replace") for n in table)
 
 
-def _parse_candump(data: bytes, line0: int) -> _Parsed:
-    """Frames of complete candump lines (``data`` ends with a newline); line0 = lines before."""
+def _parse_general(buf: NDArray[np.uint8], line_numbers: NDArray[np.int64]) -> _Parsed:
+    """Frames of complete candump lines of any layout (``buf`` ends with a newline).
+
+    ``line_numbers``: the line number of every line of ``buf``.
+    """
     pad = np.zeros(_PAD, np.uint8)
-    buf = np.frombuffer(data, np.uint8)
     win = _windows(np.concatenate([pad, buf, pad]))
     nl = np.flatnonzero(buf == 10)
     starts = np.empty_like(nl)
-    starts[0] = 0
+    starts[:1] = 0
     starts[1:] = nl[:-1] + 1
     ends = nl.copy()
     cr = (ends > starts) & (buf[np.maximum(ends - 1, 0)] == 13)
     ends[cr] -= 1
-    lines = line0 + 1 + np.arange(nl.shape[0], dtype=np.int64)
+    lines = line_numbers
     keep = ends > starts  # empty lines are skipped, as by candump/canplayer
     starts, ends, lines = starts[keep], ends[keep], lines[keep]
     n = starts.shape[0]
@@ -411,6 +428,260 @@ def _parse_candump(data: bytes, line0: int) -> _Parsed:
         channels=channels,
     )
     return _Parsed(frames, lines[ok], lines[~ok])
+
+
+# Fixed-layout fast path: most lines of a log share one layout (``(s.u) iface III#DD..``),
+# so the lines of one length are a byte matrix whose fields are fixed columns.
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Columns of the fields of a plain data-frame line ``(int.frac) chan ID#HEX``."""
+
+    dot: int
+    close: int  # ")"
+    sp2: int  # the space before the ID
+    hash: int
+
+
+def _layout_of(line: bytes) -> _Layout | None:
+    """The layout of one line if it is a plain data frame (no FD, remote, direction)."""
+    dot, close = line.find(b"."), line.find(b")")
+    sp2 = line.find(b" ", close + 2)
+    hsh = line.find(b"#", sp2 + 1)
+    if not (line[:1] == b"(" and 1 < dot < close and line[close + 1 : close + 2] == b" "):
+        return None
+    if not (close + 2 < sp2 < hsh and sp2 - close - 2 <= 16):
+        return None
+    whole, frac = line[1:dot], line[dot + 1 : close]
+    ident, data = line[sp2 + 1 : hsh], line[hsh + 1 :]
+    hexdigits = b"0123456789abcdefABCDEF"
+    if not (whole.isdigit() and frac.isdigit() and len(whole) <= 10 and len(frac) <= 9):
+        return None
+    if not (1 <= len(ident) <= 8 and len(data) <= 16 and len(data) % 2 == 0):
+        return None
+    if any(c not in hexdigits for c in ident + data):
+        return None
+    return _Layout(dot, close, sp2, hsh)
+
+
+def _u64(value: int) -> np.uint64:
+    return np.uint64(value)
+
+
+_BYTES_01: Final = _u64(0x0101010101010101)
+_LANE8: Final = _u64(0x00FF00FF00FF00FF)
+_LANE16: Final = _u64(0x0000FFFF0000FFFF)
+_LANE32: Final = _u64(0xFFFFFFFF)
+# _KEEP[k + 8]: a mask of the low k bytes of a word (k from -8 to 16, clipped to 0..8)
+_KEEP: Final = np.array([(1 << (8 * min(max(k, 0), 8))) - 1 for k in range(-8, 17)], np.uint64)
+
+
+def _swar_decimal(words: NDArray[np.uint64]) -> tuple[NDArray[np.uint64], NDArray[np.uint64]]:
+    """Values of 8 ASCII decimal digits per little-endian word (first digit in the low byte),
+    and a word that is non-zero where one of the 8 is not a digit."""
+    x = words ^ (_BYTES_01 * _u64(0x30))
+    bad = ((x + _BYTES_01 * _u64(0x76)) | x) & (_BYTES_01 * _u64(0x80))
+    x = (x * _u64(10) + (x >> _u64(8))) & _LANE8
+    x = (x * _u64(100) + (x >> _u64(16))) & _LANE16
+    x = (x * _u64(10000) + (x >> _u64(32))) & _LANE32
+    return x, bad
+
+
+def _swar_hex(words: NDArray[np.uint64]) -> tuple[NDArray[np.uint64], NDArray[np.uint64]]:
+    """Nibbles of 8 ASCII hex digits per word, and a word non-zero where one is not hex."""
+    b80 = _BYTES_01 * _u64(0x80)
+    low = words & ~b80  # bytes below 0x80: the comparisons below cannot carry
+    lower = low | (_BYTES_01 * _u64(0x20))
+    digit = (low + _BYTES_01 * _u64(0x50)) & ~(low + _BYTES_01 * _u64(0x46))
+    letter = (lower + _BYTES_01 * _u64(0x1F)) & ~(lower + _BYTES_01 * _u64(0x19))
+    bad = (words | ~(digit | letter)) & b80
+    nib = (words & (_BYTES_01 * _u64(0x0F))) + _u64(9) * ((words >> _u64(6)) & _BYTES_01)
+    return nib, bad
+
+
+def _swar_hex_bytes(nibbles: NDArray[np.uint64]) -> NDArray[np.uint64]:
+    """8 nibbles per word (first in the low byte) to 4 bytes in the low half, in order."""
+    x = ((nibbles & _LANE8) << _u64(4)) | ((nibbles >> _u64(8)) & _LANE8)
+    x = (x | (x >> _u64(8))) & _LANE16
+    out: NDArray[np.uint64] = (x | (x >> _u64(16))) & _LANE32
+    return out
+
+
+def _parse_fixed(
+    rows: NDArray[np.uint8], nhex: NDArray[np.int64], lay: _Layout
+) -> tuple[FrameArray, NDArray[np.bool_]]:
+    """Frames of the lines (rows: their first bytes) that have layout ``lay``, and which
+    rows do; ``nhex``: characters after the "#" of every line.
+
+    The fields are copied into fixed slots (digits right aligned, padded with "0") that
+    SWAR arithmetic on 64-bit words converts, 8 characters at a time.
+    """
+    m = rows.shape[0]
+    ni, nf = lay.dot - 1, lay.close - lay.dot - 1
+    idlen = lay.hash - lay.sp2 - 1
+    clen = lay.sp2 - lay.close - 2
+    ok = (rows[:, 0] == 40) & (rows[:, lay.dot] == 46) & (rows[:, lay.close] == 41)
+    ok &= (rows[:, lay.close + 1] == 32) & (rows[:, lay.sp2] == 32) & (rows[:, lay.hash] == 35)
+    dig = np.full((m, 32), 48, np.uint8)
+    dig[:, 16 - ni : 16] = rows[:, 1 : lay.dot]
+    dig[:, 32 - nf :] = rows[:, lay.dot + 1 : lay.close]
+    values, bad = _swar_decimal(dig.view("<u8"))
+    ok &= (bad[:, 0] | bad[:, 1] | bad[:, 2] | bad[:, 3]) == 0
+    v = values.astype(np.int64)
+    whole = v[:, 0] * 10**8 + v[:, 1]
+    frac = v[:, 2] * 10**8 + v[:, 3]
+    scale = 10**nf
+    t = (whole * scale + frac).astype(np.float64) / float(scale)
+    hx = np.full((m, 24), 48, np.uint8)
+    hx[:, 8 - idlen : 8] = rows[:, lay.sp2 + 1 : lay.hash]
+    avail = min(16, rows.shape[1] - lay.hash - 1)
+    hx[:, 8 : 8 + avail] = rows[:, lay.hash + 1 : lay.hash + 1 + avail]
+    ok &= (nhex >= 0) & (nhex <= avail) & (nhex % 2 == 0)
+    n = np.clip(nhex, 0, 16)
+    nib, bad = _swar_hex(hx.view("<u8"))
+    ok &= (bad[:, 0] | (bad[:, 1] & _KEEP[n + 8]) | (bad[:, 2] & _KEEP[n])) == 0
+    raw_id = _swar_hex_bytes(nib[:, 0]).byteswap().astype(np.int64) >> 32
+    payload = _swar_hex_bytes(nib[:, 1]) | (_swar_hex_bytes(nib[:, 2]) << _u64(32))
+    payload &= _KEEP[n // 2 + 8]  # the bytes past the line's payload
+    if clen <= 8:
+        chan = np.zeros((m, 8), np.uint8)
+        chan[:, :clen] = rows[:, lay.close + 2 : lay.sp2]
+        word = chan.view("<u8").ravel() ^ (_BYTES_01 * _u64(0x20))  # a space becomes 0
+        ok &= ((word - _BYTES_01) & ~word & (_BYTES_01 * _u64(0x80))) == 0
+    else:
+        chan = np.ascontiguousarray(rows[:, lay.close + 2 : lay.sp2])
+        ok &= ~np.any(chan == 32, axis=1)
+    codes, channels = _channel_codes(chan)
+    if idlen > 3:
+        error = (raw_id & CAN_ERR_FLAG) != 0 if idlen == 8 else np.zeros(m, np.bool_)
+        arb = np.where(error, raw_id & 0x1FFFFFFF, raw_id)
+        ok &= (arb <= 0x1FFFFFFF) & (raw_id >> 30 == 0)
+        extended = ~error
+    else:
+        error = np.zeros(m, np.bool_)
+        arb = raw_id
+        ok &= arb <= 0x7FF
+        extended = np.zeros(m, np.bool_)
+    frames = FrameArray(
+        t=t,
+        id=arb.astype(np.uint32),
+        extended=extended,
+        dlc=(n // 2).astype(np.uint8),
+        data=payload.view(np.uint8).reshape(m, 8),
+        error=error,
+        remote=np.zeros(m, np.bool_),
+        fd=np.zeros(m, np.bool_),
+        channel=codes.astype(np.uint16),
+        channels=channels,
+    )
+    return frames, ok
+
+
+def _merge_channels(parts: list[FrameArray]) -> tuple[list[NDArray[np.uint16]], tuple[str, ...]]:
+    """Channel codes of every part in one shared name table."""
+    table: dict[str, int] = {}
+    codes = []
+    for p in parts:
+        remap = np.array([table.setdefault(c, len(table)) for c in p.channels] or [0], np.uint16)
+        codes.append(remap[p.channel])
+    return codes, tuple(table)
+
+
+_BLOCK_ROWS: Final = 16384  # lines converted at a time: the temporaries stay in the cache
+
+
+def _parse_candump(data: bytes, line0: int) -> _Parsed:
+    """Frames of complete candump lines (``data`` ends with a newline); line0 = lines before.
+
+    Lines with the layout of a sampled plain data-frame line (up to three layouts) go
+    through the fixed-layout path; the rest (and lines that do not fit) through
+    :func:`_parse_general`.
+    """
+    buf = np.frombuffer(data, np.uint8)
+    nl = np.flatnonzero(buf == 10)
+    count = nl.shape[0]
+    starts = np.empty_like(nl)
+    starts[:1] = 0
+    starts[1:] = nl[:-1] + 1
+    lens = nl - starts
+    numbers = line0 + 1 + np.arange(count, dtype=np.int64)
+    fast: list[tuple[FrameArray, NDArray[np.intp]]] = []  # frames and their line indexes
+    done = np.zeros(count, np.bool_)
+    uniform = count > 0 and (nl[0] + 1) * count == buf.shape[0]
+    tried: set[_Layout] = set()
+    for attempt in range(3):
+        if attempt == 0 and uniform:  # every line of one length: a zero-copy matrix
+            todo = np.arange(count)
+        else:
+            todo = np.flatnonzero(~done)
+            if todo.size < max(64, count // 64 if fast else 0):
+                break
+        lay = None
+        for i in todo[:: max(1, todo.size // 8)][:8].tolist():
+            lay = _layout_of(data[starts[i] : nl[i]])
+            if lay is not None and lay not in tried:
+                break
+            lay = None
+        if lay is None:
+            break
+        tried.add(lay)
+        width = lay.hash + 17
+        if attempt == 0 and uniform:
+            sel = todo
+            rows = buf.reshape(count, -1)
+        else:
+            ln = lens[todo]
+            sel = todo[(ln > lay.hash) & (ln <= width) & (starts[todo] + width <= buf.size)]
+            rows = np.lib.stride_tricks.sliding_window_view(buf, width)[starts[sel]]
+        nhex = lens[sel] - lay.hash - 1
+        blocks = [
+            _parse_fixed(rows[b : b + _BLOCK_ROWS], nhex[b : b + _BLOCK_ROWS], lay)
+            for b in range(0, sel.shape[0], _BLOCK_ROWS)
+        ]
+        ok = np.concatenate([k for _, k in blocks]) if blocks else np.zeros(0, np.bool_)
+        frames = FrameArray.concat([f for f, _ in blocks])
+        if not ok.all():
+            frames = frames.take(ok)
+            sel = sel[ok]
+        fast.append((frames, sel))
+        done[sel] = True
+    if not fast:
+        return _parse_general(buf, numbers)
+    rest = np.flatnonzero(~done)
+    parts = [f for f, _ in fast]
+    where = [i for _, i in fast]
+    bad = np.empty(0, np.int64)
+    dropped = np.empty(0, np.intp)  # lines without a frame (empty or malformed)
+    if rest.size:
+        size = lens[rest] + 1
+        ends = np.cumsum(size)
+        take = np.repeat(starts[rest] - (ends - size), size) + np.arange(int(ends[-1]))
+        slow = _parse_general(buf[take], numbers[rest])
+        parts.append(slow.frames)
+        where.append(slow.line - line0 - 1)
+        bad = slow.bad
+        dropped = rest[~np.isin(rest, where[-1])]
+    if len(parts) == 1:
+        return _Parsed(parts[0], numbers[where[0]], bad)
+    codes, channels = _merge_channels(parts)
+    n = count - dropped.shape[0]
+    out = FrameArray.empty(max(p.data.shape[1] for p in parts))
+    cols = {
+        name: np.zeros((n, *getattr(out, name).shape[1:]), getattr(out, name).dtype)
+        for name in ("t", "id", "extended", "dlc", "data", "error", "remote", "fd", "channel")
+    }
+    line = np.empty(n, np.int64)
+    for p, w, c in zip(parts, where, codes, strict=True):
+        pos = w - np.searchsorted(dropped, w)
+        line[pos] = numbers[w]
+        for name, col in cols.items():
+            src = c if name == "channel" else getattr(p, name)
+            if name == "data":
+                col[pos, : src.shape[1]] = src
+            else:
+                col[pos] = src
+    return _Parsed(FrameArray(**cols, channels=channels), line, bad)
 
 
 def _candump_chunks(
@@ -1040,6 +1311,61 @@ def read_log(
         yield from _mf4_frames(p, tolerant, st)
     else:
         yield from _text_frames(p, _text_reader(suffix), tolerant, st)
+
+
+_BATCH_FRAMES: Final = 1 << 17
+
+
+def iter_log_arrays(
+    path: str | os.PathLike[str],
+    *,
+    tolerant: bool = False,
+    stats: ReadStats | None = None,
+    include_tx: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+    batch: int = _BATCH_FRAMES,
+) -> Iterator[FrameArray]:
+    """The frames of a log as consecutive batches of at least ``batch`` frames (but the
+    last; a candump chunk may be larger), so memory stays bounded for huge logs.
+
+    On damage (strict) the batches before it, the last one ending just before the
+    damage, are yielded and then the :class:`LogError` is raised.
+    """
+    p = Path(path)
+    suffix = _suffix(p, SUPPORTED)
+    st = stats if stats is not None else ReadStats()
+    if suffix == ".log":
+        yield from _candump_chunks(p, tolerant, st, progress)
+        return
+    pending: list[FrameArray] = []
+    size = 0
+    try:
+        if suffix == ".blf":
+            for part in _blf_array(p, tolerant, st, progress):
+                pending.append(part)
+                size += len(part)
+                if size >= batch:
+                    yield FrameArray.concat(pending)
+                    pending, size = [], 0
+        else:
+            frames: list[LogFrame] = []
+            try:
+                for frame in read_log(p, tolerant=tolerant, stats=st, include_tx=include_tx):
+                    frames.append(frame)
+                    if len(frames) >= batch:
+                        pending.append(FrameArray.from_messages(frames))
+                        frames = []
+                        yield FrameArray.concat(pending)
+                        pending = []
+            finally:
+                if frames:
+                    pending.append(FrameArray.from_messages(frames))
+    except LogError:
+        if pending:
+            yield FrameArray.concat(pending)
+        raise
+    if pending:
+        yield FrameArray.concat(pending)
 
 
 def read_log_array(

@@ -287,3 +287,69 @@ def read_frames_array(spec: list[tuple[str, int]]) -> FrameArray:
         for i, (ch, ident) in enumerate(spec)
     ]
     return FrameArray.from_messages(frames)
+
+
+def _bulk_lines(n: int, seed: int) -> list[bytes]:
+    """Mostly plain lines of a few layouts, variants and damaged lines mixed in."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        t = f"({1_700_000_000 + i // 1000}.{i % 1000:06d})".encode()
+        k = int(rng.integers(0, 100))
+        data = rng.bytes(int(rng.integers(0, 9))).hex().upper().encode()
+        if k < 70:
+            line = t + b" can%d " % (i % 3) + b"%03X#" % int(rng.integers(0, 0x800)) + data
+        elif k < 80:
+            line = t + b" vcan12 " + b"%08X#" % int(rng.integers(0, 1 << 29)) + data
+        elif k < 83:
+            line = t + b" can0 20000004#0000080000000000"  # error frame
+        elif k < 86:
+            line = t + b" can0 7FF#R"
+        elif k < 88:
+            line = t + b" can1 321##3" + b"11" * 12
+        elif k < 90:
+            line = t + b" can0 123#" + data + b" T"
+        else:  # damage at a fixed-layout position, one kind each
+            line = bytearray(t + b" can0 123#DEADBEEF")
+            spot = [1, 11, 18, 21, 24, 27, 30, 33][k % 8]
+            line[spot : spot + 1] = b"GX. #)(Z"[k % 8 : k % 8 + 1]
+            line = bytes(line)
+        out.append(line)
+    return out
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_fixed_layout_path_equals_the_general_parser(
+    seed: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from replay import logs
+    from replay.logs import _parse_candump, _parse_general
+
+    lines = _bulk_lines(5000, seed)
+    data = b"\n".join(lines) + b"\n"
+    rows = []
+    fixed = logs._parse_fixed
+    monkeypatch.setattr(
+        logs, "_parse_fixed", lambda r, n, lay: rows.append(len(r)) or fixed(r, n, lay)
+    )
+    fast = _parse_candump(data, 10)
+    assert sum(rows) > 3500  # most lines went through the fixed-layout path
+    slow = _parse_general(np.frombuffer(data, np.uint8), 11 + np.arange(len(lines)))
+    assert len(fast.frames) > 4000 and slow.bad.size > 100
+    for name in ("t", "id", "extended", "dlc", "data", "error", "remote", "fd"):
+        assert np.array_equal(getattr(fast.frames, name), getattr(slow.frames, name)), name
+    names_fast = np.array(fast.frames.channels)[fast.frames.channel]
+    names_slow = np.array(slow.frames.channels)[slow.frames.channel]
+    assert np.array_equal(names_fast, names_slow)
+    assert np.array_equal(fast.line, slow.line) and np.array_equal(fast.bad, slow.bad)
+
+
+def test_damage_in_a_fixed_layout_line_is_reported_at_its_line(tmp_path: Path) -> None:
+    lines = [b"(1700000000.%06d) can0 123#DEADBEEF" % i for i in range(3000)]
+    lines[2345] = lines[2345][:30] + b"Z" + lines[2345][31:]
+    path = tmp_path / "d.log"
+    path.write_bytes(b"\n".join(lines) + b"\n")
+    with pytest.raises(LogError) as info:
+        read_log_array(path)
+    assert str(info.value).endswith("at line 2346")
+    assert info.value.partial is not None and len(info.value.partial) == 2345
