@@ -191,6 +191,8 @@ def _resolve(root: Table, path: Path, check_permissions: bool) -> ServiceConfig:
         raise output.error("bus", f"{output_bus!r} is not one of the buses ({', '.join(buses)})")
     status_id = _frame_id(output, "status_id", 0x310)
     status_data_id = output.get("status_data_id", int, status_id)
+    if not 0 <= status_data_id <= 0xFFF:
+        raise output.error("status_data_id", f"{status_data_id:#x} is not a 12-bit Data ID")
     output.finish()
 
     filt = root.table("filter")
@@ -233,6 +235,7 @@ def _resolve(root: Table, path: Path, check_permissions: bool) -> ServiceConfig:
     data_ids = [w.data_id for w in wheels] + [status_data_id]
     if len(set(data_ids)) != len(data_ids):
         raise root.error("wheels", f"E2E Data IDs are not unique: {[hex(i) for i in data_ids]}")
+    _check_input_ids(root, wheels, output_bus, set(ids))
     recording = _recording(root.table("recording"), base)
     calibration_file = None
     calibration = None
@@ -269,6 +272,24 @@ def _resolve(root: Table, path: Path, check_permissions: bool) -> ServiceConfig:
     )
 
 
+def _check_input_ids(
+    root: Table, wheels: list[WheelConfig], output_bus: str, output_ids: set[int]
+) -> None:
+    """One input per frame ID and bus; no input on an ID the service itself sends."""
+    seen: dict[tuple[str, int, bool], str] = {}
+    for w in wheels:
+        for i in w.inputs:
+            key = (i.bus, i.frame_id, i.extended)
+            where = f"wheels.{w.position}.inputs.{i.name}"
+            if key in seen:
+                raise root.error(
+                    where, f"frame {i.frame_id:#x} on bus {i.bus} is already the input {seen[key]}"
+                )
+            if i.bus == output_bus and not i.extended and i.frame_id in output_ids:
+                raise root.error(where, f"frame {i.frame_id:#x} is one the service sends")
+            seen[key] = where
+
+
 def _buses(table: Table, base: Path, check_permissions: bool) -> dict[str, BusConfig]:
     from dbc import reference_dbc_path
 
@@ -294,11 +315,15 @@ def _buses(table: Table, base: Path, check_permissions: bool) -> dict[str, BusCo
             fd=t.get("fd", bool, False),
             dbc_files=tuple(paths),
             bitrate=bitrate,
-            receive_buffer_bytes=t.get("receive_buffer_bytes", int, 4 * 1024 * 1024),
+            receive_buffer_bytes=int(
+                t.number("receive_buffer_bytes", 4 * 1024 * 1024, _positive, "> 0 bytes")
+            ),
         )
         t.finish()
     if not buses:
         raise table.error("", "no bus is configured")
+    if len(buses) > 4:
+        raise table.error("", f"{len(buses)} buses: the status frame carries the state of 4")
     table.finish()
     return buses
 
@@ -403,8 +428,11 @@ def _input(t: Table, name: str, buses: dict[str, BusConfig], cutoff: float) -> I
         if role not in ROLES:
             raise st.error(role, f"unknown role (expected one of {', '.join(ROLES)})")
         sig = st.require(role, str)
-        if sig not in [s.name for s in msg.signals]:
+        found = next((s for s in msg.signals if s.name == sig), None)
+        if found is None:
             raise st.error(role, f"signal {sig!r} is not in message {msg.name}")
+        if found.multiplexer_ids or found.is_multiplexer:
+            raise st.error(role, f"signal {sig!r} is multiplexed: not supported as an input")
         signals[role] = sig
     st.finish()
     cycle = (msg.cycle_time or 0) / 1000
@@ -467,6 +495,8 @@ def _gates(t: Table) -> GateConfig:
             "0 < mu_max <= 2.0: the frame cannot carry more",
         ),
     )
+    if g.alpha_hysteresis_deg >= g.alpha_min_deg and g.alpha_min_deg > 0:
+        raise t.error("alpha_hysteresis_deg", "must be smaller than alpha_min_deg")
     t.finish()
     return g
 
@@ -478,7 +508,7 @@ def _recording(t: Table, base: Path) -> RecordingConfig:
         directory=base / t.get("directory", str, str(d.directory)),
         max_bytes=int(t.number("max_megabytes", d.max_bytes / 2**20, _positive, "> 0") * 2**20),
         max_seconds=t.number("max_seconds", d.max_seconds, _positive, "> 0"),
-        queue_size=t.get("queue_size", int, d.queue_size),
+        queue_size=int(t.number("queue_size", d.queue_size, lambda v: v >= 1, ">= 1")),
     )
     t.finish()
     return r

@@ -89,10 +89,15 @@ class Core:
             self.error_frames += 1
             self.bus_state[bus] = bus_state_from_error_frame(frame, self.bus_state[bus])
             return
-        cfg: InputConfig | None = self.screens[bus].admit(frame)
-        if cfg is None:
+        screen = self.screens.get(bus)
+        cfg: InputConfig | None = None if screen is None else screen.admit(frame)
+        if cfg is None or screen is None:
             return
-        self._by_bus[bus][(cfg.frame_id, cfg.extended)].add(t_ns, frame.data)
+        try:
+            self._by_bus[bus][(cfg.frame_id, cfg.extended)].add(t_ns, frame.data)
+        except Exception as err:  # a frame the DBC cannot decode (a missing mux page): drop
+            screen.rejected[Reject.UNDECODABLE] += 1
+            log.debug("bus %s: frame %#x not decodable: %s", bus, frame.arbitration_id, err)
 
     def bus_opened(self, t_ns: int, bus: str) -> None:
         """The bus was (re)created: its inputs' deadlines count from now."""
@@ -142,18 +147,20 @@ class Core:
                 or self.bus_state[b] in (BusState.BUS_OFF, BusState.ERROR_PASSIVE)
                 for b in needed
             )
+            fid = wheel.config.estimate_id
             try:
                 fields = wheel.tick(t_ns, bus_fault)
+                data = encode_estimate(fields, self.counters.get(fid, 0), wheel.config.data_id)
             except Exception:
                 log.exception("wheel %s: processing failed at t=%d ns", wheel.config.position, t_ns)
                 fields = wheel.error_fields()
-            fid = wheel.config.estimate_id
-            data = encode_estimate(fields, self.counters.get(fid, 0), wheel.config.data_id)
+                data = encode_estimate(fields, self.counters.get(fid, 0), wheel.config.data_id)
             out.append(OutFrame(fid, data, "estimate", wheel.config.position, fields))
         if t_ns >= self._next_status_ns:
-            self._next_status_ns += int(self.config.status_cycle_s * NS)
+            cycle = round(self.config.status_cycle_s * NS)
+            self._next_status_ns += cycle
             if self._next_status_ns <= t_ns:  # after a stall: no burst, the next cycle from now
-                self._next_status_ns = t_ns + int(self.config.status_cycle_s * NS)
+                self._next_status_ns = t_ns + cycle
             fid = self.config.status_id
             data = encode_status(
                 self.status_fields(),
@@ -194,7 +201,7 @@ class Core:
             service = ServiceState.DEGRADED
         else:
             service = ServiceState.RUNNING
-        version = tuple(int(p) for p in __version__.split(".")[:3])
+        version = _version_numbers(__version__)
         return StatusFields(
             service=service,
             recording=self.recording,
@@ -203,8 +210,15 @@ class Core:
             healthy_slip=per_wheel("healthy_slip", False),
             nominal_pressure=per_wheel("nominal_pressure", False),
             nominal_camber=per_wheel("nominal_camber", False),
-            version=(version[0], version[1], version[2]),
+            version=version,
             first_failing_gate=(gates[0], gates[1], gates[2], gates[3]),
             rejected_frames=sum(self.rejected.values()),
             missed_ticks=self.missed_ticks,
         )
+
+
+def _version_numbers(version: str) -> tuple[int, int, int]:
+    """major.minor.patch of a PEP 440 version (digits only; '0.2.0.dev1' -> (0, 2, 0))."""
+    parts = [int("".join(c for c in p if c.isdigit()) or 0) for p in version.split(".")[:3]]
+    parts += [0] * (3 - len(parts))
+    return parts[0], parts[1], parts[2]

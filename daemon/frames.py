@@ -5,6 +5,7 @@ after the CRC. Saturation happens before encoding, so no value can become a rese
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import Enum
 
@@ -41,6 +42,8 @@ def _raw(value: Field, lsb: float, offset: float, top: int, bits: int) -> int:
         return all_ones
     if value is Code.ERROR:
         return all_ones - 1
+    if not math.isfinite(value):
+        return all_ones - 1  # a value that is not a number is an error, never a wrap
     raw = round((value - offset) / lsb)
     return min(max(raw, 0), top)
 

@@ -11,6 +11,7 @@ invalid; invalid samples never enter the filters.
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from dataclasses import dataclass
 from enum import Enum
@@ -44,6 +45,7 @@ class Reject(Enum):
     FD = "fd"
     LENGTH = "length"
     UNKNOWN_ID = "unknown_id"
+    UNDECODABLE = "undecodable"  # the DBC cannot decode it (e.g. a multiplexer page it lacks)
 
 
 # Linux SocketCAN error frames (linux/can/error.h): class bits in the ID, details in data[1].
@@ -99,7 +101,7 @@ class InputDecoder:
         for role, name in config.signals.items():
             sig = message.get_signal_by_name(name)
             reserved = None
-            if not sig.is_signed and sig.length >= 2:
+            if not sig.is_signed and not sig.is_float and sig.length >= 2:
                 top = (1 << sig.length) - 1
                 reserved = (top, top - 1)
             specs.append(
@@ -125,14 +127,17 @@ class InputDecoder:
     def decode(self, data: bytes | bytearray) -> tuple[Sample, tuple[float, ...]]:
         """Role values in ``self.roles`` order, or INVALID (reserved code, out of range)."""
         raw = cast(
-            "dict[str, int]", self._message.decode(bytes(data), decode_choices=False, scaling=False)
+            "dict[str, int | float]",
+            self._message.decode(bytes(data), decode_choices=False, scaling=False),
         )
         sensor: dict[str, float] = {}
         for spec in self._specs:
-            r = int(raw[spec.signal])
-            if spec.reserved is not None and r in spec.reserved:
+            r = raw[spec.signal]
+            if spec.reserved is not None and int(r) in spec.reserved:
                 return Sample.INVALID, ()
-            value = r * spec.factor + spec.offset
+            value = float(r) * spec.factor + spec.offset  # IEEE float signals stay exact
+            if not math.isfinite(value):
+                return Sample.INVALID, ()
             if (spec.minimum is not None and value < spec.minimum - 1e-9 * abs(spec.minimum)) or (
                 spec.maximum is not None and value > spec.maximum + 1e-9 * abs(spec.maximum)
             ):

@@ -88,6 +88,7 @@ class Service:
         self.notifier = notifier or Notifier.from_environment()
         self.recorder = recorder
         self.events: queue.Queue[BusEvent] = queue.Queue(maxsize=50_000)
+        self._stamp_lock = threading.Lock()  # see BusSupervisor._put
         self.start_ns = clock()
         self.core = Core(config, load_databases(config.buses), self.start_ns)
         self.supervisors = {
@@ -100,6 +101,7 @@ class Service:
                 self.events,
                 bus_factory,
                 clock,
+                self._stamp_lock,
             )
             for name, bus in config.buses.items()
         }
@@ -139,7 +141,8 @@ class Service:
                         wait_s = (next_tick - now) / 1e9 / self.speed
                         self._handle(self.events.get(timeout=wait_s))
                     continue
-                t_tick = self.clock()
+                with self._stamp_lock:
+                    t_tick = self.clock()
                 self._drain_until(t_tick)
                 missed = (t_tick - next_tick) // tick_ns
                 self._tick(t_tick, int(missed), t_tick - next_tick)
@@ -243,9 +246,6 @@ class Service:
         if state is not self.core.recording:
             self.core.recording_state(t_ns, state)
             self.recorder.event("recording_state", t_ns, time.time_ns(), state=state.name)
-
-    def set_recording_state(self, state: RecordingState) -> None:
-        self.core.recording_state(self.clock(), state)
 
     def status_line(self) -> str:
         parts = []

@@ -25,6 +25,11 @@ log = logging.getLogger("tiremu.bus")
 BACKOFF_MIN_S = 0.1
 BACKOFF_MAX_S = 2.0
 RECV_TIMEOUT_S = 0.05
+NOTHING_FILTER: dict[str, int | bool] = {
+    "can_id": 0x1FFFFFFF,
+    "can_mask": 0x1FFFFFFF,
+    "extended": True,
+}
 
 
 @dataclass(frozen=True)
@@ -47,10 +52,11 @@ def open_python_can_bus(config: BusConfig, filters: list[dict[str, int | bool]])
     import can
 
     kwargs: dict[str, Any] = {"interface": config.interface, "channel": config.channel}
-    if config.interface == "socketcan" and filters:
-        # kernel filters; error frames pass them (CAN_RAW_ERR_FILTER). Other interfaces
-        # filter in Python, where a filter list would also drop the error frames.
-        kwargs["can_filters"] = filters
+    if config.interface == "socketcan":
+        # kernel filters; error frames pass them (CAN_RAW_ERR_FILTER). A bus without inputs
+        # (output only) gets one that matches nothing but the unused extended ID 0x1FFFFFFF.
+        # Other interfaces filter in Python, where a filter list would drop error frames too.
+        kwargs["can_filters"] = filters or [NOTHING_FILTER]
     if config.fd:
         kwargs["fd"] = True
     if config.bitrate:
@@ -80,8 +86,10 @@ class BusSupervisor:
         events: queue.Queue[BusEvent],
         factory: BusFactory = open_python_can_bus,
         clock: Callable[[], int] = time.monotonic_ns,
+        stamp_lock: threading.Lock | None = None,
     ) -> None:
         self.config = config
+        self.stamp_lock = stamp_lock or threading.Lock()
         self.filters = filters
         self.events = events
         self.factory = factory
@@ -120,16 +128,25 @@ class BusSupervisor:
                 bus.shutdown()
             except Exception as err:
                 log.debug("bus %s: shutdown failed: %s", self.config.name, err)
-            self._put(BusEvent("closed", self.clock(), self.config.name, error=why))
+            self._put("closed", error=why)
 
-    def _put(self, event: BusEvent) -> None:
-        """Block while the service loop is behind (bounded memory), but never past a stop."""
+    def _put(self, kind: str, message: Any = None, error: str = "") -> None:
+        """Stamp an event with the clock and queue it in one step, under the lock the service
+        loop holds while it reads its tick time: every event stamped before a tick is in the
+        queue when the loop drains it (a tick uses exactly the frames received up to it,
+        can-interface.md section 3). A full queue makes the reader wait (bounded memory);
+        the frame is stamped again when it gets in."""
         while not self._stop.is_set():
-            try:
-                self.events.put(event, timeout=0.1)
-                return
-            except queue.Full:
-                continue
+            with self.stamp_lock:
+                event = BusEvent(
+                    kind, self.clock(), self.config.name, message, time.time_ns(), error
+                )
+                try:
+                    self.events.put_nowait(event)
+                    return
+                except queue.Full:
+                    pass
+            self._stop.wait(0.0005)
 
     def _run(self) -> None:
         backoff = BACKOFF_MIN_S
@@ -153,7 +170,7 @@ class BusSupervisor:
                 with self._lock:
                     self.bus = bus
                 self._failed.clear()
-                self._put(BusEvent("opened", self.clock(), name))
+                self._put("opened")
                 self.recreations += 1
                 log.info("bus %s: open (%s %s)", name, self.config.interface, self.config.channel)
             try:
@@ -168,4 +185,4 @@ class BusSupervisor:
                 continue
             if msg is not None:
                 backoff = BACKOFF_MIN_S
-                self._put(BusEvent("frame", self.clock(), name, msg, time.time_ns()))
+                self._put("frame", msg)

@@ -36,20 +36,22 @@ class InputState:
         # slow optional inputs (pressure, camber) use their latest sample, unfiltered
         self.filter = None if slow else StreamingLowPass(cutoff_hz, self.config.rate_hz, order)
         self.group_delay_s = 0.0 if self.filter is None else self.filter.group_delay_s
+        self.group_delay_ns = round(self.group_delay_s * NS)
         self.pending_t: list[int] = []
         self.pending_v: list[tuple[float, ...]] = []
         self.invalid_since_tick = False
-        self.last_rx_ns: int | None = None
+        self.last_ok_ns: int | None = None  # receive time of the last valid sample
         self.deadline_ref_ns = start_ns
+        self.timeout_ns = round(self.config.timeout_s * NS)
         self.value: np.ndarray | None = None
         self.value_t_ns = 0
 
     def add(self, t_ns: int, data: bytes | bytearray) -> None:
         status, values = self.decoder.decode(data)
-        self.last_rx_ns = t_ns
         if status is Sample.INVALID:
             self.invalid_since_tick = True
             return
+        self.last_ok_ns = t_ns
         self.pending_t.append(t_ns)
         self.pending_v.append(values)
 
@@ -58,10 +60,12 @@ class InputState:
         self.deadline_ref_ns = t_ns
 
     def timed_out(self, t_ns: int) -> bool:
+        # counted from the last *valid* sample: an input that sends only reserved codes
+        # times out, so its last value is never held (section 3)
         base = self.deadline_ref_ns
-        if self.last_rx_ns is not None and self.last_rx_ns > base:
-            base = self.last_rx_ns
-        return t_ns - base > self.config.timeout_s * NS
+        if self.last_ok_ns is not None and self.last_ok_ns > base:
+            base = self.last_ok_ns
+        return t_ns - base > self.timeout_ns
 
     def flush(self) -> None:
         """Filter the samples since the last tick in one call; keep the latest output."""
@@ -86,7 +90,7 @@ class Held:
     mu: float
     mu_std: float
     lower_bound: bool
-    t_info_ns: float  # the oldest required sample time minus the filter's group delay
+    t_info_ns: int  # the oldest required sample time minus the filter's group delay
 
 
 @dataclass(frozen=True)
@@ -123,7 +127,7 @@ class WheelProcessor:
             else InputChain.from_calibration(service.calibration, config.position)
         )
         self.required = [i for i in inputs if i.config.required]
-        self.group_delay_s = max(i.group_delay_s for i in self.required)
+        self.group_delay_ns = max(i.group_delay_ns for i in self.required)
         self.initialised = False
         self.healthy_since_ns: int | None = None
         self.alpha_passed = False
@@ -134,9 +138,6 @@ class WheelProcessor:
 
     def latest(self, role: str) -> float | None:
         """The latest filtered value of a role, None when its input has none (timed out)."""
-        return self._value(role)
-
-    def _value(self, role: str) -> float | None:
         for i in self.inputs:
             if role in i.roles and i.value is not None:
                 return float(i.value[i.roles.index(role)])
@@ -152,6 +153,7 @@ class WheelProcessor:
                 i.restart()
                 i.pending_t.clear()
                 i.pending_v.clear()
+                i.invalid_since_tick = False
             self.report = WheelReport(Quality.ERROR, Gate.NONE, False, False, False, False)
             raise
 
@@ -186,8 +188,8 @@ class WheelProcessor:
             else:
                 self.healthy_since_ns = None
 
-        pressure = self._value("pressure")
-        camber = self._value("camber")
+        pressure = self.latest("pressure")
+        camber = self.latest("camber")
         fresh, gate = self._estimate(t_ns, pressure) if all_healthy else (None, Gate.NONE)
 
         if bus_fault:
@@ -225,7 +227,7 @@ class WheelProcessor:
             self.held = Held(mu, mu_std, lower, t_info)
             age = (t_ns - t_info) / NS
             return EstimateFields(mu, quality, mu_std, age, slip, lower)
-        if quality in (Quality.INITIALISING,):
+        if quality is Quality.INITIALISING:
             return EstimateFields(
                 Code.NOT_AVAILABLE, quality, Code.NOT_AVAILABLE, Code.NOT_AVAILABLE, slip, False
             )
@@ -247,17 +249,17 @@ class WheelProcessor:
 
     def _estimate(
         self, t_ns: int, pressure: float | None
-    ) -> tuple[tuple[str, float, float, float] | None, Gate]:
+    ) -> tuple[tuple[str, float, float, int] | None, Gate]:
         """(kind, mu, mu_std, t_info) of this tick's estimate, and the first failing gate."""
         names = ("fx", "fy", "fz", "mx", "my", "mz", "speed", "alpha")
-        found = [self._value(r) for r in names]
+        found = [self.latest(r) for r in names]
         values = [v for v in found if v is not None]
         if len(values) < len(found):
             return None, Gate.NONE
         fx, fy, fz, mx, my, mz, speed, alpha = values
         if self.chain is not None:
             # the input chain (docs/input-chain.md): hub, transducer axes -> contact, road axes
-            camber = self._value("camber")
+            camber = self.latest("camber")
             c = self.chain.to_contact(
                 {"fx": fx, "fy": fy, "fz": fz, "mx": mx, "my": my, "mz": mz}, camber_deg=camber
             )
@@ -271,7 +273,7 @@ class WheelProcessor:
         status = Status(int(e.status))
         mu, mu_std, x_pa = float(e.mu), float(e.mu_std), float(e.x_pa)
         t_oldest = min(i.value_t_ns for i in self.required)
-        t_info = t_oldest - self.group_delay_s * NS
+        t_info = t_oldest - self.group_delay_ns
         if status is Status.INVALID_INPUT:
             return ("invalid", mu, mu_std, t_info), Gate.NONE
         gate = self._first_failing_gate(fx, fy, fz, speed, alpha, x_pa, mu, mu_std)

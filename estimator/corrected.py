@@ -21,7 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from estimator.brush import BrushForces
 from estimator.closed_form import adhesion_from_trail
-from estimator.conditioning import kappa_x
+from estimator.conditioning import kappa_x, mu_std_from_derivative
 from estimator.estimate import Estimate, EstimatorConfig, _as_flat
 from estimator.status import Status
 
@@ -133,22 +133,21 @@ def estimate_skewed(
         f, _ = force_and_trail(zeta, epsilon)
         ratio = abs_fy / fz_f
         mu = ratio / f
-        # d mu/dx = -mu f'(zeta) / (f g'(zeta)), central differences on the closed form
+        # d mu/dx = -mu f'(zeta) / (f g'(zeta)) [D]: mu = (|Fy|/Fz)/f(zeta(x)) differentiated
+        # through g(zeta) = x; central differences on the closed forms of spec 1.7
         h = 1e-6 * 1.5 * (1.0 + epsilon)
         zp, zm = np.minimum(zeta + h, 1.5 * (1 + epsilon)), np.maximum(zeta - h, 0.0)
         (fp, gp), (fm, gm) = force_and_trail(zp, epsilon), force_and_trail(zm, epsilon)
         dmu_dx = np.where(np.abs(gp - gm) > 0, -mu * (fp - fm) / (f * (gp - gm)), mu)
         kap = x * dmu_dx / mu
-        noise = cfg.noise
-        d_fy = (mu - dmu_dx * x) / abs_fy * noise.fy
-        d_mz = dmu_dx / (a_f * abs_fy) * noise.mz
-        d_fz = mu / fz_f * noise.fz
-        d_a = dmu_dx * x * noise.a_rel
-        mu_std = np.sqrt(d_fy**2 + d_mz**2 + d_fz**2 + d_a**2)
+        mu_std = mu_std_from_derivative(mu, dmu_dx, x, abs_fy, fz_f, a_f, cfg.noise)
+        # [O] the conditioning gate at the same kappa_x as the parabola's x_max (spec 1.5)
         kappa_max = float(kappa_x(adhesion_from_trail(cfg.x_max)))
         invalid = ~(
             np.isfinite(fy_f) & np.isfinite(mz_f) & np.isfinite(fz_f) & np.isfinite(a_f)
         ) | ~((fz_f > 0) & (a_f > 0))
+        # non-physical magnitudes: mu or mu_std overflow (as in estimator.estimate)
+        invalid |= (x < 1.0 / 3.0) & (abs_fy > 0) & (~np.isfinite(mu) | np.isnan(mu_std))
         no_root = (x >= 1.0 / 3.0) | (abs_fy == 0.0) | invalid
         # full sliding gives x = -eps/5 up to round-off in Mz
         sliding = (x <= x_lo + _SLIDING_TOLERANCE) & ~no_root

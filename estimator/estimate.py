@@ -143,7 +143,8 @@ def _estimate_block(
         dmu_dx = np.divide(q, l2, out=q)
         np.multiply(x, dmu_dx, out=kap)
         kap /= mu
-        # mu_std (spec 1.5), the same terms as estimator.conditioning.mu_std_from_derivative
+        # mu_std (spec 1.5): the terms of estimator.conditioning.mu_std_from_derivative, in
+        # place with preallocated buffers (this block is the hot path)
         inv_afy = np.divide(1.0, a_fy, out=a_fy)
         t = dmu_dx * x
         np.subtract(mu, t, out=t)

@@ -40,7 +40,8 @@ class OfflineResult:
     # (id, data) the core built for each frame the service reports as sent (tx record)
     sent: list[tuple[int, bytes]] = field(default_factory=list)
     recorded_tx: list[tuple[int, bytes]] = field(default_factory=list)  # what the service sent
-    dropped_records: int = 0  # sequence gaps in the recording
+    dropped_records: int = 0  # sequence gaps and reported drops in the recording
+    unknown_bus_frames: int = 0  # frames of a bus the config does not have
     inputs: list[tuple[int, dict[str, dict[str, float | None]]]] = field(default_factory=list)
     frames: int = 0
     ticks: int = 0
@@ -51,6 +52,11 @@ class OfflineResult:
         if not self.recorded_tx:
             return None
         return self.sent == self.recorded_tx
+
+    @property
+    def complete(self) -> bool:
+        """Whether the recording dropped nothing (only then must it be reproduced)."""
+        return self.dropped_records == 0 and self.unknown_bus_frames == 0
 
 
 def _collect(result: OfflineResult, t_ns: int, out: list[OutFrame], core: Core) -> None:
@@ -87,14 +93,18 @@ def replay_recording(records: Iterable[Record], config: ServiceConfig) -> Offlin
                 result.recorded_tx.append((msg.arbitration_id, bytes(msg.data)))
                 built = _match_send(core, pending, msg.arbitration_id, t, ok=True)
                 result.sent.append((msg.arbitration_id, b"" if built is None else built.data))
-            else:
+            elif bus in config.buses:
                 result.frames += 1
                 core.frame(t, bus, msg)
+            else:
+                result.unknown_bus_frames += 1
         elif rec.topic == fmt.TICK_TOPIC:
             pending = core.tick(t, int(data.get("missed", 0)))
             result.ticks += 1
             _collect(result, t, pending, core)
         elif rec.topic == fmt.EVENTS_TOPIC:
+            if data.get("kind") == "recording_drops":
+                result.dropped_records += int(data.get("count", 0))
             _event(core, pending, data, t)
     return result
 

@@ -66,3 +66,9 @@ def test_full_sliding_status_and_bad_epsilon():
     assert e.mu[0] == pytest.approx(0.5)
     with pytest.raises(ValueError, match="epsilon"):
         estimate_skewed(f.fy, FZ, f.mz, A, 0.4)
+
+
+def test_absurd_magnitudes_are_invalid_not_valid_infinity():
+    e = estimate_skewed([-2000.0], [1e-310], [20.0], A, 0.1)
+    assert e.status[0] == Status.INVALID_INPUT
+    assert np.isnan(e.mu[0])

@@ -16,7 +16,7 @@ from daemon.config import load_config, load_databases
 from daemon.core import Core, OutFrame
 from dbc.e2e import E2EReceiver, E2EStatus
 from dbc.quality import Quality
-from tests.brush_frames import Point, decode_estimate, wheel_frames
+from tests.brush_frames import Point, decode_estimate, message, wheel_frames
 from tests.daemon_configs import write_config
 
 MS = 1_000_000
@@ -179,13 +179,13 @@ def test_error_frame_is_never_decoded_and_reports_bus_off(make_core):
     d = Drive(make_core())
     d.run(300 * MS, {"FR": Point(4.0, 0.9)})
     state = d.core.wheels[0].inputs[0]
-    before = state.last_rx_ns
+    before = state.last_ok_ns
     for fid in (0x040, 0x101):  # bus-off class; and one that collides with an input's ID
         err = can.Message(
             arbitration_id=fid | 0x040, data=bytes(8), is_error_frame=True, is_extended_id=False
         )
         d.core.frame(d.t + 1, "meas", err)
-    assert state.last_rx_ns == before and not state.pending_v
+    assert state.last_ok_ns == before and not state.pending_v
     d.run(d.t + TICK, {"FR": Point(4.0, 0.9)})
     assert d.qualities()[-1][1] == "BUS_FAULT"
     restarted = can.Message(arbitration_id=0x100, data=bytes(8), is_error_frame=True)
@@ -308,3 +308,110 @@ def test_quality_enum_codes_on_the_wire(make_core):
     d.run(100 * MS, {"FR": Point(4.0, 0.9)})
     raw = d.outputs[-1][1][0].data
     assert (int.from_bytes(raw, "little") >> 27) & 0xF == Quality.INITIALISING
+
+
+def test_an_input_sending_only_error_codes_times_out_and_is_never_held(make_core):
+    """Reserved codes are invalid samples: they neither enter the filters nor meet the
+    deadline, so the last valid value is never reused as fresh."""
+    d = Drive(make_core())
+    d.run(400 * MS, {"FR": Point(4.0, 0.9)})
+    err = message("SLIP_FR", Speed="ERROR", Vx="ERROR", Vy="ERROR", SlipAngle="ERROR")
+    replaced = {}
+
+    def drop_slip(m: can.Message, t: int) -> bool:
+        if m.arbitration_id == 0x121:
+            replaced[t] = True
+            d.core.frame(t, "meas", err)
+            return True
+        return False
+
+    d.run(1500 * MS, {"FR": Point(4.0, 0.9)}, drop=drop_slip)
+    after = [(t, q) for t, q in d.qualities() if t > 460 * MS]
+    assert {q for _, q in after} <= {"HELD_INPUT_INVALID", "HELD_INPUT_TIMEOUT", "NOT_AVAILABLE"}
+    assert after[-1][1] in ("HELD_INPUT_INVALID", "NOT_AVAILABLE")
+    assert all(
+        decode_estimate(f.data)["Mu"] == "NOT_AVAILABLE"
+        for t, out in d.outputs
+        if t > 1000 * MS
+        for f in out
+        if f.kind == "estimate"
+    )
+
+
+def test_a_frame_the_decoder_cannot_handle_is_counted_not_fatal(make_core, monkeypatch):
+    d = Drive(make_core())
+    d.run(300 * MS, {"FR": Point(4.0, 0.9)})
+    state = d.core.wheels[0].inputs[0]
+
+    def broken(data):
+        raise KeyError("page")
+
+    monkeypatch.setattr(state.decoder, "decode", broken)
+    d.run(d.t + 20 * MS, {"FR": Point(4.0, 0.9)})
+    assert d.core.rejected[__import__("daemon.inputs").inputs.Reject.UNDECODABLE] >= 10
+
+
+def test_float_signals_are_decoded_exactly(tmp_path):
+    dbc = tmp_path / "float.dbc"
+    dbc.write_text(
+        'VERSION ""\nNS_ :\nBS_:\nBU_: WFT\n'
+        "BO_ 513 FLOAT_F: 8 WFT\n"
+        ' SG_ Fx : 0|32@1- (1,0) [-1e5|1e5] "N" Vector__XXX\n'
+        ' SG_ Fy : 32|32@1- (1,0) [-1e5|1e5] "N" Vector__XXX\n'
+        "BO_ 514 FLOAT_Z: 8 WFT\n"
+        ' SG_ Fz : 0|32@1- (1,0) [-1e5|1e5] "N" Vector__XXX\n'
+        "SIG_VALTYPE_ 513 Fx : 1;\nSIG_VALTYPE_ 513 Fy : 1;\nSIG_VALTYPE_ 514 Fz : 1;\n"
+    )
+    from daemon.config import load_config
+    from daemon.inputs import InputDecoder, Sample
+
+    (tmp_path / "t.toml").write_text(
+        '[buses.meas]\ninterface = "virtual"\ndbc = ["reference", "float.dbc"]\n'
+        '[wheels.FR.inputs.forces]\nmessage = "FLOAT_F"\nrate_hz = 500.0\n'
+        'signals = { fx = "Fx", fy = "Fy" }\n'
+        '[wheels.FR.inputs.load]\nmessage = "FLOAT_Z"\nrate_hz = 500.0\nsignals = { fz = "Fz" }\n'
+        '[wheels.FR.inputs.moments]\nmessage = "WFT_M_FR"\n'
+        'signals = { mx = "Mx", my = "My", mz = "Mz" }\n'
+        '[wheels.FR.inputs.slip]\nmessage = "SLIP_FR"\n'
+        'signals = { speed = "Speed", alpha = "SlipAngle" }\n'
+    )
+    cfg = load_config(tmp_path / "t.toml")
+    db = load_databases(cfg.buses)["meas"]
+    forces = next(i for i in cfg.wheels[0].inputs if i.name == "forces")
+    msg = db.get_message_by_name("FLOAT_F")
+    decoder = InputDecoder(forces, msg)
+    status, values = decoder.decode(msg.encode({"Fx": 12.5, "Fy": -1234.5625}))
+    assert status is Sample.OK
+    assert dict(zip(decoder.roles, values, strict=True)) == {"fx": 12.5, "fy": -1234.5625}
+    nan = msg.encode({"Fx": float("nan"), "Fy": 1.0})
+    assert decoder.decode(nan)[0] is Sample.INVALID
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        ("[output]\nstatus_data_id = 0x1310\n", "is not a 12-bit Data ID"),
+        ("[gates]\nalpha_min_deg = 1.0\nalpha_hysteresis_deg = 1.0\n", "smaller than alpha_min"),
+    ],
+)
+def test_config_rejects_what_would_fail_at_run_time(tmp_path, extra, message):
+    from daemon.config import load_config
+    from daemon.schema import ConfigError
+
+    path = write_config(tmp_path, extra=extra)
+    with pytest.raises(ConfigError, match=message):
+        load_config(path)
+
+
+def test_config_rejects_two_inputs_on_one_frame(tmp_path):
+    from daemon.config import load_config
+    from daemon.schema import ConfigError
+    from tests.daemon_configs import config_text
+
+    text = (
+        config_text() + '[wheels.FR.inputs.again]\nmessage = "PRES_FR"\n'
+        'signals = { camber = "Pressure" }\n'
+    )
+    (tmp_path / "t.toml").write_text(text)
+    with pytest.raises(ConfigError, match=r"is already the input wheels\.FR\.inputs\.pressure"):
+        load_config(tmp_path / "t.toml")
