@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint bench bench-quick clean
+.PHONY: demo test lint bench bench-quick clean test-socketcan vm-shell
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -21,16 +21,28 @@ test: $(STAMP)
 	$(BIN)/mypy
 	$(BIN)/pytest
 
+# Real SocketCAN (vcan, can-utils): the `socketcan` tests in one pytest process, on this host
+# where it has vcan, else in a QEMU/TCG VM (tests/vm/vm.py; .ci/run installs what it needs),
+# else skipped with one line saying why.
+test-socketcan: $(STAMP)
+	$(BIN)/python tests/vm/vm.py suite
+
+# make vm-shell CMD="candump -n 3 vcan0 & cangen -n 3 vcan0; wait": a command in the VM
+vm-shell: $(STAMP)
+	$(BIN)/python tests/vm/vm.py shell
+
 lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
 
+# every benchmark in bench/, each in its own process; rewrites BENCHMARKS.md (< 15 min)
 bench: $(STAMP)
-	$(BIN)/python bench/estimator.py
+	$(BIN)/python bench/run_all.py
 
+# CI smoke run: each benchmark briefly; asserts they ran and the compared tools agree
 bench-quick: $(STAMP)
-	$(BIN)/python bench/estimator.py --quick
+	$(BIN)/python bench/run_all.py --quick
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache

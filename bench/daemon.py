@@ -11,6 +11,7 @@ the same process because the virtual bus is in-process, so paced figures include
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import tempfile
@@ -24,13 +25,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.report import machine_line, update_section  # noqa: E402
-from daemon.config import load_config, load_databases  # noqa: E402
-from daemon.core import Core  # noqa: E402
-from daemon.notify import Notifier  # noqa: E402
-from daemon.service import Service  # noqa: E402
-from tests.brush_frames import Point, wheel_frames  # noqa: E402
-from tests.daemon_configs import write_config  # noqa: E402
+from bench.report import machine_line, update_section
+from daemon.config import load_config, load_databases
+from daemon.core import Core
+from daemon.notify import Notifier
+from daemon.service import Service
+from tests.brush_frames import Point, wheel_frames
+from tests.daemon_configs import write_config
 
 WHEELS = ("FL", "FR", "RL", "RR")
 MS = 1_000_000
@@ -91,7 +92,27 @@ def drain_rate(config_dir: Path, n_frames: int) -> dict[str, float]:
     service.stop()
     service_thread.join(10)
     sender.shutdown()
-    return {"frames": float(len(frames)), "rate": len(frames) / elapsed, "ticks": service.stats.ticks}
+    return {
+        "frames": float(len(frames)),
+        "rate": len(frames) / elapsed,
+        "ticks": service.stats.ticks,
+    }
+
+
+def _thread_cpu() -> dict[int, float]:
+    """CPU seconds of each live Python thread of this process, by native thread id."""
+    tick = os.sysconf("SC_CLK_TCK")
+    out = {}
+    for t in threading.enumerate():
+        if t.native_id is None:
+            continue
+        try:
+            stat = Path(f"/proc/self/task/{t.native_id}/stat").read_text()
+        except OSError:  # the thread ended meanwhile
+            continue
+        fields = stat.rsplit(")", 1)[1].split()  # after "pid (comm)": state is field 3
+        out[t.native_id] = (int(fields[11]) + int(fields[12])) / tick  # utime + stime
+    return out
 
 
 def paced(config_dir: Path, rate: float, seconds: float) -> dict[str, float]:
@@ -130,11 +151,13 @@ def paced(config_dir: Path, rate: float, seconds: float) -> dict[str, float]:
     feeder = threading.Thread(target=feed)
     feeder.start()
     est_times = []
+    cpu0, wall0, threads0 = time.process_time(), time.perf_counter(), _thread_cpu()
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         m = listener.recv(timeout=0.01)
         if m is not None and m.arbitration_id == 0x301:
             est_times.append(time.monotonic_ns())
+    threads1, wall1, cpu1 = _thread_cpu(), time.perf_counter(), time.process_time()
     stop.set()
     feeder.join()
     svc.join(10)
@@ -147,7 +170,21 @@ def paced(config_dir: Path, rate: float, seconds: float) -> dict[str, float]:
         i = np.searchsorted(est, s)
         if i < est.size:
             lat.append((est[i] - s) / 1e6)
+    wall = wall1 - wall0
+
+    def share(tid: int | None) -> float:
+        if tid not in threads0 or tid not in threads1:  # not seen at both ends: unknown
+            return float("nan")
+        return (threads1[tid] - threads0[tid]) / wall
+
+    main_tid = threading.main_thread().native_id
+    named = {svc.native_id, feeder.native_id, main_tid}
+    others = sum(share(i) for i in threads1 if i not in named and i in threads0)
     return {
+        "cpu_process": (cpu1 - cpu0) / wall,
+        "cpu_service": share(svc.native_id),
+        "cpu_bus_threads": others,
+        "cpu_harness": share(feeder.native_id) + share(main_tid),
         "rate": rate,
         "received": service.stats.frames / seconds,
         "backlog_max": float(backlog[0]),
@@ -158,6 +195,25 @@ def paced(config_dir: Path, rate: float, seconds: float) -> dict[str, float]:
         "latency_p90_ms": float(np.percentile(lat, 90)) if lat else float("nan"),
         "latency_p99_ms": float(np.percentile(lat, 99)) if lat else float("nan"),
     }
+
+
+def goal_verdict(runs: list[dict[str, float]], goal: float = 16000.0) -> str:
+    """Met or not, and by how much, from the paced run at the goal rate (if there is one)."""
+    r = next((r for r in runs if r["rate"] == goal), None)
+    if r is None:
+        return f"Goal not measured in this run (no paced run at {goal:,.0f} frames/s)."
+    short = []
+    if r["received"] < 0.98 * goal:
+        short.append(f"received {r['received']:,.0f} frames/s = {r['received'] / goal:.0%} of it")
+    if r["backlog_max"] > goal * 0.01:  # more than one tick's worth of frames queued
+        short.append(f"backlog reached {r['backlog_max']:,.0f} frames (> one tick's worth)")
+    if not r["tick_late_p99_ms"] <= 10.0:
+        short.append(f"tick lateness p99 {r['tick_late_p99_ms']:.1f} ms > 10 ms")
+    if r["missed"] > 0:
+        short.append(f"{r['missed']:.0f} ticks missed")
+    if not short:
+        return f"In this run at {goal:,.0f} frames/s: goal met."
+    return f"In this run at {goal:,.0f} frames/s: goal NOT met: " + "; ".join(short) + "."
 
 
 def main() -> int:
@@ -189,22 +245,32 @@ def main() -> int:
         "Paced input (a feeder thread in the same process):",
         "",
         "| input rate [frames/s] | received [frames/s] | max backlog [frames] | tick lateness "
-        "p99 / max [ms] | missed ticks | input-to-estimate latency median / p90 / p99 [ms] |",
-        "|---|---|---|---|---|---|",
+        "p99 / max [ms] | missed ticks | input-to-estimate latency median / p90 / p99 [ms] "
+        "| CPU: process / service loop / bus receive threads / harness |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in runs:
         lines.append(
             f"| {r['rate']:,.0f} | {r['received']:,.0f} | {r['backlog_max']:.0f} | "
             f"{r['tick_late_p99_ms']:.2f} / {r['tick_late_max_ms']:.2f} | {r['missed']:.0f} | "
             f"{r['latency_median_ms']:.2f} / {r['latency_p90_ms']:.2f} / "
-            f"{r['latency_p99_ms']:.2f} |"
+            f"{r['latency_p99_ms']:.2f} | {r['cpu_process']:.0%} / {r['cpu_service']:.0%} / "
+            f"{r['cpu_bus_threads']:.0%} / {r['cpu_harness']:.0%} |"
         )
+    lines += [
+        "",
+        "CPU = CPU time / wall time over the paced window (100% = one core): the whole "
+        "process, and split by thread: the service's main loop, the virtual-bus receive "
+        "threads (python-can, feeding the service's queue), and the harness (the feeder "
+        "thread, which busy-waits to its deadlines, and the listener).",
+    ]
     lines += [
         "",
         "Goal (issue 5): a saturated 1 Mbit/s bus (about 8,000 frames/s) with at least 2x "
         "headroom on one core, i.e. 16,000 frames/s sustained with a bounded backlog and the "
         "tick jitter within one cycle (10 ms).",
     ]
+    lines.append(goal_verdict(runs))
     text = "\n".join(lines)
     print(text)
     if not args.quick:

@@ -133,6 +133,17 @@ def asammdf_rate(path: Path, dbcs: list[Path], n: int) -> float | None:
     return (time.perf_counter() - t0) / n
 
 
+def _goals(rows: list[Any]) -> str:
+    """Which goals the rows meet, as text."""
+    parts = []
+    for name, ext, _f, _v, _m, ours, base, mdf, *_ in rows:
+        need = 20 if ext == ".log" else 10
+        ok = base / ours >= need and (mdf is None or mdf > ours)
+        parts.append(f"{name}{ext} {'met' if ok else 'missed'} ({base / ours:.1f}x of {need}x"
+                     + (f", {mdf / ours:.1f}x asammdf" if mdf else "") + ")")  # fmt: skip
+    return "; ".join(parts)
+
+
 def main() -> int:
     """Run the benchmark; write the Decoding section of BENCHMARKS.md unless --quick."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -177,7 +188,8 @@ def main() -> int:
         "",
         f"Command: `.venv/bin/python bench/decode.py --runs {runs}`; machine: {machine_line()}, "
         f"python-can {can.__version__}, cantools {cantools.__version__}. "
-        f"Ours: end to end (read, decode, write a zstd Parquet long table), median of {runs} "
+        f"Ours: end to end (read, decode, write a snappy Parquet long table; batches of "
+        f"~130k frames, written in a background thread), median of {runs} "
         f"runs. python-can + cantools: `LogReader` and a per-frame `Message.decode` loop "
         f"(no output written) on the first {sub:,} frames, scaled per frame; asammdf: "
         f"`MDF.extract_bus_logging` on an MF4 of the first {sub:,} frames of the candump log.",
@@ -197,7 +209,15 @@ def main() -> int:
         "",
         f"Agreement: {agree:,} decoded values of the subsamples equal cantools "
         "`decode(decode_choices=False)` exactly.",
-        "Goals: >= 20x python-can+cantools per frame for candump, >= 10x for BLF.",
+        "Goals: >= 20x python-can+cantools per frame for candump, >= 10x for BLF, and faster "
+        "than asammdf: " + _goals(rows_out) + ".",
+        "",
+        "Where the time goes (per 1M frames, quiet machine): candump parsing ~0.15-0.3 s "
+        "(fixed-layout SWAR path; the newline scan, row gathers and the general parser for "
+        "the odd lines of the mixed log), BLF ~0.3-0.5 s, decoding ~0.1 s, and writing the "
+        "long table (~3M rows of t, value and three dictionary columns) ~0.2-0.3 s, which "
+        "the writer thread overlaps with reading only as far as the 2 cores and the GIL "
+        "allow. The long table's size (t repeated per signal) bounds what is left.",
     ]
     update_section("decode", "\n".join(lines))
     return 0

@@ -1,4 +1,8 @@
-"""Write one benchmark's section of BENCHMARKS.md, between its own markers, keeping the rest."""
+"""Write one benchmark's section of BENCHMARKS.md, between its own markers, keeping the rest.
+
+Sections are kept in a fixed order (:data:`ORDER`; the machine/versions header first), so
+rewriting one section, or adding a new one, never moves the others around.
+"""
 
 from __future__ import annotations
 
@@ -7,9 +11,20 @@ import re
 from pathlib import Path
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "BENCHMARKS.md"
-HEADER = (
-    "# Benchmarks\n\nEach section is rewritten by the command it names; numbers from one run.\n"
+TITLE = "# Benchmarks\n"
+# The order of the sections in BENCHMARKS.md; names not listed go after these.
+ORDER = (
+    "header",
+    "estimator",
+    "treadsim",
+    "decode",
+    "decode-compare",
+    "replay",
+    "daemon",
+    "vm",
+    "limits",
 )
+_SECTION = re.compile(r"<!-- bench:(?P<name>[\w.-]+) -->\n.*?<!-- /bench:(?P=name) -->", re.S)
 
 
 def machine_line() -> str:
@@ -23,15 +38,18 @@ def machine_line() -> str:
     )
 
 
+def _rank(name: str, seen: list[str]) -> tuple[int, int]:
+    return (ORDER.index(name), 0) if name in ORDER else (len(ORDER), seen.index(name))
+
+
 def update_section(name: str, body: str, path: Path = BENCHMARKS) -> None:
-    """Replace (or append) the section marked ``<!-- bench:name -->``."""
-    start, end = f"<!-- bench:{name} -->", f"<!-- /bench:{name} -->"
-    block = f"{start}\n{body.rstrip()}\n{end}"
-    text = path.read_text() if path.exists() else HEADER
-    pattern = re.compile(re.escape(start) + r".*?" + re.escape(end), re.S)
-    text = (
-        pattern.sub(lambda _: block, text)
-        if pattern.search(text)
-        else text.rstrip() + "\n\n" + block + "\n"
-    )
-    path.write_text(text)
+    """Replace (or add) the section marked ``<!-- bench:name -->``, sections in ORDER."""
+    block = f"<!-- bench:{name} -->\n{body.rstrip()}\n<!-- /bench:{name} -->"
+    text = path.read_text() if path.exists() else TITLE
+    sections = {m["name"]: m[0] for m in _SECTION.finditer(text)}
+    first = _SECTION.search(text)
+    preamble = (text[: first.start()] if first else text).rstrip() or TITLE.rstrip()
+    sections[name] = block
+    seen = list(sections)
+    names = sorted(sections, key=lambda n: _rank(n, seen))
+    path.write_text(preamble + "\n\n" + "\n\n".join(sections[n] for n in names) + "\n")
