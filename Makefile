@@ -38,10 +38,12 @@ lint: $(STAMP)
 
 # every benchmark in bench/, each in its own process; rewrites BENCHMARKS.md (< 15 min)
 bench: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[bench]"
 	$(BIN)/python bench/run_all.py
 
 # CI smoke run: each benchmark briefly; asserts they ran and the compared tools agree
 bench-quick: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[bench]"
 	$(BIN)/python bench/run_all.py --quick
 
 clean:
