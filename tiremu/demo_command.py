@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import logging
 import subprocess
 import sys
 import tempfile
@@ -143,6 +144,8 @@ def _run(
 
     # four threads share one interpreter: switch often so that no tick waits long for it
     sys.setswitchinterval(0.0002)
+    # missed ticks are expected faster than real time in one process: counted in the summary
+    logging.getLogger("tiremu.service").setLevel(logging.ERROR)
     db = load_reference()
     est_ids = {w.estimate_id: w for w in config.wheels}
     receivers = {fid: E2EReceiver(w.data_id) for fid, w in est_ids.items()}
@@ -216,8 +219,11 @@ def _run(
     listener.shutdown()
     if not virtual:
         proc.wait(10)
-    if e2e_bad:
-        print(f"tiremu demo: {e2e_bad} estimate frames failed the E2E check", file=sys.stderr)
+    print(
+        f"\nservice: {service.stats.ticks} ticks, {service.core.missed_ticks} missed "
+        f"(one process, {speed:g}x real time), {service.stats.frames} frames in, "
+        f"{service.stats.sent} sent; {e2e_bad} estimate frames failed the E2E check"
+    )
     return seen
 
 
