@@ -8,6 +8,7 @@ age exceeds the hold time. No clock is read here: every time is an argument (ns)
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 
@@ -19,10 +20,17 @@ from daemon.inputs import InputDecoder, Sample
 from dbc.quality import Gate, Quality
 from estimator import EstimatorConfig, Status, estimate
 from estimator.chain import InputChain
-from estimator.contact_load import contact_half_length_at_load, scale_to_load
+from estimator.contact import Wear, contact_half_length
+from estimator.contact_load import scale_to_load
 from estimator.filters import StreamingLowPass
 
 NS = 1_000_000_000
+
+
+@functools.lru_cache(maxsize=256)
+def _table1(pressure: float, wear: Wear, extrapolate: bool) -> float:
+    """Table 1's half-length (spec 2.10); the pressure repeats from tick to tick: cached."""
+    return float(contact_half_length(pressure, wear, extrapolate=extrapolate))
 
 
 class InputState:
@@ -286,22 +294,21 @@ class WheelProcessor:
         return ("low", mu, mu_std, t_info), gate
 
     def _contact_half_length(self, pressure: float | None, fz: float) -> tuple[float, float | None]:
-        """a [m] and, under a load law, its relative uncertainty (estimator.contact_load)."""
+        """a [m] at the load and, under a load law, its relative uncertainty: Table 1 (spec
+        2.10) at the pressure and wear, moved to the load by estimator.contact_load."""
         c = self.config.contact
         if c.source == "fixed":
             assert c.fixed_m is not None
-            if c.load_model.law == "fixed":
-                return c.fixed_m, None
-            scaled = scale_to_load(c.fixed_m, max(fz, 1.0), c.load_model)
-            return float(scaled.a), float(scaled.a_rel)
-        p = self.config.nominal_pressure_bar if pressure is None else pressure
-        if not c.extrapolate:
-            p = min(max(p, 2.0), 2.8)  # outside Table 1 the nearest row (config: extrapolate)
-        length = contact_half_length_at_load(
-            max(fz, 1.0), p, c.wear, c.load_model, extrapolate=c.extrapolate
-        )
-        rel = None if c.load_model.law == "fixed" else float(length.a_rel)
-        return float(length.a), rel
+            a_ref = c.fixed_m
+        else:
+            p = self.config.nominal_pressure_bar if pressure is None else pressure
+            if not c.extrapolate:
+                p = min(max(p, 2.0), 2.8)  # outside Table 1 the nearest row (config: extrapolate)
+            a_ref = _table1(p, c.wear, c.extrapolate)
+        if c.load_model.law == "fixed":
+            return a_ref, None
+        scaled = scale_to_load(a_ref, max(fz, 1.0), c.load_model)
+        return float(scaled.a), float(scaled.a_rel)
 
     def _first_failing_gate(
         self,
