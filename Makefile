@@ -19,7 +19,8 @@ test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
-	$(BIN)/pytest
+	$(BIN)/pytest -m "not socketcan"
+	$(MAKE) --no-print-directory test-socketcan
 
 # Real SocketCAN (vcan, can-utils): the `socketcan` tests in one pytest process, on this host
 # where it has vcan, else in a QEMU/TCG VM (tests/vm/vm.py; .ci/run installs what it needs),

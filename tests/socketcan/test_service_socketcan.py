@@ -1,0 +1,356 @@
+"""``tiremu run`` on kernel SocketCAN (vcan0), with can-utils as independent peers.
+
+All tests share one service process (conftest ``service``); see tests/socketcan/harness.py
+for the rates (the VM runs Python about 13x slower than the host).
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import statistics
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.brush_frames import Point
+from tests.socketcan import harness as h
+from tests.socketcan.conftest import Service
+
+pytestmark = pytest.mark.socketcan
+
+TOL_MU = 0.02
+SETTLE_S = 2.5  # after a change of operating point (filters, estimator, VM scheduling)
+
+
+def _check_e2e(frames: list[h.Frame], data_id: int) -> None:
+    """Every frame passes the E2E check and the counter advances by exactly one."""
+    assert len(frames) > 5
+    states = h.e2e_statuses(frames, data_id)
+    assert states[0] == "INITIAL"
+    bad = [(i, s) for i, s in enumerate(states[1:], 1) if s != "OK"]
+    assert not bad, f"E2E: {bad[:5]} (counters {h.counters(frames)[:30]})"
+    cs = h.counters(frames)
+    assert all((b - a) % 15 == 1 for a, b in itertools.pairwise(cs))
+
+
+def _truth_at(switches: list[tuple[float, Point]], t: float) -> tuple[Point, float]:
+    """The operating point in force at wall time t, and how long it had been."""
+    current, since = switches[0][1], switches[0][0]
+    for ts, p in switches:
+        if ts <= t:
+            current, since = p, ts
+    return current, t - since
+
+
+def _check_against_truth(
+    rows: list[tuple[float, int, dict[str, str]]], switches: list[tuple[float, Point]]
+) -> int:
+    """VALID estimates (as cantools decoded them) match the truth once settled."""
+    checked = 0
+    for t, fid, sig in rows:
+        if fid != h.EST_FR or sig["Quality"] != "VALID":
+            continue
+        p, since = _truth_at(switches, t)
+        if since < SETTLE_S:
+            continue
+        assert abs(float(sig["Mu"]) - p.mu) <= TOL_MU, (t, sig, p)
+        assert abs(float(sig["SlipAngle"]) - p.alpha_deg) <= 0.05, (t, sig, p)
+        assert sig["MuLowerBound"] == "0"
+        checked += 1
+    return checked
+
+
+def test_started_before_interface_exists(service: Service) -> None:
+    """Started with no vcan0: it waits, says the bus is not open, then runs when it appears."""
+    b = service.before
+    assert b["alive"], b["log"]
+    assert "cannot open" in str(b["log"])  # it kept retrying to open the bus
+    assert any("not open" in s for s in b["statuses"])  # type: ignore[attr-defined]
+    assert float(b["waited_s"]) >= 2.0  # type: ignore[arg-type]
+    assert service.first_frame_after_add_s < 15.0
+    print(
+        f"\n[socketcan] start-up: exec -> READY=1 {service.startup_s:.1f} s; first frame "
+        f"{service.first_frame_after_add_s:.1f} s after {h.IFACE} was added"
+    )
+
+
+def test_feed_decoded_by_cantools(fed: Service, tmp_path: Path) -> None:
+    """(a) sensor frames -> tiremu run -> candump -L -> `cantools decode`: truth, E2E."""
+    points = [Point(3.0, 0.8), Point(5.0, 1.0), Point(4.0, 0.6)]
+    log = tmp_path / "out.log"
+    with h.Candump(log, "300:7F0,310:7FF") as cap:
+        for p in points:
+            fed.feeder.set_point(p)
+            time.sleep(4.0)
+        frames = cap.stop()
+    rows = h.cantools_decode(log)
+    assert len(rows) == len(frames)  # cantools decoded every frame candump captured
+    checked = _check_against_truth(rows, fed.feeder.switches)
+    assert checked >= 60, checked  # at the 20 ms tick: about 120 per point
+    seen = {
+        round(float(s["Mu"]), 1)
+        for _, fid, s in rows
+        if fid == h.EST_FR and s["Quality"] == "VALID"
+    }
+    assert {0.8, 1.0, 0.6} <= seen
+    _check_e2e(h.of_id(frames, h.EST_FR), h.EST_FR)
+    _check_e2e(h.of_id(frames, h.STATUS), h.STATUS)
+    assert {f.can_id for f in frames} == {h.EST_FR, h.STATUS}
+
+
+def _drive_log(path: Path, t0: float, segments: list[tuple[float, Point]]) -> list[float]:
+    """A candump log of a simulated drive (segments of steady points); segment start times."""
+    lines, starts = [], []
+    t = t0
+    for duration, p in segments:
+        starts.append(t - t0)
+        wft, slip, pres = h.point_frames(p)
+        n = round(duration / h.WFT_PERIOD_S)
+        for k in range(n):
+            tk = t + k * h.WFT_PERIOD_S
+            for b in wft:
+                lines.append(h.candump_line(tk, int.from_bytes(b[:4], "little"), b[8:16]))
+            if k % h.SLIP_EVERY == 0:
+                lines.append(h.candump_line(tk, int.from_bytes(slip[:4], "little"), slip[8:16]))
+            if k % h.PRES_EVERY == 0:
+                lines.append(h.candump_line(tk, int.from_bytes(pres[:4], "little"), pres[8:16]))
+        t += n * h.WFT_PERIOD_S
+    path.write_text("\n".join(lines) + "\n")
+    return starts
+
+
+def test_canplayer_drive_into_the_service(fed: Service, tmp_path: Path) -> None:
+    """(b) canplayer replays a candump log of a drive (dry, then wet) into the service."""
+    dry, wet = Point(4.0, 1.0), Point(3.0, 0.5)
+    drive = tmp_path / "drive.log"
+    starts = _drive_log(drive, 1_700_000_000.0, [(5.0, dry), (5.0, wet)])
+    wet_first = h.point_frames(wet)[0][0][8:16]  # WFT_F_FR bytes of the wet segment
+    fed.feeder.pause()
+    out = tmp_path / "out.log"
+    with h.Candump(out) as cap:
+        t_play = time.time()
+        subprocess.run(["canplayer", "-I", str(drive)], check=True, timeout=120)
+        time.sleep(0.5)
+        frames = cap.stop()
+    fed.feeder.resume()
+    t_wet = next(f.t for f in frames if f.can_id == 0x101 and f.data == wet_first)
+    assert abs((t_wet - t_play) - starts[1]) < 2.0  # canplayer kept the log's timing
+    switches = [(t_play, dry), (t_wet, wet)]
+    # the tool's view of the output frames only
+    est_log = tmp_path / "est.log"
+    est_log.write_text(
+        "\n".join(h.candump_line(f.t, f.can_id, f.data) for f in frames if f.can_id >= 0x300) + "\n"
+    )
+    rows = h.cantools_decode(est_log)
+    valid = [r for r in rows if r[1] == h.EST_FR and r[2]["Quality"] == "VALID"]
+    # the service was VALID on the feeder's point just before: skip until the log's points
+    rows = [r for r in rows if r[0] >= t_play + SETTLE_S]
+    checked = _check_against_truth(rows, switches)
+    assert checked >= 60, (checked, len(valid))
+    mus = {
+        round(float(r[2]["Mu"]), 1) for r in rows if r[1] == h.EST_FR and r[2]["Quality"] == "VALID"
+    }
+    assert {1.0, 0.5} <= mus
+    _check_e2e(h.of_id(frames, h.EST_FR), h.EST_FR)
+    _check_e2e(h.of_id(frames, h.STATUS), h.STATUS)
+
+
+def _qualities(frames: list[h.Frame]) -> list[str]:
+    return [h.quality(f) for f in h.of_id(frames, h.EST_FR)]
+
+
+def _runs(seq: list[str]) -> list[str]:
+    """Consecutive duplicates collapsed: the sequence of states."""
+    return [s for i, s in enumerate(seq) if i == 0 or seq[i - 1] != s]
+
+
+def test_link_down_then_up(fed: Service, tmp_path: Path) -> None:
+    """ip link set down, then up: same PID, inputs time out, recover; the counter goes on."""
+    d = fed.daemon
+    pid = d.pid
+    with h.Candump(tmp_path / "out.log", "300:7F0,310:7FF") as cap:
+        time.sleep(1.0)
+        h.vcan_set(up=False)
+        t_down = time.monotonic()
+        time.sleep(3.0)
+        t_up = time.monotonic()
+        h.vcan_set(up=True)
+        fed.wait_valid(timeout=60)
+        time.sleep(1.0)
+        frames = cap.stop()
+    assert d.alive() and d.pid == pid
+    # while down it said so itself (notify STATUS, once a second): no VALID estimate
+    said = [s for t, s in d.notify.statuses if t_down + 1.0 < t < t_up]
+    assert said and not any("FR VALID" in s for s in said), said
+    q = _runs(_qualities(frames))
+    assert q[0] == "VALID" and q[-1] == "VALID", q
+    # held (a send failed, inputs timed out), or NOT_AVAILABLE once the held value expired
+    assert len(q) >= 3, q
+    assert set(q[1:-1]) <= {"HELD_INPUT_TIMEOUT", "BUS_FAULT", "NOT_AVAILABLE"}, q
+    # no frame was sent while down (the send failed), and the counter continued by one
+    est = h.of_id(frames, h.EST_FR)
+    gap = max(h.intervals_ms(est))
+    assert gap > 2000, gap
+    _check_e2e(est, h.EST_FR)
+    _check_e2e(h.of_id(frames, h.STATUS), h.STATUS)
+
+
+def test_link_deleted_then_added(fed: Service, tmp_path: Path) -> None:
+    """ip link del, then add: the service re-creates its bus and recovers."""
+    d = fed.daemon
+    pid = d.pid
+    with h.Candump(tmp_path / "before.log", "300:7F0,310:7FF") as cap:
+        time.sleep(1.0)
+        h.vcan_del()  # candump's socket is gone with it
+        before = cap.stop()
+    time.sleep(3.0)
+    h.vcan_add()
+    t_add = time.monotonic()
+    with h.Candump(tmp_path / "after.log", "300:7F0,310:7FF") as cap:
+        fed.wait_valid(timeout=60)
+        recovered = time.monotonic() - t_add
+        time.sleep(1.0)
+        after = cap.stop()
+    assert d.alive() and d.pid == pid
+    assert _qualities(before)[-1] == "VALID"
+    q = _runs(_qualities(after))
+    assert q[-1] == "VALID", q
+    assert "re-creating" in d.log() or "cannot open" in d.log()
+    _check_e2e(h.of_id(after, h.EST_FR), h.EST_FR)
+    # the counter went on from where it was (no restart at 0): one more than the last
+    # before, as nothing could be sent meanwhile
+    last, first = h.counters(h.of_id(before, h.EST_FR))[-1], h.counters(h.of_id(after, h.EST_FR))[0]
+    assert first != 0 or last == 14
+    print(f"\n[socketcan] recovered {recovered:.1f} s after {h.IFACE} was added again")
+
+
+def _tx_packets() -> int:
+    return int(Path(f"/sys/class/net/{h.IFACE}/statistics/tx_packets").read_text())
+
+
+def _cpu_s(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def test_flood_of_other_ids(fed: Service, tmp_path: Path) -> None:
+    """cangen -g 0 of other IDs: no crash, memory bounded, the output cycle kept (every tick
+    sent or counted as missed, no burst); reports the jitter."""
+    d = fed.daemon
+    with h.Candump(tmp_path / "out.log", "300:7F0,310:7FF") as cap:
+        time.sleep(3.0)
+        rss0, cpu0, tx0 = d.rss_kb(), _cpu_s(d.pid), _tx_packets()
+        t0 = time.time()
+        # the generator at the lowest priority: the flood is other ECUs' traffic, not a fight
+        # for this machine's CPU (in the 2-CPU VM a busy loop would starve everything)
+        flood = subprocess.Popen(
+            ["nice", "-n", "19", "cangen", h.IFACE, "-g", "0", "-I", "555", "-L", "8", "-D", "r"]
+        )
+        time.sleep(8.0)
+        flood.terminate()
+        flood.wait(timeout=10)
+        t1 = time.time()
+        rss1, cpu1, tx1 = d.rss_kb(), _cpu_s(d.pid), _tx_packets()
+        time.sleep(2.0)
+        frames = cap.stop()
+    assert d.alive()
+    assert rss1 - rss0 < 30_000, (rss0, rss1)  # kB: the kernel filters drop the flood
+    window = [f for f in frames if t0 + 0.5 <= f.t <= t1]
+    est = h.of_id(window, h.EST_FR)
+    iv = h.intervals_ms(est)
+    dev = sorted(abs(x - h.TICK_MS) for x in iv)
+    p99 = dev[int(0.99 * (len(dev) - 1))]
+    span = est[-1].t - est[0].t
+    expected = span * 1000 / h.TICK_MS
+    missed = h.status_pages(window, 1)
+    d_missed = (int(missed[-1]["MissedTicks"]) - int(missed[0]["MissedTicks"])) % 4096
+    print(
+        f"\n[socketcan] flood of {(tx1 - tx0) / (t1 - t0):,.0f} frames/s for {t1 - t0:.1f} s: "
+        f"{len(est)} estimate frames in {span:.1f} s (grid {expected:.0f}; {d_missed} ticks "
+        f"counted missed); interval mean {statistics.mean(iv):.2f} ms, jitter |dt-"
+        f"{h.TICK_MS:g} ms| median {statistics.median(dev):.2f}, p99 {p99:.2f}, max "
+        f"{dev[-1]:.2f} ms; service CPU {100 * (cpu1 - cpu0) / (t1 - t0):.0f} %; VmRSS "
+        f"{rss0} -> {rss1} kB"
+    )
+    # every tick of the grid was sent or counted as missed
+    assert len(est) + d_missed >= 0.9 * expected, (len(est), d_missed, expected)
+    # no burst: a stall is not made up (intervals well below the tick are rare)
+    assert sum(x < 0.5 * h.TICK_MS for x in iv) <= 0.05 * len(iv)
+    q = _qualities([f for f in frames if f.t > t0 + 0.5])
+    assert q.count("VALID") >= 0.9 * len(q), _runs(q)
+    _check_e2e(h.of_id(frames, h.EST_FR), h.EST_FR)
+
+
+def test_bus_off_error_frame_then_restarted(fed: Service, tmp_path: Path) -> None:
+    """An injected bus-off error frame: BUS_FAULT; a restarted one: back to VALID."""
+    with h.Candump(tmp_path / "out.log", "300:7F0,310:7FF,#1FFFFFFF") as cap:
+        time.sleep(1.0)
+        h.send_error_frame(h.CAN_ERR_BUSOFF)
+        time.sleep(3.0)
+        h.send_error_frame(h.CAN_ERR_RESTARTED)
+        time.sleep(3.0)
+        frames = cap.stop()
+    errors = [f for f in frames if f.error]
+    assert [f.can_id for f in errors] == [h.CAN_ERR_BUSOFF, h.CAN_ERR_RESTARTED]  # vcan passed them
+    t_off, t_on = errors[0].t, errors[1].t
+    est = h.of_id(frames, h.EST_FR)
+    assert _runs([h.quality(f) for f in est if f.t < t_off]) == ["VALID"]
+    # the service reacts within a few ticks (the VM may delay it by a few hundred ms)
+    t_fault = next((f.t for f in est if f.t > t_off and h.quality(f) == "BUS_FAULT"), None)
+    assert t_fault is not None, _runs([h.quality(f) for f in est])
+    assert t_fault - t_off < 2.5, t_fault - t_off
+    q_off = _runs([h.quality(f) for f in est if t_fault <= f.t < t_on])
+    # BUS_FAULT holds the value; NOT_AVAILABLE once the held value is older than the hold time
+    assert q_off[0] == "BUS_FAULT" and set(q_off) <= {"BUS_FAULT", "NOT_AVAILABLE"}, q_off
+    q_after = [h.quality(f) for f in est if f.t > t_on + 1.5]
+    assert q_after and set(q_after) == {"VALID"}, _runs(q_after)
+    bus = [(p["_t"], str(p["BusState0"])) for p in h.status_pages(frames, 0)]
+    assert {s for t, s in bus if t_fault + 0.3 < t < t_on} == {"BUS_OFF"}, bus
+    assert {s for t, s in bus if t > t_on + 1.5} == {"ERROR_ACTIVE"}, bus
+    print(
+        f"\n[socketcan] bus-off: BUS_FAULT {1000 * (t_fault - t_off):.0f} ms after the error frame"
+    )
+    _check_e2e(est, h.EST_FR)
+
+
+def test_malformed_input_frames(fed: Service, tmp_path: Path) -> None:
+    """Wrong lengths and remote frames are rejected and counted; garbage (reserved codes)
+    is invalid input; the estimate is unaffected (held or VALID at the truth)."""
+    truth = fed.feeder.point
+    wrong = [
+        "101#0102",  # WFT_F_FR, 2 bytes
+        "109#01020304050607",  # WFT_M_FR, 7 bytes
+        "121#",  # SLIP_FR, empty
+        "101#R",  # remote frame
+    ]
+    n_rounds = 10
+    with h.Candump(tmp_path / "out.log", "300:7F0,310:7FF") as cap:
+        time.sleep(1.5)
+        for _ in range(n_rounds):
+            for spec in wrong:
+                subprocess.run(["cansend", h.IFACE, spec], check=True)
+        time.sleep(1.5)
+        t_garbage = time.time()
+        for _ in range(5):  # all ones: the reserved NOT_AVAILABLE codes of every signal
+            subprocess.run(["cansend", h.IFACE, "109#FFFFFFFFFFFFFFFF"], check=True)
+            time.sleep(0.05)
+        time.sleep(2.0)
+        frames = cap.stop()
+    pages = h.status_pages(frames, 1)
+    rejected = [int(p["RejectedFrames"]) for p in pages]
+    assert rejected[-1] - rejected[0] == n_rounds * len(wrong), rejected
+    est = h.of_id(frames, h.EST_FR)
+    q = _runs([h.quality(f) for f in est])
+    assert "HELD_INPUT_INVALID" in q, q  # the all-ones frames
+    assert q[-1] == "VALID"
+    for f in est:
+        d = h.decode(f)
+        if str(d["Quality"]) in ("VALID", "HELD_INPUT_INVALID"):
+            assert abs(float(d["Mu"]) - truth.mu) <= TOL_MU, (f.t - t_garbage, d)
+    assert [str(h.decode(f)["Quality"]) for f in est if f.t < t_garbage].count("VALID") == len(
+        [f for f in est if f.t < t_garbage]
+    )
+    _check_e2e(est, h.EST_FR)

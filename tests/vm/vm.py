@@ -1,0 +1,388 @@
+#!/usr/bin/env python3
+"""Real SocketCAN for the test suite: run the ``socketcan`` tests where vcan exists.
+
+Standard library only (runs before anything heavy is imported). Subcommands:
+
+``suite [PYTEST ARGS]``  (``make test-socketcan``)
+    Runs every test marked ``socketcan`` in ONE pytest process: directly when this host
+    has vcan (or can create it); otherwise inside a QEMU/TCG virtual machine that boots a
+    Debian kernel with the host's root file system over 9p (shared/notes/vcan-vm.md), so
+    the project's virtual environment is used as it is. The exit status and a junit XML
+    (``build/socketcan-junit.xml``) come back through the shared file system. Where neither
+    is possible, it prints ONE line saying why and exits 0.
+``shell [CMD]``  (``make vm-shell CMD="..."``; without arguments, ``$CMD``)
+    Runs a shell command in the VM (cwd: the project), with vcan0 up; exits with its status.
+``fetch``
+    Downloads the kernel package (``apt-get download``, the version ``linux-image-amd64``
+    depends on) and unpacks it with ``dpkg -x`` into the cache (default
+    ``/var/cache/tiremu-vm``, or ``$TIREMU_VM_CACHE``); does nothing when it is there.
+``check``
+    Says which path ``suite`` would take, and why.
+
+Environment: ``TIREMU_VM_CACHE`` (cache directory), ``TIREMU_VM_TIMEOUT`` (seconds before
+the VM is killed; default 1500), ``TIREMU_SOCKETCAN=vm`` forces the VM even where the host
+has vcan.
+"""
+
+from __future__ import annotations
+
+import glob
+import hashlib
+import os
+import shlex
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+HERE = Path(__file__).resolve().parent
+CACHE = Path(os.environ.get("TIREMU_VM_CACHE", "/var/cache/tiremu-vm"))
+BUILD = ROOT / "build"
+JUNIT = BUILD / "socketcan-junit.xml"
+QEMU = "qemu-system-x86_64"
+TIMEOUT_S = float(os.environ.get("TIREMU_VM_TIMEOUT", "1500"))
+# insmod order (each needs the ones before it; shared/notes/vcan-vm.md)
+MODULES = [
+    "virtio_ring",
+    "virtio",
+    "virtio_pci_legacy_dev",
+    "virtio_pci_modern_dev",
+    "virtio_pci",
+    "9pnet",
+    "9pnet_virtio",
+    "netfs",
+    "fscache",
+    "9p",
+    "can",
+    "can-raw",
+    "can-bcm",
+    "can-dev",
+    "vcan",
+]
+LOUD = "=" * 8
+
+
+def say(text: str) -> None:
+    print(f"tiremu-vm: {text}", flush=True)
+
+
+# -- the kernel -------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Kernel:
+    vmlinuz: Path
+    modules: dict[str, Path]
+    version: str
+
+    def __str__(self) -> str:
+        return str(self.vmlinuz)
+
+
+def find_kernel(cache: Path = CACHE) -> Kernel | None:
+    """The newest unpacked kernel under ``cache`` that has every module we need."""
+    for vmlinuz in sorted(glob.glob(str(cache / "*" / "boot" / "vmlinuz-*")), reverse=True):
+        version = Path(vmlinuz).name.removeprefix("vmlinuz-")
+        tree = Path(vmlinuz).parents[1] / "lib" / "modules" / version / "kernel"
+        found = {}
+        for path in tree.rglob("*.ko"):
+            name = path.name.removesuffix(".ko")
+            if name in MODULES:
+                found[name] = path
+        if set(found) == set(MODULES):
+            return Kernel(Path(vmlinuz), found, version)
+    return None
+
+
+def fetch(cache: Path = CACHE) -> int:
+    """apt-get download + dpkg -x of the kernel ``linux-image-amd64`` depends on."""
+    out = subprocess.run(
+        ["apt-cache", "depends", "linux-image-amd64"], capture_output=True, text=True
+    ).stdout
+    names = [
+        line.split(":", 1)[1].strip()
+        for line in out.splitlines()
+        if line.strip().startswith("Depends:") and "linux-image-" in line
+    ]
+    if not names:
+        say("apt-cache knows no linux-image-amd64 (run apt-get update first)")
+        return 1
+    package = names[0]
+    target = cache / package
+    if (target / "boot").is_dir() and find_kernel(cache) is not None:
+        say(f"kernel {package} already in {target}")
+        return 0
+    cache.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=cache) as tmp:
+        subprocess.run(["apt-get", "download", "-q", package], cwd=tmp, check=True)
+        (deb,) = glob.glob(os.path.join(tmp, "*.deb"))
+        unpack = Path(tmp) / "unpacked"
+        subprocess.run(["dpkg", "-x", deb, str(unpack)], check=True)
+        shutil.rmtree(target, ignore_errors=True)
+        unpack.rename(target)
+    say(f"kernel {package} unpacked into {target}")
+    return 0 if find_kernel(cache) is not None else 1
+
+
+def _is_static_elf(path: Path) -> bool:
+    """True for an ELF executable without a program interpreter (statically linked)."""
+    data = path.read_bytes()
+    if data[:4] != b"\x7fELF" or data[4] != 2:
+        return False
+    phoff = int.from_bytes(data[32:40], "little")
+    phentsize = int.from_bytes(data[54:56], "little")
+    phnum = int.from_bytes(data[56:58], "little")
+    for i in range(phnum):
+        p_type = int.from_bytes(data[phoff + i * phentsize : phoff + i * phentsize + 4], "little")
+        if p_type == 3:  # PT_INTERP
+            return False
+    return True
+
+
+def build_initrd(kernel: Kernel, busybox: Path) -> Path:
+    """A newc cpio: static busybox as the shell, tests/vm/init, the modules (cached)."""
+    init = (HERE / "init").read_bytes()
+    key = hashlib.sha256(init + busybox.read_bytes() + str(kernel.vmlinuz).encode()).hexdigest()
+    cached = CACHE / f"initrd-{kernel.version}-{key[:12]}.cpio"
+    if cached.is_file():
+        return cached
+    with tempfile.TemporaryDirectory() as tmp:
+        stage = Path(tmp)
+        (stage / "bin").mkdir()
+        (stage / "modules").mkdir()
+        shutil.copy(busybox, stage / "bin" / "busybox")
+        (stage / "init").write_bytes(init)
+        (stage / "init").chmod(0o755)
+        for name, path in kernel.modules.items():
+            shutil.copy(path, stage / "modules" / f"{name}.ko")
+        files = subprocess.run(["find", "."], cwd=stage, capture_output=True, check=True).stdout
+        part = cached.with_suffix(".part")
+        with open(part, "wb") as fh:
+            subprocess.run(
+                ["cpio", "--quiet", "-o", "-H", "newc"],
+                cwd=stage,
+                input=files,
+                stdout=fh,
+                check=True,
+            )
+        part.rename(cached)
+    for old in CACHE.glob("initrd-*.cpio"):
+        if old != cached:
+            old.unlink()
+    return cached
+
+
+# -- what is possible here --------------------------------------------------------------
+def host_has_vcan() -> tuple[bool, str]:
+    """Whether this host can run the tests itself: AF_CAN sockets and a vcan0 that is up."""
+    if os.environ.get("TIREMU_SOCKETCAN") == "vm":
+        return False, "TIREMU_SOCKETCAN=vm forces the VM"
+    try:
+        socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()
+    except (OSError, AttributeError) as err:
+        return False, f"no AF_CAN sockets on this kernel ({err})"
+    if not Path("/sys/class/net/vcan0").exists():
+        subprocess.run(["modprobe", "vcan"], capture_output=True)
+        add = subprocess.run(
+            ["ip", "link", "add", "dev", "vcan0", "type", "vcan"], capture_output=True, text=True
+        )
+        if add.returncode != 0:
+            return False, f"cannot create vcan0: {add.stderr.strip() or add.returncode}"
+    up = subprocess.run(["ip", "link", "set", "up", "vcan0"], capture_output=True, text=True)
+    if up.returncode != 0:
+        return False, f"cannot bring vcan0 up: {up.stderr.strip()}"
+    return True, "vcan0 on this host"
+
+
+def vm_missing() -> list[str]:
+    """What the VM path lacks here (empty: it can run)."""
+    missing = []
+    if shutil.which(QEMU) is None:
+        missing.append(f"{QEMU} (apt-get install --no-install-recommends qemu-system-x86)")
+    bb = Path("/bin/busybox")
+    if not bb.is_file() or not _is_static_elf(bb):
+        missing.append("a static /bin/busybox (apt-get install busybox-static)")
+    if shutil.which("cpio") is None:
+        missing.append("cpio")
+    if find_kernel() is None:
+        missing.append(f"a kernel with CAN under {CACHE} (python3 tests/vm/vm.py fetch)")
+    for tool in ("candump", "cangen", "canplayer", "cansend"):
+        if shutil.which(tool) is None:
+            missing.append(f"{tool} (apt-get install can-utils)")
+            break
+    return missing
+
+
+# -- running the VM ---------------------------------------------------------------------
+def run_vm(script: str, timeout_s: float = TIMEOUT_S, out: Path | None = None) -> tuple[int, Path]:
+    """Boot the VM, run ``script`` (sh) in it; return its exit status and the out dir."""
+    kernel = find_kernel()
+    if kernel is None:
+        raise SystemExit(f"tiremu-vm: no kernel under {CACHE}; run: python3 tests/vm/vm.py fetch")
+    initrd = build_initrd(kernel, Path("/bin/busybox"))
+    BUILD.mkdir(exist_ok=True)
+    out = out or Path(tempfile.mkdtemp(prefix="vm-", dir=BUILD))
+    (out / "cmd.sh").write_text(script)
+    append = (
+        f"console=ttyS0 quiet loglevel=3 panic=-1 tiremu.guest={HERE / 'guest.sh'} tiremu.out={out}"
+    )
+    cmd = [
+        QEMU,
+        "-accel", "tcg,thread=multi",
+        "-cpu", "max",
+        "-m", "2048",
+        "-smp", "2",
+        "-display", "none",
+        "-monitor", "none",
+        "-serial", "stdio",
+        "-no-reboot",
+        "-nic", "none",
+        "-kernel", str(kernel.vmlinuz),
+        "-initrd", str(initrd),
+        "-fsdev", "local,id=r,path=/,security_model=none,multidevs=remap",
+        "-device", "virtio-9p-pci,fsdev=r,mount_tag=hostroot",
+        "-append", append,
+    ]  # fmt: skip
+    t0 = time.monotonic()
+    proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE)
+    assert proc.stdout is not None
+    timer = threading.Timer(timeout_s, proc.kill)
+    timer.start()
+    try:
+        for raw in proc.stdout:
+            # the serial console: CR LF line ends, maybe some terminal escapes
+            sys.stdout.write(raw.decode("utf-8", "replace").replace("\r", ""))
+            sys.stdout.flush()
+        proc.wait()
+    finally:
+        timer.cancel()
+        if proc.poll() is None:
+            proc.kill()
+    elapsed = time.monotonic() - t0
+    status_file = out / "status"
+    if not status_file.is_file():
+        why = "killed after the timeout" if elapsed >= timeout_s else f"qemu exit {proc.returncode}"
+        say(f"{LOUD} the VM ended without an exit status ({why}, {elapsed:.0f} s) {LOUD}")
+        return 125, out
+    status = int(status_file.read_text().strip() or 1)
+    say(f"VM done in {elapsed:.1f} s, command exit status {status}")
+    return status, out
+
+
+def _venv_python() -> str:
+    venv = ROOT / ".venv" / "bin" / "python"
+    if sys.prefix != sys.base_prefix:
+        return sys.executable
+    return str(venv)
+
+
+def _passthrough() -> str:
+    """Environment the VM's command inherits from ours (the VM starts with a clean one)."""
+    keep = ("PYTHONPATH", "TIREMU_TEST_VCAN")
+    return "".join(f"export {k}={shlex.quote(os.environ[k])}\n" for k in keep if os.environ.get(k))
+
+
+def _vcan_setup() -> str:
+    return "ip link add dev vcan0 type vcan && ip link set up vcan0\n"
+
+
+def junit_summary(path: Path) -> str:
+    try:
+        root = ET.parse(path).getroot()
+    except (OSError, ET.ParseError) as err:
+        return f"no junit XML ({err})"
+    suite = root if root.tag == "testsuite" else root.find("testsuite")
+    if suite is None:
+        return "junit XML without a testsuite"
+    a = suite.attrib
+    return (
+        f"{a.get('tests')} tests, {a.get('failures')} failures, {a.get('errors')} errors, "
+        f"{a.get('skipped')} skipped, {float(a.get('time', 0)):.1f} s in pytest"
+    )
+
+
+def suite(pytest_args: list[str]) -> int:
+    BUILD.mkdir(exist_ok=True)
+    # -s: the tests print their measurements (start-up time, jitter, lateness, losses)
+    base = ["-m", "socketcan", "-s", "-p", "no:cacheprovider", "tests/socketcan", *pytest_args]
+    ok, why = host_has_vcan()
+    if ok:
+        say(f"running the SocketCAN tests on this host ({why})")
+        env = dict(os.environ, TIREMU_SOCKETCAN="host")
+        cmd = [_venv_python(), "-m", "pytest", *base, f"--junitxml={JUNIT}"]
+        return subprocess.run(cmd, cwd=ROOT, env=env).returncode
+    missing = vm_missing()
+    if missing:
+        print(
+            f"{LOUD} SOCKETCAN TESTS SKIPPED: {why}, and no VM: missing "
+            f"{'; '.join(missing)} {LOUD}",
+            flush=True,
+        )
+        return 0
+    say(f"{why}: running the SocketCAN tests in a QEMU/TCG VM ({find_kernel() or CACHE})")
+    t0 = time.monotonic()
+    out = Path(tempfile.mkdtemp(prefix="vm-", dir=BUILD))
+    junit = out / "junit.xml"
+    args = " ".join(shlex.quote(a) for a in [*base, f"--junitxml={junit}"])
+    script = (
+        f"cd {shlex.quote(str(ROOT))} || exit 1\n"
+        "export TIREMU_SOCKETCAN=vm PYTHONUNBUFFERED=1\n"
+        f"{_passthrough()}"
+        f"exec {shlex.quote(_venv_python())} -m pytest {args}\n"
+    )
+    status, out = run_vm(script, out=out)
+    if junit.is_file():
+        shutil.copy(junit, JUNIT)
+    say(f"SocketCAN suite in the VM: {junit_summary(junit)}; {time.monotonic() - t0:.0f} s wall")
+    shutil.rmtree(out, ignore_errors=True)
+    return status
+
+
+def shell(command: str) -> int:
+    if vm_missing():
+        say(f"cannot start the VM: missing {'; '.join(vm_missing())}")
+        return 1
+    script = f"cd {shlex.quote(str(ROOT))} || exit 1\n{_passthrough()}{_vcan_setup()}{command}\n"
+    status, out = run_vm(script)
+    shutil.rmtree(out, ignore_errors=True)
+    return status
+
+
+def check() -> int:
+    ok, why = host_has_vcan()
+    if ok:
+        say(f"suite would run on this host: {why}")
+        return 0
+    missing = vm_missing()
+    if missing:
+        say(f"{why}; no VM: missing {'; '.join(missing)}")
+        return 1
+    say(f"{why}; suite would run in the VM ({find_kernel() or CACHE})")
+    return 0
+
+
+def main(argv: list[str]) -> int:
+    if not argv or argv[0] in ("-h", "--help"):
+        print(__doc__)
+        return 0 if argv else 2
+    cmd, rest = argv[0], argv[1:]
+    if cmd == "suite":
+        return suite(rest)
+    if cmd == "shell":
+        default = "uname -a; ip -details link show vcan0"
+        return shell(" ".join(rest) or os.environ.get("CMD") or default)
+    if cmd == "fetch":
+        return fetch()
+    if cmd == "check":
+        return check()
+    print(f"unknown subcommand {cmd!r}\n{__doc__}", file=sys.stderr)
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
