@@ -11,8 +11,11 @@ for arg in $(cat /proc/cmdline); do
 done
 export PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin
 export HOME=/root LANG=C.UTF-8 TERM=dumb TIREMU_IN_VM=1
-mount -t tmpfs -o mode=1777 tmpfs /tmp
+# Scratch space on tmpfs, but not over /tmp: the checkout under test (and DIR) may be there
+# (CI clones into any folder). TMPDIR points the tests' temporary files at it.
 mount -t tmpfs -o mode=755 tmpfs /run
+mkdir -p /run/tiremu-tmp && chmod 1777 /run/tiremu-tmp
+export TMPDIR=/run/tiremu-tmp
 mkdir -p /dev/shm /dev/pts && mount -t tmpfs -o mode=1777 tmpfs /dev/shm
 mount -t devpts devpts /dev/pts 2>/dev/null
 ip link set lo up
