@@ -36,6 +36,7 @@ BENCHMARKS: list[tuple[str, float, float]] = [
     ("bench/decode_compare.py", 480, 90),
     ("bench/replay.py", 180, 60),
     ("bench/daemon.py", 180, 60),
+    ("bench/vm.py", 1000, 180),  # one QEMU/TCG boot (tests/vm); prints one line without it
 ]
 PACKAGES = ("numpy", "scipy", "python-can", "cantools", "mcap", "asammdf", "pyarrow")
 
