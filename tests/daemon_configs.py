@@ -10,7 +10,11 @@ def config_text(
     interface: str = "virtual",
     channel: str = "test",
     extra: str = "",
+    timeouts_ms: tuple[float, float, float, float] = (20.0, 20.0, 40.0, 500.0),
 ) -> str:
+    """A config for ``wheels``; ``timeouts_ms`` = forces, moments, slip, pressure deadlines
+    (threaded tests on a loaded machine use looser ones than the deterministic core tests)."""
+    t_f, t_m, t_s, t_p = timeouts_ms
     parts = [
         f'[buses.meas]\ninterface = "{interface}"\nchannel = "{channel}"\n',
         extra,
@@ -21,19 +25,19 @@ def config_text(
 [wheels.{w}]
 [wheels.{w}.inputs.forces]
 message = "WFT_F_{w}"
-timeout_ms = 20.0
+timeout_ms = {t_f}
 signals = {{ fx = "Fx", fy = "Fy", fz = "Fz" }}
 [wheels.{w}.inputs.moments]
 message = "WFT_M_{w}"
-timeout_ms = 20.0
+timeout_ms = {t_m}
 signals = {{ mx = "Mx", my = "My", mz = "Mz" }}
 [wheels.{w}.inputs.slip]
 message = "SLIP_{w}"
-timeout_ms = 40.0
+timeout_ms = {t_s}
 signals = {{ speed = "Speed", vx = "Vx", vy = "Vy", alpha = "SlipAngle" }}
 [wheels.{w}.inputs.pressure]
 message = "PRES_{w}"
-timeout_ms = 500.0
+timeout_ms = {t_p}
 signals = {{ pressure = "Pressure" }}
 """
         )

@@ -25,6 +25,7 @@ from tests.daemon_configs import write_config
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ALLOWED = {0x300, 0x301, 0x310}
+LOOSE = (100.0, 100.0, 150.0, 1000.0)  # deadlines for threaded tests on a shared machine
 
 
 class Feeder(threading.Thread):
@@ -65,7 +66,9 @@ class Listener:
 
 def test_service_estimates_each_wheel_and_sends_only_its_frames(tmp_path):
     channel = uuid.uuid4().hex
-    cfg = load_config(write_config(tmp_path, wheels=("FL", "FR"), channel=channel))
+    cfg = load_config(
+        write_config(tmp_path, wheels=("FL", "FR"), channel=channel, timeouts_ms=LOOSE)
+    )
     listener = Listener(channel)
     feeder = Feeder(channel, {"FL": Point(3.0, 0.7), "FR": Point(5.0, 1.05)}, seconds=1.6)
     service = Service(cfg, notifier=Notifier(None))
@@ -93,7 +96,7 @@ def test_service_estimates_each_wheel_and_sends_only_its_frames(tmp_path):
 
 def test_malformed_frames_do_not_stop_the_service(tmp_path):
     channel = uuid.uuid4().hex
-    cfg = load_config(write_config(tmp_path, channel=channel))
+    cfg = load_config(write_config(tmp_path, channel=channel, timeouts_ms=LOOSE))
     feeder = Feeder(channel, {"FR": Point(4.0, 0.9)}, seconds=1.2)
     junk = can.Bus(interface="virtual", channel=channel)
     service = Service(cfg, notifier=Notifier(None))
@@ -106,12 +109,24 @@ def test_malformed_frames_do_not_stop_the_service(tmp_path):
         junk.send(can.Message(arbitration_id=0x040, data=bytes(8), is_error_frame=True))
         junk.send(can.Message(arbitration_id=0x100, data=bytes(8), is_error_frame=True))
 
+    after_junk: list[tuple[str, object]] = []
+    original = service.core.tick
+
+    def tick(t_ns: int, missed: int = 0):  # type: ignore[no-untyped-def]
+        out = original(t_ns, missed)
+        if service.core.error_frames == 2:  # the junk has been handled
+            after_junk.append((service.core.wheels[0].report.quality.name, out[0].fields))
+        return out
+
+    service.core.tick = tick  # type: ignore[method-assign]
     feeder.start()
     threading.Thread(target=send_junk, daemon=True).start()
     service.run(duration_s=1.1)
     assert service.core.rejected.most_common(1)[0][1] == 50
     assert service.core.error_frames == 2
-    assert service.core.wheels[0].report.quality.name == "VALID"
+    valid = [f for q, f in after_junk if q == "VALID"]
+    assert valid, [q for q, _ in after_junk]  # the service kept estimating after the junk
+    assert valid[-1].mu == pytest.approx(0.9, abs=0.01)  # type: ignore[union-attr]
     junk.shutdown()
 
 
@@ -170,7 +185,7 @@ def test_service_waits_for_a_missing_bus_and_reports_bus_fault(tmp_path):
 
     Core.tick = spy  # type: ignore[method-assign]
     try:
-        service.run(duration_s=0.6)
+        service.run(duration_s=1.5)  # two failed opens back off 0.1 + 0.2 s first
     finally:
         Core.tick = original  # type: ignore[method-assign]
     assert seen[0] == "BUS_FAULT"

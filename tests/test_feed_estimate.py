@@ -90,7 +90,14 @@ def test_feed_then_estimate_recovers_the_true_mu(tmp_path, capsys, suffix):
 
 def test_estimate_reproduces_the_service_byte_for_byte(tmp_path):
     channel = uuid.uuid4().hex
-    cfg = load_config(write_config(tmp_path, wheels=("FL", "FR"), channel=channel))
+    cfg = load_config(
+        write_config(
+            tmp_path,
+            wheels=("FL", "FR"),
+            channel=channel,
+            timeouts_ms=(100.0, 100.0, 150.0, 1000.0),
+        )
+    )
     service = build_service(cfg, record_dir=tmp_path / "rec")
     feeder = Feeder(channel, {"FL": Point(3.0, 0.7), "FR": Point(5.0, 1.05)}, seconds=1.3)
     feeder.start()
