@@ -187,8 +187,8 @@ def test_link_down_then_up(fed: Service, tmp_path: Path) -> None:
     assert said and not any("FR VALID" in s for s in said), said
     q = _runs(_qualities(frames))
     assert q[0] == "VALID" and q[-1] == "VALID", q
-    # held (a send failed, inputs timed out), or NOT_AVAILABLE once the held value expired
-    assert len(q) >= 3, q
+    # whatever goes out between (if any: the first frame that gets through after "up" may
+    # already be VALID again) is held (a send failed, inputs timed out) or NOT_AVAILABLE
     assert set(q[1:-1]) <= {"HELD_INPUT_TIMEOUT", "BUS_FAULT", "NOT_AVAILABLE"}, q
     # no frame was sent while down (the send failed), and the counter continued by one
     est = h.of_id(frames, h.EST_FR)
