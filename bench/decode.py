@@ -32,6 +32,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bench.baseline import per_frame_decoder  # noqa: E402
 from bench.report import machine_line, update_section  # noqa: E402
 from dbc import load_reference, reference_dbc_path  # noqa: E402
 from replay import mixedlog  # noqa: E402
@@ -75,24 +76,15 @@ def make_logs(n: int) -> dict[str, tuple[list[Path], dict[str, Path]]]:
 
 def baseline(path: Path, dbcs: list[Path], n: int) -> tuple[float, list[Any]]:
     """Seconds per frame of LogReader + per-frame cantools decode, and the decoded rows."""
-    db = cantools.database.Database()
-    for p in dbcs:
-        db.add_dbc_file(str(p))
-    by_id = {(m.frame_id, m.is_extended_frame): m for m in db.messages}
+    decode = per_frame_decoder(str(p) for p in dbcs)
     rows: list[Any] = []
     t0 = time.perf_counter()
     count = 0
     for msg in itertools.islice(can.LogReader(str(path)), n):
         count += 1
-        if msg.is_error_frame or msg.is_remote_frame:
-            continue
-        m = by_id.get((msg.arbitration_id, msg.is_extended_id))
-        if m is None:
-            continue
-        try:
-            rows.append((msg.timestamp, m.name, m.decode(msg.data, decode_choices=False)))
-        except Exception:  # too short, or a multiplexer value that selects nothing
-            continue
+        got = decode(msg)
+        if got is not None:
+            rows.append((msg.timestamp, *got))
     return (time.perf_counter() - t0) / count, rows
 
 

@@ -57,25 +57,17 @@ def worker_pycan(log: str, out: str, dbcs: list[str]) -> None:
     import logging
 
     import can
-    import cantools
 
     logging.getLogger("can").setLevel(logging.ERROR)
-    db = cantools.database.Database()
-    for p in dbcs:
-        db.add_dbc_file(p)
-    by_id = {(m.frame_id, m.is_extended_frame): m for m in db.messages}
+    sys.path.insert(0, str(ROOT))
+    from bench.baseline import per_frame_decoder
+
+    decode = per_frame_decoder(dbcs)
     rows = []
     for msg in can.LogReader(log):
-        if msg.is_error_frame or msg.is_remote_frame:
-            continue
-        m = by_id.get((msg.arbitration_id, msg.is_extended_id))
-        if m is None:
-            continue
-        try:
-            values = m.decode(msg.data, decode_choices=False)
-        except Exception:  # too short, or a multiplexer value that selects nothing
-            continue
-        rows.append((msg.timestamp, msg.channel, m.name, values))
+        got = decode(msg)
+        if got is not None:
+            rows.append((msg.timestamp, msg.channel, *got))
     with open(out, "wb") as f:
         pickle.dump(rows, f, protocol=pickle.HIGHEST_PROTOCOL)
 

@@ -32,7 +32,6 @@ ROLES: dict[str, str] = {
     "speed": "m/s", "wheel_speed": "rad/s", "pressure": "bar", "camber": "deg",
 }  # fmt: skip
 REQUIRED_ROLES = ("fx", "fy", "fz", "mx", "my", "mz", "speed", "alpha")
-OPTIONAL_ROLES = ("pressure", "camber")
 DEFAULT_CONFIG = Path(__file__).with_name("configs") / "tiremu.toml"
 
 

@@ -27,7 +27,7 @@ from daemon.frames import Code, EstimateFields
 from daemon.notify import Notifier
 from daemon.ratelimit import RateLimitedLog
 from daemon.supervisor import BusEvent, BusFactory, BusSupervisor, open_python_can_bus
-from dbc.quality import Quality, RecordingState
+from dbc.quality import RecordingState
 from tiremu import __version__
 
 log = logging.getLogger("tiremu.service")
@@ -259,11 +259,6 @@ class Service:
             f"{'; '.join(parts)}; buses: {buses}; {self.stats.frames} frames in, "
             f"{rejected} rejected, {self.core.missed_ticks} ticks missed"
         )
-
-
-def wheel_qualities(core: Core) -> dict[str, Quality]:
-    """The last quality of every wheel (for tests and status)."""
-    return {w.config.position: w.report.quality for w in core.wheels}
 
 
 def estimate_record(fields: EstimateFields) -> dict[str, Any]:
