@@ -1,0 +1,65 @@
+"""The committed golden recording (tests/data/golden/, made by tests/golden_drive.py).
+
+Offline estimation over the service's own recording must give back, byte for byte, the
+frames the service sent then. Refactors keep this true; a change of behaviour regenerates
+the recording in a commit of its own (``python -m tests.golden_drive tests/data/golden``).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from daemon.config import load_config
+from replay.mcap_reader import attachments, read_records
+from replay.offline import replay_recording
+from tiremu.cli import main
+
+GOLDEN = Path(__file__).parent / "data" / "golden"
+RECORDING = GOLDEN / "golden.mcap"
+
+
+def _sent() -> list[tuple[int, bytes]]:
+    out = []
+    for line in (GOLDEN / "sent.log").read_text().split():
+        frame_id, data = line.split("#")
+        out.append((int(frame_id, 16), bytes.fromhex(data)))
+    return out
+
+
+def test_the_golden_drive_reaches_every_quality_a_bus_can_cause():
+    run = json.loads((GOLDEN / "run.json").read_text())
+    assert set(run["qualities"]) == {
+        "INITIALISING",
+        "VALID",
+        "FULL_SLIDING",
+        "HELD_LOW_EXCITATION",
+        "HELD_INPUT_TIMEOUT",
+        "HELD_INPUT_INVALID",
+        "BUS_FAULT",
+        "NOT_AVAILABLE",
+    }
+
+
+def test_offline_estimation_reproduces_the_golden_frames(tmp_path):
+    for a in attachments(RECORDING):
+        (tmp_path / Path(a.name).name).write_bytes(a.data)
+    (config,) = tmp_path.glob("*.toml")
+    result = replay_recording(read_records(RECORDING), load_config(config, check_permissions=False))
+    expected = _sent()
+    assert result.dropped_records == 0
+    assert result.recorded_tx == expected
+    assert result.sent == expected
+
+
+def test_tiremu_estimate_says_the_golden_frames_are_identical(tmp_path, capsys):
+    assert main(["estimate", str(RECORDING), "-o", str(tmp_path / "est.csv")]) == 0
+    err = capsys.readouterr().err
+    assert f"output frames: {len(_sent())}, identical to" in err
+
+
+@pytest.mark.parametrize("name", ["golden.mcap", "sent.log", "run.json", "tiremu.toml"])
+def test_the_golden_files_are_committed(name):
+    assert (GOLDEN / name).is_file()
