@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint bench bench-quick clean test-socketcan vm-shell
+.PHONY: demo test test-random lint bench bench-quick clean test-socketcan vm-shell
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -19,8 +19,13 @@ test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
-	$(BIN)/pytest -m "not socketcan"
+	$(BIN)/pytest -m "not socketcan" --hypothesis-profile=ci
 	$(MAKE) --no-print-directory test-socketcan
+
+# random exploration of the hypothesis tests (new examples each run; failures print a seed
+# and a blob to reproduce: add them to the test as @example)
+test-random: $(STAMP)
+	$(BIN)/pytest -m "not socketcan" --hypothesis-profile=random $(PYTEST_ARGS)
 
 # Real SocketCAN (vcan, can-utils): the `socketcan` tests in one pytest process, on this host
 # where it has vcan, else in a QEMU/TCG VM (tests/vm/vm.py; .ci/run installs what it needs),

@@ -167,10 +167,14 @@ def _estimate_block(
 
         invalid = ~(np.isfinite(fy) & np.isfinite(mz) & (fz > 0.0) & (fz < np.inf))
         invalid |= ~((a > 0.0) & (a < np.inf))
-        # non-physical magnitudes (|Fy|/Fz or the propagated noise overflow double precision)
+        # The result is checked, not only the inputs: a trail that underflows to 0/0
+        # (subnormal a and Fy), or |Fy|/Fz or the propagated noise overflowing double
+        # precision, is invalid input, never a NaN with status valid. A NaN x_pa fails
+        # the comparison below and so stays in.
         overflow = ~np.isfinite(mu)
         overflow |= np.isnan(mu_std)
-        overflow &= x_out < 1.0 / 3.0
+        overflow |= np.isnan(x_out)
+        overflow &= ~(x_out >= 1.0 / 3.0)
         overflow &= abs_fy > 0.0
         invalid |= overflow
         no_root = x_out >= 1.0 / 3.0

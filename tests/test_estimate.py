@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -127,6 +127,11 @@ floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
     floats,
     st.sampled_from(["sign-aware", "magnitude"]),
 )
+# found by a random run: a * Fy underflows to 0, the trail is 0/0 and mu came out NaN, VALID
+@example(np.array([2.2e-309]), np.array([0.0]), 1.0, 2.2e-309, "sign-aware")
+@example(np.array([-2.2e-309]), np.array([1e-320]), 1.0, 2.2e-309, "sign-aware")
+@example(np.array([1e308]), np.array([-1e308]), 1e-300, 1e308, "sign-aware")
+@example(np.array([-1e-200]), np.array([1e-200]), 1.0, 1e-200, "magnitude")
 def test_never_raises_and_always_gives_a_status(fy, mz, fz, a, form):
     n = min(fy.size, mz.size)
     e = estimate(fy[:n], fz, mz[:n], a, EstimatorConfig(trail_form=form))
