@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-random lint bench bench-quick clean test-socketcan vm-shell
+.PHONY: demo test test-random lint bench bench-quick clean test-socketcan vm-shell fuzz envelope
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -51,6 +51,15 @@ bench: $(STAMP)
 bench-quick: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e ".[bench]"
 	$(BIN)/python bench/run_all.py --quick
+
+# make fuzz [FUZZ_N=200] [FUZZ_SEED=N]: damaged logs of every format through decode, estimate,
+# replay and recover, each case classified (docs/fuzzing.md); the seed is printed
+fuzz: $(STAMP)
+	FUZZ_N="$(FUZZ_N)" FUZZ_SEED="$(FUZZ_SEED)" $(BIN)/python -m tests.fuzz
+
+# the operating envelope (docs/envelope.md): heat maps, report.md and summary.json in envelope/
+envelope: $(STAMP)
+	$(BIN)/tiremu sim envelope -o envelope $(ENVELOPE_ARGS)
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache

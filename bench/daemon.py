@@ -266,7 +266,7 @@ def main() -> int:
     ]
     lines += [
         "",
-        "Goal (issue 5): a saturated 1 Mbit/s bus (about 8,000 frames/s) with at least 2x "
+        "Goal: a saturated 1 Mbit/s bus (about 8,000 frames/s) with at least 2x "
         "headroom on one core, i.e. 16,000 frames/s sustained with a bounded backlog and the "
         "tick jitter within one cycle (10 ms).",
     ]

@@ -99,7 +99,7 @@ def main() -> int:
         f"Agreement: max |lambda - numpy.roots| = {err_roots:.1e}, "
         f"max |lambda - brentq| = {err_brent:.1e}.",
         "",
-        "Goals (issue 2): closed form >= 20 M samples/s, whole estimate >= 10 M samples/s.",
+        "Goals: closed form >= 20 M samples/s, whole estimate >= 10 M samples/s.",
     ]
     text = "\n".join(lines)
     print(text)

@@ -22,6 +22,7 @@ ORDER = (
     "replay",
     "daemon",
     "vm",
+    "batch",
     "limits",
 )
 _SECTION = re.compile(r"<!-- bench:(?P<name>[\w.-]+) -->\n.*?<!-- /bench:(?P=name) -->", re.S)

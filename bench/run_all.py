@@ -37,6 +37,7 @@ BENCHMARKS: list[tuple[str, float, float]] = [
     ("bench/replay.py", 180, 60),
     ("bench/daemon.py", 180, 60),
     ("bench/vm.py", 1000, 180),  # one QEMU/TCG boot (tests/vm); prints one line without it
+    ("bench/batch.py", 900, 240),  # tiremu batch on a Dask LocalCluster, 1 and 2 workers
 ]
 PACKAGES = ("numpy", "scipy", "python-can", "cantools", "mcap", "asammdf", "pyarrow")
 

@@ -24,11 +24,9 @@ def add_check_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run_check(args: argparse.Namespace) -> int:
+    """The validation ``run`` does (load_config resolves and checks everything it derives)."""
     try:
         config = load_config(args.config)
-        from daemon.config import load_databases
-
-        load_databases(config.buses)
     except ConfigError as err:
         raise UsageError(str(err)) from None
     print(describe(config))
@@ -75,6 +73,8 @@ def run_service(args: argparse.Namespace) -> int:
         service = build_service(config, record_dir=args.record)
     except ConfigError as err:
         raise UsageError(str(err)) from None
+    except OSError as err:  # the recording directory cannot be created or written
+        raise UsageError(f"{err.filename or args.config}: {err.strerror or err}") from None
     service.install_signal_handlers()
     stats = service.run(duration_s=args.duration)
     logging.getLogger("tiremu.service").info(

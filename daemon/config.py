@@ -7,25 +7,29 @@ where the TOML parser gives one).
 
 from __future__ import annotations
 
-import math
+import re
 import stat
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from daemon.schema import ConfigError, Table
 from dbc import WHEELS
 from estimator.axes import CONVENTIONS, AxisMap
 from estimator.calibration import Calibration, load_calibration
+from estimator.combined_slip import KCL_OFFSET, KCL_SLOPE
 from estimator.conditioning import SensorNoise
 from estimator.contact import contact_half_length
 from estimator.contact_load import LAWS, ContactLoadModel
+from estimator.plausibility import C_MAX_REFERENCE, PlausibilityConfig
 
 if TYPE_CHECKING:
     from cantools.database.can import Database, Message
 
-# Roles and their units (can-interface.md section 2). The axis map applies to the first nine.
+# Roles and their units (docs/can-interface.md section 2). The axis map applies to the first nine.
 ROLES: dict[str, str] = {
     "fx": "N", "fy": "N", "fz": "N", "mx": "Nm", "my": "Nm", "mz": "Nm",
     "vx": "m/s", "vy": "m/s", "alpha": "deg",
@@ -86,17 +90,23 @@ class WheelConfig:
     inputs: tuple[InputConfig, ...]
     nominal_pressure_bar: float
     contact: ContactConfig
+    c_max: float = C_MAX_REFERENCE  # the tyre's largest cornering stiffness [N/rad] (gate 9)
+    # KCL(P) = slope P + offset [N/m] for the combined-slip correction (docs/combined-slip.md)
+    kcl_slope: float = KCL_SLOPE
+    kcl_offset: float = KCL_OFFSET
+    combined_slip: bool = True  # correct Mz for Fx at the carcass offset Fy / KCL
 
 
 @dataclass(frozen=True)
 class GateConfig:
-    """The gates of can-interface.md section 3, in their order."""
+    """The gates of docs/can-interface.md section 3, in their order."""
 
     v_min: float = 3.0
     fz_min: float = 500.0
-    fx_max: float = 0.1
+    fx_max: float = 0.04  # docs/combined-slip.md: the corrected error within bound
+    fx_rel: float = 0.3  # |Fx| <= fx_rel * mu_hat * Fz: beyond it pure side slip fails
     fy_min: float = 0.05
-    alpha_min_deg: float = 2.0
+    alpha_min_deg: float = 0.5  # a sensor-noise floor; the conditioning gate adapts to mu
     alpha_hysteresis_deg: float = 0.3
     x_max: float = 0.21
     std_max: float = 0.05
@@ -110,6 +120,25 @@ class RecordingConfig:
     max_bytes: int = 512 * 1024 * 1024
     max_seconds: float = 3600.0
     queue_size: int = 100_000
+
+
+NOISE_MODES = ("estimated", "fixed")
+# The floor of the filtered inputs' noise (docs/mu-std.md section 6): below what a good
+# transducer delivers after the 10 Hz filter, so that the estimated noise sets mu_std.
+NOISE_FLOOR = SensorNoise(fy=0.5, mz=0.02, fz=1.0)
+# What mu_std uses before the online estimate has about a second of ticks, and the default
+# of mode = "fixed": per-sample figures of a good transducer at 500 Hz, an upper bound of
+# the noise after the filter (docs/mu-std.md), so mu_std errs on the large side.
+NOISE_PRIOR = SensorNoise()
+
+
+@dataclass(frozen=True)
+class NoiseEstimation:
+    """[estimator.noise]: "estimated" (online, ``noise`` is a floor) or "fixed" (``noise``
+    is the noise), and the window of the online estimate (docs/mu-std.md section 6)."""
+
+    mode: str = "estimated"
+    window_s: float = 10.0
 
 
 @dataclass(frozen=True)
@@ -132,6 +161,9 @@ class ServiceConfig:
     recording: RecordingConfig = field(default_factory=RecordingConfig)
     calibration: Calibration | None = None  # the input chain (docs/input-chain.md)
     calibration_file: Path | None = None
+    max_backlog_s: float = 2.0  # clamp of a frame's queueing delay (daemon.supervisor)
+    noise_estimation: NoiseEstimation = field(default_factory=NoiseEstimation)
+    plausibility: PlausibilityConfig = field(default_factory=PlausibilityConfig)  # gate 9
 
     def input_ids(self, bus: str) -> list[tuple[int, bool]]:
         """(frame ID, extended) of every input on ``bus``: the kernel filter list."""
@@ -140,29 +172,58 @@ class ServiceConfig:
         )
 
 
-def _check_not_world_writable(path: Path, what: str) -> None:
+def _check_not_writable_by_others(path: Path, what: str) -> None:
+    """Only the owner may change ``path`` or swap it: neither the file nor its directory is
+    writable by the group or others (a sticky directory, like /tmp, protects its files)."""
     mode = path.stat().st_mode
-    if mode & stat.S_IWOTH:
+    if mode & (stat.S_IWGRP | stat.S_IWOTH):
         raise ConfigError(
             f"{path}: {what} is writable by others (mode {stat.filemode(mode)}); refusing it"
         )
+    parent = path.resolve().parent
+    dmode = parent.stat().st_mode
+    if dmode & (stat.S_IWGRP | stat.S_IWOTH) and not dmode & stat.S_ISVTX:
+        raise ConfigError(
+            f"{path}: {what} is in a directory others can write to ({parent}, mode "
+            f"{stat.filemode(dmode)}); refusing it"
+        )
 
 
-def load_config(path: Path, *, check_permissions: bool = True) -> ServiceConfig:
-    """Read, validate and resolve a config file; raises ConfigError (one line)."""
+def load_config(
+    path: Path, *, check_permissions: bool = True, attached: bool = False
+) -> ServiceConfig:
+    """Read, validate and resolve a config file; raises ConfigError (one line).
+
+    Everything ``run`` derives from the config is computed and checked here (the DBC files
+    with their conflicts, the filter designs, the deadlines in ns, the sizes), so a config
+    this accepts starts the service. ``attached``: a config taken from a recording, which
+    may name only the DBC and calibration files beside it (its attachments) or
+    ``reference``.
+    """
     try:
-        raw = tomllib.loads(path.read_text())
+        data = path.read_bytes()
     except OSError as err:
-        raise ConfigError(f"{path}: {err.strerror}") from None
+        raise ConfigError(f"{path}: {err.strerror or err}") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        line = data.count(b"\n", 0, err.start) + 1
+        raise ConfigError(
+            f"{path}: line {line}: not UTF-8 text (byte {data[err.start]:#04x} at offset "
+            f"{err.start}); TOML files are UTF-8"
+        ) from None
+    try:
+        raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{path}: {err}") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: arrays or tables nested too deeply") from None
     if check_permissions:
-        _check_not_world_writable(path, "the config")
-    return _resolve(Table(raw, "", str(path)), path, check_permissions)
-
-
-def _positive(v: float) -> bool:
-    return math.isfinite(v) and v > 0
+        _check_not_writable_by_others(path, "the config")
+    try:
+        return _resolve(Table(raw, "", str(path)), path, check_permissions, attached)
+    except RecursionError:
+        raise ConfigError(f"{path}: arrays or tables nested too deeply") from None
 
 
 def _frame_id(t: Table, key: str, default: int) -> int:
@@ -172,8 +233,9 @@ def _frame_id(t: Table, key: str, default: int) -> int:
     return value
 
 
-def _resolve(root: Table, path: Path, check_permissions: bool) -> ServiceConfig:
+def _resolve(root: Table, path: Path, check_permissions: bool, attached: bool) -> ServiceConfig:
     base = path.parent
+    files = _Files(base, check_permissions, attached)
     service = root.table("service")
     tick_s = service.number("tick_ms", 10.0, lambda v: 1 <= v <= 1000, "1..1000 ms") / 1000
     startup = service.number("startup_window_s", 0.2, lambda v: 0 <= v <= 60, "0..60 s")
@@ -181,9 +243,10 @@ def _resolve(root: Table, path: Path, check_permissions: bool) -> ServiceConfig:
     status_cycle = service.number(
         "status_cycle_ms", 100.0, lambda v: 10 <= v <= 10_000, "10..10000 ms"
     )
+    max_backlog = service.number("max_backlog_s", 2.0, lambda v: 0 <= v <= 60, "0..60 s")
     service.finish()
 
-    buses = _buses(root.table("buses", required=True), base, check_permissions)
+    buses = _buses(root.table("buses", required=True), files)
     output = root.table("output")
     output_bus = output.get("bus", str, next(iter(buses)))
     if output_bus not in buses:
@@ -195,28 +258,39 @@ def _resolve(root: Table, path: Path, check_permissions: bool) -> ServiceConfig:
     output.finish()
 
     filt = root.table("filter")
-    cutoff = filt.number("cutoff_hz", 10.0, _positive, "> 0")
+    cutoff = filt.number("cutoff_hz", 10.0, lambda v: 0.1 <= v <= 1000, "0.1..1000 Hz")
     order = filt.get("order", int, 2)
     if not 1 <= order <= 8:
         raise filt.error("order", f"{order} is out of range (1..8)")
     filt.finish()
+    low_pass = (cutoff, order)
 
     est = root.table("estimator")
     trail_form = est.get("trail_form", str, "sign-aware")
     if trail_form not in ("sign-aware", "magnitude"):
         raise est.error("trail_form", f"{trail_form!r}: expected 'sign-aware' or 'magnitude'")
     nt = est.table("noise")
-    d = SensorNoise()
+    mode = nt.get("mode", str, "estimated")
+    if mode not in NOISE_MODES:
+        raise nt.error("mode", f"{mode!r}: expected one of {', '.join(NOISE_MODES)}")
+    d = NOISE_PRIOR if mode == "fixed" else NOISE_FLOOR
     noise = SensorNoise(
         fy=nt.number("fy_n", d.fy, lambda v: v >= 0, ">= 0"),
         mz=nt.number("mz_nm", d.mz, lambda v: v >= 0, ">= 0"),
         fz=nt.number("fz_n", d.fz, lambda v: v >= 0, ">= 0"),
-        a_rel=nt.number("a_rel", d.a_rel, lambda v: 0 <= v < 1, "0..1"),
     )
+    estimation = NoiseEstimation(
+        mode, nt.number("window_s", NoiseEstimation.window_s, lambda v: 1 <= v <= 600, "1..600 s")
+    )
+    if nt.has("a_rel"):
+        raise nt.error(
+            "a_rel", "is model error, not sensor noise: no longer in mu_std (docs/mu-std.md)"
+        )
     nt.finish()
     est.finish()
 
     gates = _gates(root.table("gates"))
+    plausibility = _plausibility(root.table("plausibility"))
     wheels_table = root.table("wheels", required=True)
     wheels = []
     for position in wheels_table.names():
@@ -224,7 +298,7 @@ def _resolve(root: Table, path: Path, check_permissions: bool) -> ServiceConfig:
             raise wheels_table.error(
                 position, f"unknown wheel position (expected {', '.join(WHEELS)})"
             )
-        wheels.append(_wheel(wheels_table.table(position), position, buses, cutoff))
+        wheels.append(_wheel(wheels_table.table(position), position, buses, low_pass))
     wheels_table.finish()
     if not wheels:
         raise root.error("wheels", "no wheel is configured")
@@ -235,15 +309,12 @@ def _resolve(root: Table, path: Path, check_permissions: bool) -> ServiceConfig:
     if len(set(data_ids)) != len(data_ids):
         raise root.error("wheels", f"E2E Data IDs are not unique: {[hex(i) for i in data_ids]}")
     _check_input_ids(root, wheels, output_bus, set(ids))
+    _check_output_ids(root, wheels, buses[output_bus], status_id)
     recording = _recording(root.table("recording"), base)
     calibration_file = None
     calibration = None
     if root.has("calibration"):
-        calibration_file = base / root.require("calibration", str)
-        if not calibration_file.is_file():
-            raise root.error("calibration", f"{calibration_file}: no such file")
-        if check_permissions:
-            _check_not_world_writable(calibration_file, "the calibration file")
+        calibration_file = files.resolve(root, "calibration", root.require("calibration", str))
         try:
             calibration = load_calibration(calibration_file, required=[w.position for w in wheels])
         except ValueError as err:
@@ -263,11 +334,14 @@ def _resolve(root: Table, path: Path, check_permissions: bool) -> ServiceConfig:
         filter_order=order,
         trail_form=trail_form,
         noise=noise,
+        noise_estimation=estimation,
         gates=gates,
+        plausibility=plausibility,
         wheels=tuple(wheels),
         recording=recording,
         calibration=calibration,
         calibration_file=calibration_file,
+        max_backlog_s=max_backlog,
     )
 
 
@@ -289,36 +363,106 @@ def _check_input_ids(
             seen[key] = where
 
 
-def _buses(table: Table, base: Path, check_permissions: bool) -> dict[str, BusConfig]:
+def _check_output_ids(
+    root: Table, wheels: list[WheelConfig], bus: BusConfig, status_id: int
+) -> None:
+    """A frame the service sends may have an ID of the output bus's DBC only if the DBC
+    defines it as that frame (an estimate frame, or the status frame): the same layout as
+    the reference DBC's."""
+    from dbc import EST_FRAME_IDS, STATUS_FRAME_ID, reference_dbc_path
+    from dbc.load import frame_layout
+
+    reference = _database((reference_dbc_path(),))
+    db = _database(bus.dbc_files)
+    sent = [
+        (f"wheels.{w.position}.estimate_id", w.estimate_id, EST_FRAME_IDS[w.position])
+        for w in wheels
+    ]
+    sent.append(("output.status_id", status_id, STATUS_FRAME_ID))
+    for where, fid, ref_id in sent:
+        try:
+            defined = db.get_message_by_frame_id(fid)
+        except KeyError:
+            continue
+        if defined.is_extended_frame:
+            continue
+        if frame_layout(defined) != frame_layout(reference.get_message_by_frame_id(ref_id)):
+            raise root.error(
+                where, f"{fid:#x} is the frame {defined.name} of the DBC on bus {bus.name}"
+            )
+
+
+class _Files:
+    """Resolves the file names a config gives (DBC, calibration) against its directory."""
+
+    def __init__(self, base: Path, check_permissions: bool, attached: bool) -> None:
+        self.base = base
+        self.check_permissions = check_permissions
+        self.attached = attached
+
+    def resolve(self, t: Table, key: str, name: str) -> Path:
+        """The file ``name``; an attached config may name only a file beside it."""
+        if self.attached and (not name or Path(name).name != name or name in (".", "..")):
+            raise t.error(key, f"{name!r}: a recording's config may name only its attachments")
+        p = self.base / name
+        if not p.is_file():
+            raise t.error(key, f"{p}: no such file")
+        if self.check_permissions:
+            _check_not_writable_by_others(p, f"the file {key} names")
+        return p
+
+
+_BUS_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_-]{0,31}")
+_RCVBUF_MAX = 2**30  # SO_RCVBUF is a C int, and the kernel doubles it
+
+
+def _buses(table: Table, files: _Files) -> dict[str, BusConfig]:
     from dbc import reference_dbc_path
 
     buses = {}
     for name in table.names():
+        if not _BUS_NAME.fullmatch(name):
+            raise table.error(
+                name, "a bus name is 1..32 letters, digits, '_' or '-' (it names files and topics)"
+            )
         t = table.table(name)
-        files = t.get("dbc", list, ["reference"])
+        items = t.get("dbc", list, ["reference"])
         paths = []
-        for item in files:
+        for item in items:
             if not isinstance(item, str):
-                raise t.error("dbc", f"expected a list of file names, got {item!r}")
-            p = reference_dbc_path() if item == "reference" else (base / item)
-            if not p.is_file():
-                raise t.error("dbc", f"{p}: no such file")
-            if check_permissions and item != "reference":
-                _check_not_world_writable(p, "a DBC file")
-            paths.append(p)
-        bitrate = t.get("bitrate", int, 0) or None
+                raise t.error("dbc", "expected a list of file names")
+            paths.append(
+                reference_dbc_path() if item == "reference" else files.resolve(t, "dbc", item)
+            )
+        bitrate = t.get("bitrate", int, 0)
+        if bitrate and not 1_000 <= bitrate <= 10_000_000:
+            raise t.error("bitrate", f"{bitrate} is out of range (1000..10000000 bit/s, or 0)")
+        interface = t.get("interface", str, "socketcan")
+        channel = t.get("channel", str, "can0")
+        for key, value in (("interface", interface), ("channel", channel)):
+            if not value or not value.isprintable():
+                raise t.error(key, f"{value!r}: expected a non-empty printable name")
         buses[name] = BusConfig(
             name=name,
-            interface=t.get("interface", str, "socketcan"),
-            channel=t.get("channel", str, "can0"),
+            interface=interface,
+            channel=channel,
             fd=t.get("fd", bool, False),
             dbc_files=tuple(paths),
-            bitrate=bitrate,
+            bitrate=bitrate or None,
             receive_buffer_bytes=int(
-                t.number("receive_buffer_bytes", 4 * 1024 * 1024, _positive, "> 0 bytes")
+                t.number(
+                    "receive_buffer_bytes",
+                    4 * 1024 * 1024,
+                    lambda v: 1024 <= v <= _RCVBUF_MAX,
+                    f"1024..{_RCVBUF_MAX} bytes",
+                )
             ),
         )
         t.finish()
+        try:
+            _database(buses[name].dbc_files)
+        except ConfigError as err:
+            raise t.error("dbc", str(err)) from None
     if not buses:
         raise table.error("", "no bus is configured")
     if len(buses) > 4:
@@ -328,29 +472,32 @@ def _buses(table: Table, base: Path, check_permissions: bool) -> dict[str, BusCo
 
 
 def load_databases(buses: dict[str, BusConfig]) -> dict[str, Database]:
-    """One cantools database per bus, with all of its DBC files (strict)."""
-    from cantools.database.can import Database
+    """One cantools database per bus, with all of its DBC files (dbc.load: strict, with
+    the conflict checks)."""
+    from dbc.load import DbcError, load_dbc_files
 
     out = {}
     for name, bus in buses.items():
-        db = Database(strict=True)
-        for p in bus.dbc_files:
-            try:
-                db.add_dbc_file(str(p))
-            except Exception as err:  # cantools raises several types for bad files
-                raise ConfigError(f"{p}: cannot load DBC: {err}") from None
-        out[name] = db
+        try:
+            out[name] = load_dbc_files(bus.dbc_files)
+        except DbcError as err:
+            raise ConfigError(str(err)) from None
     return out
 
 
 _DB_CACHE: dict[tuple[Path, ...], Any] = {}
 
 
-def _database(bus: BusConfig) -> Database:
-    key = bus.dbc_files
-    if key not in _DB_CACHE:
-        _DB_CACHE[key] = load_databases({bus.name: bus})[bus.name]
-    db: Database = _DB_CACHE[key]
+def _database(files: tuple[Path, ...]) -> Database:
+    """The database of ``files`` (dbc.load), loaded once per process."""
+    from dbc.load import DbcError, load_dbc_files
+
+    if files not in _DB_CACHE:
+        try:
+            _DB_CACHE[files] = load_dbc_files(files)
+        except DbcError as err:
+            raise ConfigError(str(err)) from None
+    db: Database = _DB_CACHE[files]
     return db
 
 
@@ -363,7 +510,9 @@ def _message(db: Database, name_or_id: str | int, t: Table) -> Message:
         raise t.error("message", f"{name_or_id!r} is not in the bus's DBC files") from None
 
 
-def _wheel(t: Table, position: str, buses: dict[str, BusConfig], cutoff: float) -> WheelConfig:
+def _wheel(
+    t: Table, position: str, buses: dict[str, BusConfig], low_pass: tuple[float, int]
+) -> WheelConfig:
     from dbc import EST_DATA_IDS, EST_FRAME_IDS
 
     estimate_id = _frame_id(t, "estimate_id", EST_FRAME_IDS[position])
@@ -374,7 +523,7 @@ def _wheel(t: Table, position: str, buses: dict[str, BusConfig], cutoff: float) 
     contact = _contact(t.table("contact"), pressure)
     inputs_table = t.table("inputs", required=True)
     inputs = [
-        _input(inputs_table.table(name), name, buses, cutoff) for name in inputs_table.names()
+        _input(inputs_table.table(name), name, buses, low_pass) for name in inputs_table.names()
     ]
     inputs_table.finish()
     roles = [r for i in inputs for r in i.signals]
@@ -384,8 +533,29 @@ def _wheel(t: Table, position: str, buses: dict[str, BusConfig], cutoff: float) 
     missing = [r for r in REQUIRED_ROLES if r not in roles]
     if missing:
         raise inputs_table.error("", f"required role(s) {', '.join(missing)} not mapped")
+    tyre = t.table("tyre")
+    c_max = tyre.number(
+        "c_max_n_per_rad", C_MAX_REFERENCE, lambda v: 1e3 <= v <= 1e7, "1e3..1e7 N/rad"
+    )
+    kcl_slope = tyre.number(
+        "kcl_slope_n_per_m_bar", KCL_SLOPE, lambda v: -1e6 <= v <= 1e6, "-1e6..1e6 N/m/bar"
+    )
+    kcl_offset = tyre.number(
+        "kcl_offset_n_per_m", KCL_OFFSET, lambda v: -1e7 <= v <= 1e7, "-1e7..1e7 N/m"
+    )
+    for p_bar in (0.5, 6.0):  # the pressures a config or a TPMS may give (nominal_pressure_bar)
+        if not kcl_slope * p_bar + kcl_offset >= 1e3:
+            raise tyre.error(
+                "kcl_offset_n_per_m",
+                f"KCL = {kcl_slope:g} P + {kcl_offset:g} N/m falls below 1e3 N/m at {p_bar} bar",
+            )
+    combined_slip = tyre.get("combined_slip", bool, True)
+    tyre.finish()
     t.finish()
-    return WheelConfig(position, estimate_id, data_id, tuple(inputs), pressure, contact)
+    return WheelConfig(
+        position, estimate_id, data_id, tuple(inputs), pressure, contact, c_max,
+        kcl_slope, kcl_offset, combined_slip,
+    )  # fmt: skip
 
 
 def _contact(t: Table, nominal_pressure: float) -> ContactConfig:
@@ -415,12 +585,14 @@ def _contact(t: Table, nominal_pressure: float) -> ContactConfig:
     return ContactConfig(source, fixed, wear_value, extrapolate, load_model)
 
 
-def _input(t: Table, name: str, buses: dict[str, BusConfig], cutoff: float) -> InputConfig:
+def _input(
+    t: Table, name: str, buses: dict[str, BusConfig], low_pass: tuple[float, int]
+) -> InputConfig:
     bus_name = t.get("bus", str, next(iter(buses)))
     if bus_name not in buses:
         raise t.error("bus", f"{bus_name!r} is not one of the buses ({', '.join(buses)})")
     bus = buses[bus_name]
-    msg = _message(_database(bus), t.require("message", (str, int)), t)
+    msg = _message(_database(bus.dbc_files), t.require("message", (str, int)), t)
     st = t.table("signals", required=True)
     signals: dict[str, str] = {}
     for role in st.names():
@@ -436,14 +608,23 @@ def _input(t: Table, name: str, buses: dict[str, BusConfig], cutoff: float) -> I
     st.finish()
     cycle = (msg.cycle_time or 0) / 1000
     rate = t.number(
-        "rate_hz", 1 / cycle if cycle else 0.0, _positive, "> 0 (no cycle time in the DBC)"
+        "rate_hz",
+        1 / cycle if cycle else 0.0,
+        lambda v: 0 < v <= MAX_RATE_HZ,
+        f"0 < rate <= {MAX_RATE_HZ:g} Hz (the DBC has no cycle time, or an impossible one)",
     )
-    if cutoff >= rate / 2 and not set(signals) <= {"pressure", "camber"}:
-        raise t.error(
-            "rate_hz", f"{rate} Hz is too slow for a {cutoff} Hz low-pass (needs > {2 * cutoff} Hz)"
+    if not set(signals) <= {"pressure", "camber"}:  # slow inputs are not filtered
+        _check_low_pass(t, low_pass, rate)
+    default_timeout_ms = max(3000.0 / rate, 10.0)
+    timeout = (
+        t.number(
+            "timeout_ms",
+            min(default_timeout_ms, MAX_TIMEOUT_MS),
+            lambda v: 0 < v <= MAX_TIMEOUT_MS,
+            f"0 < timeout <= {MAX_TIMEOUT_MS:g} ms",
         )
-    default_timeout = max(3.0 / rate, 0.01)
-    timeout = t.number("timeout_ms", default_timeout * 1000, _positive, "> 0") / 1000
+        / 1000
+    )
     axes_name = t.get("axes", str, "iso")
     if axes_name not in CONVENTIONS:
         raise t.error("axes", f"{axes_name!r}: expected one of {', '.join(CONVENTIONS)}")
@@ -472,12 +653,40 @@ def _input(t: Table, name: str, buses: dict[str, BusConfig], cutoff: float) -> I
     )
 
 
+MAX_RATE_HZ = 20_000.0  # more frames per second than a CAN FD bus carries for one ID
+MAX_TIMEOUT_MS = 60_000.0
+MAX_GROUP_DELAY_S = 1.0  # the estimate is aligned on the filters' delay (docs/input-chain.md)
+
+
+def _check_low_pass(t: Table, low_pass: tuple[float, int], rate: float) -> None:
+    """The input's Butterworth low-pass, designed as the service will (estimator.filters)."""
+    from estimator.filters import StreamingLowPass
+
+    cutoff, order = low_pass
+    if cutoff >= rate / 2:
+        raise t.error(
+            "rate_hz", f"{rate} Hz is too slow for a {cutoff} Hz low-pass (needs > {2 * cutoff} Hz)"
+        )
+    try:
+        with np.errstate(all="ignore"):
+            delay = StreamingLowPass(cutoff, rate, order).group_delay_s
+    except (ValueError, ArithmeticError) as err:  # numpy's LinAlgError is a ValueError
+        raise t.error("rate_hz", f"no {cutoff} Hz low-pass at {rate} Hz: {err}") from None
+    if not 0 <= delay <= MAX_GROUP_DELAY_S:
+        raise t.error(
+            "rate_hz",
+            f"a {cutoff} Hz low-pass at {rate} Hz delays by {delay:.3g} s "
+            f"(at most {MAX_GROUP_DELAY_S:g} s)",
+        )
+
+
 def _gates(t: Table) -> GateConfig:
     d = GateConfig()
     g = GateConfig(
         v_min=t.number("v_min", d.v_min, lambda v: v >= 0, ">= 0 m/s"),
         fz_min=t.number("fz_min", d.fz_min, lambda v: v > 0, "> 0 N"),
         fx_max=t.number("fx_max", d.fx_max, lambda v: 0 < v <= 1, "0..1"),
+        fx_rel=t.number("fx_rel", d.fx_rel, lambda v: 0 < v <= 1, "0 < fx_rel <= 1"),
         fy_min=t.number("fy_min", d.fy_min, lambda v: 0 <= v < 1, "0..1"),
         alpha_min_deg=t.number(
             "alpha_min_deg", d.alpha_min_deg, lambda v: 0 <= v < 20, "0..20 deg"
@@ -500,14 +709,51 @@ def _gates(t: Table) -> GateConfig:
     return g
 
 
+# a recording directory may not be, or be inside, one of these
+_SYSTEM_DIRS = ("/bin", "/boot", "/dev", "/etc", "/lib", "/proc", "/sbin", "/sys", "/usr")
+
+
+def _plausibility(t: Table) -> PlausibilityConfig:
+    """Gate 9 (docs/plausibility.md); the tyre's C_max is a wheel key."""
+    d = PlausibilityConfig()
+    p = PlausibilityConfig(
+        detection_time_s=t.number(
+            "detection_time_s", d.detection_time_s, lambda v: 0 < v <= 1, "0 < time <= 1 s"
+        ),
+        mz_offset_uncertainty_nm=t.number(
+            "mz_offset_uncertainty_nm",
+            d.mz_offset_uncertainty_nm,
+            lambda v: 0 <= v <= 100,
+            "0..100 Nm",
+        ),
+        lever_uncertainty_m=t.number(
+            "lever_uncertainty_m", d.lever_uncertainty_m, lambda v: 0 <= v <= 0.1, "0..0.1 m"
+        ),
+    )
+    t.finish()
+    return p
+
+
 def _recording(t: Table, base: Path) -> RecordingConfig:
     d = RecordingConfig()
+    name = t.get("directory", str, str(d.directory))
+    directory = base / name
+    if not name or ".." in Path(name).parts:
+        raise t.error("directory", f"{name!r}: expected a path without '..'")
+    resolved = str(directory.resolve())
+    if resolved == "/" or any(resolved == s or resolved.startswith(s + "/") for s in _SYSTEM_DIRS):
+        raise t.error("directory", f"{resolved}: not a directory for recordings")
     r = RecordingConfig(
         enabled=t.get("enabled", bool, d.enabled),
-        directory=base / t.get("directory", str, str(d.directory)),
-        max_bytes=int(t.number("max_megabytes", d.max_bytes / 2**20, _positive, "> 0") * 2**20),
-        max_seconds=t.number("max_seconds", d.max_seconds, _positive, "> 0"),
-        queue_size=int(t.number("queue_size", d.queue_size, lambda v: v >= 1, ">= 1")),
+        directory=directory,
+        max_bytes=int(
+            t.number("max_megabytes", d.max_bytes / 2**20, lambda v: 1 <= v <= 2**20, "1..2^20")
+            * 2**20
+        ),
+        max_seconds=t.number("max_seconds", d.max_seconds, lambda v: 1 <= v <= 86400, "1..86400 s"),
+        queue_size=int(
+            t.number("queue_size", d.queue_size, lambda v: 1 <= v <= 10_000_000, "1..10^7")
+        ),
     )
     t.finish()
     return r

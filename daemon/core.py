@@ -7,7 +7,7 @@ same events, it returns byte-identical frames; the service loop and the offline 
 Events: :meth:`Core.frame` (a received frame), :meth:`Core.bus_opened`,
 :meth:`Core.bus_closed`, :meth:`Core.send_result`, :meth:`Core.recording_state` and
 :meth:`Core.tick`, which returns the frames to send: one estimate frame per wheel every
-tick (can-interface.md section 3) and the status frame every status cycle (section 4).
+tick (docs/can-interface.md section 3) and the status frame every status cycle (section 4).
 """
 
 from __future__ import annotations

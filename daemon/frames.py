@@ -1,4 +1,4 @@
-"""Building the output frames: the estimate frame (can-interface.md section 3) and the status
+"""Building the output frames: the estimate frame (docs/can-interface.md section 3) and the status
 frame (section 4), each built once with its E2E protection (section 5); no byte is patched
 after the CRC. Saturation happens before encoding, so no value can become a reserved code.
 """
@@ -14,7 +14,7 @@ from dbc.quality import BusState, Gate, Quality, RecordingState, ServiceState
 
 
 class Code(Enum):
-    """A reserved raw code in place of a value (can-interface.md section 2)."""
+    """A reserved raw code in place of a value (docs/can-interface.md section 2)."""
 
     NOT_AVAILABLE = "not_available"
     ERROR = "error"
@@ -35,8 +35,11 @@ class EstimateFields:
     lower_bound: bool
 
 
-def _raw(value: Field, lsb: float, offset: float, top: int, bits: int) -> int:
-    """Physical value -> raw, saturated to 0..top; reserved codes are all ones (- 1)."""
+def _raw(value: Field, lsb: float, offset: float, top: int, bits: int, *, up: bool = False) -> int:
+    """Physical value -> raw, saturated to 0..top; reserved codes are all ones (- 1).
+
+    ``up``: rounded up, to at least 1 (a standard deviation is never understated, never 0).
+    """
     all_ones = (1 << bits) - 1
     if value is Code.NOT_AVAILABLE:
         return all_ones
@@ -44,14 +47,16 @@ def _raw(value: Field, lsb: float, offset: float, top: int, bits: int) -> int:
         return all_ones - 1
     if not math.isfinite(value):
         return all_ones - 1  # a value that is not a number is an error, never a wrap
-    raw = round((value - offset) / lsb)
+    scaled = (value - offset) / lsb
+    # up: 1e-9 bit of slack, so that an exact multiple of the bit is not pushed up by rounding
+    raw = max(math.ceil(scaled - 1e-9), 1) if up else round(scaled)
     return min(max(raw, 0), top)
 
 
 def estimate_payload(fields: EstimateFields) -> int:
     """Bits 16-63 of the estimate frame as an integer (section 3 table)."""
     mu = _raw(fields.mu, 0.001, 0.0, 2000, 11)
-    std = _raw(fields.mu_std, 0.002, 0.0, 253, 8)
+    std = _raw(fields.mu_std, 0.002, 0.0, 253, 8, up=True)  # never understated: docs/mu-std.md
     age = _raw(fields.age_s, 0.01, 0.0, 253, 8)
     slip = _raw(fields.slip_deg, 0.02, -20.46, 2045, 11)
     return (

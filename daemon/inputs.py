@@ -1,5 +1,5 @@
 """Input frames: screening before decoding, decoding by role, and the bus state from error
-frames (can-interface.md sections 2, 3 and 6).
+frames (docs/can-interface.md sections 2, 3 and 6).
 
 A frame is dropped before decoding, and counted by reason, when it is an error frame (it
 updates the bus state instead), a remote frame, of the wrong ID type, CAN FD where classic

@@ -1,4 +1,4 @@
-"""The raw-frame recording format (can-interface.md section 7), shared by every tool.
+"""The raw-frame recording format (docs/can-interface.md section 7), shared by every tool.
 
 Topics, one JSON Schema per record kind and the conversions between python-can messages
 and the JSON records. Message encoding is ``json``, schema encoding ``jsonschema``. MCAP
@@ -13,21 +13,32 @@ Topics:
 - ``/tiremu/tick``: output ticks (``tiremu.Tick``);
 - ``/tiremu/events``: everything besides frames that changes the core's output
   (``tiremu.Event``: bus state changes, send failures, recording drops, the start);
-- ``/tiremu/estimate/<wheel>``: the decoded estimate frame (``tiremu.Estimate``).
+- ``/tiremu/log``: each event again as ``foxglove.Log`` (for Foxglove's Log panel; an
+  output, never read back);
+- ``/tiremu/estimate/<wheel>``: the decoded estimate frame (``tiremu.Estimate``: numbers or
+  null, ``quality``/``quality_code``/``available``; an output, never read back).
+
+docs/recording-format.md describes every topic and field; :data:`SCHEMA_VERSION` is
+the one in the recording's ``tiremu`` metadata (1: the estimate values as number or the
+string NOT_AVAILABLE/ERROR and no ``/tiremu/log``; readers of frames, ticks and events
+read both).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import re
 from collections.abc import Mapping
+from enum import Enum
 from typing import Any, Final
 
 import can
 
 from dbc.quality import Quality
 
-FORMAT_VERSION: Final = "tiremu-mcap/1"
+SCHEMA_VERSION: Final = 2
+FORMAT_VERSION: Final = f"tiremu-mcap/{SCHEMA_VERSION}"
 MESSAGE_ENCODING: Final = "json"
 SCHEMA_ENCODING: Final = "jsonschema"
 
@@ -35,12 +46,14 @@ CAN_PREFIX: Final = "/can/"
 TX_SUFFIX: Final = "/tx"
 TICK_TOPIC: Final = "/tiremu/tick"
 EVENTS_TOPIC: Final = "/tiremu/events"
+LOG_TOPIC: Final = "/tiremu/log"
 ESTIMATE_PREFIX: Final = "/tiremu/estimate/"
 
 CAN_FRAME_SCHEMA_NAME: Final = "tiremu.CanFrame"
 TICK_SCHEMA_NAME: Final = "tiremu.Tick"
 EVENT_SCHEMA_NAME: Final = "tiremu.Event"
 ESTIMATE_SCHEMA_NAME: Final = "tiremu.Estimate"
+LOG_SCHEMA_NAME: Final = "foxglove.Log"
 
 WHEELS: Final = ("FL", "FR", "RL", "RR")
 _NAME_RE: Final = re.compile(r"[A-Za-z0-9_.-]+")
@@ -98,16 +111,16 @@ EVENT_SCHEMA: Final[dict[str, Any]] = {
     "additionalProperties": True,
 }
 
-_OPT_NUMBER: Final[dict[str, Any]] = {
-    "oneOf": [{"type": "number"}, {"enum": ["NOT_AVAILABLE", "ERROR"]}],
-}
+_OPT_NUMBER: Final[dict[str, Any]] = {"type": ["number", "null"]}
+VALUE_FIELDS: Final = ("mu", "mu_std", "age", "slip_angle")
+RESERVED: Final = ("NOT_AVAILABLE", "ERROR")
 
 ESTIMATE_SCHEMA: Final[dict[str, Any]] = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",
     "title": ESTIMATE_SCHEMA_NAME,
     "description": (
-        "The decoded estimate frame of one wheel; a field holding a reserved raw code "
-        "is the string NOT_AVAILABLE or ERROR."
+        "The decoded estimate frame of one wheel; a field holding a reserved raw code is "
+        "null, and codes names the code."
     ),
     "type": "object",
     "properties": {
@@ -115,16 +128,25 @@ ESTIMATE_SCHEMA: Final[dict[str, Any]] = {
         "t_mono_ns": {**_UINT64, "description": "monotonic time of the tick that sent it, ns"},
         "mu": {**_OPT_NUMBER, "description": "friction potential"},
         "quality": {"type": "string", "enum": [q.name for q in Quality]},
+        "quality_code": {"type": "integer", "enum": [int(q) for q in Quality]},
+        "available": {"type": "boolean", "description": "mu is a number"},
         "mu_std": {**_OPT_NUMBER, "description": "standard deviation of mu"},
         "age": {**_OPT_NUMBER, "description": "age of the information in mu, s"},
         "slip_angle": {**_OPT_NUMBER, "description": "filtered slip angle, deg (ISO 8855)"},
         "lower_bound": {"type": "boolean", "description": "mu came from full sliding"},
+        "codes": {
+            "type": "object",
+            "description": "the reserved code of each null value field",
+            "additionalProperties": {"enum": list(RESERVED)},
+        },
     },
     "required": [
         "wheel",
         "t_mono_ns",
         "mu",
         "quality",
+        "quality_code",
+        "available",
         "mu_std",
         "age",
         "slip_angle",
@@ -133,11 +155,52 @@ ESTIMATE_SCHEMA: Final[dict[str, Any]] = {
     "additionalProperties": True,
 }
 
+_TIME: Final[dict[str, Any]] = {
+    "type": "object",
+    "title": "time",
+    "properties": {
+        "sec": {"type": "integer", "minimum": 0},
+        "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
+    },
+}
+
+LOG_SCHEMA: Final[dict[str, Any]] = {
+    "title": LOG_SCHEMA_NAME,
+    "description": "A log message",
+    "type": "object",
+    "properties": {
+        "timestamp": {**_TIME, "description": "Timestamp of log message"},
+        "level": {
+            "title": "foxglove.LogLevel",
+            "description": "Log level",
+            "oneOf": [
+                {"title": name, "const": i}
+                for i, name in enumerate(("UNKNOWN", "DEBUG", "INFO", "WARNING", "ERROR", "FATAL"))
+            ],
+        },
+        "message": {"type": "string", "description": "Log message"},
+        "name": {"type": "string", "description": "Process or node name"},
+        "file": {"type": "string", "description": "Filename"},
+        "line": {"type": "integer", "minimum": 0, "description": "Line number in the file"},
+    },
+}
+
+LOG_INFO: Final = 2
+LOG_WARNING: Final = 3
+LOG_ERROR: Final = 4
+_EVENT_LEVELS: Final = {
+    "bus_closed": LOG_ERROR,
+    "send_failed": LOG_WARNING,
+    "recording_drops": LOG_WARNING,
+    "recording_dropped": LOG_WARNING,
+}
+
 SCHEMAS: Final[dict[str, dict[str, Any]]] = {
     CAN_FRAME_SCHEMA_NAME: CAN_FRAME_SCHEMA,
     TICK_SCHEMA_NAME: TICK_SCHEMA,
     EVENT_SCHEMA_NAME: EVENT_SCHEMA,
     ESTIMATE_SCHEMA_NAME: ESTIMATE_SCHEMA,
+    LOG_SCHEMA_NAME: LOG_SCHEMA,
 }
 
 
@@ -182,6 +245,8 @@ def schema_name_for_topic(topic: str) -> str:
         return TICK_SCHEMA_NAME
     if topic == EVENTS_TOPIC:
         return EVENT_SCHEMA_NAME
+    if topic == LOG_TOPIC:
+        return LOG_SCHEMA_NAME
     if topic.startswith(ESTIMATE_PREFIX):
         return ESTIMATE_SCHEMA_NAME
     raise ValueError(f"not a tiremu topic: {topic!r}")
@@ -298,9 +363,65 @@ def quality_name(quality: object) -> str:
     raise ValueError(f"not a quality: {quality!r}")
 
 
+def event_level(kind: str, fields: Mapping[str, Any]) -> int:
+    """The ``foxglove.Log`` level of an event: ERROR for a closed bus or a stopped
+    recording, WARNING for losses, else INFO."""
+    if kind == "recording_state" and str(fields.get("state", "")).lower().startswith("stopped"):
+        return LOG_ERROR
+    return _EVENT_LEVELS.get(kind, LOG_INFO)
+
+
+def log_json(kind: str, t_wall_ns: int, fields: Mapping[str, Any]) -> bytes:
+    """The ``foxglove.Log`` JSON of an event: ``kind`` and ``key=value`` fields as message
+    (values as JSON unless text: ``TypeError`` for one that is not JSON-serialisable)."""
+    t = int(t_wall_ns)
+    values = (v if isinstance(v, str) else json.dumps(v, allow_nan=False) for v in fields.values())
+    text = " ".join([str(kind), *(f"{k}={v}" for k, v in zip(fields, values, strict=True))])
+    return _json(
+        {
+            "timestamp": {"sec": t // 1_000_000_000, "nsec": t % 1_000_000_000},
+            "level": event_level(kind, fields),
+            "message": text,
+            "name": "tiremu",
+            "file": "",
+            "line": 0,
+        }
+    )
+
+
+def _value(v: object) -> tuple[float | None, str | None]:
+    """A value field as (number or None, reserved code or None); NaN/inf is ERROR."""
+    if isinstance(v, Enum):
+        v = v.name
+    if isinstance(v, str):
+        if v.upper() not in RESERVED:
+            raise ValueError(f"not a value or reserved code: {v!r}")
+        return None, v.upper()
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise ValueError(f"not a number: {v!r}")
+    return (float(v), None) if math.isfinite(v) else (None, "ERROR")
+
+
 def estimate_json(wheel: str, t_mono_ns: int, fields: Mapping[str, Any]) -> bytes:
-    """The ``tiremu.Estimate`` JSON; the quality may be given as enum, code or name."""
+    """The ``tiremu.Estimate`` JSON (schema version 2) of an estimate record.
+
+    The quality may be given as enum, code or name; a value field as a number, or as a
+    reserved code (``Code``, its name) or a non-finite float, which become null with the
+    code in ``codes``. ``quality_code`` and ``available`` (mu is a number) are added.
+    """
     record: dict[str, Any] = {"wheel": wheel, "t_mono_ns": int(t_mono_ns), **fields}
     if "quality" in record:
-        record["quality"] = quality_name(record["quality"])
+        name = quality_name(record["quality"])
+        record["quality"] = name
+        record["quality_code"] = int(Quality[name])
+    codes: dict[str, str] = dict(record.get("codes") or {})
+    for key in VALUE_FIELDS:
+        if key in record:
+            record[key], code = _value(record[key])
+            if code is not None:
+                codes[key] = code
+    if "mu" in record:
+        record["available"] = record["mu"] is not None
+    if codes:
+        record["codes"] = codes
     return _json(record)

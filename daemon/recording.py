@@ -286,8 +286,10 @@ class Recorder:
         self._put(fmt.TICK_TOPIC, t_wall_ns, fmt.tick_json, (t_mono_ns, missed))
 
     def event(self, kind: str, t_mono_ns: int, t_wall_ns: int, **fields: Any) -> None:
-        """Record an event (bus state, send failure, recording drops, ...) with its fields."""
+        """Record an event (bus state, send failure, recording drops, ...) with its fields,
+        and the same as ``foxglove.Log`` on ``/tiremu/log`` (the next sequence number)."""
         self._put(fmt.EVENTS_TOPIC, t_wall_ns, fmt.event_json, (kind, t_mono_ns, fields))
+        self._put(fmt.LOG_TOPIC, t_wall_ns, fmt.log_json, (kind, t_wall_ns, fields))
 
     def estimate(
         self, wheel: str, t_mono_ns: int, t_wall_ns: int, fields: Mapping[str, Any]
@@ -551,6 +553,7 @@ class Recorder:
             {
                 "software_version": tiremu.__version__,
                 "format": fmt.FORMAT_VERSION,
+                "schema_version": str(fmt.SCHEMA_VERSION),
                 "recording_id": self.recording_id,
                 "segment": str(self._segment_index),
                 "first_sequence": str(self._last_written_seq + 1),

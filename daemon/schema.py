@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import difflib
+import math
 from collections.abc import Callable
 from typing import Any, TypeVar
 
 T = TypeVar("T")
+
+INT_LIMIT = 2**63  # no integer key is anywhere near this: larger ones are refused as such
 
 
 class ConfigError(ValueError):
@@ -14,7 +17,11 @@ class ConfigError(ValueError):
 
 
 class Table:
-    """A TOML table being read: every key must be taken, or ``finish`` complains."""
+    """A TOML table being read: every key must be taken, or ``finish`` complains.
+
+    Every number it returns is finite, and every integer is smaller than ``INT_LIMIT`` in
+    magnitude: the checks of each key only need to state its range.
+    """
 
     def __init__(self, data: dict[str, Any], path: str, source: str) -> None:
         self._data = data
@@ -62,7 +69,12 @@ class Table:
         if isinstance(value, bool) and bool not in kinds:
             raise self.error(key, f"expected {_names(kinds)}, got a boolean")
         if not isinstance(value, kinds):
-            raise self.error(key, f"expected {_names(kinds)}, got {type(value).__name__} {value!r}")
+            shown = f" {value!r}"[:60] if isinstance(value, str | int | float | bool) else ""
+            raise self.error(key, f"expected {_names(kinds)}, got {type(value).__name__}{shown}")
+        if isinstance(value, float) and not math.isfinite(value):
+            raise self.error(key, f"{value!r} is not a finite number")
+        if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= INT_LIMIT:
+            raise self.error(key, "integer out of range")
         return value  # type: ignore[return-value]
 
     def number(self, key: str, default: float, check: Callable[[float], bool], rule: str) -> float:

@@ -1,9 +1,11 @@
 """The service loop: buses in, the deterministic core, frames out, on the monotonic clock.
 
 A thin layer around :class:`daemon.core.Core`. Ticks are scheduled on absolute monotonic
-deadlines (can-interface.md section 1); a stall is not made up with a burst: the missed
-ticks are counted and the next tick is the next one on the grid. Frames received up to the
-tick time are handed to the core before the tick, later ones after it. The systemd
+deadlines (docs/can-interface.md section 1); a stall is not made up with a burst: the missed
+ticks are counted and the next tick is the next one on the grid. Frames read up to the
+tick time are handed to the core before the tick, later ones after it; the core gets each
+frame's kernel receive instant (daemon.supervisor), so ages and deadlines count from when
+the frame arrived, not from when it was read. The systemd
 watchdog is pinged from this loop after each completed tick, never from another thread.
 """
 
@@ -75,15 +77,19 @@ class Service:
         *,
         bus_factory: BusFactory = open_python_can_bus,
         clock: Callable[[], int] = time.monotonic_ns,
+        wall_clock: Callable[[], int] = time.time_ns,
         notifier: Notifier | None = None,
         recorder: Recording | None = None,
         keep_tick_lateness: bool = False,
         speed: float = 1.0,
     ) -> None:
-        """``clock`` gives monotonic ns; ``speed`` says how much faster than real time it
-        runs (the demo's simulated time), so that waits can be converted to real ones."""
+        """``clock`` gives monotonic ns, ``wall_clock`` wall ns (recorded alongside, and the
+        clock of the frames' kernel timestamps); ``speed`` says how much faster than real
+        time ``clock`` runs (the demo's simulated time), so that waits and the frames'
+        queueing delays can be converted."""
         self.config = config
         self.clock = clock
+        self.wall_clock = wall_clock
         self.speed = speed
         self.notifier = notifier or Notifier.from_environment()
         self.recorder = recorder
@@ -102,6 +108,9 @@ class Service:
                 bus_factory,
                 clock,
                 self._stamp_lock,
+                wall_clock=wall_clock,
+                max_backlog_s=config.max_backlog_s,
+                speed=speed,
             )
             for name, bus in config.buses.items()
         }
@@ -128,7 +137,7 @@ class Service:
         last_status = self.start_ns
         if self.recorder is not None:  # offline estimation starts the core at this time
             self.recorder.event(
-                "start", self.start_ns, time.time_ns(), tick_ns=tick_ns, version=__version__
+                "start", self.start_ns, self.wall_clock(), tick_ns=tick_ns, version=__version__
             )
         self.notifier.ready()
         try:
@@ -163,19 +172,19 @@ class Service:
         return self.stats
 
     def _drain_until(self, t_tick: int) -> None:
-        """Hand the core every queued event up to the tick; keep later ones for after it."""
+        """Hand the core every event read up to the tick; keep later ones for after it."""
         while True:
             try:
                 ev = self.events.get_nowait()
             except queue.Empty:
                 return
-            if ev.t_ns <= t_tick:
+            if ev.t_read_ns <= t_tick:
                 self._handle(ev)
             else:
                 self._carry.append(ev)
 
     def _handle(self, ev: BusEvent) -> None:
-        wall = ev.t_wall_ns or time.time_ns()
+        wall = ev.t_wall_ns
         if ev.kind == "frame":
             self.stats.frames += 1
             if self.recorder is not None:
@@ -194,7 +203,7 @@ class Service:
         self.stats.max_tick_late_ns = max(self.stats.max_tick_late_ns, late_ns)
         if self._keep_lateness:
             self.stats.tick_late_ns.append(late_ns)
-        wall = time.time_ns()
+        wall = self.wall_clock()
         if self.recorder is not None:
             self.recorder.tick(t_tick, wall, missed)
         if missed:
@@ -225,10 +234,10 @@ class Service:
             if self.recorder is None:
                 continue
             if ok:
-                self.recorder.tx(self.config.output_bus, msg, t_sent, time.time_ns())
+                self.recorder.tx(self.config.output_bus, msg, t_sent, self.wall_clock())
             else:
                 self.recorder.event(
-                    "send_failed", t_sent, time.time_ns(), arbitration_id=frame.arbitration_id
+                    "send_failed", t_sent, self.wall_clock(), arbitration_id=frame.arbitration_id
                 )
             if frame.fields is not None and frame.wheel is not None:
                 self.recorder.estimate(frame.wheel, t_tick, wall, estimate_record(frame.fields))
@@ -241,11 +250,11 @@ class Service:
             self._warn.warning(
                 "drops", "recording dropped %d record(s): the writer is behind", drops
             )
-            self.recorder.event("recording_drops", t_ns, time.time_ns(), count=drops)
+            self.recorder.event("recording_drops", t_ns, self.wall_clock(), count=drops)
         state = RECORDER_STATES.get(self.recorder.state, RecordingState.STOPPED_ERROR)
         if state is not self.core.recording:
             self.core.recording_state(t_ns, state)
-            self.recorder.event("recording_state", t_ns, time.time_ns(), state=state.name)
+            self.recorder.event("recording_state", t_ns, self.wall_clock(), state=state.name)
 
     def status_line(self) -> str:
         parts = []
@@ -262,7 +271,7 @@ class Service:
 
 
 def estimate_record(fields: EstimateFields) -> dict[str, Any]:
-    """The decoded estimate for ``/tiremu/estimate/<wheel>`` (can-interface.md section 7)."""
+    """The decoded estimate for ``/tiremu/estimate/<wheel>`` (docs/can-interface.md section 7)."""
 
     def value(v: float | Code) -> float | str:
         return v.name if isinstance(v, Code) else v

@@ -1,10 +1,12 @@
 """The bus supervisor: opens a python-can bus, reads it on a thread, re-creates it on error.
 
-One reader thread per bus timestamps every frame with the monotonic clock as it returns
-from ``recv`` and hands it to the service loop through a bounded queue (a full queue blocks
-the reader, so the kernel's receive buffer takes the back-pressure; memory stays bounded).
+One reader thread per bus stamps every frame with the kernel's receive instant on the
+monotonic clock (:func:`receive_instant`: the read minus the frame's queueing delay, so a
+backlog never makes old inputs look fresh) and hands it to the service loop through a
+bounded queue (a full queue blocks the reader, so the kernel's receive buffer takes the
+back-pressure; memory stays bounded).
 Any receive or send error closes the bus and re-creates it with exponential backoff
-(can-interface.md section 6: after ENODEV a socket receives nothing, forever).
+(docs/can-interface.md section 6: after ENODEV a socket receives nothing, forever).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from daemon.config import BusConfig
+from daemon.ratelimit import RateLimitedLog
 
 log = logging.getLogger("tiremu.bus")
 
@@ -34,17 +37,42 @@ NOTHING_FILTER: dict[str, int | bool] = {
 
 @dataclass(frozen=True)
 class BusEvent:
-    """Something a reader thread saw: a frame, or the bus opening or closing."""
+    """Something a reader thread saw: a frame, or the bus opening or closing.
+
+    ``t_read_ns`` (monotonic) is when the reader took it: it decides the tick the event
+    belongs to. ``t_ns`` and ``t_wall_ns`` are the same instant on the monotonic and the
+    wall clock: for a frame the kernel's receive instant (``t_ns <= t_read_ns``), for the
+    other events the read.
+    """
 
     kind: str  # "frame" | "opened" | "closed"
     t_ns: int
     bus: str
-    message: Any = None  # can.Message for frames
-    t_wall_ns: int = 0
+    message: Any  # can.Message for frames
+    t_wall_ns: int
+    t_read_ns: int
     error: str = ""
 
 
 BusFactory = Callable[[BusConfig, list[dict[str, int | bool]]], Any]
+
+
+def receive_instant(
+    read_ns: int, wall_read_ns: int, kernel_wall_s: float, max_backlog_ns: int, speed: float = 1.0
+) -> tuple[int, int]:
+    """A frame's kernel receive instant as (monotonic ns, wall ns), from the read.
+
+    The queueing delay is the wall time of the read minus the kernel's wall timestamp
+    (``msg.timestamp``, SO_TIMESTAMPNS), clamped per frame to [0, max_backlog_ns] of the
+    monotonic clock, which runs ``speed`` times faster than real time (the demo's simulated
+    time). No offset between the clocks is tracked, so a wall-clock step can only move a
+    frame that was queued across it, and by at most the clamp. Invariants:
+    ``read_ns - max_backlog_ns <= monotonic <= read_ns``; the wall instant is the kernel's
+    timestamp whenever the delay lies inside the clamp.
+    """
+    delay = round((wall_read_ns - round(kernel_wall_s * 1e9)) * speed)
+    delay = min(max(delay, 0), max_backlog_ns)
+    return read_ns - delay, wall_read_ns - round(delay / speed)
 
 
 def open_python_can_bus(config: BusConfig, filters: list[dict[str, int | bool]]) -> Any:
@@ -87,13 +115,23 @@ class BusSupervisor:
         factory: BusFactory = open_python_can_bus,
         clock: Callable[[], int] = time.monotonic_ns,
         stamp_lock: threading.Lock | None = None,
+        *,
+        max_backlog_s: float,
+        wall_clock: Callable[[], int] = time.time_ns,
+        speed: float = 1.0,
     ) -> None:
+        """``clock``: monotonic ns, running ``speed`` times faster than ``wall_clock``
+        (wall ns); ``max_backlog_s`` clamps a frame's queueing delay (:func:`receive_instant`)."""
         self.config = config
         self.stamp_lock = stamp_lock or threading.Lock()
         self.filters = filters
         self.events = events
         self.factory = factory
         self.clock = clock
+        self.wall_clock = wall_clock
+        self.max_backlog_ns = round(max_backlog_s * 1e9)
+        self.speed = speed
+        self._warn = RateLimitedLog(log)
         self.bus: Any = None
         self.recreations = 0
         self._lock = threading.Lock()
@@ -131,22 +169,39 @@ class BusSupervisor:
             self._put("closed", error=why)
 
     def _put(self, kind: str, message: Any = None, error: str = "") -> None:
-        """Stamp an event with the clock and queue it in one step, under the lock the service
-        loop holds while it reads its tick time: every event stamped before a tick is in the
-        queue when the loop drains it (a tick uses exactly the frames received up to it,
-        can-interface.md section 3). A full queue makes the reader wait (bounded memory);
-        the frame is stamped again when it gets in."""
+        """Stamp an event with its read time and queue it in one step, under the lock the
+        service loop holds while it reads its tick time: every event read before a tick is in
+        the queue when the loop drains it (a tick uses exactly the frames read before it). A
+        frame also gets its kernel receive instant (:func:`receive_instant`). A full queue
+        makes the reader wait (bounded memory); the event is stamped again when it gets in,
+        which changes a frame's read time but not its receive instant."""
         while not self._stop.is_set():
             with self.stamp_lock:
-                event = BusEvent(
-                    kind, self.clock(), self.config.name, message, time.time_ns(), error
-                )
+                read_ns, wall_ns = self.clock(), self.wall_clock()
+                t_ns = read_ns
+                if kind == "frame":
+                    t_ns, wall_ns = receive_instant(
+                        read_ns, wall_ns, message.timestamp, self.max_backlog_ns, self.speed
+                    )
+                    if self.max_backlog_ns and t_ns == read_ns - self.max_backlog_ns:
+                        self._warn_clamped()
+                event = BusEvent(kind, t_ns, self.config.name, message, wall_ns, read_ns, error)
                 try:
                     self.events.put_nowait(event)
                     return
                 except queue.Full:
                     pass
             self._stop.wait(0.0005)
+
+    def _warn_clamped(self) -> None:
+        self._warn.warning(
+            "clamped",
+            "bus %s: a frame was read %g s or more after its kernel timestamp; taken as "
+            "that old (a backlog, a wall-clock step, or an interface whose timestamps are "
+            "not wall-clock time)",
+            self.config.name,
+            self.max_backlog_ns / 1e9 / self.speed,
+        )
 
     def _run(self) -> None:
         backoff = BACKOFF_MIN_S

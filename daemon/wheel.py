@@ -1,6 +1,6 @@
 """One wheel's processing at each tick: deadlines, filters, estimate, gates and quality.
 
-The rule of can-interface.md section 3, evaluated per wheel at every tick; first match wins:
+The rule of docs/can-interface.md section 3, evaluated per wheel at every tick; first match wins:
 ERROR, BUS_FAULT, INITIALISING, HELD_INPUT_INVALID, HELD_INPUT_TIMEOUT, FULL_SLIDING, VALID,
 HELD_LOW_EXCITATION. A held state shows NOT_AVAILABLE when there is no held value or its
 age exceeds the hold time. No clock is read here: every time is an argument (ns).
@@ -9,27 +9,38 @@ age exceeds the hold time. No clock is read here: every time is an argument (ns)
 from __future__ import annotations
 
 import functools
+import logging
 import math
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from daemon.config import GateConfig, InputConfig, ServiceConfig, WheelConfig
+from daemon.config import NOISE_PRIOR, GateConfig, InputConfig, ServiceConfig, WheelConfig
 from daemon.frames import Code, EstimateFields
 from daemon.inputs import InputDecoder, Sample
 from dbc.quality import Gate, Quality
-from estimator import EstimatorConfig, Status, estimate
+from estimator import EstimatorConfig, SensorNoise, Status, estimate
 from estimator.chain import InputChain
+from estimator.combined_slip import carcass_lateral_stiffness, pure_slip_moment
 from estimator.contact import Wear, contact_half_length
 from estimator.contact_load import scale_to_load
 from estimator.filters import StreamingLowPass
+from estimator.noise import NoiseEstimator, lags_for
+from estimator.plausibility import Finding, Plausibility, State, TickInputs, judge, message
+from estimator.settling import SettlingTest
 
 NS = 1_000_000_000
+log = logging.getLogger("tiremu.core")
+# The transient gate (docs/excitation.md) waits for what the estimate is built from, each
+# with the residual that always passes (N, Nm, deg): below the noise a good sensor has after
+# the filter, so that on real signals their own noise sets the threshold.
+SETTLING_FLOORS = {"fy": 1.0, "fz": 1.0, "mz": 0.01, "alpha": 0.005}
 
 
 @functools.lru_cache(maxsize=256)
 def _table1(pressure: float, wear: Wear, extrapolate: bool) -> float:
-    """Table 1's half-length (spec 2.10); the pressure repeats from tick to tick: cached."""
+    """Table 1's half-length (docs/model.md 2.10); the pressure repeats from tick to tick:
+    cached."""
     return float(contact_half_length(pressure, wear, extrapolate=extrapolate))
 
 
@@ -53,13 +64,28 @@ class InputState:
         self.timeout_ns = round(self.config.timeout_s * NS)
         self.value: np.ndarray | None = None
         self.value_t_ns = 0
+        # the transient gate (docs/excitation.md): whether each filtered role has settled
+        self.settling = (
+            None
+            if self.filter is None
+            else SettlingTest(
+                len(self.roles),
+                self.config.rate_hz,
+                self.group_delay_s,
+                floor=np.array([SETTLING_FLOORS.get(r, np.inf) for r in self.roles]),
+            )
+        )
+        self.settled: np.ndarray | None = None
+        self._settling_index = [k for k, r in enumerate(self.roles) if r in SETTLING_FLOORS]
 
     def add(self, t_ns: int, data: bytes | bytearray) -> None:
         status, values = self.decoder.decode(data)
         if status is Sample.INVALID:
             self.invalid_since_tick = True
             return
-        self.last_ok_ns = t_ns
+        # receive instants are clamped per frame (docs/can-interface.md section 1), so one
+        # may precede the frame before it: the deadline counts from the latest
+        self.last_ok_ns = t_ns if self.last_ok_ns is None else max(self.last_ok_ns, t_ns)
         self.pending_t.append(t_ns)
         self.pending_v.append(values)
 
@@ -82,15 +108,26 @@ class InputState:
         block = np.asarray(self.pending_v, dtype=np.float64)
         out = block if self.filter is None else self.filter.process(block)
         self.value = out[-1]
+        if self.settling is not None:
+            self.settled = self.settling.update(block, self.value)
         self.value_t_ns = self.pending_t[-1]
         self.pending_t.clear()
         self.pending_v.clear()
 
+    def has_settled(self) -> bool:
+        """Its filtered values of the roles in SETTLING_FLOORS are no mixture of two states."""
+        if self.settling is None or not self._settling_index:
+            return True
+        return self.settled is not None and bool(self.settled[self._settling_index].all())
+
     def restart(self) -> None:
         """Forget the value and the filter state: a stale input is never held."""
         self.value = None
+        self.settled = None
         if self.filter is not None:
             self.filter.reset()
+        if self.settling is not None:
+            self.settling.reset()
 
 
 @dataclass
@@ -129,6 +166,15 @@ class WheelProcessor:
             std_max=service.gates.std_max,
             noise=service.noise,
         )
+        # the noise of (Fy, Mz, Fz) as the estimator gets them, from their tick series
+        self.noise = NoiseEstimator(
+            3,
+            lags=lags_for(service.filter_cutoff_hz, service.tick_s),
+            window=max(100, round(service.noise_estimation.window_s / service.tick_s)),
+            min_count=max(5, round(1.0 / service.tick_s)),  # about a second of ticks
+        )
+        self._noise_t_ns = start_ns
+        self._noise_of: tuple[np.ndarray, SensorNoise] | None = None  # (covariance, noise)
         self.chain = (
             None
             if service.calibration is None
@@ -140,6 +186,11 @@ class WheelProcessor:
         self.healthy_since_ns: int | None = None
         self.alpha_passed = False
         self.held: Held | None = None
+        # gate 9 (docs/plausibility.md): this tick's finding, set by _estimate, and the state
+        self.plausibility = Plausibility(
+            replace(service.plausibility, c_max=config.c_max), round(service.tick_s * NS)
+        )
+        self.finding = Finding.NOT_EVALUABLE
         self.report = WheelReport(Quality.INITIALISING, Gate.NONE, False, False, True, True)
         self._wft = [i for i in inputs if set(i.roles) & {"fx", "fy", "fz", "mx", "my", "mz"}]
         self._slip = [i for i in inputs if set(i.roles) & {"alpha", "speed"}]
@@ -162,6 +213,7 @@ class WheelProcessor:
                 i.pending_t.clear()
                 i.pending_v.clear()
                 i.invalid_since_tick = False
+            self.noise.gap()  # the filters restart: no difference spans the restart
             self.report = WheelReport(Quality.ERROR, Gate.NONE, False, False, False, False)
             raise
 
@@ -198,13 +250,16 @@ class WheelProcessor:
 
         pressure = self.latest("pressure")
         camber = self.latest("camber")
+        self.finding = Finding.NOT_EVALUABLE
         fresh, gate = self._estimate(t_ns, pressure) if all_healthy else (None, Gate.NONE)
+        fresh, gate = self._plausible(t_ns, fresh, gate)
+        confirmed = self.plausibility.state is State.CONFIRMED
 
         if bus_fault:
             quality = Quality.BUS_FAULT
         elif not self.initialised:
             quality = Quality.INITIALISING
-        elif req_invalid or (fresh is not None and fresh[0] == "invalid"):
+        elif req_invalid or confirmed or (fresh is not None and fresh[0] == "invalid"):
             quality = Quality.HELD_INPUT_INVALID
         elif req_timeout:
             quality = Quality.HELD_INPUT_TIMEOUT
@@ -272,12 +327,15 @@ class WheelProcessor:
                 {"fx": fx, "fy": fy, "fz": fz, "mx": mx, "my": my, "mz": mz}, camber_deg=camber
             )
             fx, fy, fz, mz = (float(c[k]) for k in ("fx", "fy", "fz", "mz"))
-        a, a_rel = self._contact_half_length(pressure, fz)
-        noise = self.estimator.noise
-        config = self.estimator
-        if a_rel is not None:  # the load law's own uncertainty enters mu_std (issue 4 item 4)
-            config = replace(config, noise=replace(noise, a_rel=max(noise.a_rel, a_rel)))
+        if self.config.combined_slip:
+            mz = self._pure_slip_moment(mz, fx, fy, pressure)
+        a, _ = self._contact_half_length(pressure, fz)  # a_rel is model error, not in mu_std
+        noise = self._input_noise(t_ns, fy, mz, fz)
+        config = self.estimator if noise is None else replace(self.estimator, noise=noise)
         e = estimate(fy, fz, mz, a, config)
+        self.finding = judge(
+            TickInputs(fx, fy, fz, mz, alpha, a, config.noise.mz), self.plausibility.config
+        )
         status = Status(int(e.status))
         mu, mu_std, x_pa = float(e.mu), float(e.mu_std), float(e.x_pa)
         t_oldest = min(i.value_t_ns for i in self.required)
@@ -293,8 +351,58 @@ class WheelProcessor:
             return ("valid", mu, mu_std, t_info), gate
         return ("low", mu, mu_std, t_info), gate
 
+    def _plausible(
+        self, t_ns: int, fresh: tuple[str, float, float, int] | None, gate: Gate
+    ) -> tuple[tuple[str, float, float, int] | None, Gate]:
+        """Gate 9 (docs/plausibility.md): a suspicion fails like any gate (last in the
+        order); a confirmation is reported whatever else fails, drops a held value that
+        does not predate the suspicion and is logged once."""
+        p = self.plausibility
+        confirmation = p.update(t_ns, self.finding)
+        if p.state is State.CLEAR:
+            return fresh, gate
+        if confirmation is not None:
+            position = self.config.position
+            event = (position, confirmation.culprit, t_ns)  # for tiremu check-axes
+            log.warning("%s", message(position, confirmation), extra={"plausibility": event})
+            since = p.suspected_since_ns
+            if self.held is not None and since is not None and self.held.t_info_ns >= since:
+                self.held = None
+        if fresh is not None and fresh[0] in ("sliding", "valid"):
+            fresh = ("low", *fresh[1:])
+        if p.state is State.CONFIRMED or gate is Gate.NONE:
+            gate = Gate.PLAUSIBILITY
+        return fresh, gate
+
+    def _input_noise(self, t_ns: int, fy: float, mz: float, fz: float) -> SensorNoise | None:
+        """The noise of this tick's contact-frame (Fy, Mz, Fz), estimated online from their
+        tick series (estimator.noise; docs/mu-std.md), each sigma at least the configured
+        floor; the conservative prior (daemon.config.NOISE_PRIOR) while fewer than about a
+        second of ticks were seen; None (the configured values) when the noise is fixed."""
+        if self.service.noise_estimation.mode == "fixed":
+            return None
+        if t_ns - self._noise_t_ns > 1.5 * self.service.tick_s * NS:
+            self.noise.gap()  # a skipped tick or a restart never enters a difference
+        if math.isfinite(fy) and math.isfinite(mz) and math.isfinite(fz):
+            self.noise.update((fy, mz, fz))
+            self._noise_t_ns = t_ns
+        cov = self.noise.covariance()  # the same array until it is recomputed
+        if cov is None:
+            return NOISE_PRIOR
+        if self._noise_of is None or self._noise_of[0] is not cov:
+            self._noise_of = (cov, SensorNoise.from_covariance(cov, self.service.noise))
+        return self._noise_of[1]
+
+    def _pure_slip_moment(self, mz: float, fx: float, fy: float, pressure: float | None) -> float:
+        """Mz without the moment of Fx at the carcass offset Fy/KCL(P), at the contact centre
+        in road axes, after the input chain's d*Fx step (docs/combined-slip.md; eq 5)."""
+        c = self.config
+        p = c.nominal_pressure_bar if pressure is None else min(max(pressure, 0.5), 6.0)
+        kcl = carcass_lateral_stiffness(p, c.kcl_slope, c.kcl_offset)  # > 0 on 0.5..6 bar
+        return float(pure_slip_moment(mz, fx, fy, kcl))
+
     def _contact_half_length(self, pressure: float | None, fz: float) -> tuple[float, float | None]:
-        """a [m] at the load and, under a load law, its relative uncertainty: Table 1 (spec
+        """a [m] at the load and, under a load law, its relative uncertainty: Table 1 (docs/model.md
         2.10) at the pressure and wear, moved to the load by estimator.contact_load."""
         c = self.config.contact
         if c.source == "fixed":
@@ -310,6 +418,10 @@ class WheelProcessor:
         scaled = scale_to_load(a_ref, max(fz, 1.0), c.load_model)
         return float(scaled.a), float(scaled.a_rel)
 
+    def _settled(self) -> bool:
+        """Every role the estimate is built from has settled (the transient gate)."""
+        return all(i.has_settled() for i in self.required)
+
     def _first_failing_gate(
         self,
         fx: float,
@@ -323,14 +435,17 @@ class WheelProcessor:
     ) -> Gate:
         """The gates of section 3 in their order; the slip-angle gate has hysteresis."""
         g = self.gates
-        threshold = g.alpha_min_deg - (g.alpha_hysteresis_deg if self.alpha_passed else 0.0)
-        self.alpha_passed = abs(alpha) >= threshold
+        hysteresis = g.alpha_hysteresis_deg if self.alpha_passed else 0.0
+        self.alpha_passed = abs(alpha) >= max(g.alpha_min_deg - hysteresis, 0.0)
+        # the relative Fx gate: mu_hat is this tick's estimate, or |Fy|/Fz while it has none
+        mu_hat = mu if math.isfinite(mu) else abs(fy) / fz if fz > 0.0 else math.inf
         checks = (
             (Gate.SPEED, speed >= g.v_min),
             (Gate.FZ, fz >= g.fz_min),
-            (Gate.FX, abs(fx) <= g.fx_max * fz),
+            (Gate.FX, abs(fx) <= g.fx_max * fz and abs(fx) <= g.fx_rel * mu_hat * fz),
             (Gate.FY, abs(fy) >= g.fy_min * fz),
             (Gate.SLIP_ANGLE, self.alpha_passed),
+            (Gate.TRANSIENT, self._settled()),
             (Gate.CONDITIONING, x_pa <= g.x_max),
             (Gate.MU_STD, math.isfinite(mu_std) and mu_std <= g.std_max),
             (Gate.MU_MAX, math.isfinite(mu) and mu <= g.mu_max),

@@ -53,9 +53,8 @@ def reference_dbc_path() -> Path:
 
 
 def load_reference() -> Database:
-    """Load the reference DBC with cantools, strict (overlapping or oversized signals fail)."""
-    from cantools.database.can import Database
+    """Load the reference DBC through the one loader (dbc.load: strict, overlapping or
+    oversized signals fail)."""
+    from dbc.load import load_dbc_files
 
-    db = Database(strict=True)
-    db.add_dbc_file(str(reference_dbc_path()))
-    return db
+    return load_dbc_files([reference_dbc_path()])

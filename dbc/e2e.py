@@ -1,4 +1,4 @@
-"""AUTOSAR E2E profile 11 (CRC, counter, Data ID) for classic CAN frames (can-interface.md 5).
+"""AUTOSAR E2E profile 11 (CRC, counter, Data ID) for classic CAN frames (docs/can-interface.md 5).
 
 Pure functions and a small receiver state machine; no I/O. Byte 0 holds the CRC, the low
 nibble of byte 1 the counter (0..14) and, in nibble mode, the high nibble of byte 1 the

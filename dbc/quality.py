@@ -1,4 +1,5 @@
-"""The enumerations carried in tiremu's frames, and the reserved raw codes (can-interface.md 2-4).
+"""The enumerations carried in tiremu's frames, and the reserved raw codes (docs/can-interface.md
+2-4).
 
 These are the one list of codes: the DBC's ``VAL_`` tables are tested against them.
 """
@@ -35,6 +36,9 @@ class Gate(IntEnum):
     CONDITIONING = 6
     MU_STD = 7
     MU_MAX = 8
+    PLAUSIBILITY = 9  # contradictory input signs (docs/plausibility.md)
+    TRANSIENT = 10  # an input not yet settled after a change; checked after SLIP_ANGLE
+    # (docs/excitation.md, "The transient gate")
 
 
 class ServiceState(IntEnum):

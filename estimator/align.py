@@ -1,7 +1,7 @@
 """Alignment of inputs that arrive at different rates to the estimate instant.
 
 At a tick time t each input contributes its latest sample with receive time <= t (a tick
-uses exactly the frames received up to it; can-interface.md section 3), provided that
+uses exactly the frames received up to it; docs/can-interface.md section 3), provided that
 sample is at most ``max_age`` old. The age of the estimate counts from the oldest sample used.
 """
 

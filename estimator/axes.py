@@ -1,4 +1,4 @@
-"""Axis maps: from a sensor's axes into the internal convention (can-interface.md section 2).
+"""Axis maps: from a sensor's axes into the internal convention (docs/can-interface.md section 2).
 
 The internal convention is ISO 8855 wheel axes: x forward in the wheel plane, y left, z up,
 Fz > 0 under load, alpha = atan2(v_y, v_x). An :class:`AxisMap` gives, for every internal
@@ -6,7 +6,7 @@ quantity, the sensor quantity it comes from and a sign:
 
     internal[q] = sign[q] * sensor[source[q]]
 
-Named conventions (spec 0):
+Named conventions (docs/model.md 0):
 
 - ``iso``      ISO 8855: the identity.
 - ``sae``      SAE J670, x forward, y right, z down: a rotation by 180 deg about x, so

@@ -1,10 +1,10 @@
-"""The analytic brush model, forward (spec 1.1), in the internal convention.
+"""The analytic brush model, forward (docs/model.md 1.1), in the internal convention.
 
-Internal convention (can-interface.md section 2): ISO 8855 wheel axes, x forward, y left,
+Internal convention (docs/can-interface.md section 2): ISO 8855 wheel axes, x forward, y left,
 z up, Fz > 0 under load, alpha = atan2(v_y, v_x). A positive alpha gives Fy < 0 and
 Mz > 0, and the normalised trail x_pa = -Mz / (a Fy) is positive at small slip.
 
-Isotropic brush, rigid carcass, parabolic pressure, one friction coefficient (spec 1.1):
+Isotropic brush, rigid carcass, parabolic pressure, one friction coefficient (docs/model.md 1.1):
 
     theta  = 2 c_p a^2 / (3 mu Fz)
     lambda = max(1 - theta |tan alpha|, 0)
@@ -31,20 +31,20 @@ class BrushForces(NamedTuple):
 
 
 def brush_theta(mu: ArrayLike, fz: ArrayLike, a: ArrayLike, c_p: ArrayLike) -> FloatArray:
-    """The brush parameter theta = 2 c_p a^2 / (3 mu Fz) (spec 0, 1.1)."""
+    """The brush parameter theta = 2 c_p a^2 / (3 mu Fz) (docs/model.md 0, 1.1)."""
     mu, fz, a, c_p = (np.asarray(v, dtype=np.float64) for v in (mu, fz, a, c_p))
     return np.asarray(2.0 * c_p * a * a / (3.0 * mu * fz))
 
 
 def sliding_limit_angle(mu: ArrayLike, fz: ArrayLike, a: ArrayLike, c_p: ArrayLike) -> FloatArray:
-    """Slip angle [rad] at which the whole patch slides: arctan(1/theta) (spec 1.1)."""
+    """Slip angle [rad] at which the whole patch slides: arctan(1/theta) (docs/model.md 1.1)."""
     return np.asarray(np.arctan(1.0 / brush_theta(mu, fz, a, c_p)))
 
 
 def brush_forces(
     alpha: ArrayLike, mu: ArrayLike, fz: ArrayLike, a: ArrayLike, c_p: ArrayLike
 ) -> BrushForces:
-    """Fy, Mz and lambda of the brush model at slip angle ``alpha`` [rad] (spec 1.1)."""
+    """Fy, Mz and lambda of the brush model at slip angle ``alpha`` [rad] (docs/model.md 1.1)."""
     alpha = np.asarray(alpha, dtype=np.float64)
     theta = brush_theta(mu, fz, a, c_p)
     lam = np.clip(1.0 - theta * np.abs(np.tan(alpha)), 0.0, 1.0)

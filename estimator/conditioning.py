@@ -1,16 +1,17 @@
-"""Conditioning of the estimator and the propagation of sensor noise (spec 1.5).
+"""Conditioning of the estimator and the propagation of sensor noise (docs/model.md 1.5).
 
 With q = lambda^2 + lambda + 1 and u = 1 - lambda^3 (the utilisation):
 
-    d mu / d x_pa = 3 mu q^2 / (u (lambda^2 + 2 lambda + 3))        (spec 1.5)
+    d mu / d x_pa = 3 mu q^2 / (u (lambda^2 + 2 lambda + 3))        (docs/model.md 1.5)
     kappa_x       = (x_pa / mu) d mu / d x_pa
 
-Logarithmic sensitivities (spec 1.5): d ln mu / d ln|Mz| = kappa_x, d ln mu / d ln a =
+Logarithmic sensitivities (docs/model.md 1.5): d ln mu / d ln|Mz| = kappa_x, d ln mu / d ln a =
 -kappa_x, d ln mu / d ln Fz = -1, d ln mu / d ln|Fy| at fixed Mz = 1 - kappa_x.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,22 +22,54 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class SensorNoise:
-    """One-sigma noise of the (filtered) estimator inputs, propagated into mu_std."""
+    """One-sigma noise of the estimator's inputs as it receives them (filtered, contact
+    frame), with their correlations; propagated into mu_std (docs/mu-std.md).
+
+    ``a_rel`` (the contact half-length's relative uncertainty) is model error, not sensor
+    noise: 0 by default and never set by the service, it serves model-error studies.
+    """
 
     fy: float = 10.0  # N
     mz: float = 0.5  # Nm
     fz: float = 20.0  # N
-    a_rel: float = 0.01  # relative error of the contact half-length
+    a_rel: float = 0.0  # relative error of the contact half-length
+    rho_fy_mz: float = 0.0  # correlation coefficients of the noise
+    rho_fy_fz: float = 0.0
+    rho_mz_fz: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("fy", "mz", "fz", "a_rel"):
             value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0.0):
+            if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"sensor noise {name} must be finite and >= 0, got {value!r}")
+        for name in ("rho_fy_mz", "rho_fy_fz", "rho_mz_fz"):
+            value = getattr(self, name)
+            if not -1.0 <= value <= 1.0:
+                raise ValueError(f"sensor noise {name} must lie in [-1, 1], got {value!r}")
+
+    @classmethod
+    def from_covariance(cls, cov: ArrayLike, floor: SensorNoise | None = None) -> SensorNoise:
+        """From a (3, 3) covariance of (Fy, Mz, Fz); each sigma at least ``floor``'s."""
+        c = np.asarray(cov, dtype=np.float64).tolist()  # plain floats: called every tick
+        sigma = [math.sqrt(max(c[k][k], 0.0)) for k in range(3)]
+
+        def rho(i: int, j: int) -> float:
+            scale = sigma[i] * sigma[j]
+            return min(max(c[i][j] / scale, -1.0), 1.0) if scale > 0.0 else 0.0
+
+        low = (0.0, 0.0, 0.0) if floor is None else (floor.fy, floor.mz, floor.fz)
+        return cls(
+            fy=max(sigma[0], low[0]),
+            mz=max(sigma[1], low[1]),
+            fz=max(sigma[2], low[2]),
+            rho_fy_mz=rho(0, 1),
+            rho_fy_fz=rho(0, 2),
+            rho_mz_fz=rho(1, 2),
+        )
 
 
 def dmu_dx_over_mu(lam: ArrayLike) -> FloatArray:
-    """(1/mu) d mu / d x_pa as a function of lambda (spec 1.5); 1 at lambda = 0."""
+    """(1/mu) d mu / d x_pa as a function of lambda (docs/model.md 1.5); 1 at lambda = 0."""
     lam = np.asarray(lam, dtype=np.float64)
     q = lam * lam + lam + 1.0
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -54,22 +87,33 @@ def mu_std_from_derivative(
     mu: FloatArray,
     dmu_dx: FloatArray,
     x: FloatArray,
-    abs_fy: FloatArray,
+    fy: FloatArray,
     fz: FloatArray,
     a: FloatArray,
     noise: SensorNoise,
+    mz_sign: FloatArray | None = None,
 ) -> FloatArray:
-    """Standard deviation of mu from independent input noise (first order, spec 1.5).
+    """Standard deviation of mu from correlated input noise (first order, docs/mu-std.md).
 
-    x_pa = -Mz/(a Fy), mu = (|Fy|/Fz)/(1 - lambda^3), so
-        d mu/d|Fy| (fixed Mz) = mu/|Fy| - (d mu/dx) x/|Fy|
-        d mu/d|Mz|            = (d mu/dx) / (a |Fy|)
-        d mu/d Fz             = -mu/Fz
-        d mu/d ln a           = -(d mu/dx) x
+    x_pa = -Mz/(a Fy) (sign-aware) or |Mz|/(a |Fy|), mu = (|Fy|/Fz)/(1 - lambda^3); with
+    s = sign(Fy) and t = sign(d x_pa/d Mz) (-s sign-aware, sign(Mz) in the magnitude form):
+        d mu/d Fy (fixed Mz) = s (mu - (d mu/dx) x) / |Fy|
+        d mu/d Mz            = t (d mu/dx) / (a |Fy|)
+        d mu/d Fz            = -mu / Fz
+        d mu/d ln a          = -(d mu/dx) x
+    and Var(mu) = g^T Sigma g + (a_rel d mu/d ln a)^2, Sigma the noise covariance
+    (docs/mu-std.md section 4). ``mz_sign`` is t; None means the sign-aware form.
     """
     with np.errstate(divide="ignore", invalid="ignore"):
-        d_fy = (mu - dmu_dx * x) / abs_fy * noise.fy
-        d_mz = dmu_dx / (a * abs_fy) * noise.mz
-        d_fz = mu / fz * noise.fz
+        s = np.where(fy < 0.0, -1.0, 1.0)
+        t = -s if mz_sign is None else mz_sign
+        abs_fy = np.abs(fy)
+        g_fy = s * (mu - dmu_dx * x) / abs_fy * noise.fy
+        g_mz = t * dmu_dx / (a * abs_fy) * noise.mz
+        g_fz = -mu / fz * noise.fz
         d_a = dmu_dx * x * noise.a_rel
-        return np.asarray(np.sqrt(d_fy * d_fy + d_mz * d_mz + d_fz * d_fz + d_a * d_a))
+        var = g_fy * g_fy + g_mz * g_mz + g_fz * g_fz + d_a * d_a
+        var += 2.0 * noise.rho_fy_mz * g_fy * g_mz
+        var += 2.0 * noise.rho_fy_fz * g_fy * g_fz
+        var += 2.0 * noise.rho_mz_fz * g_mz * g_fz
+        return np.asarray(np.sqrt(np.maximum(var, 0.0)))

@@ -1,4 +1,4 @@
-"""Contact half-length from the paper's Table 1 by inflation pressure and wear (spec 2.10).
+"""Contact half-length from the paper's Table 1 by inflation pressure and wear (docs/model.md 2.10).
 
 Table 1 (205/55 R16, static, pressure film, at about 4 kN): 2a in cm.
 
@@ -8,7 +8,7 @@ Table 1 (205/55 R16, static, pressure film, at about 4 kN): 2a in cm.
     2.8       10.4      9.0
 
 Between table pressures the half-length is interpolated linearly; wear given as a tread
-depth in mm is interpolated linearly between worn (2 mm) and new (7 mm) (spec 2.10). Its
+depth in mm is interpolated linearly between worn (2 mm) and new (7 mm) (docs/model.md 2.10). Its
 dependence on load belongs to the input chain.
 """
 

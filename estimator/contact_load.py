@@ -1,8 +1,8 @@
 """Contact half-length under load, and its relative uncertainty (input chain, issue item 4).
 
-Table 1 (spec 2.10, :mod:`estimator.contact`) gives the half-length a_ref at one load,
+Table 1 (docs/model.md 2.10, :mod:`estimator.contact`) gives the half-length a_ref at one load,
 F_ref ~ 4 kN (the load is not stated; 4 kN is consistent with the mean contact pressure,
-spec 2.10 [D]). At another load Fz the half-length is that value times a load law g,
+docs/model.md 2.10 [D]). At another load Fz the half-length is that value times a load law g,
 normalised so that Table 1 is reproduced exactly at F_ref:
 
     a(Fz) = a_ref * g(Fz) / g(F_ref)                                        (1)
@@ -42,7 +42,7 @@ Relative uncertainty (one sigma, first order, independent terms [O]):
 - slope_std: the law's own error, as an error in the log-slope; it grows with the distance
   in ln Fz from the one load where Table 1 anchors the law.
 
-The result is meant for ``SensorNoise.a_rel`` (spec 1.5: d ln mu / d ln a = -kappa_x).
+The result is meant for ``SensorNoise.a_rel`` (docs/model.md 1.5: d ln mu / d ln a = -kappa_x).
 """
 
 from __future__ import annotations
@@ -182,6 +182,6 @@ def contact_half_length_at_load(
     *,
     extrapolate: bool = False,
 ) -> ContactLength:
-    """Table 1 (spec 2.10) at the pressure and wear, moved to the load Fz [N] by (1)."""
+    """Table 1 (docs/model.md 2.10) at the pressure and wear, moved to the load Fz [N] by (1)."""
     a_ref = contact_half_length(pressure_bar, wear, extrapolate=extrapolate)
     return scale_to_load(a_ref, fz, model or ContactLoadModel())

@@ -1,7 +1,7 @@
-"""The pressure-corrected estimator for a skewed-parabola pressure distribution (spec 1.7).
+"""The pressure-corrected estimator for a skewed-parabola pressure distribution (docs/model.md 1.7).
 
 Line load q_z(x) = (Fz/a) phi(xi), xi = x/a, with phi = (3/4)(1 - xi^2)(1 + eps xi),
-|eps| < 1/3. With the normalised slip zeta = c_p a^2 |tan alpha| / (mu Fz) (spec 1.7):
+|eps| < 1/3. With the normalised slip zeta = c_p a^2 |tan alpha| / (mu Fz) (docs/model.md 1.7):
 
     xi_s solves  eps xi^2 + (1 + eps) xi + 1 - 4 zeta/3 = 0      (rear end of adhesion)
     f(zeta) = Fy/(mu Fz)    = zeta (1 - xi_s)^2 / 2 + int_{-1}^{xi_s} phi dxi
@@ -10,7 +10,7 @@ Line load q_z(x) = (Fz/a) phi(xi), xi = x/a, with phi = (3/4)(1 - xi^2)(1 + eps 
               (zeta_sl = 1.5 (1 + eps))
 
 Estimator: invert g(zeta) = x_pa, then mu = (|Fy|/Fz) / f(zeta). At eps = 0 this is eqs 1-4.
-(m and f here are taken in the TreadSim sign convention of spec 0; with ISO signs
+(m and f here are taken in the TreadSim sign convention of docs/model.md 0; with ISO signs
 Fy = -sgn(alpha) mu Fz f and Mz = sgn(alpha) mu Fz a m, so x_pa = -Mz/(a Fy) = m/f.)
 """
 
@@ -27,7 +27,7 @@ from estimator.status import Status
 
 FloatArray = NDArray[np.float64]
 
-_TABLE_POINTS = 4001  # spec 1.7: enough for the table inversion before Newton polishing
+_TABLE_POINTS = 4001  # docs/model.md 1.7: enough for the table inversion before Newton polishing
 _NEWTON_STEPS = 3
 _SLIDING_TOLERANCE = 1e-12  # in x_pa: far below any measurable trail
 
@@ -57,7 +57,7 @@ def _load_integrals(s: FloatArray, eps: float) -> tuple[FloatArray, FloatArray]:
 
 
 def force_and_trail(zeta: ArrayLike, epsilon: float) -> tuple[FloatArray, FloatArray]:
-    """f(zeta) = Fy/(mu Fz) and g(zeta) = x_pa of the skewed-parabola brush (spec 1.7)."""
+    """f(zeta) = Fy/(mu Fz) and g(zeta) = x_pa of the skewed-parabola brush (docs/model.md 1.7)."""
     _check_epsilon(epsilon)
     zeta_sl = 1.5 * (1.0 + epsilon)
     z = np.clip(np.asarray(zeta, dtype=np.float64), 0.0, zeta_sl)
@@ -73,7 +73,8 @@ def force_and_trail(zeta: ArrayLike, epsilon: float) -> tuple[FloatArray, FloatA
 def skewed_brush_forces(
     alpha: ArrayLike, mu: ArrayLike, fz: ArrayLike, a: ArrayLike, c_p: ArrayLike, epsilon: float
 ) -> BrushForces:
-    """Forward model of the skewed-parabola brush in ISO axes (spec 1.7); lam = (1 - xi_s)/2."""
+    """Forward model of the skewed-parabola brush in ISO axes (docs/model.md 1.7); lam = (1 -
+    xi_s)/2."""
     alpha = np.asarray(alpha, dtype=np.float64)
     mu_fz = np.asarray(mu, dtype=np.float64) * np.asarray(fz, dtype=np.float64)
     a = np.asarray(a, dtype=np.float64)
@@ -113,7 +114,7 @@ def estimate_skewed(
     epsilon: float,
     config: EstimatorConfig | None = None,
 ) -> Estimate:
-    """The corrected estimator of spec 1.7 for the skewed parabola with skew ``epsilon``.
+    """The corrected estimator of docs/model.md 1.7 for the skewed parabola with skew ``epsilon``.
 
     Same statuses as :func:`estimator.estimate`: full sliding where x_pa <= -eps/5, no root
     where x_pa >= 1/3. The conditioning gate is kappa_x <= kappa_x of the parabola at x_max.
@@ -134,14 +135,14 @@ def estimate_skewed(
         ratio = abs_fy / fz_f
         mu = ratio / f
         # d mu/dx = -mu f'(zeta) / (f g'(zeta)) [D]: mu = (|Fy|/Fz)/f(zeta(x)) differentiated
-        # through g(zeta) = x; central differences on the closed forms of spec 1.7
+        # through g(zeta) = x; central differences on the closed forms of docs/model.md 1.7
         h = 1e-6 * 1.5 * (1.0 + epsilon)
         zp, zm = np.minimum(zeta + h, 1.5 * (1 + epsilon)), np.maximum(zeta - h, 0.0)
         (fp, gp), (fm, gm) = force_and_trail(zp, epsilon), force_and_trail(zm, epsilon)
         dmu_dx = np.where(np.abs(gp - gm) > 0, -mu * (fp - fm) / (f * (gp - gm)), mu)
         kap = x * dmu_dx / mu
         mu_std = mu_std_from_derivative(mu, dmu_dx, x, abs_fy, fz_f, a_f, cfg.noise)
-        # [O] the conditioning gate at the same kappa_x as the parabola's x_max (spec 1.5)
+        # [O] the conditioning gate at the same kappa_x as the parabola's x_max (docs/model.md 1.5)
         kappa_max = float(kappa_x(adhesion_from_trail(cfg.x_max)))
         invalid = ~(
             np.isfinite(fy_f) & np.isfinite(mz_f) & np.isfinite(fz_f) & np.isfinite(a_f)

@@ -1,7 +1,8 @@
-"""The brush-model friction estimator with status and confidence (paper eqs 1-4; spec 1.2-1.5).
+"""The brush-model friction estimator with status and confidence (paper eqs 1-4; docs/model.md
+1.2-1.5).
 
     (3)  x_pa = -Mz / (a Fy)            sign-aware (internal ISO convention), or
-         x_pa = |Mz| / (a |Fy|)         the paper's "magnitude" form (spec 3.4)
+         x_pa = |Mz| / (a |Fy|)         the paper's "magnitude" form (docs/model.md 3.4)
     (2)  lambda = real root of lambda^3 - x_pa (lambda^2 + lambda + 1) = 0
     (1)  mu = (|Fy| / Fz) / (1 - lambda^3)
 
@@ -19,7 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from estimator.closed_form import BLOCK, cubic_root_into
-from estimator.conditioning import SensorNoise
+from estimator.conditioning import SensorNoise, mu_std_from_derivative
 
 FloatArray = NDArray[np.float64]
 TrailForm = Literal["sign-aware", "magnitude"]
@@ -27,10 +28,10 @@ TrailForm = Literal["sign-aware", "magnitude"]
 
 @dataclass(frozen=True)
 class EstimatorConfig:
-    """Estimator options: the trail form, the gates (spec 1.5) and the sensor noise."""
+    """Estimator options: the trail form, the gates (docs/model.md 1.5) and the sensor noise."""
 
     trail_form: TrailForm = "sign-aware"
-    x_max: float = 0.21  # conditioning gate on x_pa (kappa_x <= 1.5, spec 1.5)
+    x_max: float = 0.21  # conditioning gate on x_pa (kappa_x <= 1.5, docs/model.md 1.5)
     std_max: float = 0.05  # gate on mu_std
     noise: SensorNoise = field(default_factory=SensorNoise)
 
@@ -120,18 +121,19 @@ def _estimate_block(
     with np.errstate(all="ignore"):
         abs_fy = np.abs(fy)
         a_fy = a * abs_fy
-        # eq 3: sign-aware -Mz/(a Fy), or the paper's magnitude form |Mz|/(a |Fy|) (spec 3.4)
+        # eq 3: sign-aware -Mz/(a Fy), or the paper's magnitude form |Mz|/(a |Fy|) (docs/model.md
+        # 3.4)
         if cfg.trail_form == "magnitude":
             np.divide(np.abs(mz), a_fy, out=x_out)
         else:
             np.divide(-mz, a * fy, out=x_out)
-        # Domain (spec 1.4): x <= 0 is full sliding (lambda = 0), x >= 1/3 has no root < 1.
+        # Domain (docs/model.md 1.4): x <= 0 is full sliding (lambda = 0), x >= 1/3 has no root < 1.
         x = np.clip(x_out, 0.0, 1.0 / 3.0)
         cubic_root_into(x, lam)  # eq 2, 4
         l2 = lam * lam
         util = 1.0 - l2 * lam
         np.divide(abs_fy / fz, util, out=mu)  # eq 1
-        # d mu/dx (spec 1.5)
+        # d mu/dx (docs/model.md 1.5)
         q = l2 + lam
         q += 1.0
         q *= q
@@ -143,27 +145,9 @@ def _estimate_block(
         dmu_dx = np.divide(q, l2, out=q)
         np.multiply(x, dmu_dx, out=kap)
         kap /= mu
-        # mu_std (spec 1.5): the terms of estimator.conditioning.mu_std_from_derivative, in
-        # place with preallocated buffers (this block is the hot path)
-        inv_afy = np.divide(1.0, a_fy, out=a_fy)
-        t = dmu_dx * x
-        np.subtract(mu, t, out=t)
-        t *= a
-        t *= inv_afy
-        t *= noise.fy
-        np.multiply(t, t, out=mu_std)
-        np.multiply(dmu_dx, inv_afy, out=t)
-        t *= noise.mz
-        t *= t
-        mu_std += t
-        np.multiply(mu, noise.fz / fz, out=t)
-        t *= t
-        mu_std += t
-        np.multiply(kap, mu, out=t)
-        t *= noise.a_rel
-        t *= t
-        mu_std += t
-        np.sqrt(mu_std, out=mu_std)
+        # mu_std: the sensor noise (correlated) through the derivatives (docs/mu-std.md 4)
+        mz_sign = np.sign(mz) if cfg.trail_form == "magnitude" else None
+        np.copyto(mu_std, mu_std_from_derivative(mu, dmu_dx, x, fy, fz, a, noise, mz_sign))
 
         invalid = ~(np.isfinite(fy) & np.isfinite(mz) & (fz > 0.0) & (fz < np.inf))
         invalid |= ~((a > 0.0) & (a < np.inf))

@@ -2,8 +2,8 @@
 
 One :class:`StreamingLowPass` per signal, fed once per output tick with the block of samples
 that arrived since the last tick (a ``sosfilt`` call costs tens of microseconds whatever
-its length; can-interface.md section 6). The state starts at the filter's steady state for
-the first sample (``sosfilt_zi`` times that sample; can-interface.md section 3), so the
+its length; docs/can-interface.md section 6). The state starts at the filter's steady state for
+the first sample (``sosfilt_zi`` times that sample; docs/can-interface.md section 3), so the
 output does not depend on how the samples are split into blocks.
 """
 

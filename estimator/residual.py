@@ -1,8 +1,8 @@
 """Residual offsets at zero slip angle: conicity and ply steer (beyond the paper).
 
 A tyre gives a lateral force Fy_0 and an aligning moment Mz_0 at zero slip angle
-(conicity, ply steer). The estimator's brush model has none, and spec 3.3 shows what an
-80 N Fy offset does at small slip. Near zero slip the tyre is linear [D, spec 1.1 small-
+(conicity, ply steer). The estimator's brush model has none, and docs/model.md 3.3 shows what an
+80 N Fy offset does at small slip. Near zero slip the tyre is linear [D, docs/model.md 1.1 small-
 slip expansion: Fy = -C_Fa alpha, trail a/3, so Mz = C_Fa (a/3) alpha in ISO axes]:
 
     Fy = Fy_0 - C_Fa alpha,      Mz = Mz_0 + C_Ma alpha                          (1)
@@ -53,7 +53,7 @@ SAMPLE_KEYS: tuple[str, ...] = ("fx", "fy", "fz", "mz", "alpha", "vx")
 class ResidualConfig:
     """Gates, adaptation and bounds of the residual-offset estimator [O].
 
-    The stiffnesses default to the spec 1.5 reference tyre: C_Fa = 75 kN/rad and, from the
+    The stiffnesses default to the docs/model.md 1.5 reference tyre: C_Fa = 75 kN/rad and, from the
     brush model's trail a/3, C_Ma = C_Fa a / 3 with a = 55.5 mm.
     """
 

@@ -1,4 +1,4 @@
-"""The per-sample status that travels next to every estimate (spec 1.4)."""
+"""The per-sample status that travels next to every estimate (docs/model.md 1.4)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ class Status(IntEnum):
     """Why an estimate is (or is not) usable.
 
     VALID           0 < x_pa <= x_max and mu_std <= std_max: mu is the estimate.
-    LOW_EXCITATION  small slip: x_pa > x_max (ill-conditioned, spec 1.5), x_pa >= 1/3
+    LOW_EXCITATION  small slip: x_pa > x_max (ill-conditioned, docs/model.md 1.5), x_pa >= 1/3
                     (no root in the physical domain), Fy = 0, or mu_std > std_max.
     FULL_SLIDING    x_pa <= 0: the whole patch slides; mu = |Fy|/Fz is a lower bound.
     INVALID_INPUT   NaN or infinite input, Fz <= 0 or a <= 0, or magnitudes so absurd

@@ -1,5 +1,5 @@
 """Estimation error per slip-angle band, in the paper's convention mu_err = mu_act - mu_est
-(positive: under-estimation; spec 3)."""
+(positive: under-estimation; docs/model.md 3)."""
 
 from __future__ import annotations
 

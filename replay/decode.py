@@ -15,14 +15,15 @@ the tests check signal by signal.
   raises DecodeError on them).
 - Signals longer than 53 bits are scaled with Python integers (exact, like cantools; slow).
 - Frames shorter than the DBC length are counted as bad length and not decoded (longer
-  ones are decoded, as cantools does); error and remote frames and unknown IDs are
-  counted.
+  ones are decoded, as cantools does); so are frames of the other kind than the
+  message (a CAN FD frame for a classic message, or the reverse). Error and remote
+  frames and unknown IDs (a standard ID above 0x7FF among them) are counted.
 """
 
 from __future__ import annotations
 
 import re
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -157,6 +158,7 @@ class DecodeResult:
     error_frames: int = 0
     remote_frames: int = 0
     bad_length: dict[str, int] = field(default_factory=dict)
+    wrong_kind: dict[str, int] = field(default_factory=dict)  # FD frame, classic message
 
     counted_values: int = 0  # values of absorbed results (their tables dropped)
     counted_messages: set[str] = field(default_factory=set)
@@ -178,6 +180,8 @@ class DecodeResult:
             self.unknown[k] = self.unknown.get(k, 0) + v
         for name, v in other.bad_length.items():
             self.bad_length[name] = self.bad_length.get(name, 0) + v
+        for name, v in other.wrong_kind.items():
+            self.wrong_kind[name] = self.wrong_kind.get(name, 0) + v
         self.counted_values += other.values
         self.counted_messages |= {t.name for t in other.tables} | other.counted_messages
 
@@ -192,6 +196,10 @@ class DecodeResult:
         bad = sum(self.bad_length.values())
         detail = ", ".join(f"{k} {v}" for k, v in sorted(self.bad_length.items()))
         parts.append(f"{bad} too short for the DBC" + (f" ({detail})" if detail else ""))
+        if self.wrong_kind:
+            detail = ", ".join(f"{k} {v}" for k, v in sorted(self.wrong_kind.items()))
+            n = sum(self.wrong_kind.values())
+            parts.append(f"{n} CAN FD frames of classic messages or the reverse ({detail})")
         return "; ".join(parts)
 
 
@@ -201,6 +209,7 @@ class _Plan:
     frame_id: int
     extended: bool
     length: int
+    fd: bool
     signals: list[SignalSpec]
     wanted: set[str]
 
@@ -231,7 +240,8 @@ class Decoder:
                     or pattern.search(s.name)
                     or pattern.search(f"{m.name}.{s.name}")
                 }
-                self.plans[key] = _Plan(m.name, key[0], key[1], int(m.length), specs, wanted)
+                fd = bool(m.is_fd)
+                self.plans[key] = _Plan(m.name, key[0], key[1], int(m.length), fd, specs, wanted)
         if pattern is not None and not any(p.wanted for p in self.plans.values()):
             raise ValueError(f"--signals {signals!r} matches no signal of the DBC")
         self.plans = {k: p for k, p in self.plans.items() if p.wanted}
@@ -244,6 +254,13 @@ class Decoder:
         special = frames.error | frames.remote
         result.error_frames = int(np.count_nonzero(frames.error))
         result.remote_frames = int(np.count_nonzero(frames.remote & ~frames.error))
+        out_of_range = ~special & ~frames.extended & (frames.id > 0x7FF)
+        if out_of_range.any():  # no reader emits these; never decoded
+            ids, counts = np.unique(frames.id[out_of_range], return_counts=True)
+            result.unknown.update(
+                {(int(i), False): int(c) for i, c in zip(ids, counts, strict=True)}
+            )
+            special = special | out_of_range
         order, uniq, bounds = _group(frames, special)
         tables: dict[tuple[int, bool], MessageTable] = {}
         for i, k in enumerate(uniq):
@@ -255,6 +272,10 @@ class Decoder:
             if plan is None:
                 result.unknown[ident] = len(rows)
                 continue
+            other = frames.fd[rows] != plan.fd
+            if other.any():
+                result.wrong_kind[plan.name] = int(np.count_nonzero(other))
+                rows = rows[~other]
             short = frames.dlc[rows] < plan.length
             if short.any():
                 result.bad_length[plan.name] = int(np.count_nonzero(short))
@@ -361,19 +382,3 @@ def _needed(plan: _Plan) -> set[str]:
             needed.add(s.name)
             s = by_name.get(s.multiplexer_signal) if s.multiplexer_signal else None
     return needed
-
-
-def load_databases(paths: Sequence[str]) -> list[Any]:
-    """Load DBC files with cantools (strict); ``ValueError`` one line naming the file."""
-    import cantools
-
-    dbs = []
-    for p in paths:
-        try:
-            dbs.append(cantools.database.load_file(p, database_format="dbc", strict=True))
-        except FileNotFoundError:
-            raise ValueError(f"{p}: no such file") from None
-        except Exception as exc:
-            text = " ".join(str(exc).split()) or type(exc).__name__
-            raise ValueError(f"{p}: not a valid DBC: {text[:300]}") from None
-    return dbs

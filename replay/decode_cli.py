@@ -35,9 +35,11 @@ from typing import Any
 
 import numpy as np
 
-from replay.decode import Decoder, DecodeResult, MessageTable, load_databases
+from dbc.load import load_dbc_files
+from replay.decode import Decoder, DecodeResult, MessageTable
 from replay.logs import SUPPORTED, LogError, ReadStats, iter_log_arrays
 from tiremu.cli import UsageError
+from tiremu.outputs import add_force_argument, check_output
 
 OUTPUTS = (".csv", ".parquet", ".mcap")
 COMPRESSIONS = ("snappy", "lz4", "zstd", "gzip", "none")
@@ -48,6 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("log", help="input log (" + " ".join(SUPPORTED) + ")")
     parser.add_argument("--dbc", nargs="+", required=True, metavar="DBC", help="DBC file(s)")
     parser.add_argument("-o", "--output", required=True, help="output .csv, .parquet or .mcap")
+    add_force_argument(parser)
     parser.add_argument(
         "--signals", metavar="REGEX", help="only signals whose name or Message.Signal matches"
     )
@@ -407,9 +410,9 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"{log}: no such file")
     if out.suffix.lower() not in OUTPUTS:
         raise UsageError(f"{out}: unknown output format; use one of " + " ".join(OUTPUTS))
+    check_output(out, [log, *map(Path, args.dbc)], force=args.force)
     try:
-        dbs = load_databases(args.dbc)
-        decoder = Decoder(dbs, args.signals)
+        decoder = Decoder([load_dbc_files([Path(p) for p in args.dbc])], args.signals)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     except Exception as exc:  # re.error from a bad --signals

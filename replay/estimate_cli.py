@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import sys
 import tempfile
 from pathlib import Path
@@ -12,15 +11,22 @@ from typing import Any
 
 import numpy as np
 
-from daemon.config import DEFAULT_CONFIG, ServiceConfig, load_config
+from daemon.config import DEFAULT_CONFIG, ServiceConfig
 from daemon.schema import ConfigError
 from replay import truth as truth_io
 from replay.accuracy import band_errors
-from replay.offline import OfflineResult, replay_log, replay_recording, rows_as_columns
+from replay.estimate_table import (
+    COLUMNS,
+    arrow_table,
+    estimate_columns,
+    is_recording,
+    log_config,
+)
+from replay.offline import OfflineResult, replay_log, replay_recording
 from tiremu.cli import UsageError
+from tiremu.outputs import add_force_argument, check_output
 
 FRESH = ("VALID", "FULL_SLIDING")
-COLUMNS = ("t_s", "wheel", "mu", "quality", "mu_std", "age", "slip_angle", "lower_bound")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -44,6 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         required=True,
         help="estimates per tick and wheel: .csv, .parquet or .mcap",
     )
+    add_force_argument(parser)
     parser.add_argument("--plot", type=Path, metavar="PNG", help="figure against time and slip")
     parser.add_argument(
         "--truth", type=Path, help="ground-truth CSV (default: LOG's .truth.csv or /truth topics)"
@@ -66,6 +73,11 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"{log}: no such file")
     if args.output.suffix not in (".csv", ".parquet", ".mcap"):
         raise UsageError(f"{args.output}: unknown output format (use .csv, .parquet or .mcap)")
+    truth_files = [args.truth] if args.truth is not None else [truth_io.sibling_csv(log)]
+    inputs = [p for p in (log, args.config, *truth_files) if p is not None]
+    for output in (args.output, args.plot):
+        if output is not None:
+            check_output(output, inputs, force=args.force)
     truth: truth_io.Truth = {}
     with tempfile.TemporaryDirectory() as tmp:
         result, config, error = _run_core(log, args.config, Path(tmp), args.tolerant, truth)
@@ -76,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(str(err)) from None
     elif not truth and truth_io.sibling_csv(log).is_file():
         truth = truth_io.read_csv(truth_io.sibling_csv(log))
-    columns = _columns(result)
+    columns = estimate_columns(result)
     _write(args.output, columns)
     _report(result, columns, truth)
     if args.plot is not None or args.compare_model is not None:
@@ -87,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
                 "--plot and --compare-model need matplotlib: pip install 'tiremu[plot]'"
             ) from None
     if args.plot is not None:
-        _plot(args.plot, columns, truth, log.name)
+        _plot(args.plot, columns, truth, log.name, config.gates.alpha_min_deg)
     if args.compare_model is not None:
         _compare(args, result, config)
     if error is not None:
@@ -98,37 +110,9 @@ def run(args: argparse.Namespace) -> int:
 
 def _config(path: Path | None, log: Path, tmp: Path) -> ServiceConfig:
     try:
-        if path is not None:
-            return load_config(path)
-        if log.suffix == ".mcap":
-            from replay.mcap_reader import attachments
-
-            files = attachments(log, tolerant=True)
-            tomls = [a for a in files if a.name.endswith(".toml")]
-            if tomls:
-                for a in files:  # the config and the DBC files it names, side by side
-                    (tmp / Path(a.name).name).write_bytes(a.data)
-                return load_config(tmp / Path(tomls[0].name).name, check_permissions=False)
-        return load_config(DEFAULT_CONFIG)
+        return log_config(path, log, tmp)
     except ConfigError as err:
         raise UsageError(str(err)) from None
-
-
-def _is_recording(log: Path) -> bool:
-    if log.suffix != ".mcap":
-        return False
-    from daemon import mcap_format as fmt
-    from replay.mcap_reader import RecordingError, read_records
-
-    try:
-        for i, rec in enumerate(read_records(log, tolerant=True)):
-            if rec.topic == fmt.EVENTS_TOPIC and rec.data.get("kind") == "start":
-                return True
-            if i > 1000:
-                return False
-    except RecordingError:
-        return False
-    return False
 
 
 def _run_core(
@@ -136,7 +120,7 @@ def _run_core(
 ) -> tuple[OfflineResult, ServiceConfig, str | None]:
     """Run the core; a damaged log gives the result up to the damage and the error line."""
     config = _config(config_path, log, tmp)
-    if _is_recording(log):
+    if is_recording(log):
         from replay.mcap_reader import RecordingError, read_records
 
         records = []
@@ -159,8 +143,6 @@ def _run_core(
         error = str(err)
     if log.suffix == ".mcap":
         truth.update(_truth_from_mcap(log))
-    if not frames and error is not None:
-        raise UsageError(error)
     return replay_log(frames, config), config, error
 
 
@@ -185,17 +167,6 @@ def _truth_from_mcap(log: Path) -> truth_io.Truth:
         return {}
 
 
-def _columns(result: OfflineResult) -> dict[str, dict[str, np.ndarray]]:
-    """Per wheel: arrays of every output column (NaN where a field is not available)."""
-    per: dict[str, dict[str, list[Any]]] = {}
-    for row in rows_as_columns(result.rows):
-        cols = per.setdefault(row["wheel"], {c: [] for c in COLUMNS})
-        for c in COLUMNS:
-            v = row[c]
-            cols[c].append(np.nan if isinstance(v, str) and c != "quality" and c != "wheel" else v)
-    return {w: {c: np.asarray(v) for c, v in cols.items()} for w, cols in per.items()}
-
-
 def _write(path: Path, columns: dict[str, dict[str, np.ndarray]]) -> None:
     part = path.with_name(path.name + ".part")
     try:
@@ -214,16 +185,15 @@ def _write(path: Path, columns: dict[str, dict[str, np.ndarray]]) -> None:
                             ]
                         )
         elif path.suffix == ".parquet":
-            import pyarrow as pa
             import pyarrow.parquet as pq
 
-            tables = [pa.table({c: cols[c] for c in COLUMNS}) for cols in columns.values()]
-            pq.write_table(pa.concat_tables(tables) if tables else pa.table({}), part)
+            pq.write_table(arrow_table(columns), part)
         else:
             _write_mcap(part, columns)
         part.replace(path)
     except OSError as err:
-        raise UsageError(f"{path}: {err.strerror}") from None
+        part.unlink(missing_ok=True)
+        raise UsageError(f"{path}: {err.strerror or err}") from None
 
 
 def _write_mcap(path: Path, columns: dict[str, dict[str, np.ndarray]]) -> None:
@@ -247,24 +217,20 @@ def _write_mcap(path: Path, columns: dict[str, dict[str, np.ndarray]]) -> None:
             for i in range(cols["t_s"].size):
                 seq += 1
                 t = round(float(cols["t_s"][i]) * 1e9)
-                record = {c: _jsonable(cols[c][i]) for c in COLUMNS if c not in ("t_s",)}
-                record["t_mono_ns"] = t
+                fields = {c: _plain(cols[c][i]) for c in COLUMNS if c not in ("t_s", "wheel")}
                 writer.add_message(
                     channel,
                     log_time=t,
                     publish_time=t,
                     sequence=seq,
-                    data=json.dumps(record).encode(),
+                    data=fmt.estimate_json(wheel, t, fields),
                 )
         writer.finish()
 
 
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, np.generic):
-        v = v.item()
-    if isinstance(v, float) and np.isnan(v):
-        return "NOT_AVAILABLE"
-    return v
+def _plain(v: Any) -> Any:
+    """A numpy scalar as a Python value (NaN stays: estimate_json writes it as null)."""
+    return v.item() if isinstance(v, np.generic) else v
 
 
 def _report(
@@ -272,6 +238,18 @@ def _report(
 ) -> None:
     err = sys.stderr
     print(f"tiremu estimate: {result.frames} frames, {result.ticks} ticks", file=err)
+    if result.unknown_bus_frames:
+        print(
+            f"tiremu estimate: {result.unknown_bus_frames} frames on buses the config does not "
+            "have: passed over",
+            file=err,
+        )
+    if result.skipped_ticks:
+        print(
+            f"tiremu estimate: {result.skipped_ticks} ticks of repeated output in "
+            f"{result.gaps} gaps not run and not written (docs/fuzzing.md, Gaps)",
+            file=err,
+        )
     if result.reproduced is not None:
         same = "identical to" if result.reproduced else "DIFFERENT from"
         print(
@@ -291,7 +269,11 @@ def _report(
 
 
 def _plot(
-    path: Path, columns: dict[str, dict[str, np.ndarray]], truth: truth_io.Truth, title: str
+    path: Path,
+    columns: dict[str, dict[str, np.ndarray]],
+    truth: truth_io.Truth,
+    title: str,
+    alpha_min_deg: float,
 ) -> None:
     from replay.estimate_plot import plot_estimates
 
@@ -308,7 +290,7 @@ def _plot(
             d["mu_true"] = t["mu"]
             d["slip_true_deg"] = t["slip_angle_deg"]
         wheels[wheel] = d
-    plot_estimates(path, wheels, f"tiremu estimate: {title}")
+    plot_estimates(path, wheels, f"tiremu estimate: {title}", alpha_min_deg)
 
 
 def _compare(args: argparse.Namespace, result: OfflineResult, config: ServiceConfig) -> None:

@@ -23,9 +23,11 @@ def plot_estimates(
     path: Path,
     wheels: dict[str, dict[str, NDArray[Any]]],
     title: str,
+    alpha_min_deg: float,
 ) -> None:
     """``wheels``: wheel -> t_s, mu (NaN where not available), quality (names), slip_deg,
-    and optionally mu_true, slip_true_deg."""
+    and optionally mu_true, slip_true_deg; ``alpha_min_deg``: the slip-angle floor shaded
+    (docs/excitation.md)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -68,7 +70,7 @@ def plot_estimates(
         ax_t.set_title(f"{wheel}: estimate by quality against time")
         ax_a.set_xlabel("|slip angle| [deg]")
         ax_a.set_ylabel("mu [-]")
-        ax_a.axvspan(0, 2, color="0.9", label="below the 2 deg gate")
+        ax_a.axvspan(0, alpha_min_deg, color="0.9", label=f"below the {alpha_min_deg:g} deg floor")
         ax_a.set_title(f"{wheel}: estimate against slip angle (cf. paper Fig 7)")
         for ax in (ax_t, ax_a):
             ax.grid(True, alpha=0.3)

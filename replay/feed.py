@@ -7,6 +7,7 @@ schedules these frames on a bus or writes them to a log.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import can
 import numpy as np
@@ -15,24 +16,24 @@ from numpy.typing import NDArray
 from replay import truth as truth_io
 from replay.vehicle_frames import merge, scenario_blocks, truth_rows
 
-SCENARIOS = ("skid_pad", "sine_steer", "friction_change")
+if TYPE_CHECKING:
+    from sim.scenarios import Scenario, Setup
 
 
 @dataclass(frozen=True)
 class FeedOptions:
     """What to simulate and how the sensors misbehave."""
 
-    scenario: str = "skid_pad"
+    scenario: str = "skid_pad"  # a name in sim.scenarios.SCENARIOS
+    # KEY -> VALUE text over the defaults of the scenario's parameters and of
+    # sim.scenarios.Setup (pressure, wear, noise); ValueError names a bad one
+    settings: dict[str, str] = field(default_factory=dict)
     wheels: tuple[str, ...] = ("FR",)
     preset: str = "faithful"
-    pressure: float = 2.4
-    wear: str | float = "new"
     seed: int = 0
-    noise_scale: float = 1.0  # multiplies every sensor's default noise (0: noise-free)
     dropout: float | None = None  # override every sensor's dropout probability
     bias: dict[str, float] = field(default_factory=dict)  # transducer channel -> offset
     duration: float | None = None  # cut the drive after this many seconds
-    scenario_args: dict[str, float] = field(default_factory=dict)  # e.g. skid_pad accel
 
 
 @dataclass(frozen=True)
@@ -43,6 +44,9 @@ class Drive:
     ids: NDArray[np.uint32]
     payloads: list[bytes]
     truth: truth_io.Truth
+    scenario: Scenario  # the parameters the drive was simulated with
+    setup: Setup  # and its tyre and sensor noise
+    at_limit_s: float  # time the front axle spent at its lateral limit (more a_y than mu carries)
 
     def messages(self, channel: str | None = None) -> list[can.Message]:
         return [
@@ -58,28 +62,24 @@ class Drive:
 
 
 def simulate(options: FeedOptions) -> Drive:
-    """Run the scenario (sim/) and encode its sensor streams (reference DBC)."""
+    """Run the scenario (sim/) and encode its sensor streams (reference DBC).
+
+    ValueError (also sim's ParameterError) for an unknown scenario or a bad setting."""
     from dbc import load_reference
     from sim import scenarios
-    from sim.sensors import SensorSpec, default_sensors
+    from sim.sensors import default_sensors
 
-    sensors: list[SensorSpec] = []
-    for spec in default_sensors():
-        noise = {k: v * options.noise_scale for k, v in spec.noise.items()}
-        dropout = (
-            spec.dropout if options.dropout is None or spec.name == "truth" else options.dropout
-        )
-        sensors.append(replace(spec, noise=noise, dropout=dropout))
-    config = scenarios.ScenarioConfig(
-        preset=options.preset,
-        pressure=options.pressure,
-        wear=options.wear,
-        instrumented=options.wheels,
-        sensors=tuple(sensors),
-        seed=options.seed,
+    drive, setup = scenarios.scenario(options.scenario, options.settings)
+    sensors = tuple(
+        spec
+        if options.dropout is None or spec.name == "truth"
+        else replace(spec, dropout=options.dropout)
+        for spec in default_sensors()
     )
-    run = getattr(scenarios, options.scenario)
-    result = run(config, **options.scenario_args)
+    base = scenarios.ScenarioConfig(
+        preset=options.preset, instrumented=options.wheels, sensors=sensors, seed=options.seed
+    )
+    result = scenarios.run(drive, setup.apply(base))
     if options.bias:
         streams = []
         for s in result.streams:
@@ -98,4 +98,10 @@ def simulate(options: FeedOptions) -> Drive:
             w: {c: v[ch["t_s"] <= options.duration] for c, v in ch.items()}
             for w, ch in truth.items()
         }
-    return Drive(t, ids, payloads, truth)
+    at_limit = (
+        result.at_limit
+        if options.duration is None
+        else result.at_limit[result.t <= options.duration]
+    )
+    at_limit_s = float(at_limit.sum()) / base.base_rate_hz
+    return Drive(t, ids, payloads, truth, drive, setup, at_limit_s)

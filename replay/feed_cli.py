@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import inspect
 import signal
 import sys
 import threading
@@ -10,8 +11,13 @@ import time
 from pathlib import Path
 
 from replay import truth as truth_io
-from replay.feed import SCENARIOS, Drive, FeedOptions, simulate
+from replay.bus_options import BusOpenError, add_bus_arguments, open_bus
+from replay.feed import Drive, FeedOptions, simulate
+from sim.errors import ConvergenceError
+from sim.presets import load_preset
+from sim.scenarios import SCENARIOS, Setup, params, scenario
 from tiremu.cli import UsageError
+from tiremu.outputs import add_force_argument, check_output
 
 LOG_FORMATS = (".log", ".asc", ".blf", ".mcap")
 BIAS_CHANNELS = ("fx", "fy", "fz", "mz")
@@ -26,18 +32,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--scenario",
-        choices=SCENARIOS,
         default="skid_pad",
-        help="the drive (default: skid_pad, the paper's test)",
+        help=f"the drive: {', '.join(SCENARIOS)} (default: skid_pad, the paper's test)",
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a scenario parameter, e.g. mu_icy=0.2 or pressure=2.0 (repeatable; "
+        "--list-scenarios shows them)",
+    )
+    parser.add_argument(
+        "--list-scenarios",
+        action="store_true",
+        help="describe every scenario and its parameters with their defaults, and exit",
     )
     parser.add_argument("--wheels", default="FR", help="instrumented wheels (default: FR)")
     parser.add_argument("--preset", default="faithful", help="tire model preset (sim/presets)")
-    parser.add_argument("--pressure", type=float, default=2.4, help="inflation pressure [bar]")
-    parser.add_argument("--wear", default="new", help="new, worn or a tread depth in mm")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    parser.add_argument(
-        "--noise-scale", type=float, default=1.0, help="scale every sensor's noise (0: noise-free)"
-    )
     parser.add_argument("--dropout", type=float, help="probability that a sample is lost")
     parser.add_argument(
         "--bias",
@@ -49,10 +62,37 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, help="cut the drive after this many seconds")
     out = parser.add_argument_group("where the frames go")
     out.add_argument("-o", "--output", type=Path, help=f"a log: {', '.join(LOG_FORMATS)}")
-    out.add_argument("--interface", default="socketcan", help="python-can interface")
-    out.add_argument("--channel", default="vcan0", help="python-can channel")
     out.add_argument("--speed", type=float, default=1.0, help="faster than real time by this")
     out.add_argument("--truth", type=Path, help="on a bus: write the truth CSV here")
+    add_force_argument(out)
+    add_bus_arguments(parser, interface="socketcan", channel="vcan0")
+
+
+def parse_settings(items: list[str]) -> dict[str, str]:
+    """``--set KEY=VALUE`` items as KEY -> VALUE text (the last one wins)."""
+    out = {}
+    for item in items:
+        key, eq, value = item.partition("=")
+        if not eq or not key.strip():
+            raise UsageError(f"--set {item}: expected KEY=VALUE (--list-scenarios shows the keys)")
+        out[key.strip()] = value
+    return out
+
+
+def check_scenario(name: str, settings: dict[str, str], preset: str) -> None:
+    """UsageError naming the bad --scenario, --set or --preset, with the valid choices."""
+    try:
+        _, setup = scenario(name, settings)
+    except ValueError as err:
+        raise UsageError(f"{'--scenario' if name not in SCENARIOS else '--set'} {err}") from None
+    try:
+        tyre = load_preset(preset)
+    except ValueError as err:
+        raise UsageError(f"--preset {err}") from None
+    try:
+        setup.check(tyre)
+    except ValueError as err:
+        raise UsageError(f"--set {err}") from None
 
 
 def _options(args: argparse.Namespace) -> FeedOptions:
@@ -65,49 +105,78 @@ def _options(args: argparse.Namespace) -> FeedOptions:
             bias[key] = float(value)
         except ValueError:
             raise UsageError(f"--bias {item}: not a number") from None
-    try:
-        wear: str | float = float(args.wear)
-    except ValueError:
-        wear = args.wear
     wheels = tuple(w.strip().upper() for w in args.wheels.split(",") if w.strip())
     if not wheels or any(w not in ("FL", "FR", "RL", "RR") for w in wheels):
         raise UsageError(f"--wheels {args.wheels}: expected FL, FR, RL, RR separated by commas")
-    if args.noise_scale < 0:
-        raise UsageError("--noise-scale must be >= 0")
     if args.dropout is not None and not 0 <= args.dropout < 1:
         raise UsageError("--dropout must be in [0, 1)")
     if args.speed <= 0:
         raise UsageError("--speed must be > 0")
+    settings = parse_settings(args.set)
+    check_scenario(args.scenario, settings, args.preset)
     return FeedOptions(
-        args.scenario,
-        wheels,
-        args.preset,
-        args.pressure,
-        wear,
-        args.seed,
-        args.noise_scale,
-        args.dropout,
-        bias,
-        args.duration,
+        scenario=args.scenario,
+        settings=settings,
+        wheels=wheels,
+        preset=args.preset,
+        seed=args.seed,
+        dropout=args.dropout,
+        bias=bias,
+        duration=args.duration,
     )
 
 
+def limit_note(drive: Drive) -> str:
+    """What a drive at the front axle's limit means (its a_y is more than mu carries)."""
+    return (
+        f"the front axle is at its lateral limit for {drive.at_limit_s:.1f} s of the drive: "
+        "a lateral acceleration above what the road's mu carries (lower the a_y setting to "
+        "keep the tyre short of full sliding)"
+    )
+
+
+def listing() -> str:
+    """Every scenario with its description and parameters (defaults), then :class:`Setup`'s."""
+    lines = ["tiremu feed --scenario NAME [--set KEY=VALUE ...]", ""]
+    for name, cls in SCENARIOS.items():
+        lines.append(f"{name}:")
+        lines += [
+            f"    {line}".rstrip() for line in inspect.cleandoc(cls.__doc__ or "").splitlines()
+        ]
+        lines += [f"  {p.line()}" for p in params(cls)]
+        lines.append("")
+    lines.append("every scenario also takes:")
+    lines += [f"  {p.line()}" for p in params(Setup)]
+    return "\n".join(lines)
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.list_scenarios:
+        print(listing())
+        return 0
+    outputs = (
+        [args.truth] if args.output is None else [args.output, truth_io.sibling_csv(args.output)]
+    )
+    for output in outputs:
+        if output is not None:
+            check_output(output, [], force=args.force)
     options = _options(args)
     try:
         drive = simulate(options)
-    except (ValueError, KeyError) as err:
+    except (ValueError, KeyError, ConvergenceError) as err:
         raise UsageError(f"scenario {options.scenario}: {err}") from None
     print(
         f"tiremu feed: {options.scenario}, {len(drive.payloads)} frames over "
         f"{drive.t[-1] if drive.t.size else 0:.1f} s for {','.join(options.wheels)}",
         file=sys.stderr,
     )
+    if drive.at_limit_s > 0:
+        print(f"tiremu feed: note: {limit_note(drive)}", file=sys.stderr)
     if args.output is not None:
         return _to_log(args.output, drive)
     if args.truth is not None:
         truth_io.write_csv(args.truth, drive.truth)
-    return _to_bus(args.interface, args.channel, args.speed, drive)
+    return _to_bus(args, args.speed, drive)
 
 
 def _to_log(path: Path, drive: Drive) -> int:
@@ -127,15 +196,15 @@ def _to_log(path: Path, drive: Drive) -> int:
     return 0
 
 
-def _to_bus(interface: str, channel: str, speed: float, drive: Drive) -> int:
+def _to_bus(args: argparse.Namespace, speed: float, drive: Drive) -> int:
     import can
 
     from replay.schedule import DeadlineScheduler
 
     try:
-        bus = can.Bus(interface=interface, channel=channel)
-    except (can.CanError, OSError, ValueError) as err:
-        raise UsageError(f"cannot open {interface} {channel}: {err}") from None
+        bus = open_bus(args)
+    except BusOpenError as err:
+        raise UsageError(str(err)) from None
     stop = False
 
     def on_signal(*_: object) -> None:

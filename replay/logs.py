@@ -13,22 +13,41 @@ BLF, ``record N`` for MCAP, ``frame N`` for MF4) after every frame before it was
 yielded; :func:`read_log_array` attaches those frames to the error as ``partial``. With
 ``tolerant=True`` damaged lines, containers and records are skipped and counted in
 :class:`ReadStats`. A text log whose last line has no newline counts as truncated.
+
+Every frame is checked before it is yielded (ID range per ID type, length per classic or
+FD, a finite plausible timestamp: :mod:`replay.log_checks`); one that fails is damage.
+Readers stream (lines, 8 MiB candump chunks, BLF objects, MCAP chunks), and the limits
+of :mod:`replay.log_checks` (line length, BLF object size, frames per second of log
+time) bound memory and work; exceeding one is an error naming it (docs/fuzzing.md).
 """
 
 from __future__ import annotations
 
+import contextlib
+import gc
+import importlib.util
+import logging
 import os
 import re
 import struct
+import sys
 import zlib
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Final
+from typing import Any, BinaryIO, Final, TextIO
 
 import can
 import numpy as np
 from numpy.typing import NDArray
+
+from replay.log_checks import (
+    MAX_BLF_OBJECT_BYTES,
+    MAX_LINE_BYTES,
+    RateLimit,
+    bad_rows,
+    frame_problem,
+)
 
 __all__ = [
     "SUPPORTED",
@@ -710,6 +729,10 @@ def _candump_chunks(
                 return
             cut = data.rfind(b"\n") + 1
             data, rest = data[:cut], data[cut:]
+            if len(rest) > MAX_LINE_BYTES:
+                long_line = lines_before + data.count(b"\n") + 1
+                what = f"line longer than {MAX_LINE_BYTES} bytes (MAX_LINE_BYTES)"
+                raise LogError(path, what, f"line {long_line}")
             if not data:
                 continue
             parsed = _parse_candump(data, lines_before)
@@ -973,24 +996,100 @@ def _blf_objects(stream: bytes, objs: _BlfObjects, base: int, resync: bool = Fal
     return pos
 
 
+_SCAN_BYTES: Final = 1 << 20  # block size of the search for the next object after damage
+
+
+def _next_signature(f: BinaryIO, start: int, size: int) -> int:
+    """Offset of the next ``LOBJ`` at or after ``start`` (``size`` if none), read in blocks."""
+    pos = start
+    while pos < size:
+        f.seek(pos)
+        block = f.read(_SCAN_BYTES)
+        found = block.find(b"LOBJ")
+        if found >= 0:
+            return pos + found
+        if len(block) < _SCAN_BYTES:
+            break
+        pos += len(block) - 3
+    return size
+
+
+def _inflate(body: bytes) -> tuple[bytes, str | None]:
+    """The object stream of a log container's body, or why it cannot be trusted.
+
+    The stream must inflate completely, to exactly the size the container header states.
+    """
+    try:
+        method, usize = _CONTAINER.unpack_from(body)
+    except struct.error:
+        return b"", "log container header incomplete"
+    payload = body[_CONTAINER.size :]
+    if method == 0:
+        chunk = payload
+    elif method == 2:
+        d = zlib.decompressobj()
+        try:
+            chunk = d.decompress(payload, MAX_BLF_OBJECT_BYTES)
+        except zlib.error as exc:
+            return b"", f"zlib error: {exc}"
+        if d.unconsumed_tail:
+            return b"", f"inflates to more than {MAX_BLF_OBJECT_BYTES} bytes (MAX_BLF_OBJECT_BYTES)"
+        if not d.eof:
+            return b"", "incomplete compressed data"
+    else:
+        return b"", f"unknown compression method {method}"
+    if len(chunk) != usize:
+        return b"", f"{len(chunk)} bytes of objects, the container header says {usize}"
+    return chunk, None
+
+
+def _checked_part(part: FrameArray) -> tuple[FrameArray, str | None]:
+    """The valid frames of a parsed container up to the first invalid one, and its problem."""
+    bad = bad_rows(part.t, part.id, part.extended, part.error, part.remote, part.fd, part.dlc)
+    if not bad.any():
+        return part, None
+    k = int(np.argmax(bad))
+    what = _message_problem(next(part.take(slice(k, k + 1)).messages()).msg)
+    return part.take(slice(0, k)), what or "invalid frame"
+
+
 def _blf_array(
     path: Path, tolerant: bool, stats: ReadStats, progress: Callable[[int, int], None] | None
 ) -> Iterator[FrameArray]:
-    """Frames of a BLF file, one FrameArray per log container."""
+    """Frames of a BLF file, one FrameArray per log container, read object by object.
+
+    Only containers that inflate completely are parsed, and only their valid frames
+    are yielded; after damage the reading resynchronises on the next ``LOBJ``.
+    """
     try:
-        raw = path.read_bytes()
+        f = open(path, "rb")  # noqa: SIM115 - closed below
     except OSError as exc:
         raise LogError(path, f"cannot open: {exc.strerror}", "byte offset 0") from None
-    if len(raw) < _BLF_FILE_HEADER.size or raw[:4] != b"LOGG":
+    with f:
+        yield from _blf_stream(f, path, tolerant, stats, progress)
+
+
+def _blf_stream(
+    f: BinaryIO,
+    path: Path,
+    tolerant: bool,
+    stats: ReadStats,
+    progress: Callable[[int, int], None] | None,
+) -> Iterator[FrameArray]:
+    """The body of :func:`_blf_array` on the open file ``f``."""
+    size = os.fstat(f.fileno()).st_size
+    head = f.read(_BLF_FILE_HEADER.size)
+    if len(head) < _BLF_FILE_HEADER.size or head[:4] != b"LOGG":
         raise LogError(path, "not a BLF file (no LOGG header)", "byte offset 0")
-    header = _BLF_FILE_HEADER.unpack_from(raw)
+    header = _BLF_FILE_HEADER.unpack_from(head)
+    if not _BLF_FILE_HEADER.size <= header[1] <= size:
+        raise LogError(path, f"corrupt BLF file header (header size {header[1]})", "byte offset 4")
     from can.io.blf import systemtime_to_timestamp
 
     start = systemtime_to_timestamp(header[14:22])
     pos = header[1]
     tail = b""
     tail_base = 0
-    size = len(raw)
     resync = False
 
     def damage(offset: int, what: str) -> None:
@@ -999,67 +1098,63 @@ def _blf_array(
         stats.problem(f"byte offset {offset}: {what}")
 
     while pos < size:
-        if pos + 16 > size:
-            damage(pos, f"truncated BLF file (incomplete object header, {size - pos} bytes)")
+        f.seek(pos)
+        obj = f.read(16)
+        if len(obj) < 16:
+            damage(pos, f"truncated BLF file (incomplete object header, {len(obj)} bytes)")
             break
-        sig, _, _, osize, otype = _OBJ_BASE.unpack_from(raw, pos)
-        if sig != b"LOBJ" or osize < 16:
-            damage(pos, "corrupt BLF file (no LOBJ object where one must start)")
-            nxt = raw.find(b"LOBJ", pos + 1)
-            if nxt < 0:
-                break
-            pos, tail = nxt, b""
+        sig, _, _, osize, otype = _OBJ_BASE.unpack_from(obj)
+        if sig != b"LOBJ" or not 16 <= osize <= MAX_BLF_OBJECT_BYTES:
+            what = (
+                "corrupt BLF file (no LOBJ object where one must start)"
+                if sig != b"LOBJ" or osize < 16
+                else f"BLF object of {osize} bytes (MAX_BLF_OBJECT_BYTES {MAX_BLF_OBJECT_BYTES})"
+            )
+            damage(pos, what)
+            pos, tail, resync = _next_signature(f, pos + 1, size), b"", True
             continue
-        body = raw[pos + 16 : pos + osize]
-        truncated = pos + osize > size
         here, pos = pos, pos + osize + osize % 4
+        truncated = here + osize > size
         if otype != _LOG_CONTAINER:
             if truncated:
                 damage(here, "truncated BLF file (incomplete object)")
             continue
-        objs = _BlfObjects(start)
-        problem = None
-        try:
-            method, _usize = _CONTAINER.unpack_from(body)
-            payload = body[_CONTAINER.size :]
-            if method == 0:
-                chunk = payload
-            elif method == 2:
-                d = zlib.decompressobj()
-                chunk = d.decompress(payload)
-                if not d.eof:
-                    problem = "incomplete compressed data"
-            else:
-                chunk = b""
-                problem = f"unknown compression method {method}"
-        except (zlib.error, struct.error) as exc:
-            chunk, problem = b"", f"{type(exc).__name__}: {exc}"
+        body = f.read(osize - 16)
+        problem: str | None
         if truncated:
-            problem = f"truncated BLF file (log container of {osize} bytes, {size - here} left)"
+            left = size - here
+            chunk, problem = (
+                b"",
+                f"truncated BLF file (log container of {osize} bytes, {left} left)",
+            )
+        else:
+            chunk, problem = _inflate(body)
+        if problem is not None:
+            what = problem if truncated else f"corrupt log container: {problem}"
+            damage(here, what)
+            tail, resync = b"", True
+            continue
+        objs = _BlfObjects(start)
         stream = tail + chunk
         try:
             used = _blf_objects(stream, objs, here, resync)
-        except _BlfDamageError as bad:
-            part = objs.result()
-            stats.frames += len(part)
-            if len(part):
-                yield part
-            damage(here, f"corrupt BLF object in the log container ({bad.what})")
-            tail, resync = b"", True
-            continue
-        tail, tail_base, resync = stream[used:], here, False
-        part = objs.result()
+            bad = None
+        except _BlfDamageError as exc:
+            used, bad = len(stream), exc
+        part, invalid = _checked_part(objs.result())
         stats.frames += len(part)
         if len(part):
             yield part
-        if problem is not None:
-            what = (
-                problem if problem.startswith("truncated") else f"corrupt log container: {problem}"
-            )
-            damage(here, what)
+        if invalid is not None:
+            damage(here, f"invalid frame in the log container: {invalid}")
             tail, resync = b"", True
+        elif bad is not None:
+            damage(here, f"corrupt BLF object in the log container ({bad.what})")
+            tail, resync = b"", True
+        else:
+            tail, tail_base, resync = stream[used:], here, False
         if progress is not None:
-            progress(pos, size)
+            progress(min(pos, size), size)
     if len(tail) >= 16:
         damage(tail_base, "truncated BLF file (incomplete object at the end)")
     elif size < header[10]:
@@ -1069,15 +1164,41 @@ def _blf_array(
 # --------------------------------------------------------------------------- python-can text
 
 
-class _Lines:
-    """Line iterator for python-can's text readers: counts lines, flags a truncated end."""
+def _message_problem(msg: can.Message) -> str | None:
+    """Why a python-can message may not be emitted (replay.log_checks), or ``None``."""
+    n = 0 if msg.data is None else len(msg.data)
+    return frame_problem(
+        float(msg.timestamp), msg.arbitration_id, msg.is_extended_id, msg.is_error_frame,
+        msg.is_remote_frame, msg.is_fd, msg.dlc, n,
+    )  # fmt: skip
 
-    def __init__(self, lines: list[str], start: int = 0, prefix: list[str] | None = None) -> None:
-        self.lines = lines
-        self.prefix = prefix or []
-        self.index = start  # index of the next line of ``lines``
-        self.current = 0  # line number (1-based) of the line handed out last
+
+class _Lines:
+    """Lines of a text log for python-can's readers, read only as they are asked for.
+
+    Counts lines, refuses one longer than MAX_LINE_BYTES, stops at a last line without a
+    newline (``truncated``), and keeps the lines handed out that ``ignored`` does not
+    accept (``suspect``) until the caller accounts for them: a frame line must give a
+    frame. ``prefix`` (the header lines) is handed out first, uncounted.
+    """
+
+    def __init__(
+        self,
+        f: TextIO,
+        path: Path,
+        ignored: Callable[[int, str], bool],
+        line: int = 0,
+        prefix: list[str] | None = None,
+    ) -> None:
+        self.f = f
+        self.path = path
+        self.ignored = ignored
+        self.prefix = list(prefix or [])
+        self.current = line  # line number (1-based) of the line handed out last
         self.truncated = False
+        self.suspect: list[tuple[int, str]] = []
+        self.header: list[str] = []  # the first lines, for a restarted reader
+        self.last = ""  # the last line that is not blank
 
     def __iter__(self) -> _Lines:
         return self
@@ -1085,14 +1206,30 @@ class _Lines:
     def __next__(self) -> str:
         if self.prefix:
             return self.prefix.pop(0)
-        if self.index >= len(self.lines):
+        line = self.f.readline(MAX_LINE_BYTES + 1)
+        if not line:
             raise StopIteration
-        line = self.lines[self.index]
-        self.index += 1
-        self.current = self.index
-        if not line.endswith("\n") and line.strip():
-            self.truncated = True
-            raise StopIteration
+        self.current += 1
+        if len(line) > MAX_LINE_BYTES:
+            raise LogError(
+                self.path, f"line longer than {MAX_LINE_BYTES} characters (MAX_LINE_BYTES)",
+                f"line {self.current}",
+            )  # fmt: skip
+        if line.endswith("\r\n"):
+            line = line[:-2] + "\n"
+        elif line.endswith("\r"):
+            line = line[:-1] + "\n"  # a CR line end
+        if not line.endswith("\n"):
+            if line.strip():
+                self.truncated = True
+                raise StopIteration
+            line += "\n"
+        if line.strip():
+            self.last = line
+        if len(self.header) < _HEADER_LINES:
+            self.header.append(line)
+        if not self.ignored(self.current, line):
+            self.suspect.append((self.current, line))
         return line
 
     def readline(self) -> str:
@@ -1102,32 +1239,39 @@ class _Lines:
         pass
 
 
+_HEADER_LINES: Final = 64  # header lines handed again to a reader restarted after damage
 _ASC_KEYWORDS: Final = (
     "//", "date", "base", "internal events", "no internal events", "begin triggerblock",
     "end triggerblock",
 )  # fmt: skip
 _ASC_TIME: Final = re.compile(r"\d+\.\d+\s")
-_ASC_FRAME: Final = re.compile(r"\d+\.\d+\s+(\d+\s+[0-9A-Fa-f]+x?\s+(Rx|Tx)|CANFD)\s", re.I)
+# a frame line: "CANFD" or "ErrorFrame" after the time, or any channel and ID then Rx/Tx
+# (so "1x 101 Rx" is one python-can would pass over; "1 J1939TP FEEBp 6 0 0 - Rx" is not)
+_ASC_FRAME: Final = re.compile(
+    r"\d+\.\d+\s+(CANFD\s|\S+\s+ErrorFrame\b|\S+\s+\S+\s+(Rx|Tx)(\s|$))", re.I
+)
 
 
-def _asc_ignored(line: str) -> bool:
+def _asc_ignored(number: int, line: str) -> bool:
     """True for lines python-can's ASC reader may skip (events, comments, headers)."""
+    del number
     s = line.strip()
     if not s or s.lower().startswith(_ASC_KEYWORDS):
         return True
     return bool(_ASC_TIME.match(s)) and not _ASC_FRAME.match(s)
 
 
-def _trc_ignored(line: str) -> bool:
+def _trc_ignored(number: int, line: str) -> bool:
+    del number
     s = line.strip()
     return not s or s.startswith(";")
 
 
-def _csv_ignored(line: str) -> bool:
-    return not line.strip()
+def _csv_ignored(number: int, line: str) -> bool:
+    return number == 1 or not line.strip()  # line 1: the column names
 
 
-_IGNORED: Final[dict[str, Callable[[str], bool]]] = {
+_IGNORED: Final[dict[str, Callable[[int, str], bool]]] = {
     ".asc": _asc_ignored,
     ".trc": _trc_ignored,
     ".csv": _csv_ignored,
@@ -1137,88 +1281,139 @@ _IGNORED: Final[dict[str, Callable[[str], bool]]] = {
 def _text_frames(
     path: Path, reader_cls: Any, tolerant: bool, stats: ReadStats
 ) -> Iterator[LogFrame]:
-    """Frames from a python-can text reader; lines it silently skipped are checked too."""
+    """Frames from a python-can text reader, read line by line (bounded memory).
+
+    Every frame is checked (:func:`replay.log_checks.frame_problem`); a line that is
+    neither ignorable nor gave a frame is damage; an ASC file must end with its
+    "End TriggerBlock" line.
+    """
     try:
-        with open(path, encoding="utf-8", errors="replace", newline="") as f:
-            lines = f.read().splitlines(keepends=True)
+        f = open(path, encoding="utf-8", errors="replace", newline="")  # noqa: SIM115
     except OSError as exc:
         raise LogError(path, f"cannot open: {exc.strerror}", "line 1") from None
-    lines = [ln[:-2] + "\n" if ln.endswith("\r\n") else ln for ln in lines]
     kind = path.suffix[1:].upper()
+    asc = path.suffix.lower() == ".asc"
     ignored = _IGNORED[path.suffix.lower()]
-    feed = _Lines(lines)
-    header: list[str] | None = None
-    seen = 0  # index of the first line not yet accounted for
 
-    def check_skipped(upto: int) -> None:
-        for i in range(seen, upto):
-            if not ignored(lines[i]):
-                what = f"unreadable {kind} line {lines[i].strip()[:60]!r}"
-                if not tolerant:
-                    raise LogError(path, what, f"line {i + 1}")
-                stats.problem(f"line {i + 1}: {what}")
+    def damage(number: int, what: str) -> None:
+        if not tolerant:
+            raise LogError(path, what, f"line {number}")
+        stats.problem(f"line {number}: {what}")
 
-    while True:
-        try:
-            reader = reader_cls(feed)
-            for msg in reader:
-                here = feed.current  # 1-based line of this message
-                if header is None:
-                    header = lines[: max(here - 1, 0)]
-                else:
-                    check_skipped(here - 1)
-                seen = here
-                stats.frames += 1
-                ch = None if msg.channel is None else str(msg.channel)
-                yield LogFrame(float(msg.timestamp), ch, msg)
-        except LogError:
-            raise
-        except Exception as exc:
-            where = f"line {max(feed.current, 1)}"
-            what = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-            what = f"unreadable {kind} line ({what})"
-            if not tolerant or feed.current == 0:
-                raise LogError(path, what, where) from None
-            if header is not None:
-                check_skipped(feed.current - 1)
-            stats.problem(f"{where}: {what}")
-            seen = feed.current
-            feed = _Lines(lines, feed.current, list(header or []))
-            continue
-        if header is not None:
-            check_skipped(feed.current - 1 if feed.truncated else len(lines))
-        if feed.truncated:
-            what = "truncated (last line has no newline)"
-            if not tolerant:
-                raise LogError(path, what, f"line {feed.current}")
-            stats.problem(f"line {feed.current}: {what}")
-        return
+    def unread(lines: list[tuple[int, str]]) -> None:
+        for number, text in lines:
+            damage(number, f"unreadable {kind} line {text.strip()[:60]!r}")
+        lines.clear()
+
+    with f:
+        feed = _Lines(f, path, ignored)
+        header: list[str] = []
+        restarted_at = -1
+        while True:
+            try:
+                for msg in reader_cls(feed):
+                    if not header:
+                        header = feed.header[: feed.current - 1] or [""]
+                    own = feed.suspect
+                    if own and own[-1][0] == feed.current:
+                        own.pop()
+                    unread(own)
+                    problem = _message_problem(msg)
+                    if problem is not None:
+                        damage(feed.current, f"bad {kind} frame: {problem}")
+                        continue
+                    stats.frames += 1
+                    ch = None if msg.channel is None else str(msg.channel)
+                    yield LogFrame(float(msg.timestamp), ch, msg)
+            except LogError:
+                raise
+            except Exception as exc:
+                where = max(feed.current, 1)
+                what = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+                if not tolerant or feed.current == restarted_at:  # no progress: give up
+                    raise LogError(
+                        path, f"unreadable {kind} line ({what})", f"line {where}"
+                    ) from None
+                own = feed.suspect
+                if own and own[-1][0] == feed.current:
+                    own.pop()
+                unread(own)
+                stats.problem(f"line {where}: unreadable {kind} line ({what})")
+                restarted_at = feed.current
+                feed = _Lines(f, path, ignored, feed.current, header or feed.header[:-1])
+                continue
+            unread(feed.suspect)
+            if feed.truncated:
+                damage(feed.current, "truncated (last line has no newline)")
+            elif asc and not feed.last.strip().lower().startswith("end triggerblock"):
+                damage(feed.current, "truncated ASC file (no End TriggerBlock line)")
+            return
 
 
 # --------------------------------------------------------------------------- MF4, MCAP
 
 
 def _mf4_frames(path: Path, tolerant: bool, stats: ReadStats) -> Iterator[LogFrame]:
-    try:
-        import asammdf  # noqa: F401
-    except ImportError:
-        raise LogError(
-            path, "reading MF4 needs asammdf (pip install 'tiremu[mf4]')", "frame 0"
-        ) from None
+    if importlib.util.find_spec("asammdf") is None:
+        raise LogError(path, "reading MF4 needs asammdf (pip install 'tiremu[mf4]')", "frame 0")
     from can.io.mf4 import MF4Reader
 
-    n = 0
+    with _quiet_asammdf():
+        yield from _mf4_messages(MF4Reader, path, tolerant, stats)
+
+
+@contextlib.contextmanager
+def _quiet_asammdf() -> Iterator[None]:
+    """Silence asammdf's own reports of a damaged file, which the reader reports as one
+    line: its logger (which logs the traceback of a corrupt data block) and its
+    ``MDF4.__del__``, which fails on a file it could not open (an attribute ``__init__``
+    never set). Other unraisable exceptions still reach the usual hook."""
+    previous = sys.unraisablehook
+    logger = logging.getLogger("asammdf")
+    was_disabled = logger.disabled
+
+    def hook(unraisable: Any) -> None:
+        if getattr(unraisable.object, "__qualname__", "") != "MDF4.__del__":
+            previous(unraisable)
+
+    sys.unraisablehook = hook
+    logger.disabled = True
     try:
-        for msg in MF4Reader(str(path)):
+        yield
+    finally:
+        gc.collect()  # the failed reader's destructor runs now, under the hook
+        sys.unraisablehook = previous
+        logger.disabled = was_disabled
+
+
+def _mf4_messages(
+    reader_cls: Any, path: Path, tolerant: bool, stats: ReadStats
+) -> Iterator[LogFrame]:
+    """The checked frames of python-can's MF4 reader. A reader failure is raised outside
+    its ``except`` block, so nothing keeps asammdf's half-built objects alive."""
+    n = 0
+    failure: str | None = None
+    try:
+        for msg in reader_cls(str(path)):
             n += 1
+            problem = _message_problem(msg)
+            if problem is not None:
+                if not tolerant:
+                    raise LogError(path, f"bad MF4 frame: {problem}", f"frame {n}")
+                stats.problem(f"frame {n}: bad MF4 frame: {problem}")
+                continue
             stats.frames += 1
             ch = None if msg.channel is None else str(msg.channel)
             yield LogFrame(float(msg.timestamp), ch, msg)
+    except LogError:
+        raise
     except Exception as exc:
-        what = f"unreadable MF4 file ({type(exc).__name__}: {exc})"
+        failure = f"unreadable MF4 file ({type(exc).__name__}: {exc})"
+    if failure is not None:
+        gc.collect()
         if not tolerant:
-            raise LogError(path, what, f"frame {n + 1}") from None
-        stats.problem(f"frame {n + 1}: {what}")
+            raise LogError(path, failure, f"frame {n + 1}")
+        stats.problem(f"frame {n + 1}: {failure}")
 
 
 _MCAP_OFFSET: Final = re.compile(r" at byte offset (\d+)")
@@ -1240,6 +1435,9 @@ def _mcap_frames(
                 continue
             try:
                 msg, t_mono = fmt.frame_from_record(record.data, record.log_time, tx=parsed[1])
+                problem = _message_problem(msg)
+                if problem is not None:
+                    raise ValueError(problem)
             except ValueError as exc:
                 what = f"bad frame on {record.topic} ({exc})"
                 if not tolerant:
@@ -1285,6 +1483,29 @@ def _text_reader(suffix: str) -> Any:
     return {".trc": can.TRCReader, ".csv": can.CSVReader}[suffix]
 
 
+def _limited_frames(path: Path, frames: Iterator[LogFrame]) -> Iterator[LogFrame]:
+    """``frames``, stopped with a LogError at the first over MAX_FRAMES_PER_S."""
+    limit = RateLimit()
+    for n, frame in enumerate(frames, 1):
+        if limit.problem(frame.t_s) is not None:
+            raise LogError(path, limit.text(), f"frame {n}")
+        yield frame
+
+
+def _limited_arrays(path: Path, parts: Iterator[FrameArray]) -> Iterator[FrameArray]:
+    """``parts``, cut and stopped with a LogError at the first frame over MAX_FRAMES_PER_S."""
+    limit = RateLimit()
+    n = 0
+    for part in parts:
+        k = limit.first_over(part.t)
+        if k is not None:
+            if k:
+                yield part.take(slice(0, k))
+            raise LogError(path, limit.text(), f"frame {n + k + 1}")
+        n += len(part)
+        yield part
+
+
 def read_log(
     path: str | os.PathLike[str],
     *,
@@ -1299,21 +1520,32 @@ def read_log(
     p = Path(path)
     suffix = _suffix(p, SUPPORTED)
     st = stats if stats is not None else ReadStats()
-    if suffix == ".log":
-        for part in _candump_chunks(p, tolerant, st, None):
-            yield from part.messages()
-    elif suffix == ".blf":
-        for part in _blf_array(p, tolerant, st, None):
+    if suffix in (".log", ".blf"):
+        for part in _limited_arrays(p, _array_parts(p, suffix, tolerant, st, None)):
             yield from part.messages()
     elif suffix == ".mcap":
-        yield from _mcap_frames(p, tolerant, st, include_tx)
+        yield from _limited_frames(p, _mcap_frames(p, tolerant, st, include_tx))
     elif suffix == ".mf4":
-        yield from _mf4_frames(p, tolerant, st)
+        yield from _limited_frames(p, _mf4_frames(p, tolerant, st))
     else:
-        yield from _text_frames(p, _text_reader(suffix), tolerant, st)
+        yield from _limited_frames(p, _text_frames(p, _text_reader(suffix), tolerant, st))
+
+
+def _array_parts(
+    path: Path,
+    suffix: str,
+    tolerant: bool,
+    stats: ReadStats,
+    progress: Callable[[int, int], None] | None,
+) -> Iterator[FrameArray]:
+    """The chunks (candump) or containers (BLF) of a log read as columns."""
+    if suffix == ".log":
+        return _candump_chunks(path, tolerant, stats, progress)
+    return _blf_array(path, tolerant, stats, progress)
 
 
 _BATCH_FRAMES: Final = 1 << 17
+_MESSAGES: Final = 4096  # python-can messages held before they become columns
 
 
 def iter_log_arrays(
@@ -1335,28 +1567,30 @@ def iter_log_arrays(
     suffix = _suffix(p, SUPPORTED)
     st = stats if stats is not None else ReadStats()
     if suffix == ".log":
-        yield from _candump_chunks(p, tolerant, st, progress)
+        yield from _limited_arrays(p, _candump_chunks(p, tolerant, st, progress))
         return
     pending: list[FrameArray] = []
     size = 0
     try:
         if suffix == ".blf":
-            for part in _blf_array(p, tolerant, st, progress):
+            for part in _limited_arrays(p, _blf_array(p, tolerant, st, progress)):
                 pending.append(part)
                 size += len(part)
                 if size >= batch:
                     yield FrameArray.concat(pending)
                     pending, size = [], 0
         else:
-            frames: list[LogFrame] = []
+            frames: list[LogFrame] = []  # python-can messages: columns every _MESSAGES
             try:
                 for frame in read_log(p, tolerant=tolerant, stats=st, include_tx=include_tx):
                     frames.append(frame)
-                    if len(frames) >= batch:
+                    if len(frames) >= _MESSAGES:
                         pending.append(FrameArray.from_messages(frames))
+                        size += len(frames)
                         frames = []
+                    if size >= batch:
                         yield FrameArray.concat(pending)
-                        pending = []
+                        pending, size = [], 0
             finally:
                 if frames:
                     pending.append(FrameArray.from_messages(frames))
@@ -1387,11 +1621,8 @@ def read_log_array(
     parts: list[FrameArray] = []
     frames: list[LogFrame] = []
     try:
-        if suffix == ".log":
-            for part in _candump_chunks(p, tolerant, st, progress):
-                parts.append(part)
-        elif suffix == ".blf":
-            for part in _blf_array(p, tolerant, st, progress):
+        if suffix in (".log", ".blf"):
+            for part in _limited_arrays(p, _array_parts(p, suffix, tolerant, st, progress)):
                 parts.append(part)
         else:
             for frame in read_log(p, tolerant=tolerant, stats=st, include_tx=include_tx):

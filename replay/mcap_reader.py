@@ -1,4 +1,4 @@
-"""Read tiremu's MCAP recordings (can-interface.md section 7), also when damaged.
+"""Read tiremu's MCAP recordings (docs/can-interface.md section 7), also when damaged.
 
 A finished file (with footer and summary) is read through its index: the summary is
 found with :class:`mcap.reader.SeekingReader` and every chunk is read at its indexed
@@ -20,6 +20,7 @@ import hashlib
 import io
 import json
 import os
+import re
 import struct
 import time
 import zlib
@@ -597,6 +598,165 @@ class RecoverReport:
     attachments: list[str]
     metadata: list[str]
     problems: list[str]
+    damaged_ranges: int = 0  # byte ranges skipped to resynchronise on the next valid record
+    skipped_bytes: int = 0
+    expected: int | None = None  # messages in the source, when its summary says
+
+    @property
+    def lost_at_least(self) -> int:
+        """Messages certainly lost: in corrupt chunks, or missing sequence numbers, or
+        missing from the source's own count."""
+        missing = 0 if self.expected is None else self.expected - self.kept
+        return max(self.dropped, self.sequence_gaps, missing)
+
+
+@dataclass
+class _Salvage:
+    """What :func:`_salvage_events` skipped, beyond :class:`ReadStats`."""
+
+    damaged_ranges: int = 0
+    skipped_bytes: int = 0
+    expected: int | None = None
+
+
+_RESYNC_WINDOW: Final = 1 << 20
+_CANDIDATE: Final = re.compile(rb"[\x06\x09]")  # CHUNK, ATTACHMENT: the records with CRCs
+
+
+def _intact_at(raw: _File, offset: int, end: int, head: bytes) -> bool:
+    """Whether a whole CRC-checked chunk or attachment record starts at ``offset``.
+
+    ``head`` holds the file's bytes from ``offset`` (at least 53 of them, if the file
+    has them): the chunk's fixed fields are checked on it before anything is read.
+    """
+    if len(head) < 9:
+        return False
+    opcode, length = struct.unpack_from("<BQ", head)
+    if offset + 9 + length > end:
+        return False
+    if opcode == Opcode.CHUNK:
+        if len(head) < 9 + 32:
+            return False
+        (clen,) = struct.unpack_from("<I", head, 9 + 28)
+        if clen > 4 or len(head) < 9 + 40 + clen:
+            return False
+        if head[9 + 32 : 9 + 32 + clen] not in (b"", b"zstd", b"lz4"):
+            return False
+        (records_len,) = struct.unpack_from("<Q", head, 9 + 32 + clen)
+        if records_len != length - 40 - clen:
+            return False
+    try:
+        _opcode, body = raw.record_at(offset, end)
+        if opcode == Opcode.CHUNK:
+            _decode_chunk(body, offset)
+            return bool(struct.unpack_from("<I", body, 24)[0])  # a CRC was written
+        _attachment(body, offset)
+        return bool(struct.unpack("<I", body[-4:])[0])
+    except (_DamageError, struct.error):
+        return False
+
+
+def _resync(raw: _File, start: int, end: int) -> int | None:
+    """Offset of the first intact chunk or attachment at or after ``start``, else None."""
+    pos = start
+    while pos < end:
+        raw.f.seek(pos)
+        buf = raw.f.read(min(_RESYNC_WINDOW + 64, end - pos))
+        for m in _CANDIDATE.finditer(buf, 0, _RESYNC_WINDOW):
+            i = m.start()
+            if _intact_at(raw, pos + i, end, buf[i : i + 64]):
+                return pos + i
+        pos += _RESYNC_WINDOW
+    return None
+
+
+def _salvage_events(raw: _File, stats: ReadStats, salvage: _Salvage) -> Iterator[_Event]:
+    """Every intact record of a file, in file order, for :func:`recover`.
+
+    The records are read one after another. Where the framing is lost (inserted or
+    removed bytes, a damaged length), reading resynchronises on the next intact chunk
+    or attachment: their lengths and CRCs make a false match practically impossible.
+    A valid summary contributes its schemas, channels and message count; the index is
+    not needed, so damage before the summary does not lose the chunks after it.
+    """
+    end = raw.size
+    summary = raw.summary()
+    if summary is not None:
+        stats.indexed = True
+        yield from summary.schemas.values()
+        yield from summary.channels.values()
+        end = raw.summary_start
+        if summary.statistics is not None:
+            salvage.expected = int(summary.statistics.message_count)
+    raw.f.seek(0)
+    pos = len(MAGIC)
+    if raw.f.read(len(MAGIC)) != MAGIC:
+        first = _skip(raw, stats, salvage, 0, end, "bad magic")
+        if first is None:
+            raise RecordingError(raw.path, 0, "not an MCAP file (bad magic){where}")
+        pos = first
+    lost: _ChunkLost | None = None
+    while pos < end:
+        try:
+            opcode, body = raw.record_at(pos, end)
+        except _DamageError as damage:
+            nxt = _skip(raw, stats, salvage, pos, end, damage.reason)
+            if nxt is None:
+                if damage.kind == "truncated" or summary is None:
+                    stats.truncated_at = pos
+                break
+            pos = nxt
+            continue
+        offset, pos = pos, pos + 9 + len(body)
+        if opcode == Opcode.MESSAGE_INDEX:
+            if lost is not None:
+                lost.messages += _count_index_entries(body)
+            continue
+        if lost is not None:
+            yield lost
+            lost = None
+        try:
+            if opcode == Opcode.CHUNK:
+                try:
+                    records = _decode_chunk(body, offset)
+                except _DamageError:
+                    lost = _ChunkLost(offset, 0)
+                    continue
+                yield from _chunk_events(records, offset)
+            elif opcode == Opcode.SCHEMA:
+                yield _parse(body, Schema.read)
+            elif opcode == Opcode.CHANNEL:
+                yield _parse(body, Channel.read)
+            elif opcode == Opcode.MESSAGE:
+                yield _Msg(Message.read(ReadDataStream(io.BytesIO(body)), len(body)), None)
+            elif opcode == Opcode.ATTACHMENT:
+                yield _attachment(body, offset)
+            elif opcode == Opcode.METADATA:
+                yield _parse(body, Metadata.read)
+            elif opcode in (Opcode.DATA_END, Opcode.FOOTER):
+                break
+        except _DamageError as damage:
+            yield damage
+        except Exception as exc:
+            yield _DamageError("record", offset, f"{Opcode(opcode).name}: {exc}")
+    if lost is not None:
+        yield lost
+
+
+def _skip(
+    raw: _File, stats: ReadStats, salvage: _Salvage, pos: int, end: int, reason: str
+) -> int | None:
+    """Resynchronise after damage at ``pos``: the next intact record's offset, or None."""
+    nxt = _resync(raw, pos + 1, end)
+    if nxt is None:
+        return None
+    salvage.damaged_ranges += 1
+    salvage.skipped_bytes += nxt - pos
+    stats.problems.append(
+        f"damage at byte offset {pos} ({reason}): skipped {nxt - pos} bytes to the next "
+        f"intact record at {nxt}"
+    )
+    return nxt
 
 
 def recover(
@@ -649,6 +809,7 @@ def _copy(
     last_seq: int | None = None
     kept_attachments: list[str] = []
     kept_metadata: list[str] = []
+    salvage = _Salvage()
     with fin, os.fdopen(fd, "wb") as fout:
         writer = Writer(fout, compression=CompressionType.ZSTD)
         writer.start(profile="", library="tiremu recover")
@@ -688,7 +849,7 @@ def _copy(
             )
             return channel_map[channel_id]
 
-        for event in _events(s, fin, True, stats):
+        for event in _salvage_events(_File(s, fin), stats, salvage):
             if isinstance(event, Schema | Channel):
                 tables.add(event)
             elif isinstance(event, Metadata):
@@ -734,6 +895,9 @@ def _copy(
             attachments=kept_attachments,
             metadata=kept_metadata,
             problems=stats.problems,
+            damaged_ranges=salvage.damaged_ranges,
+            skipped_bytes=salvage.skipped_bytes,
+            expected=salvage.expected,
         )
         writer.add_metadata(
             "tiremu.recovered",
@@ -745,6 +909,9 @@ def _copy(
                 "corrupt_chunks": str(stats.skipped_chunks),
                 "truncated_at": "" if stats.truncated_at is None else str(stats.truncated_at),
                 "sequence_gaps": str(gaps),
+                "damaged_ranges": str(salvage.damaged_ranges),
+                "skipped_bytes": str(salvage.skipped_bytes),
+                "lost_at_least": str(report.lost_at_least),
             },
         )
         writer.finish()  # type: ignore[no-untyped-call]

@@ -5,7 +5,7 @@ log's pressure and wear, so a tire engineer sees where the model and the tire pa
 
 Both are drawn in one orientation: f = -sgn(alpha) Fy / Fz and m = sgn(alpha) Mz (ISO
 8855, positive in the linear range), against |alpha|; TreadSim's Pacejka convention gives
-the same f and m for alpha_ISO = -alpha_Pacejka (spec 0).
+the same f and m for alpha_ISO = -alpha_Pacejka (docs/model.md 0).
 """
 
 from __future__ import annotations

@@ -1,25 +1,38 @@
 """Offline estimation: the service's deterministic core driven from a log.
 
-From a tiremu recording (can-interface.md section 7: it holds the start time, the frames
+From a tiremu recording (docs/can-interface.md section 7: it holds the start time, the frames
 with their monotonic receive times, the ticks, the events and the frames sent) the core
 is fed exactly what the service fed it, in sequence order, so its frames are the service's
 byte for byte when the recording dropped nothing. From any other log, the log's timestamps
 are the monotonic time base: the buses open at the first frame, the ticks run on the
 configured cycle from there, and every send succeeds.
+
+A gap in such a log costs O(1), not a tick per tick period (docs/fuzzing.md, "Gaps"):
+once every input has timed out and every held value has expired (:func:`steady_after_ns`
+after the last frame) and two ticks in a row gave the same output, every further tick
+repeats it, with only the E2E counters and the status page advancing, periodically
+(:func:`output_period_ticks`). Whole periods of that repeated output are not run: they
+are left out of the rows and sent frames and counted in :attr:`OfflineResult.skipped_ticks`.
+The ticks after them carry exactly the counters, status pages and states the service
+would have sent, since a whole period leaves them where they were.
 """
 
 from __future__ import annotations
 
+import copy
+import math
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import can
 
 from daemon import mcap_format as fmt
 from daemon.config import ServiceConfig, load_databases
-from daemon.core import Core, OutFrame
+from daemon.core import SEND_FAULT_S, Core, OutFrame
+from daemon.inputs import Frame
 from daemon.service import RECORDER_STATES, estimate_record
+from dbc.e2e import COUNTER_MAX
 from replay.mcap_reader import Record
 
 NS = 1_000_000_000
@@ -45,6 +58,8 @@ class OfflineResult:
     inputs: list[tuple[int, dict[str, dict[str, float | None]]]] = field(default_factory=list)
     frames: int = 0
     ticks: int = 0
+    skipped_ticks: int = 0  # ticks of repeated output in gaps, not run (module docstring)
+    gaps: int = 0  # gaps in which ticks were skipped
 
     @property
     def reproduced(self) -> bool | None:
@@ -120,6 +135,8 @@ def _match_send(core: Core, pending: list[OutFrame], fid: int, t: int, ok: bool)
 
 def _event(core: Core, pending: list[OutFrame], data: dict[str, Any], t: int) -> None:
     kind = data.get("kind")
+    if kind in ("bus_opened", "bus_closed") and str(data.get("bus")) not in core.bus_open:
+        return  # a bus the config does not have (its frames count as unknown_bus_frames)
     if kind == "bus_opened":
         core.bus_opened(t, str(data["bus"]))
     elif kind == "bus_closed":
@@ -131,40 +148,144 @@ def _event(core: Core, pending: list[OutFrame], data: dict[str, Any], t: int) ->
         core.recording_state(t, RECORDER_STATES.get(name, RECORDER_STATES["stopped_error"]))
 
 
+def steady_after_ns(config: ServiceConfig) -> int:
+    """Time after the last frame from which no deadline, hold or window is still running:
+    the longest input timeout, the hold time, the start-up window, a status cycle and the
+    send-fault time (docs/can-interface.md sections 3 and 4, docs/fuzzing.md "Gaps"), plus 1 s."""
+    timeout = max((i.timeout_s for w in config.wheels for i in w.inputs), default=0.0)
+    spans = (timeout, config.hold_time_s, config.startup_window_s, config.status_cycle_s)
+    return round((sum(spans) + SEND_FAULT_S + 1.0) * NS)
+
+
+def output_period_ticks(config: ServiceConfig) -> int | None:
+    """Ticks after which repeated output is where it was: whole status cycles in which
+    every E2E counter (estimates: one a tick, status: one a cycle) and the status page
+    come round; ``None`` when the status cycle is not a whole number of ticks."""
+    tick_ns = round(config.tick_s * NS)
+    cycle_ns = round(config.status_cycle_s * NS)
+    if cycle_ns % tick_ns:
+        return None
+    return cycle_ns // tick_ns * math.lcm(COUNTER_MAX + 1, 2)
+
+
+@dataclass
+class _Gap:
+    """What the driver knows to skip repeated output (see the module docstring)."""
+
+    steady_ns: int  # from steady_after_ns
+    period: int | None  # from output_period_ticks
+    cycle_ns: int
+    last_frame_ns: int = 0
+    last_status_ns: int | None = None
+    last_output: tuple[Any, ...] | None = None
+    repeated: bool = False  # the last two ticks gave the same output
+
+
 def replay_log(
     frames: Iterable[tuple[float, str | None, can.Message]], config: ServiceConfig
 ) -> OfflineResult:
     """Feed (time [s], channel, message) from any log; the log's times are the time base."""
-    result = OfflineResult()
-    tick_ns = round(config.tick_s * NS)
-    buses = list(config.buses)
-    core: Core | None = None
-    next_tick = 0
-    for t_s, channel, msg in frames:
-        t = round(t_s * NS)
-        if core is None:
-            core = Core(config, load_databases(config.buses), t)
-            for b in buses:
-                core.bus_opened(t, b)
-            next_tick = t + tick_ns
-        while t > next_tick:
-            _tick(core, next_tick, result)
-            next_tick += tick_ns
-        bus = channel if channel in config.buses else buses[0]
-        core.frame(t, bus, msg)
-        result.frames += 1
-    if core is not None:
-        _tick(core, next_tick, result)
+    result, state = replay_segment(frames, config, None)
+    finish(result, state)
     return result
 
 
-def _tick(core: Core, t: int, result: OfflineResult) -> None:
+@dataclass
+class Checkpoint:
+    """The replay's whole state between two frames (the core with its filters,
+    hysteresis, holds and noise estimators, the next tick time and the gap-skipping
+    state); ``frames`` were fed before it. It pickles, so a log cut into segments can be
+    continued in another process (``tiremu batch``): the rows of consecutive segments,
+    concatenated, are :func:`replay_log`'s rows of the whole log, wherever the cuts fall."""
+
+    core: Core
+    next_tick_ns: int
+    gap: _Gap
+    frames: int = 0
+
+
+def replay_segment(
+    frames: Iterable[tuple[float, str | None, can.Message]],
+    config: ServiceConfig,
+    start: Checkpoint | None,
+) -> tuple[OfflineResult, Checkpoint | None]:
+    """Feed one segment of (time [s], channel, message) from ``start`` (None: the log's
+    beginning); the frames are consumed one by one, never held.
+
+    Returns the segment's result and the checkpoint after its last frame (None: no frame
+    yet); ``start`` is not changed, so a retried segment gives the same output. After a
+    log's last segment, :func:`finish` runs the final tick. :func:`replay_log` is one
+    segment from the beginning, then :func:`finish`.
+    """
+    state = copy.deepcopy(start)
+    result = OfflineResult()
+    tick_ns = round(config.tick_s * NS)
+    buses = list(config.buses)
+    for t_s, channel, msg in frames:
+        t = round(t_s * NS)
+        if state is None:
+            core = Core(config, load_databases(config.buses), t)
+            for b in buses:
+                core.bus_opened(t, b)
+            cycle_ns = round(config.status_cycle_s * NS)
+            gap = _Gap(steady_after_ns(config), output_period_ticks(config), cycle_ns)
+            state = Checkpoint(core, t + tick_ns, gap)
+        while t > state.next_tick_ns:
+            state.next_tick_ns += _skip(state.gap, state.next_tick_ns, t, tick_ns, result)
+            if t > state.next_tick_ns:
+                _tick(state.core, state.next_tick_ns, result, state.gap)
+                state.next_tick_ns += tick_ns
+        bus = channel if channel in config.buses else buses[0]
+        state.core.frame(t, bus, cast(Frame, msg))  # a can.Message is a Frame
+        state.gap.last_frame_ns = max(state.gap.last_frame_ns, t)
+        state.gap.repeated = False
+        state.gap.last_output = None
+        result.frames += 1
+        state.frames += 1
+    return result, state
+
+
+def finish(result: OfflineResult, state: Checkpoint | None) -> None:
+    """The end of the log after its last segment: the final tick, into ``result``."""
+    if state is not None:
+        _tick(state.core, state.next_tick_ns, result, state.gap)
+
+
+def _skip(gap: _Gap, next_tick: int, t: int, tick_ns: int, result: OfflineResult) -> int:
+    """Nanoseconds of whole output periods to skip before the tick at ``next_tick`` (0: none).
+
+    Only in the steady state, only from a tick at which a status frame is due (so the
+    status phase is kept), and never up to the next frame at ``t``.
+    """
+    if (
+        gap.period is None
+        or not gap.repeated
+        or gap.last_status_ns is None
+        or next_tick - gap.last_frame_ns <= gap.steady_ns
+        or next_tick != gap.last_status_ns + gap.cycle_ns
+    ):
+        return 0
+    span = gap.period * tick_ns
+    periods = (t - next_tick - 1) // span
+    if periods <= 0:
+        return 0
+    result.skipped_ticks += periods * gap.period
+    result.gaps += 1
+    return int(periods * span)
+
+
+def _tick(core: Core, t: int, result: OfflineResult, gap: _Gap) -> None:
     out = core.tick(t)
     result.ticks += 1
     for f in out:
         core.send_result(t, f.arbitration_id, True)
         result.sent.append((f.arbitration_id, f.data))
+        if f.kind == "status":
+            gap.last_status_ns = t
     _collect(result, t, out, core)
+    output = (tuple(f.fields for f in out if f.kind == "estimate"), core.status_fields())
+    gap.repeated = output == gap.last_output
+    gap.last_output = output
 
 
 def rows_as_columns(rows: list[EstimateRow]) -> Iterator[dict[str, Any]]:

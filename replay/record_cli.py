@@ -37,8 +37,10 @@ from mcap.writer import Writer
 
 from daemon import mcap_format as fmt
 from daemon.recording import Recorder
+from replay.bus_options import BusOpenError, add_bus_arguments, bus_settings, describe, open_bus
 from replay.mcap_reader import RecordingError, recover
 from tiremu.cli import UsageError
+from tiremu.outputs import add_force_argument, check_output
 
 __all__ = [
     "DECODED_PREFIX",
@@ -55,6 +57,7 @@ __all__ = [
 
 DECODED_PREFIX: Final = "/decoded/"
 FLUSH_S: Final = 0.5  # candump logs are flushed at least this often
+LOG_FILE_MODE: Final = 0o640  # candump logs: as the MCAP recordings
 RCVBUF: Final = 4 * 2**20  # asked for on SocketCAN; the kernel caps it at net.core.rmem_max
 CAN_ERR_FLAG: Final = 0x20000000
 CANFD_BRS: Final = 0x01
@@ -81,31 +84,30 @@ class DbcDecoder:
     """Frame -> ``(topic, fields)`` for the messages of DBC files, with their JSON Schemas."""
 
     def __init__(self, paths: Sequence[Path]) -> None:
-        import cantools
+        from dbc.load import DbcError, load_dbc_files
 
         self.messages: dict[tuple[int, bool], tuple[Any, str]] = {}
         self.schemas: dict[str, bytes] = {}  # topic -> JSON Schema bytes
         self.undecodable = 0
-        for path in paths:
-            try:
-                db = cantools.database.load_file(str(path), strict=False)
-            except Exception as exc:
-                first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-                raise UsageError(f"{path}: cannot load DBC: {first}") from None
-            for message in getattr(db, "messages", []):
-                key = (int(message.frame_id), bool(message.is_extended_frame))
-                if key in self.messages:
-                    continue
-                topic = DECODED_PREFIX + _BAD_NAME.sub("_", message.name)
-                if topic in self.schemas:
-                    raise UsageError(f"{path}: message name {message.name} is used twice")
-                self.messages[key] = (message, topic)
-                self.schemas[topic] = json.dumps(
-                    self._schema(message, path), sort_keys=True, separators=(",", ":")
-                ).encode()
+        try:
+            db = load_dbc_files(paths)
+        except DbcError as exc:
+            raise UsageError(str(exc)) from None
+        names = ", ".join(p.name for p in paths)
+        for message in db.messages:
+            key = (int(message.frame_id), bool(message.is_extended_frame))
+            topic = DECODED_PREFIX + _BAD_NAME.sub("_", message.name)
+            if topic in self.schemas:
+                raise UsageError(
+                    f"{names}: message {message.name} and another have the topic {topic}"
+                )
+            self.messages[key] = (message, topic)
+            self.schemas[topic] = json.dumps(
+                self._schema(message, names), sort_keys=True, separators=(",", ":")
+            ).encode()
 
     @staticmethod
-    def _schema(message: Any, path: Path) -> dict[str, Any]:
+    def _schema(message: Any, source: str) -> dict[str, Any]:
         props: dict[str, Any] = {
             "bus": {"type": "string", "description": "configured bus name"},
             "t_mono_ns": {
@@ -120,7 +122,7 @@ class DbcDecoder:
         return {
             "$schema": "https://json-schema.org/draft/2020-12/schema",
             "title": f"tiremu.decoded.{message.name}",
-            "description": f"DBC message {message.name}, ID {ident}, from {path.name}",
+            "description": f"DBC message {message.name}, ID {ident}, from {source}",
             "type": "object",
             "properties": props,
             "required": ["bus", "t_mono_ns"],
@@ -267,7 +269,14 @@ class CandumpWriter:
 
     def _open(self) -> None:
         path = _segment_path(self.output, self.rotating, self._index)
-        self._f = open(path, "x", encoding="ascii", buffering=1 << 16)  # noqa: SIM115
+        # mode 0640 whatever the umask, as the MCAP recordings (daemon/recording.py)
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, LOG_FILE_MODE)
+        try:
+            os.fchmod(fd, LOG_FILE_MODE)
+        except OSError:
+            os.close(fd)
+            raise
+        self._f = os.fdopen(fd, "w", encoding="ascii", buffering=1 << 16)
         self.files.append(path)
         self._size = self._lines = 0
         self._opened = time.monotonic()
@@ -338,14 +347,14 @@ class CandumpWriter:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The arguments of ``tiremu record``."""
-    parser.add_argument("-i", "--interface", default="socketcan", help="python-can interface")
-    parser.add_argument("-c", "--channel", default="vcan0", help="bus channel")
+    add_bus_arguments(parser, interface="socketcan", channel="vcan0")
     parser.add_argument(
         "--bus-name", default=None, help="bus name in the recording (default: channel)"
     )
     parser.add_argument(
         "-o", "--output", type=Path, required=True, help="OUT.mcap or OUT.log (candump)"
     )
+    add_force_argument(parser)
     parser.add_argument(
         "--dbc",
         nargs="+",
@@ -358,7 +367,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rotate-mb", type=float, default=None, help="new file every MB megabytes")
     parser.add_argument("--rotate-s", type=float, default=None, help="new file every S seconds")
     parser.add_argument("--duration", type=float, default=None, help="stop after S seconds")
-    parser.add_argument("--fd", action="store_true", help="open the bus for CAN FD")
 
 
 def _wall_ns(msg: can.Message) -> int:
@@ -384,7 +392,8 @@ def _check_args(args: argparse.Namespace) -> tuple[str, str, int | None, float |
         raise UsageError(f"{out}: the output must end in .mcap or .log")
     if args.dbc and kind != ".mcap":
         raise UsageError("--dbc needs an .mcap output (a candump log holds raw frames only)")
-    bus_name = args.bus_name if args.bus_name is not None else str(args.channel)
+    channel = bus_settings(args).get("channel")
+    bus_name = args.bus_name if args.bus_name is not None else str(channel)
     if not fmt._NAME_RE.fullmatch(bus_name):
         raise UsageError(f"bus name must match [A-Za-z0-9_.-]+, got {bus_name!r} (use --bus-name)")
     for name, value in (("--rotate-mb", args.rotate_mb), ("--rotate-s", args.rotate_s),
@@ -396,9 +405,12 @@ def _check_args(args: argparse.Namespace) -> tuple[str, str, int | None, float |
     first = _segment_path(out, rotating, 0)
     if not out.parent.is_dir():
         raise UsageError(f"{out.parent}: no such directory")
-    for path in (first, first.with_name(first.name + ".part")):
-        if path.exists():
-            raise UsageError(f"{path}: exists already (record never overwrites)")
+    check_output(first, list(args.dbc), force=args.force)
+    part = first.with_name(first.name + ".part")
+    if part.exists() or part.is_symlink():
+        raise UsageError(
+            f"{part}: an unfinished recording exists (tiremu recover it, or remove it)"
+        )
     if rotating and any(
         out.parent.glob(f"{glob_escape(out.stem)}-[0-9][0-9][0-9][0-9]{out.suffix}")
     ):
@@ -487,8 +499,7 @@ class _Sink:
 
 
 def _open_bus(args: argparse.Namespace) -> can.BusABC:
-    kwargs: dict[str, Any] = {"fd": True} if args.fd else {}
-    bus = can.Bus(interface=args.interface, channel=args.channel, **kwargs)
+    bus = open_bus(args)
     _raise_rcvbuf(bus)
     return bus
 
@@ -503,11 +514,11 @@ def record(
     kind, bus_name, rotate_bytes, rotate_s = _check_args(args)
     stop = stop if stop is not None else threading.Event()
     sink = _Sink(kind, args.output, bus_name, rotate_bytes, rotate_s, args.dbc)
-    where = f"{args.interface}:{args.channel}"
+    where = describe(bus_settings(args))
     try:
         bus: can.BusABC | None = _open_bus(args)
-    except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
-        print(f"tiremu record: error: cannot open bus {where}: {exc}", file=sys.stderr)
+    except BusOpenError as exc:
+        print(f"tiremu record: error: {exc}", file=sys.stderr)
         return 1
     problem = sink.start()
     if problem is not None:
@@ -630,6 +641,7 @@ def add_recover_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="the repaired file (default: FILE without .part, else FILE.recovered.mcap)",
     )
+    add_force_argument(parser)
 
 
 def _default_output(src: Path) -> Path:
@@ -647,8 +659,7 @@ def run_recover(args: argparse.Namespace) -> int:
     dst: Path = args.output if args.output is not None else _default_output(src)
     if not src.is_file():
         raise UsageError(f"{src}: no such file")
-    if dst.exists():
-        raise UsageError(f"{dst}: exists already (give another -o)")
+    check_output(dst, [src], force=args.force)
     # recover() writes DST.part first: for SRC = X.mcap.part and DST = X.mcap that would be
     # the source itself, so go through a temporary name and rename at the end.
     tmp = dst.with_name(f".{dst.name}.recovering")
@@ -658,25 +669,38 @@ def run_recover(args: argparse.Namespace) -> int:
         leftover.unlink(missing_ok=True)
     try:
         report = recover(src, tmp)
-    except RecordingError as exc:
-        print(f"tiremu recover: error: {exc}".replace(str(tmp), str(dst)), file=sys.stderr)
+    except (RecordingError, OSError) as exc:  # OSError: writing DST (a full disk)
+        for leftover in (tmp, tmp.with_name(tmp.name + ".part")):
+            leftover.unlink(missing_ok=True)
+        text = f"{dst}: {exc.strerror or exc}" if isinstance(exc, OSError) else str(exc)
+        print(f"tiremu recover: error: {text}".replace(str(tmp), str(dst)), file=sys.stderr)
         return 1
-    if dst.exists():  # appeared meanwhile: never overwrite
+    out = sys.stderr
+    if report.kept == 0:
+        tmp.unlink(missing_ok=True)
+        kept = (
+            f" (only the attachments {', '.join(report.attachments)})" if report.attachments else ""
+        )
         print(
-            f"tiremu recover: error: {dst}: exists already; the result is in {tmp}", file=sys.stderr
+            f"tiremu recover: error: {src}: nothing to recover: no complete message{kept}", file=out
         )
         return 1
-    os.rename(tmp, dst)
-    out = sys.stderr
-    if report.kept == 0 and not report.attachments:
-        dst.unlink(missing_ok=True)
-        print(f"tiremu recover: error: {src}: nothing to recover (no complete message)", file=out)
+    if dst.exists() and not args.force:  # appeared meanwhile: never overwrite
+        print(f"tiremu recover: error: {dst}: exists already; the result is in {tmp}", file=out)
         return 1
-    lost = [f"{report.dropped:,} messages known lost"]
+    os.rename(tmp, dst)
+    total = "" if report.expected is None else f" of the {report.expected:,} the source holds"
+    lost = [f"at least {report.lost_at_least:,} messages lost{total}"]
+    if report.dropped:
+        lost.append(f"{report.dropped:,} in corrupt chunks")
     if report.corrupt_chunks:
         lost.append(f"{report.corrupt_chunks:,} corrupt chunks")
+    if report.damaged_ranges:
+        lost.append(
+            f"{report.skipped_bytes:,} damaged bytes skipped in {report.damaged_ranges:,} places"
+        )
     if report.truncated_at is not None:
-        lost.append(f"truncated at byte {report.truncated_at:,} (the rest of that chunk is lost)")
+        lost.append(f"truncated at byte {report.truncated_at:,} (what follows is unknown)")
     if report.sequence_gaps:
         lost.append(f"{report.sequence_gaps:,} sequence numbers missing")
     source = "indexed" if report.indexed else "no index, read sequentially"

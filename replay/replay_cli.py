@@ -26,10 +26,11 @@ from collections import deque
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TextIO
 
 import can
 
+from replay.bus_options import BusOpenError, add_bus_arguments, bus_settings, open_bus
 from replay.logs import SUPPORTED, LogError, LogFrame, read_log
 from replay.schedule import DeadlineScheduler, Lateness
 from tiremu.cli import UsageError
@@ -253,7 +254,7 @@ class Replayer:
             rel = frame.t_s - t0
             if self.end_s is not None and rel > self.end_s:
                 break
-            if rel < self.start_s:
+            if self.start_s > 0 and rel < self.start_s:  # frames before the first: sent
                 stats.skipped_window += 1
                 continue
             msg = frame.msg
@@ -353,8 +354,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="LOGCH=BUS",
         help="send the frames of log channel LOGCH to bus BUS (like canplayer's vcan0=can0)",
     )
-    parser.add_argument("-i", "--interface", default="socketcan", help="python-can interface")
-    parser.add_argument("-c", "--channel", default="vcan0", help="bus channel without a mapping")
     parser.add_argument(
         "--map", action="append", default=[], metavar="LOGCH=BUS", help="a channel mapping"
     )
@@ -371,7 +370,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="shorten log gaps longer than S s to S s (and re-anchor the schedule)",
     )
     parser.add_argument("--ignore-timestamps", action="store_true", help="send as fast as possible")
-    parser.add_argument("--fd", action="store_true", help="open the buses for CAN FD")
+    add_bus_arguments(
+        parser, interface="socketcan", channel="vcan0", channel_note="(without a mapping)"
+    )
     parser.add_argument(
         "--tolerant", action="store_true", help="skip damaged parts of the log instead of stopping"
     )
@@ -382,16 +383,15 @@ class _FatalError(Exception):
     """A one-line error with exit status 1."""
 
 
-def _open_buses(interface: str, channels: Sequence[str], fd: bool) -> dict[str, can.BusABC]:
+def _open_buses(args: argparse.Namespace, channels: Sequence[str]) -> dict[str, can.BusABC]:
     buses: dict[str, can.BusABC] = {}
     try:
         for ch in channels:
-            kwargs: dict[str, Any] = {"fd": True} if fd else {}
-            buses[ch] = can.Bus(interface=interface, channel=ch, **kwargs)
-    except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
+            buses[ch] = open_bus(args, channel=ch)
+    except BusOpenError as exc:
         for bus in buses.values():
             bus.shutdown()
-        raise _FatalError(f"cannot open bus {interface}:{ch}: {exc}") from None
+        raise _FatalError(str(exc)) from None
     return buses
 
 
@@ -416,9 +416,10 @@ def run(args: argparse.Namespace) -> int:
         tuple(parse_ids(args.exclude_ids)) if args.exclude_ids else (),
     )
     mapping = parse_channel_map([*args.mapping, *args.map])
-    targets = sorted(set(mapping.values())) if mapping else [args.channel]
+    channel = str(bus_settings(args).get("channel"))
+    targets = sorted(set(mapping.values())) if mapping else [channel]
     try:
-        buses = _open_buses(args.interface, targets, args.fd)
+        buses = _open_buses(args, targets)
     except _FatalError as exc:
         print(f"tiremu replay: error: {exc}", file=sys.stderr)
         return 1
@@ -428,7 +429,7 @@ def run(args: argparse.Namespace) -> int:
             return mapping.get(str(frame.channel)) if frame.channel is not None else None
 
     else:
-        only: str = args.channel
+        only: str = channel
 
         def route(frame: LogFrame) -> str | None:
             return only

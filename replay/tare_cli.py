@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from tiremu.cli import UsageError
+from tiremu.outputs import add_force_argument, check_output
 
 if TYPE_CHECKING:
     from cantools.database.can import Database, Message
@@ -54,6 +55,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--base", help="calibration to take every other value from")
     parser.add_argument("-o", "--output", required=True, help="calibration file to write")
+    add_force_argument(parser)
     parser.add_argument("--log-channel", help="only frames of this log channel (e.g. can0)")
     parser.add_argument("--tolerant", action="store_true", help="skip damaged parts of the log")
     parser.add_argument("--max-fz", type=float, default=150.0, help="load check [N] (150)")
@@ -75,20 +77,15 @@ def _channels(text: str | None) -> tuple[str, ...]:
 
 def _reference_inputs(wheel: str, dbc: Sequence[str] | None) -> list[tuple[InputConfig, Message]]:
     """The WFT_F_/WFT_M_ frames of ``wheel`` from the DBC files, as service inputs (ISO)."""
-    from cantools.database.can import Database
-
     from daemon.config import InputConfig
     from dbc import reference_dbc_path
+    from dbc.load import DbcError, load_dbc_files
     from estimator.axes import AxisMap
 
-    db = Database(strict=True)
-    for path in dbc or [str(reference_dbc_path())]:
-        try:
-            db.add_dbc_file(path)
-        except OSError as err:
-            raise UsageError(f"{path}: {err.strerror}") from None
-        except Exception as err:  # cantools raises several types for bad files
-            raise UsageError(f"{path}: cannot load DBC: {err}") from None
+    try:
+        db = load_dbc_files([Path(p) for p in dbc] if dbc else [reference_dbc_path()])
+    except DbcError as err:
+        raise UsageError(str(err)) from None
     out = []
     for kind, roles in (("F", ("fx", "fy", "fz")), ("M", ("mx", "my", "mz"))):
         name = f"WFT_{kind}_{wheel}"
@@ -219,6 +216,8 @@ def run(args: argparse.Namespace) -> int:
         tare,
     )
 
+    sources = [args.log, args.base, args.config, *(args.dbc or [])]
+    check_output(Path(args.output), [Path(p) for p in sources if p], force=args.force)
     wheel = args.wheel.upper()
     if wheel not in WHEELS:
         raise UsageError(f"--wheel {args.wheel!r}: expected one of {', '.join(WHEELS)}")

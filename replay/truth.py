@@ -1,7 +1,7 @@
 """The ground truth of a simulated drive, written next to its log (CSV) or into it (MCAP).
 
 Columns per instrumented wheel at the truth sensor's rate: time [s], wheel, mu (the road
-friction the tire model used, speed-dependent as spec 2.11), slip angle [deg, ISO 8855],
+friction the tire model used, speed-dependent as docs/model.md 2.11), slip angle [deg, ISO 8855],
 lambda (adhesion fraction), Fz [N], a [m] (the simulator's own contact half-length).
 """
 

@@ -2,7 +2,7 @@
 
 Pure: arrays in, (time, frame) arrays out; no bus, file or clock. The feeder (``tiremu
 feed``) schedules or writes them. Values are saturated to each signal's DBC range before
-encoding, so a value never turns into a reserved raw code (can-interface.md section 6).
+encoding, so a value never turns into a reserved raw code (docs/can-interface.md section 6).
 """
 
 from __future__ import annotations

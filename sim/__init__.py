@@ -1,9 +1,9 @@
 """TreadSim: Pacejka's tread-element brush model with the paper's pressure and wear extensions.
 
-Steady state (spec 2.2-2.9), presets as TOML data (spec 2.10, 2.11), the paper's assessment
-(spec 3), and quasi-static driving scenarios. Pure numpy; only sim.cli touches files.
-Sign convention: TreadSim's (spec 0), alpha > 0 gives Fy > 0 and Mz < 0; scenario outputs
-are ISO 8855.
+Steady state (docs/model.md 2.2-2.9), presets as TOML data (docs/model.md 2.10, 2.11), the paper's
+assessment (docs/model.md 3), and quasi-static driving scenarios. Pure numpy; only sim.cli touches
+files. Sign convention: TreadSim's (docs/model.md 0), alpha > 0 gives Fy > 0 and Mz < 0; scenario
+outputs are ISO 8855.
 """
 
 from sim.errors import ConvergenceError, ParameterError

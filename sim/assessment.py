@@ -1,12 +1,14 @@
-"""The paper's assessment: TreadSim forces fed to the brush estimator (spec 2.11, 3.1, 3.2).
+"""The paper's assessment: TreadSim forces fed to the brush estimator (docs/model.md 2.11, 3.1,
+3.2).
 
-    mu_act(alpha) = mu0 / (1 + a_mu V_c sin|alpha|)      reference friction (spec 2.11)
+    mu_act(alpha) = mu0 / (1 + a_mu V_c sin|alpha|)      reference friction (docs/model.md 2.11)
     mu_err        = mu_act - mu_est                       (paper eq 6; > 0: under-estimation)
 
 The estimator gets the model's Fy and Mz unchanged: x_pa = -Mz/(a Fy) and |Fy| are the same
-in the model's Pacejka frame and in ISO (spec 0), and a from Table 1 through
-``estimator.contact``. Checks P1-P10 (spec 3.2) run on the assessed preset; I3-I9 (spec 3.1)
-on the configurations spec 3.1 names, derived from the ``faithful`` preset; I10 on both.
+in the model's Pacejka frame and in ISO (docs/model.md 0), and a from Table 1 through
+``estimator.contact``. Checks P1-P10 (docs/model.md 3.2) run on the assessed preset; I3-I9
+(docs/model.md 3.1) on the configurations docs/model.md 3.1 names, derived from the ``faithful``
+preset; I10 on both.
 """
 
 from __future__ import annotations
@@ -40,12 +42,13 @@ def fig10_alpha() -> FloatArray:
 
 
 def mu_actual(alpha: FloatArray, mu0: FloatArray, a_mu: float, v_c: FloatArray) -> FloatArray:
-    """Reference friction mu0 / (1 + a_mu V_c sin|alpha|) (spec 2.11)."""
+    """Reference friction mu0 / (1 + a_mu V_c sin|alpha|) (docs/model.md 2.11)."""
     return np.asarray(mu0 / (1.0 + a_mu * v_c * np.sin(np.abs(alpha))))
 
 
 def estimator_half_length(preset: Preset, case: Case) -> float:
-    """The estimator's contact half-length: Table 1 through estimator.contact (spec 2.10)."""
+    """The estimator's contact half-length: Table 1 through estimator.contact (docs/model.md
+    2.10)."""
     wear = case.wear if isinstance(case.wear, str) else 1e3 * preset.tread.depth(case.wear_fraction)
     return float(contact_half_length(case.pressure, wear, extrapolate=True))
 
@@ -60,7 +63,7 @@ class Evaluation:
     mu_act: FloatArray
     mu_est: FloatArray
     err: FloatArray  # mu_act - mu_est (paper eq 6)
-    mu_corrected: FloatArray  # pressure-corrected estimator (spec 1.7)
+    mu_corrected: FloatArray  # pressure-corrected estimator (docs/model.md 1.7)
     err_corrected: FloatArray
 
 
@@ -87,7 +90,7 @@ def evaluate(sweep: Sweep, trail_form: str | None = None) -> Evaluation:
 
 @dataclass(frozen=True)
 class Check:
-    """One check of spec 3: what it tests, what was measured, the bound and the verdict."""
+    """One check of docs/model.md 3: what it tests, what was measured, the bound and the verdict."""
 
     name: str
     finding: str
@@ -120,7 +123,7 @@ def _rows(ev: Evaluation, wear: str) -> list[int]:
 
 
 def paper_checks(ev: Evaluation) -> list[Check]:
-    """P1-P10 of spec 3.2 on an evaluation with the 6 Table 1 cases on the Fig 10 grid."""
+    """P1-P10 of docs/model.md 3.2 on an evaluation with the 6 Table 1 cases on the Fig 10 grid."""
     al, err, name = ev.sweep.alpha, ev.err, ev.sweep.preset.name
     aerr = np.abs(err)
     s, fz = ev.sweep.state, ev.sweep.column("fz")
@@ -255,7 +258,8 @@ def add_p8(ev: Evaluation, ch: Characteristics, add: Callable[..., None]) -> Non
 
 
 def _rigid_brush_errors(tire: TireParams, alpha: FloatArray, n: int) -> float:
-    """Max of |dFy|/(mu Fz) and |dMz|/(mu Fz a) of rigid TreadSim versus the brush (spec 1.1)."""
+    """Max of |dFy|/(mu Fz) and |dMz|/(mu Fz a) of rigid TreadSim versus the brush (docs/model.md
+    1.1)."""
     opt = load_preset("faithful").options.with_(n=n, a_mu=0.0)
     s = solve(alpha, tire, opt)
     mu, fz, a, cp = (float(np.asarray(getattr(tire, k))) for k in ("mu0", "fz", "a", "c_p"))
@@ -268,7 +272,8 @@ def _rigid_brush_errors(tire: TireParams, alpha: FloatArray, n: int) -> float:
 
 
 def implementation_checks(i10_sweeps: list[Sweep]) -> list[Check]:
-    """I3-I10 of spec 3.1 (I3-I9 on the faithful preset's new 2.4 bar tyre unless stated)."""
+    """I3-I10 of docs/model.md 3.1 (I3-I9 on the faithful preset's new 2.4 bar tyre unless
+    stated)."""
     fp = load_preset("faithful")
     base = fp.tire(2.4, "new")
     rigid = base.with_(kcl=np.inf, kct=np.inf, c_bend=np.inf)

@@ -18,10 +18,11 @@ import numpy as np
 from sim.errors import ConvergenceError, ParameterError
 from sim.presets import Preset, load_preset, parse_wear, preset_names
 from tiremu.cli import UsageError
+from tiremu.outputs import add_force_argument, check_output
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Subcommands ``sweep``, ``assess`` and ``sensitivity``."""
+    """Subcommands ``sweep``, ``assess``, ``sensitivity`` and ``envelope``."""
     sub = parser.add_subparsers(dest="sim_command", metavar="SUBCOMMAND", required=True)
     sw = sub.add_parser("sweep", help="slip-angle sweeps by pressure, wear and preset")
     sw.add_argument(
@@ -43,6 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     sw.add_argument("--extrapolate", action="store_true", help="allow pressures outside Table 1")
     sw.add_argument("--format", choices=("csv", "parquet"), default=None, help="default: by suffix")
     sw.add_argument("-o", "--output", default="-", help="output file, '-' for CSV on stdout")
+    add_force_argument(sw)
     asm = sub.add_parser("assess", help="the paper's assessment: figures, summary.json, report.md")
     asm.add_argument("--preset", default="paper", help="preset name or TOML file")
     asm.add_argument("-o", "--output", required=True, help="output directory")
@@ -52,6 +54,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     sen.add_argument("-o", "--output", required=True, help="output directory")
     sen.add_argument("--no-figures", action="store_true", help="only summary.json")
+    env = sub.add_parser(
+        "envelope",
+        help="the operating envelope through the service's core: coverage and error heat maps, "
+        "checks E1-E6 (docs/envelope.md)",
+    )
+    env.add_argument("-o", "--output", required=True, help="output directory")
+    env.add_argument("--quick", action="store_true", help="a small sub-grid (about a minute)")
+    env.add_argument("--workers", type=int, default=None, help="processes (default: up to 2)")
+    env.add_argument("--no-figures", action="store_true", help="only summary.json and report.md")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -61,6 +72,8 @@ def run(args: argparse.Namespace) -> int:
             return _sweep(args)
         if args.sim_command == "sensitivity":
             return _sensitivity(args)
+        if args.sim_command == "envelope":
+            return _envelope(args)
         return _assess(args)
     except (ParameterError, ConvergenceError) as err:
         raise UsageError(str(err)) from err
@@ -94,6 +107,9 @@ def _sweep(args: argparse.Namespace) -> int:
     from sim.table import sweep_columns
 
     _check_inputs(args)
+    if args.output != "-":
+        presets_read = [Path(p) for p in args.preset if Path(p).is_file()]
+        check_output(Path(args.output), presets_read, force=args.force)
     alpha = _alpha_grid(args)
     wears = [w if w in ("new", "worn") else parse_wear(w) for w in args.wear]
     presets: list[Preset] = [load_preset(p) for p in args.preset]
@@ -195,4 +211,43 @@ def _assess(args: argparse.Namespace) -> int:
     (out / "report.md").write_text(report_markdown(data, figures) + "\n")
     failed = [c["name"] for c in data["checks"] if not c["pass"]]
     print(f"{out}: {len(data['checks'])} checks, {len(failed)} failed {' '.join(failed)}".rstrip())
+    return 0
+
+
+def _envelope(args: argparse.Namespace) -> int:
+    import time
+
+    from sim.envelope import build_jobs, full_grid, quick_grid, run_jobs, scenario_jobs
+    from sim.envelope_checks import summary
+    from sim.envelope_report import report_markdown
+
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers must be >= 1, got {args.workers}")
+    out = _output_dir(args.output)
+    start = time.monotonic()
+    grid = quick_grid() if args.quick else full_grid()
+    print("tiremu sim envelope: solving the grid's steady states...", file=sys.stderr)
+    jobs = build_jobs(grid) + ([] if args.quick else scenario_jobs())
+
+    def progress(done: int, total: int) -> None:
+        if done == total or done % max(total // 20, 1) == 0:
+            print(f"  {done}/{total} drives through the core", file=sys.stderr)
+
+    runs = run_jobs(jobs, args.workers, progress)
+    data = summary(runs, args.quick)
+    data["runtime_s"] = round(time.monotonic() - start, 1)
+    figures: list[tuple[str, str]] = []
+    if not args.no_figures:
+        from sim.envelope_figures import figures as make_figures
+
+        for file, caption, fig in make_figures(runs, data):
+            fig.savefig(out / file, dpi=110)
+            figures.append((file, caption))
+    (out / "summary.json").write_text(json.dumps(data, indent=2) + "\n")
+    (out / "report.md").write_text(report_markdown(data, figures) + "\n")
+    failed = [c["name"] for c in data["checks"] if not c["pass"]]
+    print(
+        f"{out}: {len(data['checks'])} checks in {data['runtime_s']:.0f} s, {len(failed)} failed"
+        + (": " + "; ".join(failed) if failed else "")
+    )
     return 0

@@ -1,4 +1,4 @@
-"""Derived characteristics of a sweep (spec 2.9): stiffnesses, trail, peaks, centroid."""
+"""Derived characteristics of a sweep (docs/model.md 2.9): stiffnesses, trail, peaks, centroid."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class Characteristics:
-    """Per-case values of spec 2.9, each of shape (cases,)."""
+    """Per-case values of docs/model.md 2.9, each of shape (cases,)."""
 
     c_f_alpha: FloatArray  # N/rad, Fy / alpha at the smallest positive alpha
     c_m_alpha: FloatArray  # Nm/rad, -Mz / alpha there
@@ -30,7 +30,8 @@ class Characteristics:
 def characteristics(
     alpha: FloatArray, fy: FloatArray, mz: FloatArray, fz: FloatArray
 ) -> Characteristics:
-    """From a sweep (cases x alpha, alpha ascending) (spec 2.9: C at the smallest alpha > 0)."""
+    """From a sweep (cases x alpha, alpha ascending) (docs/model.md 2.9: C at the smallest
+    alpha > 0)."""
     i0 = int(np.argmax(alpha > 0.0))
     ratio = fy / fz[:, None]
     ipk = np.argmax(ratio, axis=1)
@@ -50,7 +51,7 @@ def characteristics(
 def load_moments(shape: PressureShape, epsilon: float, a: float = 1.0) -> tuple[float, float]:
     """(integral of q / Fz, centroid x_c [m]) of a row's line load by adaptive quadrature.
 
-    For the skewed parabola x_c = epsilon a / 5 (spec 2.4); Fz r_l f_r = Fz x_c gives the
+    For the skewed parabola x_c = epsilon a / 5 (docs/model.md 2.4); Fz r_l f_r = Fz x_c gives the
     rolling-resistance arm.
     """
     kinks = [a * (1.0 - 2.0 * shape.c1), a * (1.0 - 2.0 * (1.0 - shape.c2))]

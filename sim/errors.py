@@ -8,7 +8,7 @@ class ParameterError(ValueError):
 
 
 class ConvergenceError(RuntimeError):
-    """The self-consistent carcass iteration (spec 2.8) did not reach its tolerance."""
+    """The self-consistent carcass iteration (docs/model.md 2.8) did not reach its tolerance."""
 
     def __init__(self, message: str, n_failed: int, worst_residual: float) -> None:
         super().__init__(message)

@@ -1,9 +1,11 @@
-"""The paper's extensions of TreadSim for inflation pressure and tread wear (spec 2.5, 2.10).
+"""The paper's extensions of TreadSim for inflation pressure and tread wear (docs/model.md 2.5,
+2.10).
 
     KCL(P) = 28500 P + 71850      [N/m]    (paper eq 5; P in bar)
     KCT(P) = -1038.5 P + 9618.8   [Nm/rad] (paper eq 6)
-    1/c_p(h) = h/(G w) + 1/c_0    [N/m^2]  tread depth h (spec 2.5, our series model [O])
-    epsilon(P) = eps_ref (P_ref/P)^k       front-heavy pressure skew (spec 2.11, config R [O])
+    1/c_p(h) = h/(G w) + 1/c_0    [N/m^2]  tread depth h (docs/model.md 2.5, our series model [O])
+    epsilon(P) = eps_ref (P_ref/P)^k       front-heavy pressure skew (docs/model.md 2.11, config R
+    [O])
 
 Table 1 (contact patch 2a x 2b by pressure and wear) is data of the preset; it is
 interpolated linearly in pressure, and in the wear fraction w (0 new, 1 worn) [O].
@@ -39,7 +41,8 @@ class CarcassLaw:
 
 @dataclass(frozen=True)
 class TreadLaw:
-    """Tread stiffness from tread depth and the wear-dependent friction (spec 2.5, 2.10)."""
+    """Tread stiffness from tread depth and the wear-dependent friction (docs/model.md 2.5,
+    2.10)."""
 
     shear_gw: float  # G w [N/m], rubber shear term
     base_c0: float  # c_0 [N/m^2], depth-independent base/belt/sipe stiffness
@@ -52,11 +55,11 @@ class TreadLaw:
         return self.depth_new + wear * (self.depth_worn - self.depth_new)
 
     def stiffness(self, wear: float) -> float:
-        """c_p [N/m^2] by the series model 1/c_p = h/(G w) + 1/c_0 (spec 2.5)."""
+        """c_p [N/m^2] by the series model 1/c_p = h/(G w) + 1/c_0 (docs/model.md 2.5)."""
         return 1.0 / (self.depth(wear) / self.shear_gw + 1.0 / self.base_c0)
 
     def friction_factor(self, wear: float) -> float:
-        """mu0(w)/mu0(new): only the friction level drops with wear (spec 2.10)."""
+        """mu0(w)/mu0(new): only the friction level drops with wear (docs/model.md 2.10)."""
         return 1.0 + wear * (self.worn_friction_factor - 1.0)
 
 
@@ -103,12 +106,12 @@ class ContactTable:
 
 @dataclass(frozen=True)
 class SkewLaw:
-    """Pressure skew epsilon(P) = eps_ref (P_ref/P)^k (spec 2.11, config R [O])."""
+    """Pressure skew epsilon(P) = eps_ref (P_ref/P)^k (docs/model.md 2.11, config R [O])."""
 
     epsilon_ref: float
     p_ref: float
     exponent: float
 
     def epsilon(self, pressure: float) -> float:
-        """Front-heavy skew of the parabola at pressure [bar] (spec 2.4)."""
+        """Front-heavy skew of the parabola at pressure [bar] (docs/model.md 2.4)."""
         return float(self.epsilon_ref * (self.p_ref / pressure) ** self.exponent)

@@ -13,16 +13,16 @@ Contact-centre loads fed to the inverse chain [O where marked]:
     Fy_C = Fy + Fy_0,  Mz_C = Mz + Mz_0        residual at zero slip: conicity and ply steer
     Fz_C = Fz
     Mx_C = My_C = 0                            [O] TreadSim has no overturning or rolling-
-                                               resistance moment (spec 2.9 outputs)
+                                               resistance moment (docs/model.md 2.9 outputs)
 
 The residuals Fy_0, Mz_0 are tyre forces, but the quasi-static scenario does not re-balance
 the axle for them (the slip angle stays the one the model needs for its own Fy): they
 are seen by the transducer and not by ``ScenarioResult.truth``, which keeps the tyre
 model's Fy and Mz. The estimator's brush model has no residual, so Fy_0 acts like an Fy
-offset in road axes (spec 3.3, "lateral force offset +80 N (conicity-like)");
+offset in road axes (docs/model.md 3.3, "lateral force offset +80 N (conicity-like)");
 ``estimator.residual`` estimates and removes it.
 
-**Camber is geometric only.** The tyre model (spec 2.3) is solved at camber 0: there is no
+**Camber is geometric only.** The tyre model (docs/model.md 2.3) is solved at camber 0: there is no
 camber thrust and no camber effect on the footprint. The scenario's camber only tilts the
 wheel (and the transducer with it) relative to the road, so the transducer reads the
 road-axis forces rotated by phi = side_sign * gamma (chain step 5): Fy_W = cos(phi) Fy_R +

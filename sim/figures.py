@@ -146,7 +146,7 @@ def fig10_map(ev: Evaluation) -> Figure:
 
 
 def fig_corrected(ev: Evaluation) -> Figure:
-    """Plain versus pressure-corrected estimator (spec 1.7) on the same data."""
+    """Plain versus pressure-corrected estimator (docs/model.md 1.7) on the same data."""
     fig, axes = _figure(2, 11.0)
     deg = ev.sweep.alpha / DEG
     for ax, wear in zip(axes, WEARS, strict=True):
@@ -164,7 +164,7 @@ def fig_corrected(ev: Evaluation) -> Figure:
         ax.axhline(0.0, color="k", lw=0.8)
         ax.set_xscale("log")
         ax.set(xlabel="slip angle α [deg] (log scale)", ylabel="μ_err = μ_act − μ_est [-]")
-        ax.set_title(f"{wear} tyre: plain (eq 3) vs pressure-corrected (spec 1.7)")
+        ax.set_title(f"{wear} tyre: plain (eq 3) vs pressure-corrected (docs/model.md 1.7)")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8, ncols=2)
     fig.suptitle(f"Pressure-corrected estimator with ε(P) of the preset ({_title(ev)})")

@@ -1,6 +1,7 @@
-"""Steady-state TreadSim: the self-consistent carcass iteration and its outputs (spec 2.8, 2.9).
+"""Steady-state TreadSim: the self-consistent carcass iteration and its outputs (docs/model.md 2.8,
+2.9).
 
-Option A (lumped carcass, spec 2.8), from the relaxed previous iterate (Fx, Fy, Mz):
+Option A (lumped carcass, docs/model.md 2.8), from the relaxed previous iterate (Fx, Fy, Mz):
 
     y_m = Fy / KCL,   c_s = Mz / KCT,   c_c = -Fy / c_bend
 
@@ -11,7 +12,11 @@ F <- F + omega (F_pass - F). A point has converged when
 
 and a point with a rigid carcass (KCL = KCT = c_bend = inf) after its first pass.
 Converged points leave the active set, so the work shrinks as the sweep settles.
-Sign convention: Pacejka's (spec 0), alpha > 0 gives Fy > 0 and Mz < 0.
+
+Option B (``ModelOptions.ring``, docs/combined-slip.md): the belt line is the ring beam's
+response to the relaxed node loads of the previous passes (sim.ring), relaxed as
+F <- F + omega (F_pass - F) like the totals; the convergence test is the same.
+Sign convention: Pacejka's (docs/model.md 0), alpha > 0 gives Fy > 0 and Mz < 0.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from sim.errors import ConvergenceError, ParameterError
 from sim.options import ModelOptions, TireParams
+from sim.ring import RingBelt
 from sim.tread import Belt, Patch, Record, node_coordinates, tread_pass
 
 FloatArray = NDArray[np.float64]
@@ -31,7 +37,7 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class NodeState:
-    """Per-node values of the converged pass, shape (..., R, n + 1) (spec 2.7, 2.9)."""
+    """Per-node values of the converged pass, shape (..., R, n + 1) (docs/model.md 2.7, 2.9)."""
 
     x: FloatArray  # m, node position (leading edge x = a_j)
     e_x: FloatArray  # m, tread deflection (tip - base)
@@ -47,7 +53,7 @@ class NodeState:
 
 @dataclass(frozen=True)
 class SteadyState:
-    """Outputs per operating point (spec 2.9); arrays have the shape of ``alpha``."""
+    """Outputs per operating point (docs/model.md 2.9); arrays have the shape of ``alpha``."""
 
     alpha: FloatArray  # rad (Pacejka convention)
     fx: FloatArray  # N
@@ -60,7 +66,7 @@ class SteadyState:
     mu_b: FloatArray  # load-weighted mean of mu(|V_b|) over the patch
     iterations: NDArray[np.int64]
     residual: FloatArray  # final (|dFy| + |dMz|/a + |dFx|) / |Fy|
-    y_m: FloatArray  # m, belt state (spec 2.8)
+    y_m: FloatArray  # m, belt state (docs/model.md 2.8)
     c_s: FloatArray  # rad
     c_c: FloatArray  # 1/m
     nodes: NodeState | None = None
@@ -74,7 +80,8 @@ def _col(z: FloatArray) -> FloatArray:
 def build_patch(
     alpha: FloatArray, kappa: FloatArray, v: dict[str, FloatArray], opt: ModelOptions
 ) -> Patch:
-    """Row geometry per point: a_j = r_j a, Fz_j by load share, c_pj = c_p / R (spec 2.2)."""
+    """Row geometry per point: a_j = r_j a, Fz_j by load share, c_pj = c_p / R (docs/model.md
+    2.2)."""
     ratios = np.asarray(opt.row_length_ratios)
     offsets = np.asarray(opt.row_offsets)
     return Patch(
@@ -91,8 +98,13 @@ def build_patch(
 
 
 def _belt(fx: FloatArray, fy: FloatArray, mz: FloatArray, v: dict[str, FloatArray]) -> Belt:
-    # Option A (spec 2.8), all initial offsets zero (no camber, no ply-steer)
+    # Option A (docs/model.md 2.8), all initial offsets zero (no camber, no ply-steer)
     return Belt(y_m=_col(fy / v["kcl"]), c_s=_col(mz / v["kct"]), c_c=_col(-fy / v["c_bend"] + 0.0))
+
+
+def _empty_record(n: int, m: int, r: int) -> Record:
+    z = [np.zeros((n + 1, m, r)) for _ in range(6)]
+    return Record(z[0], z[1], z[2], z[3], z[4], np.zeros((n + 1, m, r), dtype=bool), z[5])
 
 
 def solve(
@@ -121,15 +133,25 @@ def solve(
     patch = build_patch(al, ka, v, opt)
     m = al.size
     state = np.zeros((3, m))  # relaxed (Fx, Fy, Mz)
-    final = np.zeros((3, m))  # belt input of the converged pass
+    final = np.zeros((3, m))  # belt line (y_m, c_s, c_c) of the converged pass
     iterations = np.zeros(m, dtype=np.int64)
     residual = np.full(m, np.nan)
-    rigid = np.isinf(v["kcl"]) & np.isinf(v["kct"]) & np.isinf(v["c_bend"])
+    ring = None if opt.ring is None else RingBelt(opt.ring, v["a"], v["kcl"], opt.n)
+    loads = np.zeros((m, opt.n + 1))  # relaxed ring node loads (Option B only)
+    rigid = np.isinf(v["kcl"])
+    if ring is None:
+        rigid &= np.isinf(v["kct"]) & np.isinf(v["c_bend"])
     active = np.arange(m)
     for it in range(1, opt.max_iter + 1):
         sub = {k: x[active] for k, x in v.items()}
         fx_s, fy_s, mz_s = state[:, active]
-        new = np.array(tread_pass(patch.take(active), _belt(fx_s, fy_s, mz_s, sub), opt))
+        rec = None if ring is None else _empty_record(opt.n, active.size, opt.n_rows)
+        if ring is None:
+            belt = _belt(fx_s, fy_s, mz_s, sub)
+        else:
+            belt = Belt(*(_col(c) for c in ring.belt_line(loads[active], active)))
+        sub_patch = patch.take(active)
+        new = np.array(tread_pass(sub_patch, belt, opt, record=rec))
         diff = new - state[:, active]
         res = np.abs(diff[0]) + np.abs(diff[1]) + np.abs(diff[2]) / sub["a"]
         done = (res <= opt.rtol * np.abs(new[1]) + opt.atol) | rigid[active]
@@ -137,8 +159,11 @@ def solve(
         with np.errstate(divide="ignore", invalid="ignore"):
             rel = np.where(new[1] != 0.0, res / np.abs(new[1]), res)
             residual[active] = np.where(rigid[active], 0.0, rel)
-        final[:, active[done]] = state[:, active[done]]
+        final[:, active[done]] = np.array([belt.y_m[done, 0], belt.c_s[done, 0], belt.c_c[done, 0]])
         state[:, active] = state[:, active] + opt.omega * diff
+        if ring is not None and rec is not None:
+            passed = ring.node_loads(rec.e_y, sub_patch.cp_j, active)
+            loads[active] += opt.omega * (passed - loads[active])
         active = active[~done]
         if active.size == 0:
             break
@@ -168,11 +193,10 @@ def _outputs(
     shape: tuple[int, ...],
     want_nodes: bool,
 ) -> SteadyState:
-    """Re-run the converged pass with recording and derive the outputs of spec 2.9."""
+    """Re-run the converged pass with recording and derive the outputs of docs/model.md 2.9."""
     n, m, r = opt.n, al.size, opt.n_rows
-    z = [np.zeros((n + 1, m, r)) for _ in range(6)]
-    rec = Record(z[0], z[1], z[2], z[3], z[4], np.zeros((n + 1, m, r), dtype=bool), z[5])
-    belt = _belt(final[0], final[1], final[2], v)
+    rec = _empty_record(n, m, r)
+    belt = Belt(_col(final[0]), _col(final[1]), _col(final[2]))
     fx, fy, mz = tread_pass(patch, belt, opt, record=rec)
     xi, wt = node_coordinates(n)
     lam_rows = _adhesion_fraction(rec, n)
@@ -210,7 +234,7 @@ def _outputs(
 
 
 def _adhesion_fraction(rec: Record, n: int) -> FloatArray:
-    """lambda_TS per row: first sliding node from the leading edge / n (spec 2.9).
+    """lambda_TS per row: first sliding node from the leading edge / n (docs/model.md 2.9).
 
     The crossing of the adhesion margin between the last adhering node and the first
     sliding one is interpolated linearly; no sliding node gives 1.

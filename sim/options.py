@@ -1,4 +1,5 @@
-"""What the TreadSim model is made of: the numerical structure and the tyre state (spec 2.2-2.8).
+"""What the TreadSim model is made of: the numerical structure and the tyre state (docs/model.md
+2.2-2.8).
 
 ``ModelOptions`` is shared by all operating points of a solve (rows, nodes, pressure shape,
 friction law, iteration settings). ``TireParams`` holds the physical state of the tyre at each
@@ -15,6 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from sim.errors import ParameterError
 from sim.pressure import PressureShape
+from sim.ring import RingCarcass
 
 FloatArray = NDArray[np.float64]
 LoadShare = Literal["length", "equal"]
@@ -22,19 +24,25 @@ LoadShare = Literal["length", "equal"]
 
 @dataclass(frozen=True)
 class ModelOptions:
-    """Numerical structure of TreadSim (spec 2.2, 2.6, 2.8)."""
+    """Numerical structure of TreadSim (docs/model.md 2.2, 2.6, 2.8).
 
-    n: int = 200  # steps per row, nodes k = 0..n (spec 2.2)
+    With ``ring`` set, the carcass is the ring beam scaled to KCL (docs/combined-slip.md), and
+    KCT and c_bend are not used; otherwise it is Option A (KCL, KCT, c_bend).
+    """
+
+    n: int = 200  # steps per row, nodes k = 0..n (docs/model.md 2.2)
     row_length_ratios: tuple[float, ...] = (1.0,)  # a_j / a
     row_offsets: tuple[float, ...] = (0.0,)  # y_j / b
     load_share: LoadShare = "length"  # Fz_j proportional to row length, or equal
     shape: PressureShape = field(default_factory=PressureShape)
-    a_mu: float = 0.03  # s/m, mu = mu0 / (1 + a_mu |V_b|) (spec 2.6)
-    mu_static_ratio: float = 1.0  # mu_s / mu_k for the adhesion test (spec 2.6 [O]); 1 = TreadSim
-    omega: float = 0.8  # under-relaxation of the carcass iteration (spec 2.8)
-    rtol: float = 1e-9  # relative tolerance on |dFy| + |dMz|/a + |dFx| (spec 2.8)
+    a_mu: float = 0.03  # s/m, mu = mu0 / (1 + a_mu |V_b|) (docs/model.md 2.6)
+    # mu_s / mu_k for the adhesion test (docs/model.md 2.6); 1 = TreadSim
+    mu_static_ratio: float = 1.0
+    omega: float = 0.8  # under-relaxation of the carcass iteration (docs/model.md 2.8)
+    rtol: float = 1e-9  # relative tolerance on |dFy| + |dMz|/a + |dFx| (docs/model.md 2.8)
     atol: float = 1e-9  # N, absolute tolerance (Fy = 0 at zero slip)
     max_iter: int = 30
+    ring: RingCarcass | None = None  # Option B carcass (sim.ring); None: Option A, lumped
 
     def __post_init__(self) -> None:
         if not (isinstance(self.n, int) and self.n >= 2):
@@ -54,13 +62,15 @@ class ModelOptions:
             raise ParameterError(f"omega must lie in (0, 1], got {self.omega!r}")
         if not (self.rtol > 0.0 and self.atol >= 0.0 and self.max_iter >= 1):
             raise ParameterError("need rtol > 0, atol >= 0 and max_iter >= 1")
+        if self.ring is not None and len(ratios) != 1:
+            raise ParameterError("the ring carcass (Option B) supports one tread row only")
 
     @property
     def n_rows(self) -> int:
         return len(self.row_length_ratios)
 
     def load_shares(self) -> FloatArray:
-        """Fraction of Fz carried by each row (spec 2.2, 2.11)."""
+        """Fraction of Fz carried by each row (docs/model.md 2.2, 2.11)."""
         r = np.asarray(self.row_length_ratios, dtype=np.float64)
         w = r if self.load_share == "length" else np.ones_like(r)
         return np.asarray(w / w.sum())
@@ -72,7 +82,7 @@ class ModelOptions:
 
 @dataclass(frozen=True)
 class TireParams:
-    """Physical tyre state per operating point (spec 2.5, 2.8, 2.10); floats or arrays."""
+    """Physical tyre state per operating point (docs/model.md 2.5, 2.8, 2.10); floats or arrays."""
 
     fz: ArrayLike  # N, vertical load
     a: ArrayLike  # m, half contact length (centre row; Table 1)
@@ -83,7 +93,7 @@ class TireParams:
     kcl: ArrayLike = np.inf  # N/m, carcass lateral stiffness (paper eq 5)
     kct: ArrayLike = np.inf  # Nm/rad, carcass torsional stiffness (paper eq 6)
     c_bend: ArrayLike = np.inf  # Nm, belt bending stiffness
-    epsilon: ArrayLike = 0.0  # skew of the pressure parabola (spec 2.4)
+    epsilon: ArrayLike = 0.0  # skew of the pressure parabola (docs/model.md 2.4)
 
     def with_(self, **changes: ArrayLike) -> TireParams:
         """A copy with some fields changed."""

@@ -1,8 +1,8 @@
 """Named TreadSim presets: TOML data under sim/presets/, turned into model inputs.
 
 A preset holds the numerical structure (``ModelOptions``), the default operating point and
-the paper's extensions (spec 2.10): Table 1, KCL(P) and KCT(P) (paper eqs 5, 6), the tread
-stiffness by depth (spec 2.5), the worn-tyre friction factor and the pressure skew eps(P).
+the paper's extensions (docs/model.md 2.10): Table 1, KCL(P) and KCT(P) (paper eqs 5, 6), the tread
+stiffness by depth (docs/model.md 2.5), the worn-tyre friction factor and the pressure skew eps(P).
 """
 
 from __future__ import annotations
@@ -62,11 +62,11 @@ class Preset:
     def half_sizes(
         self, pressure: float, wear: str | float, extrapolate: bool = False
     ) -> tuple[float, float]:
-        """(a, b) [m] from Table 1 (spec 2.10)."""
+        """(a, b) [m] from Table 1 (docs/model.md 2.10)."""
         return self.contact.half_sizes(pressure, parse_wear(wear), extrapolate)
 
     def mu_level(self, wear: str | float, mu0: float | None = None) -> float:
-        """mu0 of the tyre at this wear: new level times the wear factor (spec 2.10)."""
+        """mu0 of the tyre at this wear: new level times the wear factor (docs/model.md 2.10)."""
         return (self.mu0 if mu0 is None else mu0) * self.tread.friction_factor(parse_wear(wear))
 
     def tire(
@@ -79,7 +79,7 @@ class Preset:
         mu0: float | None = None,
         extrapolate: bool = False,
     ) -> TireParams:
-        """Tyre state at an inflation pressure [bar] and wear (spec 2.10, 2.11).
+        """Tyre state at an inflation pressure [bar] and wear (docs/model.md 2.10, 2.11).
 
         The contact half-length is Table 1's; use :meth:`vertical` for a load-dependent one.
         """

@@ -1,6 +1,6 @@
 """A straightforward per-element Python loop of the same model, for cross-checks and timing.
 
-Same equations as sim.tread and sim.model (spec 2.3-2.8), written with scalars: one
+Same equations as sim.tread and sim.model (docs/model.md 2.3-2.8), written with scalars: one
 operating point, rows and nodes in plain loops, lateral and longitudinal deflection.
 """
 
@@ -17,19 +17,19 @@ from sim.options import ModelOptions, TireParams
 def solve_point(
     alpha: float, tire: TireParams, opt: ModelOptions, kappa: float = 0.0
 ) -> tuple[float, float, float, int]:
-    """(Fx, Fy, Mz, iterations) at one slip angle [rad] (Pacejka convention, spec 0)."""
+    """(Fx, Fy, Mz, iterations) at one slip angle [rad] (Pacejka convention, docs/model.md 0)."""
     t = {k: float(np.asarray(getattr(tire, k))) for k in tire.__dataclass_fields__}
     n, shares = opt.n, opt.load_shares()
     state = [0.0, 0.0, 0.0]
     rigid = math.isinf(t["kcl"]) and math.isinf(t["kct"]) and math.isinf(t["c_bend"])
     for it in range(1, opt.max_iter + 1):
         fx_s, fy_s, mz_s = state
-        y_m, c_s, c_c = fy_s / t["kcl"], mz_s / t["kct"], -fy_s / t["c_bend"]  # spec 2.8
+        y_m, c_s, c_c = fy_s / t["kcl"], mz_s / t["kct"], -fy_s / t["c_bend"]  # docs/model.md 2.8
         new = [0.0, 0.0, 0.0]
         for j, ratio in enumerate(opt.row_length_ratios):
             a_j, fz_j = ratio * t["a"], shares[j] * t["fz"]
             cp_j, y_j = t["c_p"] / opt.n_rows, opt.row_offsets[j] * t["b"]
-            vcx = t["v_c"] * math.cos(alpha)  # spec 2.3
+            vcx = t["v_c"] * math.cos(alpha)  # docs/model.md 2.3
             vsx, vsy = -vcx * kappa, -t["v_c"] * math.sin(alpha)
             vr = vcx - vsx
             dx = 2.0 * a_j / n
@@ -40,11 +40,11 @@ def solve_point(
                 x = a_j - k * dx
                 xbar = x + 0.5 * dx
                 vbx, vby = vsx, vsy - vr * (c_s + c_c * xbar)
-                mu = t["mu0"] / (1.0 + opt.a_mu * math.hypot(vbx, vby))  # spec 2.6
+                mu = t["mu0"] / (1.0 + opt.a_mu * math.hypot(vbx, vby))  # docs/model.md 2.6
                 xi = x / a_j
                 phi = float(opt.shape.base(xi)) + t["epsilon"] * float(opt.shape.skew(xi))
-                q = fz_j / a_j * phi  # spec 2.4
-                ex, ey = ex - vbx * dt, ey - vby * dt  # trial, spec 2.7
+                q = fz_j / a_j * phi  # docs/model.md 2.4
+                ex, ey = ex - vbx * dt, ey - vby * dt  # trial, docs/model.md 2.7
                 mag = math.hypot(ex, ey)
                 mu_s = opt.mu_static_ratio * mu
                 limit = mu * q if sliding else mu_s * q

@@ -20,7 +20,7 @@ def report_markdown(summary: dict[str, Any], figures: Sequence[tuple[str, str]])
         f"Estimator trail form: `{summary['trail_form']}`; mu_err = mu_act - mu_est (paper eq 6).",
         f"All checks pass: **{summary['all_pass']}**.",
         "",
-        "## Checks (spec 3.1, 3.2)",
+        "## Checks (docs/model.md 3.1, 3.2)",
         "",
         "| check | preset | finding | measured | bound | pass |",
         "|---|---|---|---|---|---|",
@@ -47,7 +47,7 @@ def report_markdown(summary: dict[str, Any], figures: Sequence[tuple[str, str]])
         )
     lines += [
         "",
-        "## Pressure-corrected estimator (spec 1.7), max |mu_err| by slip range [deg]",
+        "## Pressure-corrected estimator (docs/model.md 1.7), max |mu_err| by slip range [deg]",
         "",
         "| case | range | plain | corrected |",
         "|---|---|---|---|",

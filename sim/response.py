@@ -1,4 +1,5 @@
-"""A precomputed steady-state response table for quasi-static driving (spec 2.8a per point).
+"""A precomputed steady-state response table for quasi-static driving (docs/model.md 2.8a per
+point).
 
 The model is solved once on a grid of (speed, load, |alpha|) for each surface friction level;
 the contact half-length at each load follows the simulator's vertical law (sim.vertical).

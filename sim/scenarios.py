@@ -1,4 +1,9 @@
-"""Quasi-static driving scenarios for a future virtual CAN feeder: skid pad, sine steer, wet patch.
+"""Quasi-static driving scenarios (``tiremu feed``): skid pad, sine steer, wet patch, dry-wet-icy.
+
+A scenario is a frozen dataclass whose fields are its parameters (default, unit, meaning,
+range: ``_param``); :data:`SCENARIOS` names them and :func:`scenario` builds one from
+``KEY=VALUE`` text, so the feeder's options and its listing share one definition.
+:class:`Setup` holds what every scenario takes (pressure, wear, sensor noise).
 
 Each base time step is a steady state [O]: the axle's lateral force follows the lateral
 acceleration (m a_y l_r / L front, m a_y l_f / L rear), loads shift by
@@ -7,7 +12,7 @@ slip angle, found by inverting the precomputed TreadSim table (sim.response). Th
 half-length follows each wheel's load by the simulator's vertical law (sim.vertical).
 
 Outputs use ISO 8855 wheel axes: positive slip angle gives Fy < 0 and Mz > 0. From TreadSim's
-frame (spec 0): alpha_ISO = -alpha_Pacejka with Fy and Mz unchanged, so
+frame (docs/model.md 0): alpha_ISO = -alpha_Pacejka with Fy and Mz unchanged, so
 Fy_ISO = -sgn(alpha_ISO) Fy_table(|alpha|), Mz_ISO = -sgn(alpha_ISO) Mz_table(|alpha|).
 Pure functions of their arguments and the seed: no clock, no files, no bus.
 
@@ -19,8 +24,12 @@ their transducer stream then carries what the transducer reads, by the inverse i
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+import itertools
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, fields, replace
+from typing import Any, ClassVar, TypeVar, get_type_hints
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,7 +41,7 @@ from sim.faults import (
     contact_loads,
     transducer_values,
 )
-from sim.presets import load_preset
+from sim.presets import Preset, load_preset, parse_wear
 from sim.response import ResponseTable, build_table
 from sim.sensors import SensorSpec, SensorStream, default_sensors, sample
 
@@ -190,7 +199,7 @@ def run_scenario(profile: DriveProfile, config: ScenarioConfig | None = None) ->
                 "a": np.interp(fz, table.fz, table.a),
                 "lam": _at(c["lam"], k0, w),
                 "mu0": mu0,
-                "mu": mu0 / (1.0 + table.a_mu * profile.speed * np.sin(mag)),  # spec 2.11
+                "mu": mu0 / (1.0 + table.a_mu * profile.speed * np.sin(mag)),  # docs/model.md 2.11
                 "speed": profile.speed,
                 "pressure": np.full(fz.shape, cfg.pressure),
             }
@@ -217,72 +226,341 @@ def run_scenario(profile: DriveProfile, config: ScenarioConfig | None = None) ->
     return ScenarioResult(profile.name, t, truth, streams, at_limit)
 
 
+Value = float | bool | str
+T = TypeVar("T")
+
+
+def _param(
+    default: T,
+    unit: str,
+    text: str,
+    *,
+    minimum: float | None = None,
+    above: float | None = None,
+    check: Callable[[str], object] | None = None,
+) -> T:
+    """A settable field: default, unit, meaning, range (``minimum`` inclusive, ``above``
+    exclusive) and for text values a ``check`` that raises ValueError on a bad one."""
+    meta = {"unit": unit, "text": text, "minimum": minimum, "above": above, "check": check}
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class Param:
+    """One settable parameter, read from a dataclass field: what parsing and listing use."""
+
+    name: str
+    kind: type  # float, bool or str
+    default: Value
+    unit: str
+    text: str
+    minimum: float | None
+    above: float | None
+    check: Callable[[str], object] | None
+
+    def accepts(self) -> str:
+        """What a valid flag or number looks like, e.g. 'a number > 0'."""
+        if self.kind is bool:
+            return "true or false"
+        if self.above is not None:
+            return f"a number > {self.above:g}"
+        return f"a number >= {self.minimum:g}" if self.minimum is not None else "a number"
+
+    def parse(self, raw: str) -> Value:
+        """The typed value of ``raw``; ValueError naming the parameter and what it accepts."""
+        text = raw.strip()
+        if self.kind is str:
+            if self.check is not None:
+                try:
+                    self.check(text)
+                except ValueError as err:
+                    raise ValueError(f"{self.name}={raw}: {err}") from None
+            return text
+        bad = ValueError(f"{self.name}={raw}: expected {self.accepts()}")
+        if self.kind is bool:
+            if text.lower() not in ("true", "false", "1", "0", "yes", "no"):
+                raise bad
+            return text.lower() in ("true", "1", "yes")
+        try:
+            number = float(text)
+        except ValueError:
+            raise bad from None
+        low_ok = self.minimum is None or number >= self.minimum
+        if not (math.isfinite(number) and low_ok and (self.above is None or number > self.above)):
+            raise bad
+        return number
+
+    def line(self) -> str:
+        """``name = default unit  text`` for the listing."""
+        default = str(self.default).lower() if self.kind is bool else f"{self.default}"
+        value = f"{self.name} = {default}" + (f" {self.unit}" if self.unit else "")
+        return f"{value:28s} {self.text}"
+
+
+def params(cls: type) -> tuple[Param, ...]:
+    """The parameters of a scenario or of :class:`Setup`: its dataclass fields."""
+    hints = get_type_hints(cls)
+    out = []
+    for f in fields(cls):
+        if not isinstance(f.default, float | bool | str):
+            raise TypeError(f"{cls.__name__}.{f.name}: a parameter needs a default")
+        m = f.metadata
+        out.append(
+            Param(
+                f.name,
+                hints[f.name],
+                f.default,
+                m["unit"],
+                m["text"],
+                m["minimum"],
+                m["above"],
+                m["check"],
+            )
+        )
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class Setup:
+    """Tyre and sensor settings that every scenario takes."""
+
+    pressure: float = _param(2.4, "bar", "inflation pressure", above=0.0)
+    wear: str = _param("new", "", "tread wear: new, worn or a fraction in [0, 1]", check=parse_wear)
+    noise: float = _param(1.0, "x", "scale of every sensor's default noise (0: none)", minimum=0.0)
+
+    def check(self, preset: Preset) -> None:
+        """ValueError unless the preset's contact table covers ``pressure``."""
+        lo, hi = preset.contact.pressure[0], preset.contact.pressure[-1]
+        if not lo <= self.pressure <= hi:
+            raise ValueError(
+                f"pressure={self.pressure:g}: outside the {preset.name} preset's contact "
+                f"table [{lo:g}, {hi:g}] bar"
+            )
+
+    def apply(self, config: ScenarioConfig) -> ScenarioConfig:
+        """``config`` at this pressure and wear, every sensor's noise scaled by ``noise``."""
+        sensors = tuple(
+            replace(s, noise={k: v * self.noise for k, v in s.noise.items()})
+            for s in config.sensors
+        )
+        return replace(config, pressure=self.pressure, wear=self.wear, sensors=sensors)
+
+
+@dataclass(frozen=True)
+class Scenario(ABC):
+    """A drive's parameters (dataclass fields made with ``_param``)."""
+
+    name: ClassVar[str]
+
+    @abstractmethod
+    def profile(self, vehicle: Vehicle, rate_hz: float) -> DriveProfile:
+        """The time histories of the drive at the base rate."""
+
+
 def _time(duration: float, rate: float) -> FloatArray:
     return np.arange(0.0, duration + 1e-9, 1.0 / rate)
 
 
-def skid_pad(
-    config: ScenarioConfig | None = None,
-    *,
-    radius: float = 40.0,
-    v0: float = 5.0,
-    accel: float = 0.5,
-    clockwise: bool = True,
-    mu_road: float = 1.0,
-    max_duration: float = 60.0,
-) -> ScenarioResult:
+def _sign(clockwise: bool) -> float:
+    """ISO a_y sign: turning right (clockwise) is a_y < 0, so the right wheels are inner."""
+    return -1.0 if clockwise else 1.0
+
+
+@dataclass(frozen=True)
+class SkidPad(Scenario):
     """Circular track, speed rising slowly until the front axle reaches its lateral limit.
 
     Clockwise (as in the paper's test) the right wheels are inner: the right front unloads.
     """
-    cfg = config or ScenarioConfig()
-    t = _time(max_duration, cfg.base_rate_hz)
-    v = v0 + accel * t
-    a_y = (-1.0 if clockwise else 1.0) * v * v / radius
-    mu = np.full(t.size, mu_road)
-    return run_scenario(DriveProfile("skid_pad", t, v, a_y, mu, mu, stop_at_limit=True), cfg)
+
+    name: ClassVar[str] = "skid_pad"
+    radius: float = _param(40.0, "m", "track radius", above=0.0)
+    v0: float = _param(5.0, "m/s", "speed at the start", above=0.0)
+    accel: float = _param(0.5, "m/s^2", "speed gain per second", minimum=0.0)
+    clockwise: bool = _param(True, "", "turn right (the right wheels inner)")
+    mu_road: float = _param(1.0, "", "road friction level", above=0.0)
+    max_duration: float = _param(60.0, "s", "longest drive (it stops at the limit)", above=0.0)
+
+    def profile(self, vehicle: Vehicle, rate_hz: float) -> DriveProfile:
+        t = _time(self.max_duration, rate_hz)
+        v = self.v0 + self.accel * t
+        a_y = _sign(self.clockwise) * v * v / self.radius
+        mu = np.full(t.size, self.mu_road)
+        return DriveProfile(self.name, t, v, a_y, mu, mu, stop_at_limit=True)
 
 
-def sine_steer(
-    config: ScenarioConfig | None = None,
-    *,
-    speed: float = 20.0,
-    ay_amplitude: float = 5.0,
-    frequency: float = 0.5,
-    duration: float = 10.0,
-    mu_road: float = 1.0,
-) -> ScenarioResult:
+@dataclass(frozen=True)
+class SineSteer(Scenario):
     """Constant speed, lateral acceleration a_y = A sin(2 pi f t) (quasi-static steering)."""
-    cfg = config or ScenarioConfig()
-    t = _time(duration, cfg.base_rate_hz)
-    a_y = ay_amplitude * np.sin(2 * np.pi * frequency * t)
-    mu = np.full(t.size, mu_road)
-    return run_scenario(DriveProfile("sine_steer", t, np.full(t.size, speed), a_y, mu, mu), cfg)
+
+    name: ClassVar[str] = "sine_steer"
+    speed: float = _param(20.0, "m/s", "vehicle speed", above=0.0)
+    ay_amplitude: float = _param(5.0, "m/s^2", "lateral acceleration amplitude", minimum=0.0)
+    frequency: float = _param(0.5, "Hz", "steering frequency", minimum=0.0)
+    duration: float = _param(10.0, "s", "length of the drive", above=0.0)
+    mu_road: float = _param(1.0, "", "road friction level", above=0.0)
+
+    def profile(self, vehicle: Vehicle, rate_hz: float) -> DriveProfile:
+        t = _time(self.duration, rate_hz)
+        a_y = self.ay_amplitude * np.sin(2 * np.pi * self.frequency * t)
+        mu = np.full(t.size, self.mu_road)
+        return DriveProfile(self.name, t, np.full(t.size, self.speed), a_y, mu, mu)
 
 
-def friction_change(
-    config: ScenarioConfig | None = None,
-    *,
-    radius: float = 40.0,
-    a_y: float = 4.0,
-    mu_dry: float = 1.0,
-    mu_wet: float = 0.6,
-    t_change: float = 5.0,
-    duration: float = 10.0,
-    clockwise: bool = True,
-) -> ScenarioResult:
+def _rear(vehicle: Vehicle, speed: float) -> float:
+    """Delay [s] after which the rear axle reaches what the front axle met: L / v."""
+    return vehicle.wheelbase / speed
+
+
+@dataclass(frozen=True)
+class FrictionChange(Scenario):
     """Steady cornering that runs from dry onto a wet patch; the rear axle follows L / v later."""
+
+    name: ClassVar[str] = "friction_change"
+    radius: float = _param(40.0, "m", "track radius", above=0.0)
+    a_y: float = _param(4.0, "m/s^2", "lateral acceleration", above=0.0)
+    mu_dry: float = _param(1.0, "", "friction before the change", above=0.0)
+    mu_wet: float = _param(0.6, "", "friction after the change", above=0.0)
+    t_change: float = _param(5.0, "s", "time of the change at the front axle", minimum=0.0)
+    duration: float = _param(10.0, "s", "length of the drive", above=0.0)
+    clockwise: bool = _param(True, "", "turn right (the right wheels inner)")
+
+    def profile(self, vehicle: Vehicle, rate_hz: float) -> DriveProfile:
+        t = _time(self.duration, rate_hz)
+        speed = np.sqrt(self.a_y * self.radius)
+        mu_f = np.where(t < self.t_change, self.mu_dry, self.mu_wet)
+        mu_r = np.where(t < self.t_change + _rear(vehicle, speed), self.mu_dry, self.mu_wet)
+        ay = np.full(t.size, _sign(self.clockwise) * self.a_y)
+        return DriveProfile(self.name, t, np.full(t.size, speed), ay, mu_f, mu_r)
+
+
+@dataclass(frozen=True)
+class Surface:
+    """One stretch of :class:`DryWetIcy` as one axle meets it."""
+
+    name: str
+    mu: float  # road friction level
+    a_y: float  # m/s^2, lateral acceleration held on it (magnitude)
+    start: float  # s, 0 for the first stretch
+    end: float  # s, past the drive's end for the last stretch of the rear axle
+
+
+@dataclass(frozen=True)
+class DryWetIcy(Scenario):
+    """Steady cornering over dry, then wet, then icy stretches, each at an a_y it can carry.
+
+    The defaults hold a_y at about 0.8 mu g: the inner front wheel's adhesion fraction
+    lambda is then about 0.57, well away from full sliding (lambda = 0) and from the
+    ill-conditioned small slip (lambda near 1), with slip angles of about 3.6, 2.1 and
+    1.1 deg, above the 0.5 deg sensor-noise floor. Before a slipperier surface the driver
+    eases off: a_y ramps to the next stretch's value over ``t_ramp`` at the end of the old
+    one (onto a grippier one, at the start of the new one). The road changes under the
+    front axle at the stretch boundary and under the rear axle L / v later.
+    """
+
+    name: ClassVar[str] = "dry_wet_icy"
+    speed: float = _param(15.0, "m/s", "vehicle speed", above=0.0)
+    mu_dry: float = _param(1.0, "", "friction of the dry stretch", above=0.0)
+    mu_wet: float = _param(0.6, "", "friction of the wet stretch", above=0.0)
+    mu_icy: float = _param(0.3, "", "friction of the icy stretch", above=0.0)
+    ay_dry: float = _param(7.8, "m/s^2", "lateral acceleration on the dry stretch", above=0.0)
+    ay_wet: float = _param(4.7, "m/s^2", "lateral acceleration on the wet stretch", above=0.0)
+    ay_icy: float = _param(2.35, "m/s^2", "lateral acceleration on the icy stretch", above=0.0)
+    t_dry: float = _param(8.0, "s", "duration of the dry stretch", above=0.0)
+    t_wet: float = _param(8.0, "s", "duration of the wet stretch", above=0.0)
+    t_icy: float = _param(8.0, "s", "duration of the icy stretch", above=0.0)
+    t_ramp: float = _param(1.0, "s", "duration of the a_y change at a transition", minimum=0.0)
+    clockwise: bool = _param(True, "", "turn right (the right wheels inner)")
+
+    def __post_init__(self) -> None:
+        if not self.t_ramp < min(self.t_dry, self.t_wet, self.t_icy):
+            raise ValueError(
+                f"t_ramp={self.t_ramp:g}: must be shorter than every stretch (t_dry, t_wet, t_icy)"
+            )
+
+    def surfaces(self, wheel: str = "FR", vehicle: Vehicle | None = None) -> tuple[Surface, ...]:
+        """The stretches in driving order, with the times at which ``wheel``'s axle is on
+        them: the rear axle reaches each boundary L / v after the front one."""
+        delay = _rear(vehicle or Vehicle(), self.speed) if wheel.startswith("R") else 0.0
+        rows = (
+            ("dry", self.mu_dry, self.ay_dry, self.t_dry),
+            ("wet", self.mu_wet, self.ay_wet, self.t_wet),
+            ("icy", self.mu_icy, self.ay_icy, self.t_icy),
+        )
+        out: list[Surface] = []
+        start = 0.0
+        for name, mu, a_y, duration in rows:
+            end = start + duration
+            out.append(Surface(name, mu, a_y, start + delay if out else 0.0, end + delay))
+            start = end
+        return tuple(out)
+
+    def profile(self, vehicle: Vehicle, rate_hz: float) -> DriveProfile:
+        front = self.surfaces("FL", vehicle)
+        t = _time(front[-1].end, rate_hz)
+        a_y = np.full(t.size, front[0].a_y)
+        for old, new in itertools.pairwise(front):
+            # the ramp lies on the grippier of the two surfaces
+            t0 = old.end - self.t_ramp if new.a_y < old.a_y else old.end
+            if self.t_ramp > 0:
+                ramp = np.clip((t - t0) / self.t_ramp, 0.0, 1.0)
+            else:
+                ramp = (t >= t0).astype(np.float64)
+            a_y = np.where(t >= t0, old.a_y + (new.a_y - old.a_y) * ramp, a_y)
+        mu = {}
+        for axle in ("FL", "RL"):
+            *before, last = self.surfaces(axle, vehicle)
+            mu[axle] = np.select([t < s.end for s in before], [s.mu for s in before], last.mu)
+        speed = np.full(t.size, self.speed)
+        a_y = _sign(self.clockwise) * a_y
+        return DriveProfile(self.name, t, speed, a_y, mu["FL"], mu["RL"])
+
+
+SCENARIOS: dict[str, type[Scenario]] = {
+    c.name: c for c in (SkidPad, SineSteer, FrictionChange, DryWetIcy)
+}
+
+
+def scenario(name: str, settings: Mapping[str, str]) -> tuple[Scenario, Setup]:
+    """Scenario ``name`` and the common :class:`Setup`, ``settings`` (key -> text) over their
+    defaults; ValueError naming the bad name or key with the valid ones."""
+    if name not in SCENARIOS:
+        raise ValueError(f"{name}: unknown scenario (valid: {', '.join(SCENARIOS)})")
+    cls = SCENARIOS[name]
+    own = {p.name: p for p in params(cls)}
+    common = {p.name: p for p in params(Setup)}
+    for key in settings:
+        if key not in own and key not in common:
+            valid = ", ".join([*own, *common])
+            raise ValueError(f"{key}: not a parameter of {name} (valid: {valid})")
+    own_values: dict[str, Any] = {k: p.parse(settings[k]) for k, p in own.items() if k in settings}
+    common_values: dict[str, Any] = {
+        k: p.parse(settings[k]) for k, p in common.items() if k in settings
+    }
+    return cls(**own_values), Setup(**common_values)
+
+
+def run(drive: Scenario, config: ScenarioConfig | None = None) -> ScenarioResult:
+    """Evaluate a scenario with ``config`` (default :class:`ScenarioConfig`)."""
     cfg = config or ScenarioConfig()
-    t = _time(duration, cfg.base_rate_hz)
-    speed = np.sqrt(a_y * radius)
-    delay = cfg.vehicle.wheelbase / speed
-    mu_f = np.where(t < t_change, mu_dry, mu_wet)
-    mu_r = np.where(t < t_change + delay, mu_dry, mu_wet)
-    ay = np.full(t.size, (-1.0 if clockwise else 1.0) * a_y)
-    return run_scenario(
-        DriveProfile("friction_change", t, np.full(t.size, speed), ay, mu_f, mu_r), cfg
-    )
+    return run_scenario(drive.profile(cfg.vehicle, cfg.base_rate_hz), cfg)
 
 
-def scenario_names() -> Sequence[str]:
-    return ("skid_pad", "sine_steer", "friction_change")
+def skid_pad(config: ScenarioConfig | None = None, **values: Any) -> ScenarioResult:
+    """:class:`SkidPad` with ``values`` over its defaults."""
+    return run(SkidPad(**values), config)
+
+
+def sine_steer(config: ScenarioConfig | None = None, **values: Any) -> ScenarioResult:
+    """:class:`SineSteer` with ``values`` over its defaults."""
+    return run(SineSteer(**values), config)
+
+
+def friction_change(config: ScenarioConfig | None = None, **values: Any) -> ScenarioResult:
+    """:class:`FrictionChange` with ``values`` over its defaults."""
+    return run(FrictionChange(**values), config)
+
+
+def dry_wet_icy(config: ScenarioConfig | None = None, **values: Any) -> ScenarioResult:
+    """:class:`DryWetIcy` with ``values`` over its defaults."""
+    return run(DryWetIcy(**values), config)

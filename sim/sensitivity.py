@@ -11,7 +11,7 @@ slip: the information about mu is in the second-order trail deficit a|Fy| - 3|Mz
 
     d ln mu / d ln|Mz| = kappa_x,   d ln mu / d ln a = -kappa_x,   kappa_x ~ 0.5/(theta tan a)
 
-and an absolute error in Mz, Fy or a is amplified as 1/alpha^2 (spec 1.5, 3.3).
+and an absolute error in Mz, Fy or a is amplified as 1/alpha^2 (docs/model.md 1.5, 3.3).
 
 Parameters and their sizes [O] (plausible magnitudes, docs/input-chain.md):
 
@@ -19,12 +19,12 @@ Parameters and their sizes [O] (plausible magnitudes, docs/input-chain.md):
   geometric only, the tyre model has no camber thrust (sim.faults);
 - mounting roll +-0.5 deg (mixes Fz into Fy) and pitch +-0.1 deg (mixes Mx ~ r_l Fy into
   Mz: ~1 Nm per 0.06 deg, step 3);
-- Fy offset +-80 N and Mz offset +-2 Nm (step 2; spec 3.3's rows);
+- Fy offset +-80 N and Mz offset +-2 Nm (step 2; docs/model.md 3.3's rows);
 - spin-axis lever d = 55 mm: Mz_C = Mz_T + d Fx (step 4). It acts only with a
   longitudinal force; the study adds Fx = +-0.02 Fz (traction, braking) to the contact
   loads. The tyre model is pure side slip, so its Fy and Mz do not respond to that Fx:
   only the chain sees it;
-- contact length +-5 % (spec 3.3's rows);
+- contact length +-5 % (docs/model.md 3.3's rows);
 - load: at 2.5 and 6 kN the true half-length follows the simulator's vertical law
   (sim.vertical); the estimator uses Table 1 (the 4 kN value, load ignored), or the load
   law of estimator.contact_load with the simulator's vertical stiffness (compensated), or
@@ -32,18 +32,18 @@ Parameters and their sizes [O] (plausible magnitudes, docs/input-chain.md):
 - residual Fy_0 = +-50 N with Mz_0 = +-1 Nm at zero slip (conicity, ply steer),
   compensated by subtracting known offsets (estimator.residual.ResidualOffsets).
 
-The operating point is the faithful preset (config F of spec 3.3), new tyre, 2.4 bar,
+The operating point is the faithful preset (config F of docs/model.md 3.3), new tyre, 2.4 bar,
 Fz = 4 kN, on the front-right wheel in a left-hand turn (ISO alpha < 0, Fy > 0, Mz < 0:
-the signs of spec 3.3's table); the figures plot |alpha|.
+the signs of docs/model.md 3.3's table); the figures plot |alpha|.
 
 The combined case is the acceptance scenario: a clockwise skid pad (sim.scenarios) with
 camber, transducer offsets, mounting tilts and the lever on both front wheels, and the
 load transfer of the manoeuvre. Errors do not simply add (the estimator is nonlinear in
-x_pa, spec 1.5): the report compares the combined error with the sum of the single-fault
+x_pa, docs/model.md 1.5): the report compares the combined error with the sum of the single-fault
 errors (superposition).
 
 Every result is reduced to a :class:`sim.assessment.Check` against the clean case's
-tolerance of the assessment, P3 (spec 3.2): |mu_err| <= 0.10 on [2, 15] deg and <= 0.05
+tolerance of the assessment, P3 (docs/model.md 3.2): |mu_err| <= 0.10 on [2, 15] deg and <= 0.05
 on [3, 15] deg, over the samples the estimator accepts (status VALID or FULL_SLIDING: the
 gates of estimator.EstimatorConfig).
 """
@@ -70,7 +70,7 @@ from sim.scenarios import ScenarioConfig, ScenarioResult, skid_pad
 
 FloatArray = NDArray[np.float64]
 DEG = np.pi / 180.0
-TOL_2, TOL_3 = 0.10, 0.05  # P3 (spec 3.2): the assessment's tolerance for the clean case
+TOL_2, TOL_3 = 0.10, 0.05  # P3 (docs/model.md 3.2): the assessment's tolerance for the clean case
 BOUND = "<= 0.10 on [2, 15] deg and <= 0.05 on [3, 15] deg (P3, the clean tolerance)"
 ACCEPTED = (Status.VALID, Status.FULL_SLIDING)
 Kind = str  # "clean" | "ignored" | "wrong" | "compensated"

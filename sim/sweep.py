@@ -1,4 +1,5 @@
-"""Slip-angle sweeps over pressure and wear cases, all solved in one vectorised call (spec 2.11)."""
+"""Slip-angle sweeps over pressure and wear cases, all solved in one vectorised call (docs/model.md
+2.11)."""
 
 from __future__ import annotations
 
@@ -80,7 +81,7 @@ def run_sweep(
     extrapolate: bool = False,
     nodes: bool = False,
 ) -> Sweep:
-    """Solve every case at every slip angle [rad] in one call (spec 2.8a)."""
+    """Solve every case at every slip angle [rad] in one call (docs/model.md 2.8a)."""
     opt = options or preset.options
     al = np.asarray(alpha, dtype=np.float64).reshape(-1)
     tires = tuple(

@@ -24,7 +24,7 @@ COLUMNS: tuple[tuple[str, str], ...] = (
 
 
 def sweep_columns(sweep: Sweep) -> dict[str, NDArray[np.generic]]:
-    """Columns in TreadSim's sign convention (spec 0: alpha > 0 gives Fy > 0, Mz < 0)."""
+    """Columns in TreadSim's sign convention (docs/model.md 0: alpha > 0 gives Fy > 0, Mz < 0)."""
     n_c, n_a = len(sweep.cases), sweep.alpha.size
 
     def rep(v: object) -> NDArray[np.generic]:

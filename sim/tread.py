@@ -1,19 +1,19 @@
-"""One passage of the tread elements through the contact patch (spec 2.3, 2.6, 2.7).
+"""One passage of the tread elements through the contact patch (docs/model.md 2.3, 2.6, 2.7).
 
 Vectorised over operating points and rows (arrays of shape (M, R)); the loop runs over the
 n steps from the leading edge (k = 0, xi = 1) to the trailing edge (k = n, xi = -1).
 
-Kinematics (spec 2.3), with the belt line y_b(x) = y_m + c_s x + c_c x^2 / 2:
+Kinematics (docs/model.md 2.3), with the belt line y_b(x) = y_m + c_s x + c_c x^2 / 2:
 
     V_cx = V_c cos(alpha), V_sx = -V_cx kappa, V_sy = -V_c sin(alpha), V_r = V_cx - V_sx
     dt = dx / V_r,  ds_k = (V_sx, V_sy - V_r (c_s + c_c xbar_k)) dt,  xbar_k = mid-step point
-    mu_k = mu0 / (1 + a_mu |V_b|),  |V_b| = |ds_k| / dt                       (spec 2.6)
+    mu_k = mu0 / (1 + a_mu |V_b|),  |V_b| = |ds_k| / dt                       (docs/model.md 2.6)
 
-Element update by radial return (spec 2.7): e* = e_{k-1} - ds_k; adhesion if c_p |e*| <=
+Element update by radial return (docs/model.md 2.7): e* = e_{k-1} - ds_k; adhesion if c_p |e*| <=
 mu_s q(x_k), otherwise e_k = e* (mu_k q / c_p) / |e*|. A sliding element re-sticks only when
 c_p |e*| <= mu_k q (hysteresis, used only when mu_s > mu_k).
 
-Row sums with trapezoidal weights w_0 = w_n = dx/2, else dx (spec 2.2, 2.7):
+Row sums with trapezoidal weights w_0 = w_n = dx/2, else dx (docs/model.md 2.2, 2.7):
 
     Fx = sum w c_p e_x,  Fy = sum w c_p e_y,  Mz = sum w (x c_p e_y - y_b c_p e_x)
 """
@@ -35,7 +35,7 @@ BoolArray = NDArray[np.bool_]
 class Patch:
     """Per-point (M, 1) and per-row (M, R) inputs of a tread pass."""
 
-    alpha: FloatArray  # (M, 1) rad, Pacejka sign convention (spec 0)
+    alpha: FloatArray  # (M, 1) rad, Pacejka sign convention (docs/model.md 0)
     kappa: FloatArray  # (M, 1)
     v_c: FloatArray  # (M, 1) m/s
     mu0: FloatArray  # (M, 1)
@@ -52,7 +52,8 @@ class Patch:
 
 @dataclass(frozen=True)
 class Belt:
-    """Belt line in the contact, y_b = y_m + c_s x + c_c x^2 / 2, per point (M, 1) (spec 2.8)."""
+    """Belt line in the contact, y_b = y_m + c_s x + c_c x^2 / 2, per point (M, 1) (docs/model.md
+    2.8)."""
 
     y_m: FloatArray
     c_s: FloatArray
@@ -61,7 +62,7 @@ class Belt:
 
 @dataclass
 class Record:
-    """Per-node arrays of a recorded pass, shape (n + 1, M, R) (spec 2.7, 2.9)."""
+    """Per-node arrays of a recorded pass, shape (n + 1, M, R) (docs/model.md 2.7, 2.9)."""
 
     e_x: FloatArray
     e_y: FloatArray
@@ -73,7 +74,8 @@ class Record:
 
 
 def node_coordinates(n: int) -> tuple[FloatArray, FloatArray]:
-    """xi_k = 1 - 2k/n (leading to trailing edge) and trapezoidal weights / dx (spec 2.2)."""
+    """xi_k = 1 - 2k/n (leading to trailing edge) and trapezoidal weights / dx (docs/model.md
+    2.2)."""
     xi = 1.0 - 2.0 * np.arange(n + 1) / n
     w = np.ones(n + 1)
     w[0] = w[-1] = 0.5
@@ -95,7 +97,7 @@ def tread_pass(
     vr = vcx - vsx
     dx = 2.0 * p.a_j / n
     dt = dx / vr
-    # ds_y,k = V_sy dt - dx (c_s + c_c a_j xibar_k) = d0 - d1 xibar_k  (spec 2.3)
+    # ds_y,k = V_sy dt - dx (c_s + c_c a_j xibar_k) = d0 - d1 xibar_k  (docs/model.md 2.3)
     d0 = vsy * dt - dx * belt.c_s
     d1 = dx * belt.c_c * p.a_j
     bending = bool(np.any(d1 != 0.0))
@@ -106,7 +108,7 @@ def tread_pass(
     hyst = opt.mu_static_ratio > 1.0
 
     def mu_at(dsy: FloatArray) -> FloatArray:
-        # spec 2.6: mu = mu0 / (1 + a_mu |V_b|), |V_b| = |ds| / dt
+        # docs/model.md 2.6: mu = mu0 / (1 + a_mu |V_b|), |V_b| = |ds| / dt
         speed = np.abs(dsy) if lateral_only else np.hypot(dsx, dsy)
         return np.asarray(p.mu0 / (1.0 + amu_dt * speed))
 
@@ -126,7 +128,7 @@ def tread_pass(
             mu_qc = mu_at(dsy) * qc0
         phi = base[k] + skew[k] * p.epsilon if skewed else base[k]
         r_k = mu_qc * phi  # |e| at the kinetic friction limit
-        ey = np.subtract(ey, dsy, out=work_y)  # e* = e_{k-1} - ds_k (spec 2.7)
+        ey = np.subtract(ey, dsy, out=work_y)  # e* = e_{k-1} - ds_k (docs/model.md 2.7)
         if lateral_only and not hyst and record is None:
             ey = np.clip(ey, -r_k, r_k, out=Ey[k])  # radial return in one dimension
             continue
@@ -165,7 +167,7 @@ def _row_sums(
     belt: Belt,
     dx: FloatArray,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    # trapezoidal sums over the nodes, then over the rows (spec 2.7)
+    # trapezoidal sums over the nodes, then over the rows (docs/model.md 2.7)
     scale = p.cp_j * dx
     fy = np.sum(scale * np.tensordot(wt, Ey, axes=1), axis=1)
     mz = np.sum(scale * p.a_j * np.tensordot(wt * xi, Ey, axes=1), axis=1)

@@ -1,6 +1,6 @@
 """The simulator's own contact-length law: half-length from the vertical deflection.
 
-de Hoogh's relation (spec 2.4 sources, ftreadsim.m / edyn tire.cpp), with rho the vertical
+de Hoogh's relation (docs/model.md 2.4 sources, ftreadsim.m / edyn tire.cpp), with rho the vertical
 deflection of the tyre and r0 its unloaded radius:
 
     a = 0.4 r0 (rho/r0 + 2.25 sqrt(rho/r0))
@@ -24,7 +24,7 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class VerticalLaw:
-    """a(Fz) through the vertical deflection (spec 2.4 sources)."""
+    """a(Fz) through the vertical deflection (docs/model.md 2.4 sources)."""
 
     r0: float  # m, unloaded radius
     fz_ref: float  # N, load at which a equals Table 1

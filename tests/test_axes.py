@@ -1,4 +1,4 @@
-"""Axis maps into the internal ISO 8855 convention (can-interface.md section 2)."""
+"""Axis maps into the internal ISO 8855 convention (docs/can-interface.md section 2)."""
 
 import numpy as np
 import pytest
@@ -26,7 +26,7 @@ def test_sae_is_a_rotation_about_x():
     assert sae["fz"] < 0  # z down: the road pushes the tyre up
     assert sae["fy"] > 0 and sae["mz"] < 0
     assert sae["fx"] == 50.0 and sae["mx"] == 600.0
-    # x_pa = -Mz/(a Fy) is the same in every right-handed frame (spec 0)
+    # x_pa = -Mz/(a Fy) is the same in every right-handed frame (docs/model.md 0)
     assert -sae["mz"] / sae["fy"] == pytest.approx(-20.0 / -2000.0)
 
 

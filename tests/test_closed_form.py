@@ -52,7 +52,8 @@ def test_inverse_of_eq_3():
 
 
 def test_hyperbolic_form_cross_check():
-    """spec 1.3: lambda = x/3 + 2 sqrt(|p|/3) cosh(arccosh((3|q|/(2|p|)) sqrt(3/|p|))/3)."""
+    """docs/model.md 1.3: lambda = x/3 + 2 sqrt(|p|/3) cosh(arccosh((3|q|/(2|p|))
+    sqrt(3/|p|))/3)."""
     x = X_GRID
     p = np.abs(-x * (x + 3) / 3)
     q = np.abs(-x * (2 * x**2 + 9 * x + 27) / 27)

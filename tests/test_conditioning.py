@@ -1,4 +1,4 @@
-"""Conditioning and confidence (spec 1.5) against finite differences and Monte Carlo."""
+"""Conditioning and confidence (docs/model.md 1.5) against finite differences and Monte Carlo."""
 
 import numpy as np
 import pytest
@@ -11,7 +11,7 @@ FZ, A, C_P = 4000.0, 0.0555, 1.2174e7
 
 
 def test_derivative_against_central_difference():
-    """spec 1.6: d mu/dx at lambda = 0.7 is 3.4083163 (there with |Fy|/Fz = 0.5)."""
+    """docs/model.md 1.6: d mu/dx at lambda = 0.7 is 3.4083163 (there with |Fy|/Fz = 0.5)."""
     mu = 0.5 / (1.0 - 0.7**3)
     assert mu * float(dmu_dx_over_mu(0.7)) == pytest.approx(3.4083163, abs=1e-7)
     x0, h = float(trail_from_adhesion(0.7)), 1e-7
@@ -64,7 +64,8 @@ def test_mu_std_matches_monte_carlo(deg):
 
 
 def test_spec_sensitivity_row_two_degrees():
-    """spec 1.5 table at 2 deg: |Mz| 1 Nm smaller moves mu by -0.051, Fy +20 N by -0.0024."""
+    """docs/model.md 1.5 table at 2 deg: |Mz| 1 Nm smaller moves mu by -0.051, Fy +20 N by
+    -0.0024."""
     f = brush_forces(np.deg2rad(2.0), 1.0, FZ, A, C_P)
     base = float(estimate(f.fy, FZ, f.mz, A).mu)
     less_mz = float(estimate(f.fy, FZ, f.mz - 1.0, A).mu)

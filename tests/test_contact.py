@@ -1,4 +1,4 @@
-"""Contact half-length from the paper's Table 1 (spec 2.10)."""
+"""Contact half-length from the paper's Table 1 (docs/model.md 2.10)."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""The pressure-corrected estimator (spec 1.7) on the analytic skewed-parabola brush."""
+"""The pressure-corrected estimator (docs/model.md 1.7) on the analytic skewed-parabola brush."""
 
 import numpy as np
 import pytest
@@ -34,7 +34,8 @@ def test_equals_eqs_1_to_4_at_zero_skew():
 
 @pytest.mark.parametrize("eps", [0.0, 0.1, 0.3])
 def test_force_and_trail_against_numerical_integration(eps):
-    """f and g from the closed-form integrals against quadrature of the brush (spec 1.7)."""
+    """f and g from the closed-form integrals against quadrature of the brush (docs/model.md
+    1.7)."""
 
     def phi(xi):
         return 0.75 * (1 - xi**2) * (1 + eps * xi)
@@ -44,7 +45,7 @@ def test_force_and_trail_against_numerical_integration(eps):
         def load(xi, zeta=zeta):
             return min(zeta * (1 - xi), phi(xi))
 
-        # the kink where sliding starts, from the quadratic of spec 1.7
+        # the kink where sliding starts, from the quadratic of docs/model.md 1.7
         c = 1 - 4 * zeta / 3
         kink = [(-(1 + eps) + np.sqrt((1 + eps) ** 2 - 4 * eps * c)) / (2 * eps)] if eps else [-c]
         f_num = quad(load, -1, 1, points=kink, epsabs=1e-14, epsrel=1e-12)[0]

@@ -15,6 +15,7 @@ from daemon.core import Core
 from estimator import brush_forces
 from estimator.calibration import parse_calibration
 from estimator.chain import InputChain
+from estimator.combined_slip import carcass_lateral_stiffness
 from estimator.contact_load import contact_half_length_at_load
 from tests.brush_frames import C_P, decode_estimate, message
 from tests.daemon_configs import config_text
@@ -43,7 +44,11 @@ loaded_m = 0.300
 def _sensor_frames(chain: InputChain, alpha_deg: float, mu: float, fz: float) -> list[can.Message]:
     a = float(contact_half_length_at_load(fz, 2.4, "new").a)
     f = brush_forces(np.deg2rad(alpha_deg), mu, fz, a, C_P)
-    contact = {"fx": 150.0, "fy": float(f.fy), "fz": fz, "mx": 0.0, "my": 0.0, "mz": float(f.mz)}
+    fx = 0.03 * fz  # within the default fx_max (0.04 Fz)
+    # the moment at the contact centre carries Fx at the carcass offset Fy/KCL(2.4 bar)
+    # (docs/combined-slip.md), which the service takes out again after the chain
+    mz = float(f.mz) - fx * float(f.fy) / float(carcass_lateral_stiffness(2.4))
+    contact = {"fx": fx, "fy": float(f.fy), "fz": fz, "mx": 0.0, "my": 0.0, "mz": mz}
     s = {k: float(v) for k, v in chain.to_sensor(contact).items()}
     return [
         message("WFT_F_FR", Fx=s["fx"], Fy=s["fy"], Fz=s["fz"]),

@@ -1,4 +1,5 @@
-"""The deterministic core: quality states, deadlines, hold, gates, frames (can-interface.md 3-5).
+"""The deterministic core: quality states, deadlines, hold, gates, frames (docs/can-interface.md
+3-5).
 
 Time is injected: every event carries its monotonic time, so the expected tick of every
 transition is computed exactly.
@@ -26,8 +27,8 @@ STEP = 2 * MS
 
 @pytest.fixture
 def make_core(tmp_path):
-    def make(wheels=("FR",)) -> Core:
-        cfg = load_config(write_config(tmp_path, wheels=wheels))
+    def make(wheels=("FR",), extra="") -> Core:
+        cfg = load_config(write_config(tmp_path, wheels=wheels, extra=extra))
         core = Core(cfg, load_databases(cfg.buses), start_ns=0)
         core.bus_opened(0, "meas")
         return core
@@ -277,16 +278,78 @@ def test_status_frame_every_100_ms_alternating_pages(make_core):
 
 
 def test_gates_in_order_with_slip_angle_hysteresis(make_core):
-    d = Drive(make_core())
+    # the paper's fixed 2 deg gate stays available through config
+    d = Drive(make_core(extra="[gates]\nalpha_min_deg = 2.0\n"))
     d.run(400 * MS, {"FR": Point(2.5, 1.0)})
     assert d.qualities()[-1][1] == "VALID"
-    d.run(d.t + 100 * MS, {"FR": Point(1.85, 1.0, fz=4000.0)})  # above 2.0 - 0.3: still passes
+    # above 2.0 - 0.3: still passes (300 ms: the step itself is held by the transient gate)
+    d.run(d.t + 300 * MS, {"FR": Point(1.85, 1.0, fz=4000.0)})
     assert d.core.wheels[0].report.gate.name in ("NONE", "CONDITIONING", "MU_STD")
     d.run(d.t + 100 * MS, {"FR": Point(1.6, 1.0)})
     assert d.core.wheels[0].report.gate.name == "SLIP_ANGLE"
     d.run(d.t + 100 * MS, {"FR": Point(4.0, 1.0, speed=2.0)})
     assert d.core.wheels[0].report.gate.name == "SPEED"
     d.run(d.t + 100 * MS, {"FR": Point(4.0, 1.0, fx=800.0)})
+    assert d.core.wheels[0].report.gate.name == "FX"
+
+
+def test_low_friction_is_served_by_the_default_gates(make_core):
+    """mu = 0.3 slides fully at about 2.7 deg: the 0.5 deg floor lets the conditioning gate
+    judge the excitation, where the paper's 2 deg gate leaves almost nothing."""
+    ice = Point(1.2, 0.3)
+    default = Drive(make_core())
+    default.run(400 * MS, {"FR": ice})
+    assert default.qualities()[-1][1] == "VALID"
+    assert abs(decode_estimate(default.outputs[-1][1][0].data)["Mu"] - 0.3) <= 0.02
+    old = Drive(make_core(extra="[gates]\nalpha_min_deg = 2.0\n"))
+    old.run(400 * MS, {"FR": ice})
+    assert old.core.wheels[0].report.gate.name == "SLIP_ANGLE"
+
+
+def test_slip_angle_floor_has_hysteresis_at_the_default(make_core):
+    d = Drive(make_core(extra="[gates]\nfy_min = 0.0\n"))  # the slip-angle gate alone
+    d.run(400 * MS, {"FR": Point(1.0, 0.3)})
+    assert d.qualities()[-1][1] == "VALID"
+    d.run(d.t + 100 * MS, {"FR": Point(0.25, 0.3)})  # above 0.5 - 0.3: still passes
+    assert d.core.wheels[0].report.gate.name != "SLIP_ANGLE"
+    d.run(d.t + 100 * MS, {"FR": Point(0.15, 0.3)})
+    assert d.core.wheels[0].report.gate.name == "SLIP_ANGLE"
+
+
+def test_relative_fx_gate_scales_with_the_estimate(make_core):
+    """|Fx| <= fx_rel mu_hat Fz (0.3 * 0.3 * 4 kN = 360 N) bites before fx_max (0.2: 800 N)."""
+    d = Drive(make_core(extra="[gates]\nfx_max = 0.2\n"))
+    d.run(400 * MS, {"FR": Point(1.5, 0.3, fx=300.0)})
+    assert d.qualities()[-1][1] == "VALID"
+    d.run(d.t + 100 * MS, {"FR": Point(1.5, 0.3, fx=380.0)})
+    assert d.core.wheels[0].report.gate.name == "FX"
+    d.run(d.t + 100 * MS, {"FR": Point(1.5, 1.0, fx=380.0)})  # at mu = 1 the same Fx passes
+    assert d.core.wheels[0].report.gate.name != "FX"
+
+
+def test_a_step_is_held_by_the_transient_gate_then_valid(make_core):
+    """A step of the operating point mixes two states in the filters: no VALID tick until
+    they settled, then the new state alone (docs/excitation.md, the transient gate)."""
+    d = Drive(make_core())
+    d.run(500 * MS, {"FR": Point(3.0, 1.0)})
+    step = d.t
+    d.run(d.t + 400 * MS, {"FR": Point(2.0, 0.6)})
+    after = [(t, e) for t, e in d.estimates() if t > step]
+    first_valid = next(t for t, e in after if e["Quality"] == "VALID")
+    held = [e for t, e in after if t < first_valid]
+    assert 50 * MS <= first_valid - step <= 300 * MS
+    assert held and {str(e["Quality"]) for e in held} == {"HELD_LOW_EXCITATION"}
+    for t, e in after:
+        if e["Quality"] == "VALID":
+            assert e["Mu"] == pytest.approx(0.6, abs=0.01), (t - step, e)
+
+
+def test_default_fx_max_holds_drive_force_at_low_friction(make_core):
+    """The default fx_max (docs/combined-slip.md: 0.04) binds before fx_rel at mu = 0.3."""
+    d = Drive(make_core())
+    d.run(400 * MS, {"FR": Point(1.5, 0.3, fx=150.0)})  # 0.0375 Fz
+    assert d.qualities()[-1][1] == "VALID"
+    d.run(d.t + 100 * MS, {"FR": Point(1.5, 0.3, fx=200.0)})  # 0.05 Fz < 0.3 mu Fz = 360 N
     assert d.core.wheels[0].report.gate.name == "FX"
 
 

@@ -11,6 +11,7 @@ import sys
 import threading
 import time
 import uuid
+from collections import Counter
 
 import can
 import pytest
@@ -36,6 +37,7 @@ class Feeder(threading.Thread):
         self.bus = can.Bus(interface="virtual", channel=channel)
         self.points, self.seconds = points, seconds
         self.stop_event = threading.Event()
+        self.sent: Counter[int] = Counter()  # frames sent, by ID
 
     def run(self) -> None:
         t0 = time.monotonic()
@@ -48,6 +50,7 @@ class Feeder(threading.Thread):
             for wheel, p in self.points.items():
                 for msg in wheel_frames(wheel, p, k * 0.002):
                     self.bus.send(msg)
+                    self.sent[msg.arbitration_id] += 1
         self.bus.shutdown()
 
 
@@ -75,11 +78,13 @@ def test_service_estimates_each_wheel_and_sends_only_its_frames(tmp_path):
     feeder.start()
     stats = service.run(duration_s=1.5)
     feeder.stop_event.set()
-    frames = [m for m in listener.collect() if m.arbitration_id >= 0x300]
-    # nothing outside the allow-list is ever sent (inputs come from the feeder)
-    assert {m.arbitration_id for m in listener.frames} - ALLOWED <= {
-        m.arbitration_id for m in listener.frames if m.arbitration_id < 0x300
-    }
+    feeder.join(5)
+    received = listener.collect()
+    frames = [m for m in received if m.arbitration_id in ALLOWED]
+    # nothing outside the allow-list is ever sent: every other frame on the channel is one
+    # of the feeder's, frame for frame (a service frame on an input ID would be one more)
+    others = Counter(m.arbitration_id for m in received if m.arbitration_id not in ALLOWED)
+    assert others == feeder.sent and not set(feeder.sent) & ALLOWED
     assert {m.arbitration_id for m in frames} == ALLOWED
     for wheel, fid, mu in (("FL", 0x300, 0.7), ("FR", 0x301, 1.05)):
         mine = [m for m in frames if m.arbitration_id == fid]
@@ -115,7 +120,8 @@ def test_malformed_frames_do_not_stop_the_service(tmp_path):
     def tick(t_ns: int, missed: int = 0):  # type: ignore[no-untyped-def]
         out = original(t_ns, missed)
         if service.core.error_frames == 2:  # the junk has been handled
-            after_junk.append((service.core.wheels[0].report.quality.name, out[0].fields))
+            report = service.core.wheels[0].report
+            after_junk.append((f"{report.quality.name}/{report.gate.name}", out[0].fields))
         return out
 
     service.core.tick = tick  # type: ignore[method-assign]
@@ -124,7 +130,7 @@ def test_malformed_frames_do_not_stop_the_service(tmp_path):
     service.run(duration_s=1.1)
     assert service.core.rejected.most_common(1)[0][1] == 50
     assert service.core.error_frames == 2
-    valid = [f for q, f in after_junk if q == "VALID"]
+    valid = [f for q, f in after_junk if q.startswith("VALID/")]
     assert valid, [q for q, _ in after_junk]  # the service kept estimating after the junk
     assert valid[-1].mu == pytest.approx(0.9, abs=0.01)  # type: ignore[union-attr]
     junk.shutdown()
@@ -188,8 +194,10 @@ def test_service_waits_for_a_missing_bus_and_reports_bus_fault(tmp_path):
         service.run(duration_s=1.5)  # two failed opens back off 0.1 + 0.2 s first
     finally:
         Core.tick = original  # type: ignore[method-assign]
-    assert seen[0] == "BUS_FAULT"
-    assert "INITIALISING" in seen or "HELD_INPUT_TIMEOUT" in seen  # once the bus opened
+    # BUS_FAULT until the bus opens, then INITIALISING: no input has ever been received
+    opened = seen.index("INITIALISING")
+    assert opened >= 1 and set(seen[:opened]) == {"BUS_FAULT"}
+    assert set(seen[opened:]) == {"INITIALISING"}
     assert len(attempts) == 3
 
 

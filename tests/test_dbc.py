@@ -1,4 +1,4 @@
-"""The reference CAN matrix (dbc/tiremu.dbc) against can-interface.md sections 2-5."""
+"""The reference CAN matrix (dbc/tiremu.dbc) against docs/can-interface.md sections 2-5."""
 
 from __future__ import annotations
 

@@ -288,6 +288,6 @@ def test_damaged_log_writes_the_rows_before_and_fails(
     except Exception as exc:
         partial = exc.partial  # type: ignore[attr-defined]
     assert rows == Decoder([dbs[0]]).decode(partial).values
-    rc, err = _run(capsys, bad, "--dbc", reference_dbc_path(), "-o", out, "--tolerant")
+    rc, err = _run(capsys, bad, "--dbc", reference_dbc_path(), "-o", out, "--tolerant", "--force")
     assert rc == 0 and "skipped" in err
     assert pq.read_table(out).num_rows >= rows

@@ -1,4 +1,4 @@
-"""AUTOSAR E2E profile 11 (dbc.e2e) against can-interface.md section 5."""
+"""AUTOSAR E2E profile 11 (dbc.e2e) against docs/can-interface.md section 5."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Spec test I2 (brush round trip) and the estimator's statuses (spec 1.2-1.5)."""
+"""Spec test I2 (brush round trip) and the estimator's statuses (docs/model.md 1.2-1.5)."""
 
 import numpy as np
 import pytest
@@ -10,7 +10,7 @@ from estimator import EstimatorConfig, Status, brush_forces, estimate, sliding_l
 from estimator.axes import CONVENTIONS, AxisMap
 
 FZ, A = 4000.0, 0.0555
-C_P = 1.2174e7  # N/m^2: C_Falpha = 75 kN/rad (spec 1.5)
+C_P = 1.2174e7  # N/m^2: C_Falpha = 75 kN/rad (docs/model.md 1.5)
 
 
 def _grid(mu: float) -> np.ndarray:
@@ -34,7 +34,7 @@ def test_brush_round_trip_in_every_convention(mu, convention):
 
 
 def test_mixing_frames_is_detected_as_negative_trail():
-    """ISO Fy with SAE Mz makes x_pa negative at small slip (spec 0)."""
+    """ISO Fy with SAE Mz makes x_pa negative at small slip (docs/model.md 0)."""
     f = brush_forces(np.deg2rad(1.0), 1.0, FZ, A, C_P)
     e = estimate(f.fy, FZ, -f.mz, A)
     assert e.x_pa < 0
@@ -90,7 +90,7 @@ def test_std_gate():
 
 
 def test_magnitude_form_overestimates_when_the_moment_reverses():
-    """spec 3.4: a reversed Mz read as |Mz| looks like partial adhesion: mu > |Fy|/Fz."""
+    """docs/model.md 3.4: a reversed Mz read as |Mz| looks like partial adhesion: mu > |Fy|/Fz."""
     fy, mz = -3800.0, -5.0  # Mz reversed in full sliding (resultant ahead of the centre)
     sign_aware = estimate(fy, FZ, mz, A)
     magnitude = estimate(fy, FZ, mz, A, EstimatorConfig(trail_form="magnitude"))

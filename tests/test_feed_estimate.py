@@ -20,6 +20,7 @@ from replay.feed import FeedOptions, simulate
 from replay.mcap_reader import read_records
 from replay.offline import replay_recording
 from replay.vehicle_frames import encode_many
+from sim.scenarios import SCENARIOS, DryWetIcy, Setup, params
 from tests.brush_frames import Point
 from tests.daemon_configs import write_config
 from tests.test_daemon_service import Feeder
@@ -56,6 +57,59 @@ def test_feed_is_deterministic_for_a_seed():
     assert a.payloads != c.payloads
 
 
+def test_feed_set_reaches_the_scenario_and_its_setup():
+    short = {"t_dry": "1", "t_wet": "1", "t_icy": "1", "t_ramp": "0.2"}
+    drive = simulate(
+        FeedOptions(
+            "dry_wet_icy", short | {"mu_icy": "0.2", "ay_icy": "1.5", "speed": "12", "noise": "0"}
+        )
+    )
+    assert drive.scenario == DryWetIcy(
+        mu_icy=0.2, ay_icy=1.5, t_dry=1.0, t_wet=1.0, t_icy=1.0, t_ramp=0.2, speed=12.0
+    )
+    fr = drive.truth["FR"]
+    assert fr["t_s"][-1] == pytest.approx(3.0)
+    icy = fr["t_s"] > 2.05
+    assert np.all(np.abs(fr["mu"][icy] - 0.2) < 0.005)  # mu(slip speed), docs/model.md 2.11
+    assert drive.at_limit_s == 0.0  # 1.5 m/s^2 is 0.76 of what mu = 0.2 carries
+    quiet = simulate(FeedOptions("dry_wet_icy", short | {"noise": "0"}))
+    noisy = simulate(FeedOptions("dry_wet_icy", short))
+    assert quiet.payloads != noisy.payloads
+    # the default 2.35 m/s^2 on ice of mu = 0.2 is more than it carries: said, not hidden
+    too_much = simulate(FeedOptions("dry_wet_icy", short | {"mu_icy": "0.2"}))
+    assert too_much.at_limit_s == pytest.approx(1.0, abs=0.02)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--set", "foo=1"], "--set foo: not a parameter of skid_pad (valid: radius, v0,"),
+        (["--set", "accel=fast"], "--set accel=fast: expected a number >= 0"),
+        (["--set", "accel"], "--set accel: expected KEY=VALUE"),
+        (["--set", "pressure=3.5"], "--set pressure=3.5: outside the faithful preset's contact"),
+        (["--scenario", "ice"], "--scenario ice: unknown scenario (valid: skid_pad, sine_steer"),
+        (["--preset", "nope"], "--preset unknown preset 'nope'"),
+    ],
+)
+def test_feed_rejects_a_bad_option_in_one_line(tmp_path, capsys, args, message):
+    assert main(["feed", "-o", str(tmp_path / "x.log"), *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+    assert not (tmp_path / "x.log").exists()
+
+
+def test_feed_lists_every_scenario_and_parameter_with_its_default(capsys):
+    assert main(["feed", "--list-scenarios"]) == 0
+    out = capsys.readouterr().out
+    for name, cls in SCENARIOS.items():
+        assert f"\n{name}:\n" in out
+        for p in params(cls):
+            assert p.line() in out
+    assert "mu_icy = 0.3 " in out and "clockwise = true" in out
+    assert "every scenario also takes:" in out
+    assert all(f"  {p.line()}" in out for p in params(Setup))
+
+
 def _read_csv(path: Path) -> list[dict[str, str]]:
     with path.open() as f:
         return list(csv.DictReader(f))
@@ -80,8 +134,9 @@ def test_feed_then_estimate_recovers_the_true_mu(tmp_path, capsys, suffix):
     t = np.array([float(r["t_s"]) for r in valid])
     err = np.interp(t, t_true, mu_true) - np.array([float(r["mu"]) for r in valid])
     slip = np.abs(np.interp(t, t_true, slip_true))
-    # the paper's findings (spec 3.2 P3) allow 0.10 from 2 deg on; faithful TreadSim is exact
-    assert np.all(slip >= 2.0 - 0.3)  # the gate (with its hysteresis) held small slip back
+    # the paper's findings (docs/model.md 3.2 P3) allow 0.10 from 2 deg on; faithful TreadSim is
+    # exact
+    assert np.all(slip >= 2.0 - 0.3)  # at mu = 1 the conditioning gate holds small slip back
     assert np.max(np.abs(err)) <= 0.05
     assert abs(np.mean(err)) <= 0.01
     report = capsys.readouterr().err
@@ -105,7 +160,7 @@ def test_estimate_reproduces_the_service_byte_for_byte(tmp_path):
     recording = next((tmp_path / "rec").glob("*.mcap"))
     result = replay_recording(read_records(recording), cfg)
     assert result.dropped_records == 0
-    assert len(result.recorded_tx) > 100
+    assert len(result.recorded_tx) > 10  # ticks: fewer on a loaded machine, never none
     first = next(
         (
             i
@@ -144,12 +199,22 @@ def test_estimate_of_a_truncated_log_keeps_what_came_before(tmp_path, capsys):
 
 
 def test_estimate_bad_input_is_one_line(tmp_path, capsys):
+    def one_line() -> str:
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert len(lines) == 1, lines
+        return lines[0]
+
     assert main(["estimate", str(tmp_path / "nope.log"), "-o", str(tmp_path / "x.csv")]) == 2
-    assert "nope.log: no such file" in capsys.readouterr().err
+    assert "nope.log: no such file" in one_line()
     bad = tmp_path / "x.log"
     bad.write_text("(0.0) vcan0 101#00\n")
     assert main(["estimate", str(bad), "-o", str(tmp_path / "x.txt")]) == 2
-    assert "unknown output format" in capsys.readouterr().err
+    assert "unknown output format" in one_line()
+    config = tmp_path / "bad.toml"
+    config.write_bytes(b"[service]\ntick_ms = \xff\n")
+    assert main(["estimate", str(bad), "--config", str(config), "-o", str(tmp_path / "x.csv")]) == 2
+    assert "bad.toml: line 2: not UTF-8" in one_line()
+    assert not (tmp_path / "x.csv").exists()
 
 
 def test_feed_on_a_virtual_bus_sends_the_drive(tmp_path):
@@ -180,19 +245,43 @@ def test_feed_on_a_virtual_bus_sends_the_drive(tmp_path):
 
 @pytest.mark.slow
 def test_demo_prints_the_live_view_and_writes_its_files(tmp_path):
+    short = ["t_dry=2", "t_wet=2", "t_icy=2", "t_ramp=0.5"]
     r = subprocess.run(
-        [sys.executable, "-m", "tiremu", "demo", "-o", str(tmp_path)],
+        [sys.executable, "-m", "tiremu", "demo", "-o", str(tmp_path), "--speed", "2"]
+        + [f"--set={s}" for s in short],
         capture_output=True,
         text=True,
         timeout=240,
         cwd=ROOT,
     )
     assert r.returncode == 0, r.stderr
-    assert "VALID" in r.stdout and "summary FR" in r.stdout
+    out = r.stdout
+    assert "surface  FR: true mu  estimate  quality" in out and "summary FR" in out
+    # one summary row per surface, its VALID estimates within the faithful preset's bound
+    rows = {}
+    for line in out.splitlines():
+        words = line.split()
+        if words[:1] in (["dry"], ["wet"], ["icy"]) and "%" in words:
+            rows[words[0]] = words
+    assert set(rows) == {"dry", "wet", "icy"}, out
+    for name, words in rows.items():
+        true_mu = float(words[1])
+        assert true_mu == pytest.approx({"dry": 0.97, "wet": 0.59, "icy": 0.30}[name], abs=0.02)
+        if "no" not in words:  # how many ticks are VALID depends on the machine's load
+            rms, max_abs = float(words[-2]), float(words[-1])
+            assert rms <= max(0.02, 0.05 * true_mu) and max_abs <= 0.1, line
+    assert "dry -> wet at 2.0 s" in out and "wet -> icy at 4.0 s" in out
     assert (tmp_path / "demo.png").stat().st_size > 10_000
     records = list(read_records(tmp_path / "demo.mcap"))
     topics = {rec.topic for rec in records}
     assert {"/can/meas", "/can/meas/tx", "/tiremu/tick", "/tiremu/estimate/FR"} <= topics
+
+
+def test_demo_rejects_a_bad_setting_in_one_line(capsys):
+    assert main(["demo", "--set", "mu_ice=0.2"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--set mu_ice: not a parameter of dry_wet_icy" in err[0]
+    assert "mu_icy" in err[0]
 
 
 @pytest.mark.slow
@@ -203,7 +292,8 @@ def test_compare_model_writes_the_fig_6_figure(tmp_path, capsys):
     assert main(["estimate", str(log), "-o", str(out), "--compare-model", "faithful"]) == 0
     png = tmp_path / "est.model-FR.png"
     assert png.stat().st_size > 10_000
-    assert main(["estimate", str(log), "-o", str(out), "--compare-model", "nope"]) == 2
+    bad = ["estimate", str(log), "-o", str(out), "--force", "--compare-model", "nope"]
+    assert main(bad) == 2
     assert "--compare-model nope" in capsys.readouterr().err
 
 

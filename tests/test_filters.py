@@ -1,4 +1,4 @@
-"""Streaming low-pass filters with explicit state (can-interface.md sections 3 and 6)."""
+"""Streaming low-pass filters with explicit state (docs/can-interface.md sections 3 and 6)."""
 
 import numpy as np
 import pytest

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gc
+import importlib.util
 import logging
 from pathlib import Path
 
@@ -251,9 +252,21 @@ def test_unknown_extension_lists_supported(tmp_path: Path) -> None:
     assert all(ext in str(info.value) for ext in SUPPORTED)
 
 
+def test_mf4_without_asammdf_is_one_line_naming_the_extra(tmp_path: Path) -> None:
+    """The MF4 path that `make test` exercises: asammdf is in no test extra, since with it
+    `import can` imports asammdf and pandas and the service starts slower
+    (docs/fuzzing.md); test_mf4 runs where the `mf4` extra is installed."""
+    if importlib.util.find_spec("asammdf") is not None:
+        pytest.skip("asammdf is installed: test_mf4 reads MF4 files")
+    path = tmp_path / "x.mf4"
+    path.write_bytes(b"MDF     4.10    ")
+    with pytest.raises(LogError, match=r"x\.mf4: reading MF4 needs asammdf .*tiremu\[mf4\]"):
+        list(read_log(path))
+
+
 @pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_mf4(tmp_path: Path) -> None:
-    pytest.importorskip("asammdf")
+    pytest.importorskip("asammdf", reason="MF4 needs the mf4 extra (pip install 'tiremu[mf4]')")
     sent = _frames(60, kinds="dx")
     path = tmp_path / "x.mf4"
     with can.io.MF4Writer(str(path)) as w:

@@ -1,4 +1,4 @@
-"""daemon.recording.Recorder and the format of can-interface.md section 7."""
+"""daemon.recording.Recorder and the format of docs/can-interface.md section 7."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import errno
 import hashlib
 import json
 import os
+import random
 import signal
 import stat
 import subprocess
@@ -88,6 +89,10 @@ def test_round_trip_of_every_record_kind(tmp_path: Path) -> None:
             {"kind": "bus_closed", "t_mono_ns": 4_000_000, "bus": "vcan0", "error": "ENODEV"},
         )
     )
+    log = {"timestamp": {"sec": 1_700_000_000, "nsec": 300_000_000}, "level": 4,
+           "message": "bus_closed bus=vcan0 error=ENODEV", "name": "tiremu", "file": "",
+           "line": 0}  # fmt: skip
+    expected.append(("/tiremu/log", 1_700_000_000_300_000_000, log))
     est = {"mu": 0.95, "quality": Quality.FULL_SLIDING, "mu_std": "NOT_AVAILABLE", "age": 0.03,
            "slip_angle": -4.5, "lower_bound": True}  # fmt: skip
     rec.estimate("FR", 5_000_000, 1_700_000_000_400_000_000, est)
@@ -95,7 +100,16 @@ def test_round_trip_of_every_record_kind(tmp_path: Path) -> None:
         (
             "/tiremu/estimate/FR",
             1_700_000_000_400_000_000,
-            {"wheel": "FR", "t_mono_ns": 5_000_000, **est, "quality": "FULL_SLIDING"},
+            {
+                "wheel": "FR",
+                "t_mono_ns": 5_000_000,
+                **est,
+                "mu_std": None,
+                "quality": "FULL_SLIDING",
+                "quality_code": 3,
+                "available": True,
+                "codes": {"mu_std": "NOT_AVAILABLE"},
+            },
         )
     )
     rec.close()
@@ -328,7 +342,7 @@ def test_bad_records_are_dropped_not_raised(tmp_path: Path) -> None:
     rec.frame("can0", "not a message", 1, 1)  # type: ignore[arg-type]
     rec.frame("can0", _msg(1), 2, 2)
     rec.close()
-    assert rec.dropped == 4
+    assert rec.dropped == 5  # the event and its /tiremu/log record
     assert rec.state == "off"
     assert [r.data["t_mono_ns"] for r in read_records(rec.segments[0])] == [2]
 
@@ -388,7 +402,7 @@ def test_sigkill_loses_at_most_about_one_second(tmp_path: Path) -> None:
         range(1, len(frames) + 1)
     )  # nothing in between lost
     lost = sent - len(frames)
-    # the flush interval (0.5 s) and a margin; the spec allows about 1 s
+    # the flush interval (0.5 s) and a margin; docs/can-interface.md allows about 1 s
     assert 0 <= lost <= 0.7 * rate, f"lost {lost} of {sent} frames ({lost / rate:.2f} s)"
     recovered = tmp_path / "recovered.mcap"
     report = recover(part, recovered)
@@ -397,3 +411,123 @@ def test_sigkill_loses_at_most_about_one_second(tmp_path: Path) -> None:
     again = read_records(recovered)
     assert [r.sequence for r in again] == [r.sequence for r in frames]
     assert again.stats.indexed  # the recovered file has its footer and index
+
+
+# -- recover: resynchronise after damage, report honestly --------------------------------
+
+
+def _chunked_recording(tmp_path: Path, frames: int = 3000) -> Path:
+    """A finished recording of ``frames`` frames (a tick every 10) in many 4 KiB chunks."""
+    cfg = tmp_path / "tiremu.toml"
+    cfg.write_text("[service]\ntick_ms = 10\n")
+    rec = Recorder(tmp_path / "rec", attachments=[cfg], chunk_size=4096)
+    rec.start()
+    rng = random.Random(frames)
+    for i in range(frames):
+        rec.frame("can0", _msg(i, data=rng.randbytes(8)), 1000 + i, 10_000 + i)
+        if i % 10 == 0:
+            rec.tick(1000 + i, 10_000 + i, 0)
+    rec.close()
+    [path] = rec.segments
+    return path
+
+
+def _keys(records: list[Any]) -> set[tuple[str, int, int, str]]:
+    return {(r.topic, r.sequence, r.log_time, json.dumps(r.data, sort_keys=True)) for r in records}
+
+
+def _chunk_spans(path: Path) -> list[tuple[int, int]]:
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    return sorted((c.chunk_start_offset, c.chunk_length) for c in summary.chunk_indexes)
+
+
+@pytest.mark.parametrize("where", ["inside a chunk", "between chunks", "in the summary"])
+def test_recover_resynchronises_after_inserted_bytes(tmp_path: Path, where: str) -> None:
+    path = _chunked_recording(tmp_path)
+    intact = list(read_records(path))
+    spans = _chunk_spans(path)
+    start, length = spans[len(spans) // 2]
+    at = {
+        "inside a chunk": start + length // 2,
+        "between chunks": start,
+        "in the summary": spans[-1][0] + spans[-1][1] + 200,
+    }[where]
+    raw = path.read_bytes()
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(raw[:at] + random.Random(at).randbytes(58) + raw[at:])
+    report = recover(damaged, tmp_path / "fixed.mcap")
+    kept = list(read_records(tmp_path / "fixed.mcap"))
+    assert _keys(kept) <= _keys(intact)  # nothing that was not in the recording
+    per_chunk = len(intact) / len(spans)
+    if where == "inside a chunk":  # that one chunk is lost, and said so
+        assert len(intact) - 2 * per_chunk <= report.kept < len(intact)
+        assert report.lost_at_least == len(intact) - report.kept
+        assert report.damaged_ranges == 1
+    else:
+        assert report.kept == len(intact) and report.lost_at_least == 0
+    assert report.attachments == ["tiremu.toml"]
+
+
+def test_recover_keeps_every_intact_chunk_after_random_damage(tmp_path: Path) -> None:
+    """Seeded random damage (insert, delete, overwrite) anywhere in a recording: what is
+    kept is intact records only, and the report's loss accounts for the rest."""
+    path = _chunked_recording(tmp_path, frames=1500)
+    intact = list(read_records(path))
+    raw = path.read_bytes()
+    spans = _chunk_spans(path)
+    rng = random.Random(12)
+    for case in range(12):
+        at = rng.randrange(8, len(raw))  # after the magic
+        n = rng.randint(1, 80)
+        kind = case % 3
+        noise = rng.randbytes(n)
+        data = (raw[:at] + noise + raw[at:], raw[:at] + raw[at + n :],
+                raw[:at] + noise + raw[at + n :])[kind]  # fmt: skip
+        src = tmp_path / f"d{case}.mcap"
+        src.write_bytes(data)
+        dst = tmp_path / f"f{case}.mcap"
+        report = recover(src, dst)
+        kept = list(read_records(dst))
+        assert _keys(kept) <= _keys(intact), case
+        hit = sum(1 for s, ln in spans if s - 9 <= at <= s + ln + n) or 1
+        assert report.kept >= len(intact) - (hit + 1) * len(intact) / len(spans), case
+        assert report.kept + report.lost_at_least >= len(intact) - len(intact) / len(spans), case
+
+
+def test_recover_command_with_nothing_kept_is_an_error(tmp_path: Path) -> None:
+    path = _chunked_recording(tmp_path, frames=200)
+    raw = bytearray(path.read_bytes())
+    for start, length in _chunk_spans(path):  # every chunk's data damaged
+        raw[start + length // 2] ^= 0xFF
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(raw))
+    out = tmp_path / "fixed.mcap"
+    r = subprocess.run(
+        [sys.executable, "-m", "tiremu", "recover", str(damaged), "-o", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 1
+    assert "nothing to recover" in r.stderr and "Traceback" not in r.stderr
+    assert not out.exists()
+
+
+def test_recover_command_reports_what_was_lost(tmp_path: Path) -> None:
+    path = _chunked_recording(tmp_path)
+    spans = _chunk_spans(path)
+    start = spans[3][0]
+    raw = path.read_bytes()
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(raw[: start + 100] + bytes(range(58)) + raw[start + 100 :])
+    r = subprocess.run(
+        [sys.executable, "-m", "tiremu", "recover", str(damaged), "-o", str(tmp_path / "f.mcap")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 0, r.stderr
+    lost = int(r.stderr.split("at least ")[1].split()[0].replace(",", ""))
+    assert lost > 0 and "damaged bytes skipped in 1 places" in r.stderr

@@ -136,7 +136,7 @@ def test_removing_the_offset_repairs_the_estimate_at_one_degree():
     its table reads +0.124 for mu_act - mu_est. In ISO axes at alpha = +1 deg, Fy < 0, so
     that offset is -80 N, and the estimate comes out 0.12 low.
     """
-    c_p = C_FA / (2 * A * A)  # brush model: C_Fa = 2 c_p a^2 (spec 1.1)
+    c_p = C_FA / (2 * A * A)  # brush model: C_Fa = 2 c_p a^2 (docs/model.md 1.1)
     est = ResidualOffsetEstimator(ResidualConfig(sample_rate_hz=FS, time_constant_s=10.0))
     offsets = est.update(_straight(int(8 * 10.0 * FS), fy0=-80.0, mz0=0.0))
     f = brush_forces(np.deg2rad(1.0), 1.0, FZ, A, c_p)

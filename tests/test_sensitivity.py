@@ -1,6 +1,6 @@
 """The input-chain sensitivity study and its acceptance scenario.
 
-References independent of the study's code: the rows of spec 3.3's mechanism table
+References independent of the study's code: the rows of docs/model.md 3.3's mechanism table
 (config F), a closed-form full-sliding error for camber, and, for the acceptance scenario,
 an estimate built here from the sampled (noisy) transducer streams.
 """
@@ -50,7 +50,7 @@ def _curve(report: SensitivityReport, study: str, label_start: str):  # type: ig
     return next(c for c in st.curves if c.label.startswith(label_start))
 
 
-# spec 3.3, config F (faithful, new, 2.4 bar): mu_err at 0.25, 0.5, 1, 2, 4, 8, 10, 15 deg
+# docs/model.md 3.3, config F (faithful, new, 2.4 bar): mu_err at 0.25, 0.5, 1, 2, 4, 8, 10, 15 deg
 SPEC_33 = {
     ("camber", "clean"): [0.005, 0.002, -0.001, -0.001, -0.001, 0.000, 0.000, 0.000],
     ("fy_offset", "Fy0 = +80 N, ignored"): [0.721, 0.418, 0.124, 0.002, -0.02, -0.02, -0.02, -0.02],

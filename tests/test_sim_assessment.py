@@ -1,4 +1,5 @@
-"""The paper's findings (spec 3.2, P1-P10) on config R, from the model and the estimator."""
+"""The paper's findings (docs/model.md 3.2, P1-P10) on config R, from the model and the
+estimator."""
 
 from __future__ import annotations
 
@@ -40,7 +41,7 @@ def err(paper_sweep: Sweep) -> np.ndarray:
     sw, s = paper_sweep, paper_sweep.state
     a = np.array([[contact_half_length(c.pressure, str(c.wear))] for c in sw.cases])
     mu0 = np.array([[0.92 if c.wear == "worn" else 1.0] for c in sw.cases])
-    act = mu0 / (1.0 + 0.03 * 16.7 * np.sin(sw.alpha))  # spec 2.11
+    act = mu0 / (1.0 + 0.03 * 16.7 * np.sin(sw.alpha))  # docs/model.md 2.11
     est = estimate(s.fy, 4000.0, s.mz, a, EstimatorConfig(trail_form="magnitude")).mu
     return act - est
 
@@ -75,7 +76,8 @@ def test_p4_slight_over_estimation_above_10_deg(paper_sweep: Sweep, err: np.ndar
 
 
 def test_p4_needs_the_magnitude_form(paper_sweep: Sweep) -> None:
-    # spec 3.4: sign-aware x_pa reads the reversed Mz as full sliding, |err| tiny at >= 8 deg
+    # docs/model.md 3.4: sign-aware x_pa reads the reversed Mz as full sliding, |err| tiny at >= 8
+    # deg
     ev = evaluate(paper_sweep, trail_form="sign-aware")
     assert np.abs(ev.err[:, window(paper_sweep, 8.0, 15.0)]).max() <= 0.005
 
@@ -144,7 +146,7 @@ def test_p10_case_spread_small_slip_vs_large(paper_sweep: Sweep, err: np.ndarray
 
 
 def test_faithful_config_reproduces_no_paper_error(faithful_sweep: Sweep) -> None:
-    # spec 2.11: the estimator is exact for config F up to discretisation
+    # docs/model.md 2.11: the estimator is exact for config F up to discretisation
     ev = evaluate(faithful_sweep, trail_form="sign-aware")
     assert np.abs(ev.err[:, window(faithful_sweep, 0.5, 15.0)]).max() <= 0.006
     i = faithful_sweep.index(2.4, "new")

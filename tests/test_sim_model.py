@@ -1,4 +1,5 @@
-"""TreadSim steady-state model: spec 3.1 (I3-I10) and its agreement with independent references."""
+"""TreadSim steady-state model: docs/model.md 3.1 (I3-I10) and its agreement with independent
+references."""
 
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ from sim.sweep import cases_of, run_sweep
 DEG = np.pi / 180.0
 FAITHFUL = load_preset("faithful")
 PAPER = load_preset("paper")
-BASE = FAITHFUL.tire(2.4, "new")  # new tyre at 2.4 bar, config F (spec 2.11)
+BASE = FAITHFUL.tire(2.4, "new")  # new tyre at 2.4 bar, config F (docs/model.md 2.11)
 RIGID = BASE.with_(kcl=np.inf, kct=np.inf, c_bend=np.inf)
 TABLE1 = [(p, w) for p in (2.0, 2.4, 2.8) for w in ("new", "worn")]
 
@@ -59,7 +60,7 @@ def test_i3_error_falls_with_n() -> None:
 def test_rigid_model_signs_and_odd_symmetry() -> None:
     alpha = np.array([1.0, 3.0]) * DEG
     pos, neg = solve(alpha, RIGID, FAITHFUL.options), solve(-alpha, RIGID, FAITHFUL.options)
-    assert np.all(pos.fy > 0) and np.all(pos.mz < 0)  # Pacejka convention (spec 0)
+    assert np.all(pos.fy > 0) and np.all(pos.mz < 0)  # Pacejka convention (docs/model.md 0)
     np.testing.assert_allclose(neg.fy, -pos.fy, rtol=1e-12)
     np.testing.assert_allclose(neg.mz, -pos.mz, rtol=1e-12)
 
@@ -122,7 +123,7 @@ def test_dehoogh_trapezoid_integral_and_centroid() -> None:
     total, _ = integrate.quad(lambda x: float(shape.line_load(x, 1.0, a)), -a, a, points=kinks)
     moment, _ = integrate.quad(lambda x: x * float(shape.line_load(x, 1.0, a)), -a, a, points=kinks)
     assert total == pytest.approx(1.0, rel=1e-9)
-    assert moment / total / a == pytest.approx(0.063, abs=1e-3)  # spec 2.4 [D]: +0.063 a
+    assert moment / total / a == pytest.approx(0.063, abs=1e-3)  # docs/model.md 2.4 [D]: +0.063 a
 
 
 def test_discrete_load_converges_to_fz_in_full_sliding() -> None:
@@ -234,10 +235,10 @@ def test_presets_table1_agrees_with_estimator_contact(p: float, w: str) -> None:
 
 def test_paper_extensions_eq5_eq6_and_tread_stiffness() -> None:
     t = FAITHFUL.tire(2.0, "new")
-    assert scalar(t, "kcl") == pytest.approx(128850.0)  # spec 2.10 table
+    assert scalar(t, "kcl") == pytest.approx(128850.0)  # docs/model.md 2.10 table
     assert scalar(t, "kct") == pytest.approx(7541.8)
     assert scalar(FAITHFUL.tire(2.8, "worn"), "kct") == pytest.approx(6711.0, abs=0.5)
-    assert scalar(t, "c_p") == pytest.approx(1.389e7, rel=1e-3)  # spec 2.5 table
+    assert scalar(t, "c_p") == pytest.approx(1.389e7, rel=1e-3)  # docs/model.md 2.5 table
     assert scalar(FAITHFUL.tire(2.0, "worn"), "c_p") == pytest.approx(2.019e7, rel=1e-3)
     assert scalar(FAITHFUL.tire(2.0, "worn"), "mu0") == pytest.approx(0.92)
     assert scalar(PAPER.tire(2.0), "epsilon") == pytest.approx(0.05 * 1.44)

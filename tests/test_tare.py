@@ -114,7 +114,7 @@ def test_named_channels_may_be_tared_on_the_ground_keeping_the_base(
     assert new.wheel("FL") == old.wheel("FL")  # the other wheel unchanged, contact law too
     assert "note: on the ground Mx" in capsys.readouterr().err
     # fz named on the ground: refused, it would zero the load
-    assert main([*args, "--channels", "fx,fz"]) == 2
+    assert main([*args, "--channels", "fx,fz", "--force"]) == 2
     assert "would zero its load" in capsys.readouterr().err
 
 

@@ -2,8 +2,8 @@
 slip is hard.
 
 For a 205/55 R16 at 2.4 bar (Table 1: a = 55.5 mm), Fz = 4 kN, C_Falpha = 75 kN/rad and a
-chosen mu, it prints per slip angle: the brush model's Fy and Mz (spec 1.1), the exact
-estimate, the conditioning kappa_x and the predicted mu_std (spec 1.5), and the scatter of
+chosen mu, it prints per slip angle: the brush model's Fy and Mz (docs/model.md 1.1), the exact
+estimate, the conditioning kappa_x and the predicted mu_std (docs/model.md 1.5), and the scatter of
 the estimate when the inputs carry the configured sensor noise (seeded Monte Carlo), so the
 predicted and the observed spread can be compared, and where the gates let estimates through.
 """
@@ -19,7 +19,7 @@ from tiremu.cli import UsageError
 
 FZ_N = 4000.0
 A_M = 0.0555
-C_FALPHA = 75_000.0  # N/rad: c_p = C / (2 a^2) (spec 1.1)
+C_FALPHA = 75_000.0  # N/rad: c_p = C / (2 a^2) (docs/model.md 1.1)
 SLIP_DEG = (0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0, 12.0)
 
 

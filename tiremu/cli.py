@@ -48,7 +48,9 @@ SUBCOMMANDS: tuple[Subcommand, ...] = (
     Subcommand("demo", "tiremu.demo_command", "virtual vehicle and service on a virtual bus"),
     Subcommand("feed", "replay.feed_cli", "drive a bus (or a log) from a simulated scenario"),
     Subcommand("estimate", "replay.estimate_cli", "offline estimation over a log, as the service"),
+    Subcommand("batch", "replay.batch_cli", "a campaign of logs on Dask into a Parquet dataset"),
     Subcommand("replay", "replay.replay_cli", "replay a log onto a bus with its original timing"),
+    Subcommand("monitor", "replay.monitor_cli", "live view of mu, the status and the inputs"),
     Subcommand("record", "replay.record_cli", "record a bus into MCAP or a candump log"),
     Subcommand(
         "recover",
@@ -62,6 +64,11 @@ SUBCOMMANDS: tuple[Subcommand, ...] = (
     ),
     Subcommand(
         "decode", "replay.decode_cli", "decode a log to physical signals (CSV, Parquet, MCAP)"
+    ),
+    Subcommand(
+        "check-axes",
+        "replay.check_axes_cli",
+        "check the signs of a log's inputs (gate 9) and suggest axis overrides",
     ),
     Subcommand("mu", "tiremu.mu_command", "estimate mu from Fy, Fz, Mz and a (values or a CSV)"),
     Subcommand(

@@ -1,12 +1,13 @@
 """``tiremu demo``: the main job on an embedded default, with no CAN hardware.
 
-A virtual vehicle (``tiremu feed``'s skid pad, about 20 simulated seconds) and the service
-(``tiremu run`` with the shipped config: the front-right wheel, as in the paper) share
-python-can's virtual bus in one process, faster than real time; a third participant reads
-the estimate frames like any receiver would (E2E checked), prints one line per update
-with the true and estimated mu, then a summary of the error per slip-angle band, and
-leaves ``demo.mcap`` (the service's recording, for Foxglove) and ``demo.png``.
-With ``--interface socketcan --channel vcan0`` the feeder runs as its own process on a real
+A virtual vehicle (``tiremu feed``'s dry_wet_icy drive: steady cornering over dry, wet and
+icy stretches, 24 simulated seconds) and the service (``tiremu run`` with the shipped
+config: the front-right wheel, as in the paper) share python-can's virtual bus in one
+process, in real time (``--speed`` for faster); a third participant reads the estimate
+frames like any receiver would (E2E checked), prints one line per simulated second with
+the surface and the true and estimated mu, then the error per surface, and leaves
+``demo.mcap`` (the service's recording, for Foxglove) and ``demo.png``. With
+``--interface socketcan --channel vcan0`` the feeder runs as its own process on a real
 bus, in real time.
 """
 
@@ -26,31 +27,40 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from replay.bus_options import add_bus_arguments, bus_settings
 from tiremu.cli import UsageError
 
 if TYPE_CHECKING:
     from daemon.config import ServiceConfig
     from replay.feed import Drive
+    from sim.scenarios import Surface
 
 Seen = dict[str, list[tuple[float, dict[str, Any]]]]  # wheel -> (drive time, decoded frame)
 
 UPDATE_S = 1.0  # simulated seconds between two lines of the live view
+SCENARIO = "dry_wet_icy"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = (
-        "The main job on an embedded default, with no CAN hardware: a virtual skid pad and "
-        "the service on python-can's virtual bus, faster than real time; prints true and "
-        "estimated mu as they arrive, a summary of the error per slip-angle band, and writes "
-        "demo.mcap (the service's recording) and demo.png."
+        "The main job on an embedded default, with no CAN hardware: a virtual vehicle "
+        "cornering over dry, wet and icy stretches and the service on python-can's virtual "
+        "bus, in real time; prints the true and estimated mu as they arrive, the error per "
+        "surface, and writes demo.mcap (the service's recording) and demo.png."
     )
-    parser.add_argument("--interface", default="virtual", help="python-can interface")
-    parser.add_argument("--channel", help="channel (default: a private virtual channel)")
     parser.add_argument(
         "--speed",
         type=float,
-        default=2.0,
-        help="simulated seconds per second on the virtual bus (default 2)",
+        default=1.0,
+        help="simulated seconds per second on the virtual bus (default 1: real time)",
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help=f"a parameter of the {SCENARIO} drive, e.g. mu_icy=0.2 (repeatable; "
+        "tiremu feed --list-scenarios shows them)",
     )
     parser.add_argument("--config", type=Path, help="service config (default: the shipped one)")
     parser.add_argument("--seed", type=int, default=1, help="random seed of the drive")
@@ -60,6 +70,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=Path,
         default=Path("."),
         help="where demo.mcap and demo.png go (default: here)",
+    )
+    add_bus_arguments(
+        parser, interface="virtual", channel=None, channel_note="a private virtual channel"
     )
     table = parser.add_argument_group("the estimator alone on the brush model")
     table.add_argument(
@@ -79,7 +92,11 @@ def run(args: argparse.Namespace) -> int:
     from daemon.config import DEFAULT_CONFIG, load_config
     from daemon.schema import ConfigError
     from replay.feed import FeedOptions, simulate
+    from replay.feed_cli import check_scenario, limit_note, parse_settings
+    from sim.errors import ConvergenceError
 
+    bus = bus_settings(args)
+    args.interface, args.channel = bus["interface"], bus.get("channel")
     virtual = args.interface == "virtual"
     speed = args.speed if virtual else 1.0
     if not speed > 0:
@@ -95,21 +112,30 @@ def run(args: argparse.Namespace) -> int:
     }
     config = dataclasses.replace(config, buses=buses)
     wheels = tuple(w.position for w in config.wheels)
-    options = FeedOptions(wheels=wheels, seed=args.seed, scenario_args={"accel": 0.7})
+    settings = parse_settings(args.set)
+    check_scenario(SCENARIO, settings, "faithful")
+    options = FeedOptions(SCENARIO, settings, wheels=wheels, seed=args.seed)
     print(
-        f"tiremu demo: simulating a skid pad (TreadSim, {', '.join(wheels)} instrumented)...",
+        f"tiremu demo: simulating dry, wet and icy stretches (TreadSim, "
+        f"{', '.join(wheels)} instrumented)...",
         file=sys.stderr,
     )
-    drive = simulate(options)
+    try:
+        drive = simulate(options)
+    except (ValueError, ConvergenceError) as err:
+        raise UsageError(f"the {SCENARIO} drive: {err}") from None
+    if drive.at_limit_s > 0:
+        print(f"tiremu demo: note: {limit_note(drive)}", file=sys.stderr)
     out_dir: Path = args.output_dir
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=out_dir) as tmp:
-        seen = _run(config, drive, channel, speed, virtual, Path(tmp), args)
+        seen, missed, ticks = _run(config, drive, channel, speed, virtual, Path(tmp), args)
         segments = sorted(Path(tmp).glob("*.mcap"))
         mcap_path = out_dir / "demo.mcap"
         if segments:
             segments[0].replace(mcap_path)
-    _summary(seen, drive, out_dir / "demo.png", mcap_path)
+    note = timing_note(missed, ticks, _timeouts(seen, drive))
+    _summary(seen, drive, out_dir / "demo.png", mcap_path, config.gates.alpha_min_deg, note)
     return 0
 
 
@@ -132,7 +158,7 @@ def _run(
     virtual: bool,
     tmp: Path,
     args: argparse.Namespace,
-) -> Seen:
+) -> tuple[Seen, int, int]:
     import can
 
     from daemon.notify import Notifier
@@ -153,7 +179,7 @@ def _run(
         tmp,
         prefix="demo",
         attachments=[config.source],
-        tire_state={"pressure_bar": 2.4, "wear": "new"},
+        tire_state={"pressure_bar": drive.setup.pressure, "wear": drive.setup.wear},
     )
     recorder.start()
     clock = ScaledClock(speed)
@@ -187,6 +213,11 @@ def _run(
                 channel,
                 "--seed",
                 str(args.seed),
+                "--wheels",
+                ",".join(w.position for w in config.wheels),
+                "--scenario",
+                SCENARIO,
+                *(f"--set={item}" for item in args.set),
                 "--truth",
                 str(truth_csv),
             ]
@@ -196,7 +227,10 @@ def _run(
     e2e_bad = 0
     next_line = 0.0
     end = time.monotonic() + run_s / speed + 2.0
-    print(f"{'t [s]':>6}  " + "  ".join(f"{w}: true  est   quality       slip" for w in seen))
+    print(
+        f"{'t [s]':>6}  surface  "
+        + "  ".join(f"{w}: true mu  estimate  quality               slip" for w in seen)
+    )
     while time.monotonic() < end:
         msg = listener.recv(timeout=0.05)
         if msg is None or msg.arbitration_id not in est_ids or "ns" not in anchor:
@@ -220,11 +254,28 @@ def _run(
     if not virtual:
         proc.wait(10)
     print(
-        f"\nservice: {service.stats.ticks} ticks, {service.core.missed_ticks} missed "
-        f"(one process, {speed:g}x real time), {service.stats.frames} frames in, "
-        f"{service.stats.sent} sent; {e2e_bad} estimate frames failed the E2E check"
+        f"\nservice: {service.stats.ticks} ticks of {config.tick_s * 1e3:g} ms at {speed:g}x "
+        f"real time, {service.stats.frames} frames in, {service.stats.sent} sent; "
+        f"{e2e_bad} estimate frames failed the E2E check"
     )
-    return seen
+    return seen, service.core.missed_ticks, service.stats.ticks
+
+
+def timing_note(missed: int, ticks: int, timeouts: int) -> str:
+    """Skipped ticks and input timeouts, said so that a busy laptop does not look like a
+    broken service (empty when there were none)."""
+    if not missed and not timeouts:
+        return ""
+    share = 100.0 * missed / (missed + ticks)
+    return (
+        f"A note on timing: {missed} of {missed + ticks} ticks ({share:.1f} %) were skipped "
+        f"and {timeouts} estimate frames say HELD_INPUT_TIMEOUT. On a busy machine that is "
+        "normal for the demo: the vehicle, the service and this view share one Python process, "
+        "so at times a tick or a sensor frame comes late. The service then skips the tick "
+        "instead of sending a burst, and holds the estimate while an input is late. That costs "
+        "estimates, not accuracy: the errors above are those of the estimates that were sent. "
+        "`tiremu run` in its own process on a real bus does not share the CPU like this."
+    )
 
 
 def _feed(
@@ -246,6 +297,30 @@ def _feed(
     bus.shutdown()
 
 
+def _timeouts(seen: Seen, drive: Drive) -> int:
+    """Estimate frames during the drive that say HELD_INPUT_TIMEOUT (after its end the
+    inputs stop, as they should)."""
+    end = float(drive.t[-1])
+    return sum(
+        1
+        for frames in seen.values()
+        for t, f in frames
+        if t <= end and str(f["Quality"]) == "HELD_INPUT_TIMEOUT"
+    )
+
+
+def _surfaces(drive: Drive, wheel: str) -> tuple[Surface, ...]:
+    from sim.scenarios import DryWetIcy
+
+    if not isinstance(drive.scenario, DryWetIcy):
+        raise TypeError(f"the demo drives {SCENARIO}, not {drive.scenario.name}")
+    return drive.scenario.surfaces(wheel)
+
+
+def _surface_at(surfaces: tuple[Surface, ...], t: float) -> str:
+    return next((s.name for s in surfaces if t < s.end), surfaces[-1].name)
+
+
 def _truth_at(drive: Drive, wheel: str, t: float) -> tuple[float, float]:
     ch = drive.truth[wheel]
     return (
@@ -262,47 +337,55 @@ def _line(t: float, seen: Seen, drive: Drive) -> str:
         fields = frames[-1][1]
         mu_true, slip = _truth_at(drive, wheel, t)
         mu = fields["Mu"]
-        est = f"{mu:5.3f}" if isinstance(mu, float) else "  -  "
-        parts.append(f"{wheel}: {mu_true:5.3f} {est} {fields['Quality']!s:13s} {slip:5.2f}°")
-    return f"{t:6.1f}  " + "  ".join(parts)
+        est = f"{mu:8.3f}" if isinstance(mu, float) else "       -"
+        parts.append(f"{wheel}: {mu_true:7.3f}  {est}  {fields['Quality']!s:20s} {slip:5.2f}°")
+    surface = _surface_at(_surfaces(drive, "FL"), t)
+    return f"{t:6.1f}  {surface:7s}  " + "  ".join(parts)
 
 
-def _summary(seen: Seen, drive: Drive, png: Path, mcap_path: Path) -> None:
-    from replay.accuracy import band_errors
-    from replay.estimate_plot import plot_estimates
+def _summary(
+    seen: Seen, drive: Drive, png: Path, mcap_path: Path, alpha_min_deg: float, note: str
+) -> None:
+    from tiremu.demo_plot import plot_demo
+    from tiremu.demo_summary import HEADER, surface_stats
 
     columns = {}
-    for wheel, frames in seen.items():
+    end = float(drive.t[-1])
+    for wheel, all_frames in seen.items():
+        frames = [f for f in all_frames if f[0] <= end]  # after the drive the inputs stop
         if not frames:
             continue
         t = np.array([f[0] for f in frames])
         mu = np.array([f[1]["Mu"] if isinstance(f[1]["Mu"], float) else np.nan for f in frames])
         q = np.array([str(f[1]["Quality"]) for f in frames])
-        slip = np.array(
-            [f[1]["SlipAngle"] if isinstance(f[1]["SlipAngle"], float) else np.nan for f in frames]
-        )
         ch = drive.truth[wheel]
         mu_true = np.interp(t, ch["t_s"], ch["mu"])
-        slip_true = np.interp(t, ch["t_s"], ch["slip_angle_deg"])
         columns[wheel] = {
             "t_s": t,
             "mu": mu,
             "quality": q,
-            "slip_deg": slip,
             "mu_true": mu_true,
-            "slip_true_deg": slip_true,
+            "slip_true_deg": np.interp(t, ch["t_s"], ch["slip_angle_deg"]),
         }
-        print(f"\nsummary {wheel}: error mu_true - mu_est of the fresh estimates by |slip angle|")
-        fresh = np.isin(q, ("VALID", "FULL_SLIDING"))
-        for band in band_errors(slip_true, mu, mu_true, fresh):
-            print(f"  {band.line()}")
-        valid = np.isin(q, ("VALID",))
+        rows, changes = surface_stats(t, mu, q == "VALID", mu_true, _surfaces(drive, wheel))
+        names, counts = np.unique(q, return_counts=True)
         print(
-            f"  {int(valid.sum())} VALID of {len(frames)} frames; below 2 deg the estimator is "
-            "held back (ill-conditioned, spec 1.5)"
+            f"\nsummary {wheel}: "
+            + ", ".join(f"{c} {n}" for n, c in zip(names, counts, strict=True))
         )
+        print("  error = true mu - estimate over the VALID ticks of each surface")
+        print(HEADER)
+        for row in rows:
+            print(row.line())
+        for change in changes:
+            print(change.line())
+    if note:
+        print(f"\n{note}")
     try:
-        plot_estimates(png, columns, "tiremu demo: skid pad on a virtual bus")
+        surfaces = {w: _surfaces(drive, w) for w in columns}
+        plot_demo(
+            png, columns, surfaces, alpha_min_deg, "tiremu demo: dry, wet and icy on a virtual bus"
+        )
     except ImportError:
         print(
             f"\nwrote {mcap_path} (open it in Foxglove); demo.png needs matplotlib: "

@@ -18,6 +18,7 @@ from estimator.axes import AxisMap
 from estimator.corrected import estimate_skewed
 from estimator.status import Status
 from tiremu.cli import UsageError
+from tiremu.outputs import add_force_argument, check_output
 
 INPUT_COLUMNS = ("Fy", "Fz", "Mz", "a")
 OUTPUT_COLUMNS = ("mu", "lambda", "x_pa", "status", "mu_std")
@@ -39,7 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--epsilon",
         type=float,
         default=0.0,
-        help="pressure skew of the corrected estimator (spec 1.7); 0 = eqs 1-4",
+        help="pressure skew of the corrected estimator (docs/model.md 1.7); 0 = eqs 1-4",
     )
     batch = parser.add_argument_group("a CSV file")
     batch.add_argument(
@@ -56,6 +57,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="output CSV: the input columns plus mu,lambda,x_pa,status,mu_std "
         "(default: standard output)",
     )
+    add_force_argument(batch)
     parser.add_argument(
         "--convention",
         choices=CONVENTIONS,
@@ -76,6 +78,8 @@ def run(args: argparse.Namespace) -> int:
     if args.csv is not None:
         if any(v is not None for v in (args.fy, args.fz, args.mz, args.a)):
             raise UsageError("give either --csv or --fy/--fz/--mz/--a, not both")
+        if args.output is not None:
+            check_output(args.output, [args.csv], force=args.force)
         return _run_csv(args.csv, args.output, axes, config)
     missing = [f"--{n}" for n in ("fy", "fz", "mz", "a") if getattr(args, n) is None]
     if missing:
@@ -102,7 +106,8 @@ def _estimate(
     epsilon: NDArray[np.float64],
     config: EstimatorConfig,
 ) -> Estimate:
-    """eqs 1-4 where epsilon is 0, the corrected estimator (spec 1.7) per distinct epsilon."""
+    """eqs 1-4 where epsilon is 0, the corrected estimator (docs/model.md 1.7) per distinct
+    epsilon."""
     result = estimate(fy, fz, mz, a, config)
     bad_eps = ~np.isfinite(epsilon) | (np.abs(epsilon) >= 1.0 / 3.0)
     for eps in np.unique(epsilon[~bad_eps & (epsilon != 0.0)]):

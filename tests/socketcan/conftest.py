@@ -55,6 +55,7 @@ class Service:
     daemon: h.Daemon
     feeder: h.Feeder
     workdir: Path
+    timing: h.FilterTiming  # of its config's input filters
     startup_s: float  # exec -> READY=1
     before: dict[str, object] = field(default_factory=dict)
     first_frame_after_add_s: float = 0.0
@@ -63,12 +64,18 @@ class Service:
     def wait_valid(self, timeout: float = 60.0) -> None:
         """Until the service's latest estimate frame is VALID (fed, bus up)."""
         with h.Candump(self.workdir / "wait.log", "301:7FF") as cap:
-            h.wait_for(
-                lambda: (f := h.of_id(cap.frames(), h.EST_FR)) and h.quality(f[-1]) == "VALID",
-                timeout,
-                "a VALID estimate",
-                step=0.3,
-            )
+            try:
+                h.wait_for(
+                    lambda: (f := h.of_id(cap.frames(), h.EST_FR)) and h.quality(f[-1]) == "VALID",
+                    timeout,
+                    "a VALID estimate",
+                    step=0.3,
+                )
+            except AssertionError as err:
+                said = [s for _, s in self.daemon.notify.statuses[-3:]]
+                raise AssertionError(
+                    f"{err}; the service said {said}; the feeder sent {self.feeder.sent} frames"
+                ) from None
 
 
 @pytest.fixture(scope="session")
@@ -108,7 +115,16 @@ def service(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Service]:
         with h.Candump(work / "first.log", "300:7F0,310:7FF") as cap:
             h.wait_for(lambda: h.of_id(cap.frames(), h.EST_FR), 60, "the first estimate frame")
         first = time.monotonic()
-        svc = Service(daemon, feeder, work, startup, before, first - t_add, first - daemon.t_exec)
+        svc = Service(
+            daemon,
+            feeder,
+            work,
+            h.filter_timing(cfg),
+            startup,
+            before,
+            first - t_add,
+            first - daemon.t_exec,
+        )
         print(
             f"[socketcan] first estimate frame {svc.first_frame_after_add_s:.1f} s after "
             f"{h.IFACE} appeared ({svc.exec_to_first_frame_s:.1f} s after exec)"

@@ -1,9 +1,10 @@
 """Helpers of the SocketCAN tests: the vcan interface, raw sockets, candump captures, a
 sensor sender and a ``tiremu run`` process watched through its notify socket.
 
-Everything is sized for the test VM (QEMU/TCG: Python about 13x slower than on the host):
-the transducers at 100 Hz instead of 500, the slip sensor at 50 Hz, a 20 ms output tick,
-generous deadlines, and waits measured in seconds.
+Everything is sized for the test VM (QEMU/TCG: Python about 13x slower than on the host,
+and slower still while the host's CPUs are busy): the transducers at 100 Hz instead of 500,
+the slip sensor at 50 Hz, a 50 ms output tick (the tick costs the service most), generous
+deadlines, and waits measured in seconds.
 """
 
 from __future__ import annotations
@@ -34,7 +35,10 @@ TIREMU = str(BIN / "tiremu") if (BIN / "tiremu").exists() else shutil.which("tir
 DBC = ROOT / "dbc" / "tiremu.dbc"
 IN_VM = os.environ.get("TIREMU_IN_VM") == "1"
 
-TICK_MS = 20.0
+TICK_MS = 100.0  # the service's tick costs about 30x the host's under TCG: leave it CPU
+# Input deadlines: the VM shares its host's CPU, so the service may read its inputs this late
+# and still estimate; how late it read them, it says in the age (the tests check that).
+DEADLINE_MS = 1000.0
 EST_FR = 0x301
 STATUS = 0x310
 # rates of the sensor sender (and the config): 100 Hz transducer, 50 Hz slip, 10 Hz TPMS
@@ -225,17 +229,13 @@ class Feeder(threading.Thread):
         self.point = point
         self.sent = 0
         self.errors = 0
-        self.switches: list[tuple[float, Any]] = [(time.time(), point)]
         self._halt = threading.Event()
         self._paused = threading.Event()
 
-    def set_point(self, point: Any) -> float:
+    def set_point(self, point: Any) -> None:
         frames = point_frames(point, self.wheel)
         with self._lock:
             self._frames, self.point = frames, point
-            t = time.time()
-            self.switches.append((t, point))
-        return t
 
     def pause(self) -> None:
         self._paused.set()
@@ -290,7 +290,7 @@ def service_config(
     extra: str = "",
     recording_dir: Path | None = None,
 ) -> str:
-    """A one-wheel (FR) service config for the VM's rates, deadlines 10x the periods."""
+    """A one-wheel (FR) service config for the VM's rates, deadlines DEADLINE_MS."""
     rec = ""
     if recording_dir is not None:
         rec = f'[recording]\nenabled = true\ndirectory = "{recording_dir}"\n'
@@ -310,24 +310,58 @@ channel = "{channel}"
 [wheels.FR.inputs.forces]
 message = "WFT_F_FR"
 rate_hz = 100.0
-timeout_ms = 150.0
+timeout_ms = {DEADLINE_MS}
 signals = {{ fx = "Fx", fy = "Fy", fz = "Fz" }}
 [wheels.FR.inputs.moments]
 message = "WFT_M_FR"
 rate_hz = 100.0
-timeout_ms = 150.0
+timeout_ms = {DEADLINE_MS}
 signals = {{ mx = "Mx", my = "My", mz = "Mz" }}
 [wheels.FR.inputs.slip]
 message = "SLIP_FR"
 rate_hz = 50.0
-timeout_ms = 250.0
+timeout_ms = {DEADLINE_MS}
 signals = {{ speed = "Speed", vx = "Vx", vy = "Vy", alpha = "SlipAngle" }}
 [wheels.FR.inputs.pressure]
 message = "PRES_FR"
 rate_hz = 10.0
-timeout_ms = 1000.0
+timeout_ms = {2 * DEADLINE_MS}
 signals = {{ pressure = "Pressure" }}
 """
+
+
+SETTLE_TOL = 0.01  # a filter has settled once its step response stays within 1 %
+AGE_LSB_S = 0.01  # the estimate frame's Age: 10 ms per bit, rounded
+
+
+@dataclass(frozen=True)
+class FilterTiming:
+    """What the service's input filters take, from its config: the group delay at low
+    frequency that its ages include, and how long their step response takes to settle."""
+
+    group_delay_s: float
+    settle_s: float  # from the step's first sample to the first one of the settled rest
+
+
+def filter_timing(config: Path) -> FilterTiming:
+    """The slowest required filtered input of the config (as daemon.wheel filters them)."""
+    import numpy as np
+
+    from daemon.config import load_config
+    from estimator.filters import StreamingLowPass
+
+    cfg = load_config(config, check_permissions=False)
+    delays, settles = [0.0], [0.0]
+    for wheel in cfg.wheels:
+        for i in wheel.inputs:
+            if not i.required or set(i.signals) <= {"pressure", "camber"}:
+                continue  # slow inputs are not filtered
+            f = StreamingLowPass(cfg.filter_cutoff_hz, i.rate_hz, cfg.filter_order)
+            step = f.process(np.r_[0.0, np.ones(round(10 * i.rate_hz))])
+            outside = np.nonzero(np.abs(step - 1.0) > SETTLE_TOL)[0]
+            settles.append(float(outside[-1]) / i.rate_hz if outside.size else 0.0)
+            delays.append(f.group_delay_s)
+    return FilterTiming(max(delays), max(settles))
 
 
 @dataclass

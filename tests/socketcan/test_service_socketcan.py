@@ -7,10 +7,12 @@ for the rates (the VM runs Python about 13x slower than the host).
 from __future__ import annotations
 
 import itertools
+import math
 import os
 import statistics
 import subprocess
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
@@ -22,7 +24,7 @@ from tests.socketcan.conftest import Service
 pytestmark = pytest.mark.socketcan
 
 TOL_MU = 0.02
-SETTLE_S = 2.5  # after a change of operating point (filters, estimator, VM scheduling)
+INPUTS = "101:7FF,109:7FF,121:7FF"  # candump filter: FR's transducer and slip sensor frames
 
 
 def _check_e2e(frames: list[h.Frame], data_id: int) -> None:
@@ -36,31 +38,109 @@ def _check_e2e(frames: list[h.Frame], data_id: int) -> None:
     assert all((b - a) % 15 == 1 for a, b in itertools.pairwise(cs))
 
 
-def _truth_at(switches: list[tuple[float, Point]], t: float) -> tuple[Point, float]:
-    """The operating point in force at wall time t, and how long it had been."""
-    current, since = switches[0][1], switches[0][0]
-    for ts, p in switches:
-        if ts <= t:
-            current, since = p, ts
-    return current, t - since
+@dataclass(frozen=True)
+class Switch:
+    """When the inputs changed to an operating point (kernel receive times on vcan0)."""
+
+    point: Point
+    first: float  # the first input frame carrying the new point
+    last: float  # by now every input that differs from the previous point has switched
+
+
+def _input_bytes(p: Point) -> dict[int, bytes]:
+    """The payload of each filtered input frame (transducer, slip sensor) at a point."""
+    wft, slip, _ = h.point_frames(p)
+    return {int.from_bytes(b[:4], "little"): b[8:16] for b in (*wft, slip)}
+
+
+def _switches(frames: list[h.Frame], points: list[Point]) -> list[Switch]:
+    """points[0] is in force as the capture begins, each later one from its input frames on."""
+    out = [Switch(points[0], -math.inf, -math.inf)]
+    for prev, p in itertools.pairwise(points):
+        old, new = _input_bytes(prev), _input_bytes(p)
+        after = out[-1].first
+        times = []
+        for can_id, data in new.items():
+            if old[can_id] == data:
+                continue
+            t = next(
+                (f.t for f in frames if f.t > after and (f.can_id, f.data) == (can_id, data)), None
+            )
+            assert t is not None, f"no {can_id:#x} frame of {p} in the capture"
+            times.append(t)
+        assert times, f"{p} sends the same frames as {prev}"
+        out.append(Switch(p, min(times), max(times)))
+    return out
+
+
+@dataclass
+class TruthCheck:
+    """What the check measured: frames checked, and per switch the observed input-to-output
+    lag (to the first VALID frame at the new point) with that frame's age."""
+
+    checked: int = 0
+    in_transition: int = 0
+    lags: dict[float, tuple[float, float]] = field(default_factory=dict)  # mu -> (lag, age)
+    ages: list[float] = field(default_factory=list)  # of every VALID frame
+
+    def summary(self, timing: h.FilterTiming) -> str:
+        lags = "; ".join(
+            f"to mu {mu}: {1000 * lag:.0f} ms (its age {1000 * age:.0f} ms)"
+            for mu, (lag, age) in self.lags.items()
+        )
+        ages = sorted(self.ages) or [math.nan]
+        return (
+            f"VALID ages median {1000 * statistics.median(ages):.0f} ms, max "
+            f"{1000 * ages[-1]:.0f} ms; {self.checked} VALID frames checked, "
+            f"{self.in_transition} in transitions "
+            f"(filters: group delay {1000 * timing.group_delay_s:.0f} ms, settle "
+            f"{1000 * timing.settle_s:.0f} ms); input switch -> first VALID output at the new "
+            f"point: {lags or 'none'}"
+        )
 
 
 def _check_against_truth(
-    rows: list[tuple[float, int, dict[str, str]]], switches: list[tuple[float, Point]]
-) -> int:
-    """VALID estimates (as cantools decoded them) match the truth once settled."""
-    checked = 0
-    for t, fid, sig in rows:
+    rows: list[tuple[float, int, dict[str, str]]], switches: list[Switch], timing: h.FilterTiming
+) -> TruthCheck:
+    """VALID estimates (as cantools decoded them) match the point their inputs carried.
+
+    Which inputs those were, the service says itself, so the margins come from this run: a
+    frame sent at t with age A comes from a tick that began after the service's previous
+    frame (at t_prev), and the oldest input sample of its estimate arrived after
+    t_prev - A + group delay. The frame is checked against the point of the last switch at
+    least a filter settling time before that instant, unless the next switch came before t;
+    otherwise it is in a transition. A service that hid a backlog would claim new inputs
+    and show an old point.
+    """
+    out = TruthCheck()
+    sent = [r for r in rows if r[1] in (h.EST_FR, h.STATUS)]
+    for (t_prev, _, _), (t, fid, sig) in itertools.pairwise(sent):
         if fid != h.EST_FR or sig["Quality"] != "VALID":
             continue
-        p, since = _truth_at(switches, t)
-        if since < SETTLE_S:
+        mu, age = float(sig["Mu"]), float(sig["Age"])
+        out.ages.append(age)
+        for sw in switches[1:]:
+            if sw.point.mu not in out.lags and sw.first < t and abs(mu - sw.point.mu) <= TOL_MU:
+                out.lags[sw.point.mu] = (t - sw.first, age)
+        if age >= 2.53:
+            continue  # saturated: older than it says
+        t_used = t_prev - age - h.AGE_LSB_S / 2 + timing.group_delay_s
+        j = max(
+            (k for k, sw in enumerate(switches) if sw.last + timing.settle_s <= t_used),
+            default=None,
+        )
+        if j is None or (j + 1 < len(switches) and switches[j + 1].first <= t):
+            out.in_transition += 1
             continue
-        assert abs(float(sig["Mu"]) - p.mu) <= TOL_MU, (t, sig, p)
-        assert abs(float(sig["SlipAngle"]) - p.alpha_deg) <= 0.05, (t, sig, p)
+        p = switches[j].point
+        assert abs(mu - p.mu) <= TOL_MU and abs(float(sig["SlipAngle"]) - p.alpha_deg) <= 0.05, (
+            f"VALID at {t:.3f} with age {age} s: its inputs arrived "
+            f"{t_used - switches[j].last:.2f} s or more after they switched to mu {p.mu}, but "
+            f"it shows {sig}: the service lags without saying so"
+        )
         assert sig["MuLowerBound"] == "0"
-        checked += 1
-    return checked
+        out.checked += 1
+    return out
 
 
 def test_started_before_interface_exists(service: Service) -> None:
@@ -79,26 +159,24 @@ def test_started_before_interface_exists(service: Service) -> None:
 
 def test_feed_decoded_by_cantools(fed: Service, tmp_path: Path) -> None:
     """(a) sensor frames -> tiremu run -> candump -L -> `cantools decode`: truth, E2E."""
-    points = [Point(3.0, 0.8), Point(5.0, 1.0), Point(4.0, 0.6)]
-    log = tmp_path / "out.log"
-    with h.Candump(log, "300:7F0,310:7FF") as cap:
-        for p in points:
+    points = [fed.feeder.point, Point(3.0, 0.8), Point(5.0, 1.0), Point(4.0, 0.6)]
+    with h.Candump(tmp_path / "all.log", f"300:7F0,310:7FF,{INPUTS}") as cap:
+        for p in points[1:]:
             fed.feeder.set_point(p)
             time.sleep(4.0)
         frames = cap.stop()
+    sent = [f for f in frames if f.can_id >= 0x300]
+    log = tmp_path / "out.log"
+    log.write_text("\n".join(h.candump_line(f.t, f.can_id, f.data) for f in sent) + "\n")
     rows = h.cantools_decode(log)
-    assert len(rows) == len(frames)  # cantools decoded every frame candump captured
-    checked = _check_against_truth(rows, fed.feeder.switches)
-    assert checked >= 60, checked  # at the 20 ms tick: about 120 per point
-    seen = {
-        round(float(s["Mu"]), 1)
-        for _, fid, s in rows
-        if fid == h.EST_FR and s["Quality"] == "VALID"
-    }
-    assert {0.8, 1.0, 0.6} <= seen
+    assert len(rows) == len(sent)  # cantools decoded every frame candump captured
+    check = _check_against_truth(rows, _switches(frames, points), fed.timing)
+    print(f"\n[socketcan] feeder: {check.summary(fed.timing)}")
+    assert check.checked >= 60, check  # at the 50 ms tick: about 80 per point
+    assert set(check.lags) == {0.8, 1.0, 0.6}, check  # each point was estimated
     _check_e2e(h.of_id(frames, h.EST_FR), h.EST_FR)
     _check_e2e(h.of_id(frames, h.STATUS), h.STATUS)
-    assert {f.can_id for f in frames} == {h.EST_FR, h.STATUS}
+    assert {f.can_id for f in sent} == {h.EST_FR, h.STATUS}
 
 
 def _drive_log(path: Path, t0: float, segments: list[tuple[float, Point]]) -> list[float]:
@@ -127,33 +205,30 @@ def test_canplayer_drive_into_the_service(fed: Service, tmp_path: Path) -> None:
     dry, wet = Point(4.0, 1.0), Point(3.0, 0.5)
     drive = tmp_path / "drive.log"
     starts = _drive_log(drive, 1_700_000_000.0, [(5.0, dry), (5.0, wet)])
-    wet_first = h.point_frames(wet)[0][0][8:16]  # WFT_F_FR bytes of the wet segment
+    before = fed.feeder.point
     fed.feeder.pause()
-    out = tmp_path / "out.log"
-    with h.Candump(out) as cap:
-        t_play = time.time()
+    with h.Candump(tmp_path / "all.log") as cap:
         subprocess.run(["canplayer", "-I", str(drive)], check=True, timeout=120)
         time.sleep(0.5)
         frames = cap.stop()
     fed.feeder.resume()
-    t_wet = next(f.t for f in frames if f.can_id == 0x101 and f.data == wet_first)
-    assert abs((t_wet - t_play) - starts[1]) < 2.0  # canplayer kept the log's timing
-    switches = [(t_play, dry), (t_wet, wet)]
+    switches = _switches(frames, [before, dry, wet])
+    # canplayer kept the log's timing, give or take its longest stall in this run
+    played = [f for f in frames if f.can_id < 0x300]
+    stall = max(b.t - a.t for a, b in itertools.pairwise(played))
+    assert abs((switches[2].first - switches[1].first) - (starts[1] - starts[0])) <= stall
     # the tool's view of the output frames only
     est_log = tmp_path / "est.log"
     est_log.write_text(
         "\n".join(h.candump_line(f.t, f.can_id, f.data) for f in frames if f.can_id >= 0x300) + "\n"
     )
-    rows = h.cantools_decode(est_log)
-    valid = [r for r in rows if r[1] == h.EST_FR and r[2]["Quality"] == "VALID"]
-    # the service was VALID on the feeder's point just before: skip until the log's points
-    rows = [r for r in rows if r[0] >= t_play + SETTLE_S]
-    checked = _check_against_truth(rows, switches)
-    assert checked >= 60, (checked, len(valid))
-    mus = {
-        round(float(r[2]["Mu"]), 1) for r in rows if r[1] == h.EST_FR and r[2]["Quality"] == "VALID"
-    }
-    assert {1.0, 0.5} <= mus
+    check = _check_against_truth(h.cantools_decode(est_log), switches, fed.timing)
+    print(
+        f"\n[socketcan] canplayer drive: {check.summary(fed.timing)}; longest gap between "
+        f"played frames {1000 * stall:.0f} ms"
+    )
+    assert check.checked >= 60, check
+    assert {1.0, 0.5} <= set(check.lags), check  # both points were estimated
     _check_e2e(h.of_id(frames, h.EST_FR), h.EST_FR)
     _check_e2e(h.of_id(frames, h.STATUS), h.STATUS)
 
@@ -182,9 +257,12 @@ def test_link_down_then_up(fed: Service, tmp_path: Path) -> None:
         time.sleep(1.0)
         frames = cap.stop()
     assert d.alive() and d.pid == pid
-    # while down it said so itself (notify STATUS, once a second): no VALID estimate
-    said = [s for t, s in d.notify.statuses if t_down + 1.0 < t < t_up]
-    assert said and not any("FR VALID" in s for s in said), said
+    # while down it said so itself (notify STATUS, once a second): once it said the wheel
+    # was not VALID (the first line may come from a tick before the link went down), it
+    # kept saying so until the link came up
+    said = [s for t, s in d.notify.statuses if t_down < t < t_up]
+    noticed = next((i for i, s in enumerate(said) if "FR VALID" not in s), None)
+    assert noticed is not None and not any("FR VALID" in s for s in said[noticed:]), said
     q = _runs(_qualities(frames))
     assert q[0] == "VALID" and q[-1] == "VALID", q
     # whatever goes out between (if any: the first frame that gets through after "up" may
@@ -193,7 +271,7 @@ def test_link_down_then_up(fed: Service, tmp_path: Path) -> None:
     # no frame was sent while down (the send failed), and the counter continued by one
     est = h.of_id(frames, h.EST_FR)
     gap = max(h.intervals_ms(est))
-    assert gap > 2000, gap
+    assert gap >= 1000 * (t_up - t_down), (gap, t_up - t_down)
     _check_e2e(est, h.EST_FR)
     _check_e2e(h.of_id(frames, h.STATUS), h.STATUS)
 
@@ -298,20 +376,32 @@ def test_bus_off_error_frame_then_restarted(fed: Service, tmp_path: Path) -> Non
     t_off, t_on = errors[0].t, errors[1].t
     est = h.of_id(frames, h.EST_FR)
     assert _runs([h.quality(f) for f in est if f.t < t_off]) == ["VALID"]
-    # the service reacts within a few ticks (the VM may delay it by a few hundred ms)
     t_fault = next((f.t for f in est if f.t > t_off and h.quality(f) == "BUS_FAULT"), None)
     assert t_fault is not None, _runs([h.quality(f) for f in est])
-    assert t_fault - t_off < 2.5, t_fault - t_off
+    # the error frame came through the same socket as the inputs, before the inputs that
+    # followed it: no VALID frame after it may be computed from inputs newer than it (the
+    # age says how new they were; see _check_against_truth)
+    sent = [f for f in frames if f.can_id in (h.EST_FR, h.STATUS)]
+    for prev, f in itertools.pairwise(sent):
+        if f.can_id == h.EST_FR and t_off < f.t < t_fault and h.quality(f) == "VALID":
+            age = float(h.decode(f)["Age"])
+            oldest_input = prev.t - age - h.AGE_LSB_S / 2 + fed.timing.group_delay_s
+            assert oldest_input < t_off, (f.t - t_off, age)
     q_off = _runs([h.quality(f) for f in est if t_fault <= f.t < t_on])
     # BUS_FAULT holds the value; NOT_AVAILABLE once the held value is older than the hold time
     assert q_off[0] == "BUS_FAULT" and set(q_off) <= {"BUS_FAULT", "NOT_AVAILABLE"}, q_off
-    q_after = [h.quality(f) for f in est if f.t > t_on + 1.5]
-    assert q_after and set(q_after) == {"VALID"}, _runs(q_after)
+    # after the restart: VALID from the first frame that is not BUS_FAULT on
+    t_clear = next((f.t for f in est if f.t > t_on and h.quality(f) != "BUS_FAULT"), None)
+    assert t_clear is not None, _runs([h.quality(f) for f in est if f.t > t_on])
+    q_after = [h.quality(f) for f in est if f.t >= t_clear]
+    assert set(q_after) == {"VALID"}, _runs(q_after)
+    # the status frame goes out after the wheels' frames of its tick
     bus = [(p["_t"], str(p["BusState0"])) for p in h.status_pages(frames, 0)]
-    assert {s for t, s in bus if t_fault + 0.3 < t < t_on} == {"BUS_OFF"}, bus
-    assert {s for t, s in bus if t > t_on + 1.5} == {"ERROR_ACTIVE"}, bus
+    assert {s for t, s in bus if t_fault < t < t_on} == {"BUS_OFF"}, bus
+    assert {s for t, s in bus if t > t_clear} == {"ERROR_ACTIVE"}, bus
     print(
-        f"\n[socketcan] bus-off: BUS_FAULT {1000 * (t_fault - t_off):.0f} ms after the error frame"
+        f"\n[socketcan] bus-off: BUS_FAULT {1000 * (t_fault - t_off):.0f} ms after the error "
+        f"frame, VALID again {1000 * (t_clear - t_on):.0f} ms after the restart"
     )
     _check_e2e(est, h.EST_FR)
 

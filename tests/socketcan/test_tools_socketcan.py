@@ -7,6 +7,7 @@ of its own and compares only those frames.
 
 from __future__ import annotations
 
+import itertools
 import os
 import re
 import signal
@@ -86,7 +87,10 @@ def test_replay_onto_vcan(quiet: Service, tmp_path: Path) -> None:
         f"\n[socketcan] replay: {n} frames, {span:.2f} s on the bus (log {(n - 1) * period:.2f} s;"
         f" process {took:.1f} s): {lateness[0]}"
     )
-    assert abs(span - (n - 1) * period) < 1.0  # the log's timing, give or take the VM
+    # the log's timing, give or take the longest stall in this run (deadlines are absolute:
+    # a late frame does not delay the later ones)
+    stall = max(b.t - a.t for a, b in itertools.pairwise(seen))
+    assert abs(span - (n - 1) * period) <= stall, (span, stall)
 
 
 def _cangen(can_id: int, gap_ms: float, count: int | None = None) -> subprocess.Popen[bytes]:

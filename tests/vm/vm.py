@@ -6,7 +6,7 @@ Standard library only (runs before anything heavy is imported). Subcommands:
 ``suite [PYTEST ARGS]``  (``make test-socketcan``)
     Runs every test marked ``socketcan`` in ONE pytest process: directly when this host
     has vcan (or can create it); otherwise inside a QEMU/TCG virtual machine that boots a
-    Debian kernel with the host's root file system over 9p (shared/notes/vcan-vm.md), so
+    Debian kernel with the host's root file system over 9p (docs/socketcan-vm.md), so
     the project's virtual environment is used as it is. The exit status and a junit XML
     (``build/socketcan-junit.xml``) come back through the shared file system. Where neither
     is possible, it prints ONE line saying why and exits 0.
@@ -48,7 +48,7 @@ BUILD = ROOT / "build"
 JUNIT = BUILD / "socketcan-junit.xml"
 QEMU = "qemu-system-x86_64"
 TIMEOUT_S = float(os.environ.get("TIREMU_VM_TIMEOUT", "1500"))
-# insmod order (each needs the ones before it; shared/notes/vcan-vm.md)
+# insmod order (each needs the ones before it; docs/socketcan-vm.md)
 MODULES = [
     "virtio_ring",
     "virtio",

@@ -1,0 +1,165 @@
+"""Plausibility of the input signs: gate 9 (docs/plausibility.md).
+
+A wrong axis map or sign makes the brush model's inputs contradict each other. Per tick,
+:func:`judge` looks at the filtered inputs in the internal ISO convention (section
+"The rule" of docs/plausibility.md) and :class:`Plausibility` turns the findings into a
+state with a detection time. Pure: every time is an argument (ns), the state is explicit.
+
+Invariants: the state leaves CLEAR only on a contradicting tick; it is confirmed after
+contradicting ticks worth the detection time with no consistent one in between, and it
+clears after consistent ticks worth the detection time with no contradicting one in
+between. Each evaluable tick is worth the time since the previous tick, at most one tick
+period (a stall is not evidence); ticks that are not evaluable neither advance nor reset
+anything, so a stopped car never clears it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import Enum, IntEnum
+from typing import NamedTuple
+
+NS = 1_000_000_000
+ALPHA_MIN_DEG = 0.5  # the criterion is judged only above this |slip angle|
+FY_MIN = 0.05  # ... and above this |Fy|/Fz
+X_CONTRADICTION = -0.1  # x_pa at or below this contradicts the brush model
+SLIDING_MARGIN = 1.5  # full sliding needs tan|alpha| >= 3 |Fy|/C: half of it, at C_max
+# The reference tyre's largest cornering stiffness in the sim presets (paper, 2.0 bar,
+# worn, 8 kN: 133 kN/rad) with a margin; docs/plausibility.md, "C_max".
+C_MAX_REFERENCE = 160_000.0  # N/rad
+
+
+class Finding(Enum):
+    """What one tick says about the signs."""
+
+    NOT_EVALUABLE = "not evaluable"
+    CONSISTENT = "consistent"
+    FY = "Fy"  # a single flip of Fy explains it
+    MZ = "Mz"
+    ALPHA = "slip angle"
+
+    @property
+    def contradiction(self) -> bool:
+        return self in (Finding.FY, Finding.MZ, Finding.ALPHA)
+
+
+class State(IntEnum):
+    CLEAR = 0
+    SUSPECTED = 1  # gate 9 fails like any gate
+    CONFIRMED = 2  # HELD_INPUT_INVALID, gate 9 reported
+
+
+@dataclass(frozen=True)
+class PlausibilityConfig:
+    """The configured parts of the rule (daemon config ``[plausibility]`` and the tyre's
+    ``c_max_n_per_rad``); the thresholds of the rule itself are the module constants."""
+
+    c_max: float = C_MAX_REFERENCE  # N/rad, the tyre's largest cornering stiffness
+    detection_time_s: float = 0.5  # at most 1 s (docs/can-interface.md section 3)
+    mz_offset_uncertainty_nm: float = 2.0
+    lever_uncertainty_m: float = 0.005  # of the spin-axis lever d: d Fx enters Mz
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.c_max) and self.c_max > 0):
+            raise ValueError(f"c_max must be finite and > 0, got {self.c_max!r}")
+        if not 0 < self.detection_time_s <= 1:
+            raise ValueError(f"detection_time_s must lie in (0, 1], got {self.detection_time_s!r}")
+        for name in ("mz_offset_uncertainty_nm", "lever_uncertainty_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+
+
+class TickInputs(NamedTuple):
+    """One tick's filtered estimator inputs (ISO 8855 wheel axes) and the Mz noise."""
+
+    fx: float  # N
+    fy: float  # N
+    fz: float  # N
+    mz: float  # Nm
+    alpha_deg: float
+    a: float  # contact half-length [m]
+    sigma_mz: float  # 1-sigma noise of the filtered Mz [Nm]
+
+
+def judge(x: TickInputs, config: PlausibilityConfig) -> Finding:
+    """The finding of one tick (docs/plausibility.md, "The rule"); never raises."""
+    values = (x.fx, x.fy, x.fz, x.mz, x.alpha_deg, x.a, x.sigma_mz)
+    if not all(math.isfinite(v) for v in values) or x.fz <= 0 or x.a <= 0:
+        return Finding.NOT_EVALUABLE
+    mz_floor = 3 * x.sigma_mz + config.mz_offset_uncertainty_nm
+    mz_floor += config.lever_uncertainty_m * abs(x.fx)
+    if abs(x.alpha_deg) < ALPHA_MIN_DEG or abs(x.fy) < FY_MIN * x.fz or abs(x.mz) < mz_floor:
+        return Finding.NOT_EVALUABLE
+    x_pa = -x.mz / (x.a * x.fy)  # paper eq 3, sign-aware whatever the estimator's trail form
+    if not math.isfinite(x_pa):
+        return Finding.NOT_EVALUABLE
+    if (x.fy > 0) == (x.alpha_deg > 0):  # ISO: alpha > 0 gives Fy < 0
+        # Mz agrees with the slip angle (x_pa > 0 needs sign(Mz) = sign(alpha)): Fy is wrong
+        return Finding.FY if x_pa < 0 else Finding.ALPHA
+    if x_pa <= X_CONTRADICTION:
+        return Finding.MZ
+    tan_alpha = math.tan(math.radians(abs(x.alpha_deg)))
+    if x_pa <= 0 and tan_alpha < SLIDING_MARGIN * abs(x.fy) / config.c_max:
+        return Finding.MZ  # full sliding at a slip angle no tyre slides at
+    if x_pa >= -X_CONTRADICTION:
+        return Finding.CONSISTENT
+    return Finding.NOT_EVALUABLE  # |x_pa| < 0.1: either sign of Mz would fit
+
+
+class Confirmation(NamedTuple):
+    """A contradiction that has just been confirmed: what the log line says."""
+
+    culprit: Finding
+    duration_s: float  # since the suspicion began
+
+
+@dataclass
+class Plausibility:
+    """Gate 9's state for one wheel, fed one finding per tick with the tick's time."""
+
+    config: PlausibilityConfig
+    tick_ns: int  # the tick period: the most one tick is worth
+    state: State = State.CLEAR
+    suspected_since_ns: int | None = None  # where the first contradicting tick's time began
+    _last_ns: int | None = None  # the previous tick
+    _against_ns: int = 0  # evaluable time of contradicting ticks since the last consistent
+    _for_ns: int = 0  # evaluable time of consistent ticks since the last contradiction
+    _culprits: dict[Finding, int] = field(default_factory=dict)
+
+    def update(self, t_ns: int, finding: Finding) -> Confirmation | None:
+        """Advance to this tick; the confirmation, once, at the tick that confirms."""
+        dt = self.tick_ns if self._last_ns is None else min(t_ns - self._last_ns, self.tick_ns)
+        self._last_ns = t_ns
+        if finding.contradiction:
+            self._for_ns = 0
+            self._against_ns += dt
+            self._culprits[finding] = self._culprits.get(finding, 0) + 1
+            if self.state is State.CLEAR:
+                self.state = State.SUSPECTED
+                self.suspected_since_ns = t_ns - dt
+        elif finding is Finding.CONSISTENT:
+            self._against_ns = 0
+            self._for_ns += dt
+        detection_ns = round(self.config.detection_time_s * NS)
+        if self.state is not State.CLEAR and self._for_ns >= detection_ns:
+            self.state = State.CLEAR
+            self.suspected_since_ns = None
+            self._culprits.clear()
+        if self.state is State.SUSPECTED and self._against_ns >= detection_ns:
+            self.state = State.CONFIRMED
+            assert self.suspected_since_ns is not None
+            culprit = max(self._culprits, key=lambda c: self._culprits[c])
+            return Confirmation(culprit, (t_ns - self.suspected_since_ns) / NS)
+        return None
+
+
+def message(position: str, confirmation: Confirmation) -> str:
+    """The one log line of a confirmation, naming the likely culprit."""
+    against = {
+        Finding.FY: "Fy sign contradicts the slip angle and Mz",
+        Finding.MZ: "Mz sign contradicts the slip angle",
+        Finding.ALPHA: "slip angle sign contradicts Fy and Mz",
+    }[confirmation.culprit]
+    return f"{position}: {against} for {confirmation.duration_s:.1f} s: check axes/axis_overrides"

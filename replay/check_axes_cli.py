@@ -1,0 +1,120 @@
+"""``tiremu check-axes LOG [--config FILE]``: are the signs of a drive's inputs consistent?
+
+Runs gate 9's test (docs/plausibility.md) over the log through the service's core, as
+configured and with each single sign flip of Fy, Mz and the slip angle, and prints per
+wheel whether the signs are consistent and which axis override would make them so.
+Exit status: 0 consistent (or too little excitation to tell), 1 a contradiction, 2 a
+usage or config error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+
+from daemon.config import DEFAULT_CONFIG, ServiceConfig
+from replay.check_axes import MIN_VALID_S, ROLES, Verdict, WheelCheck, check_axes
+from replay.offline import OfflineResult
+from tiremu.cli import UsageError
+
+NAMES = {"fy": "Fy", "mz": "Mz", "alpha": "slip angle"}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = (
+        "Check the signs of a log's inputs (gate 9: Fy, Mz and the slip angle must agree) "
+        "and suggest the axis override that would make them consistent. Any log tiremu "
+        "reads (.log .asc .blf .trc .csv .mf4 .mcap). Exit status 0: consistent, 1: a "
+        "contradiction, 2: a usage or config error."
+    )
+    parser.add_argument("log", type=Path, help="the log or recording")
+    parser.add_argument(
+        "--config",
+        type=Path,
+        help="service config (default: the recording's attached config, "
+        f"else the shipped example {DEFAULT_CONFIG.name})",
+    )
+    parser.add_argument("--tolerant", action="store_true", help="skip damaged parts of the log")
+
+
+def run(args: argparse.Namespace) -> int:
+    from daemon.schema import ConfigError
+    from replay.estimate_table import log_config
+
+    log: Path = args.log
+    if not log.is_file():
+        raise UsageError(f"{log}: no such file")
+    with tempfile.TemporaryDirectory() as tmp:
+        try:
+            config = log_config(args.config, log, Path(tmp))
+        except ConfigError as err:
+            raise UsageError(str(err)) from None
+        replay, error = _replayer(log, args.tolerant)
+        checks = check_axes(config, replay)
+    if error is not None:
+        print(f"tiremu check-axes: {error} (checked the log up to there)", file=sys.stderr)
+    for c in checks:
+        print(_describe(c))
+    return 1 if any(c.as_configured.verdict is Verdict.CONTRADICTION for c in checks) else 0
+
+
+def _replayer(
+    log: Path, tolerant: bool
+) -> tuple[Callable[[ServiceConfig], OfflineResult], str | None]:
+    """A function running the log through the core with a config, and the read error."""
+    from replay.estimate_table import is_recording
+    from replay.offline import replay_log, replay_recording
+
+    if is_recording(log):
+        from replay.mcap_reader import RecordingError, read_records
+
+        records = []
+        try:
+            for rec in read_records(log, tolerant=tolerant):
+                records.append(rec)
+        except RecordingError as err:
+            if not records:
+                raise UsageError(str(err)) from None
+            return (lambda config: replay_recording(records, config)), str(err)
+        return (lambda config: replay_recording(records, config)), None
+    from replay.logs import LogError, read_log
+
+    frames = []
+    error = None
+    try:
+        for f in read_log(log, tolerant=tolerant):
+            frames.append((f.t_s, f.channel, f.msg))
+    except LogError as err:
+        if not frames:
+            raise UsageError(str(err)) from None
+        error = str(err)
+    return (lambda config: replay_log(frames, config)), error
+
+
+def _describe(c: WheelCheck) -> str:
+    outcome = c.as_configured
+    if outcome.verdict is Verdict.CONSISTENT:
+        return f"{c.wheel}: signs consistent ({outcome.valid_s:.1f} s of VALID estimates)"
+    if outcome.verdict is Verdict.UNDECIDED:
+        return (
+            f"{c.wheel}: {Verdict.UNDECIDED.value} ({outcome.valid_s:.1f} s of VALID estimates, "
+            f"{MIN_VALID_S:g} s needed, and no contradiction)"
+        )
+    culprit, t_ns = outcome.confirmations[0]
+    lines = [
+        f"{c.wheel}: contradiction: the {culprit.value} sign looks wrong (gate 9 confirmed "
+        f"{len(outcome.confirmations)} time(s), first at log time {t_ns / 1e9:.2f} s)"
+    ]
+    if c.suggestions:
+        lines.append("  consistent with this axis override in the config:")
+        lines += [f"    {line}" for f in c.suggestions for line in f.override().splitlines()]
+    else:
+        tried = ", ".join(NAMES[r] for r in ROLES)
+        lines.append(
+            f"  no single sign flip ({tried}) makes it consistent: check the axis map of "
+            f"wheels.{c.wheel}.inputs (axes = iso, sae, pacejka or iso-mirrored)"
+        )
+    return "\n".join(lines)

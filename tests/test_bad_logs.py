@@ -1,0 +1,317 @@
+"""Bad logs never hang, crash or lie: one test per defect found by fuzzing the readers.
+
+Each test failed before its fix (docs/fuzzing.md lists what each one guards).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import struct
+import zlib
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+from daemon.config import DEFAULT_CONFIG, load_config
+from replay import offline
+from replay.decode import Decoder
+from replay.feed import FeedOptions, simulate
+from replay.log_checks import MAX_LINE_BYTES
+from replay.logs import FrameArray, LogError, LogFrame, read_log, write_log
+from replay.offline import output_period_ticks, replay_log
+from replay.record_cli import CandumpWriter
+from replay.replay_cli import Replayer
+from tiremu.cli import main
+
+logging.getLogger("can").setLevel(logging.ERROR)
+FRAME = " 0.002000 1  101   Rx   d 8 00 80 00 80 7B 0A 02 00\n"
+ASC_HEAD = "date Thu Dec 17 09:11:17.147 2026\nbase hex  timestamps absolute\n"
+ASC_HEAD += "internal events logged\nBegin Triggerblock Thu Dec 17 09:11:17.147 2026\n"
+ASC_END = "End TriggerBlock\n"
+
+
+def _asc(tmp_path: Path, *lines: str) -> Path:
+    path = tmp_path / "x.asc"
+    path.write_bytes((ASC_HEAD + FRAME + "".join(lines) + FRAME + ASC_END).encode("latin-1"))
+    return path
+
+
+def _error(path: Path) -> LogError:
+    with pytest.raises(LogError) as info:
+        list(read_log(path))
+    return info.value
+
+
+def _run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str]:
+    code = main(list(argv))
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    return code, err
+
+
+# --------------------------------------------------------------------------- gaps
+
+
+def test_a_huge_forward_jump_costs_a_bounded_number_of_ticks(tmp_path: Path) -> None:
+    log = tmp_path / "j.log"
+    log.write_text(
+        "(0.000000) vcan0 101#0A80FCCDF1270100\n(9999999999.000000) vcan0 101#0A80FCCDF1270100\n"
+    )
+    config = load_config(DEFAULT_CONFIG)
+    result = replay_log(((f.t_s, f.channel, f.msg) for f in read_log(log)), config)
+    assert result.frames == 2 and result.gaps == 1
+    assert result.ticks < 5000
+    assert result.ticks + result.skipped_ticks == round(9999999999 / config.tick_s) + 1
+
+
+def test_skipped_ticks_leave_the_output_the_service_would_have_sent(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The frames after a skipped gap equal those of running every tick (reference)."""
+    config = load_config(DEFAULT_CONFIG)
+    msgs = simulate(FeedOptions(seed=1, duration=0.6)).messages()
+    half = len(msgs) // 2
+    frames = [(m.timestamp + (40.0 if i >= half else 0.0), None, m) for i, m in enumerate(msgs)]
+    fast = replay_log(frames, config)
+    monkeypatch.setattr(offline, "_skip", lambda *args: 0)
+    every = replay_log(frames, config)
+    period = output_period_ticks(config)
+    assert period is not None and fast.skipped_ticks % period == 0 and fast.skipped_ticks > 0
+    assert fast.ticks + fast.skipped_ticks == every.ticks
+    i = next(k for k, (a, b) in enumerate(zip(fast.sent, every.sent, strict=False)) if a != b)
+    n_skipped = len(every.sent) - len(fast.sent)
+    assert fast.sent == every.sent[:i] + every.sent[i + n_skipped :]
+    kept = {(r.t_ns, r.wheel) for r in fast.rows}
+    assert [r for r in every.rows if (r.t_ns, r.wheel) in kept] == fast.rows
+
+
+# --------------------------------------------------------------------------- IDs, lengths
+
+
+def _bad_id_files(tmp_path: Path) -> list[Path]:
+    asc = _asc(tmp_path, " 0.002000 1  3A4F   Rx   d 8 00 80 00 80 7B 0A 02 00\n")
+    bad = can.Message(
+        timestamp=1.0, arbitration_id=0x3A4F, is_extended_id=False, data=bytes(8), check=False
+    )
+    good = can.Message(timestamp=0.5, arbitration_id=0x101, is_extended_id=False, data=bytes(8))
+    paths = [asc]
+    for ext in (".csv", ".blf", ".mcap", ".log"):
+        path = tmp_path / f"x{ext}"
+        if ext == ".log":
+            path.write_text("(0.5) can0 101#00\n(1.0) can0 A4F#0000000000000000\n")
+        else:
+            write_log(path, [good, bad, good])
+        paths.append(path)
+    return paths
+
+
+def test_a_standard_id_above_0x7ff_is_damage_in_every_format(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    dbc = Path(__file__).parents[1] / "dbc" / "tiremu.dbc"
+    for path in _bad_id_files(tmp_path):
+        err = _error(path)
+        assert "0x3a4f" in err.what or "A4F#" in err.what, path
+        code, text = _run(capsys, "decode", str(path), "--dbc", str(dbc), "-o", str(path) + ".csv")
+        assert code == 1 and " at " in text.splitlines()[-1], path
+
+
+def test_the_decoder_counts_an_out_of_range_standard_id_as_unknown() -> None:
+    m = can.Message(arbitration_id=0x3A4F, is_extended_id=False, data=bytes(8), check=False)
+    frames = FrameArray.from_messages([LogFrame(0.0, None, m)])
+    from dbc import load_reference
+
+    result = Decoder([load_reference()]).decode(frames)
+    assert result.unknown == {(0x3A4F, False): 1} and result.decoded == 0
+
+
+def test_a_can_fd_frame_is_not_decoded_with_a_classic_message() -> None:
+    from dbc import load_reference
+
+    db = load_reference()
+    message = next(m for m in db.messages if not m.is_fd and m.length == 8)
+    m = can.Message(arbitration_id=message.frame_id, is_extended_id=False, is_fd=True,
+                    data=bytes(12))  # fmt: skip
+    result = Decoder([db]).decode(FrameArray.from_messages([LogFrame(0.0, None, m)]))
+    assert result.decoded == 0 and result.wrong_kind == {message.name: 1}
+    assert "CAN FD frames of classic messages" in result.summary()
+
+
+# --------------------------------------------------------------------------- BLF
+
+
+def _blf_with_incomplete_container(tmp_path: Path) -> tuple[Path, int]:
+    """A BLF file whose first log container inflates only partly (a sync-flushed stream)."""
+    path = tmp_path / "x.blf"
+    msgs = [
+        can.Message(timestamp=1.0 + i / 1000, arbitration_id=0x101, is_extended_id=False,
+                    data=bytes([i % 256] * 8))
+        for i in range(200)
+    ]  # fmt: skip
+    write_log(path, msgs)
+    raw = bytearray(path.read_bytes())
+    pos = struct.unpack_from("<L", raw, 4)[0]  # the file header's size: the first object
+    assert raw[pos : pos + 4] == b"LOBJ"
+    osize = struct.unpack_from("<L", raw, pos + 8)[0]
+    body = bytes(raw[pos + 16 : pos + osize])
+    method = struct.unpack_from("<H", body)[0]
+    assert method == 2
+    stream = zlib.decompress(body[16:])
+    z = zlib.compressobj()
+    partial = z.compress(stream) + z.flush(zlib.Z_SYNC_FLUSH)  # no end of stream
+    new_body = body[:16] + partial
+    obj = bytearray(raw[pos : pos + 16]) + new_body
+    struct.pack_into("<L", obj, 8, len(obj))
+    obj += b"\0" * (len(obj) % 4)
+    raw[pos : pos + osize + osize % 4] = obj
+    path.write_bytes(bytes(raw))
+    return path, pos
+
+
+def test_a_blf_container_that_does_not_inflate_to_the_end_gives_no_frames(
+    tmp_path: Path,
+) -> None:
+    path, pos = _blf_with_incomplete_container(tmp_path)
+    err = _error(path)
+    assert err.position == f"byte offset {pos}" and "incomplete compressed data" in err.what
+    assert list(read_log(path, tolerant=True)) == []
+
+
+# --------------------------------------------------------------------------- ASC, CSV
+
+
+def test_an_asc_frame_line_with_a_bad_channel_is_reported(tmp_path: Path) -> None:
+    err = _error(_asc(tmp_path, " 0.003000 1x  101   Rx   d 8 00 80 00 80 7B 0A 02 00\n"))
+    assert err.position == "line 6" and "unreadable ASC line" in err.what
+
+
+def test_a_stray_byte_in_an_asc_frame_line_is_reported(tmp_path: Path) -> None:
+    err = _error(_asc(tmp_path, " 0.003000 1  101   Rx \xaf d 8 00 80 00 80 7B 0A 02 00\n"))
+    assert err.position == "line 6" and "classic CAN frame" in err.what
+
+
+def test_an_asc_file_without_end_triggerblock_is_truncated(tmp_path: Path) -> None:
+    path = tmp_path / "x.asc"
+    path.write_text(ASC_HEAD + FRAME + FRAME)
+    got: list[LogFrame] = []
+    with pytest.raises(LogError, match="no End TriggerBlock"):
+        got.extend(read_log(path))
+    assert len(got) == 2
+
+
+@pytest.mark.parametrize("stamp", ["nan", "inf", "-inf", "1e300", "-1"])
+def test_csv_timestamps_must_be_finite_and_plausible(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], stamp: str
+) -> None:
+    path = tmp_path / "x.csv"
+    write_log(path, [can.Message(timestamp=1.0, arbitration_id=0x101, is_extended_id=False,
+                                 data=bytes(8))])  # fmt: skip
+    lines = path.read_text().splitlines(keepends=True)
+    path.write_text("".join([*lines, stamp + lines[1][lines[1].index(",") :]]))
+    err = _error(path)
+    assert err.position == "line 3" and "MAX_TIMESTAMP_S" in err.what
+    code, text = _run(capsys, "estimate", str(path), "-o", str(tmp_path / "e.csv"))
+    assert code == 1 and text.splitlines()[-1].endswith("at line 3")
+    dbc = Path(__file__).parents[1] / "dbc" / "tiremu.dbc"
+    code, _ = _run(capsys, "decode", str(path), "--dbc", str(dbc), "-o", str(tmp_path / "d.csv"))
+    assert code == 1 and "nan" not in (tmp_path / "d.csv").read_text()
+
+
+@pytest.mark.parametrize("ext", [".log", ".asc", ".csv", ".trc"])
+def test_a_line_over_the_limit_is_an_error_naming_it(tmp_path: Path, ext: str) -> None:
+    path = tmp_path / f"x{ext}"
+    write_log(path, [can.Message(timestamp=1.0, arbitration_id=0x101, is_extended_id=False,
+                                 data=bytes(8))] * 3)  # fmt: skip
+    lines = path.read_bytes().splitlines(keepends=True)
+    long = (9 << 20) if ext == ".log" else MAX_LINE_BYTES + 10  # candump: past a read chunk
+    lines.insert(len(lines) - 1, b"x" * long + b"\n")
+    path.write_bytes(b"".join(lines))
+    err = _error(path)
+    assert "MAX_LINE_BYTES" in err.what and err.position == f"line {len(lines) - 1}"
+
+
+# --------------------------------------------------------------------------- tools
+
+
+def test_replay_sends_a_frame_stamped_before_the_first() -> None:
+    class Bus:
+        def __init__(self) -> None:
+            self.sent: list[can.Message] = []
+
+        def send(self, msg: can.Message) -> None:
+            self.sent.append(msg)
+
+    bus = Bus()
+    frames = [
+        LogFrame(t, None, can.Message(timestamp=t, arbitration_id=0x101, is_extended_id=False))
+        for t in (1.0, 0.5, 1.001)
+    ]
+    replayer = Replayer({"b": bus}, lambda f: "b", scheduler=None)  # type: ignore[dict-item]
+    replayer.play(iter(frames))
+    assert [m.timestamp for m in bus.sent] == [1.0, 0.5, 1.001]
+    assert replayer.stats.skipped_window == 0
+
+
+def test_damage_before_any_frame_exits_1(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    empty = tmp_path / "e.blf"
+    empty.write_bytes(b"")
+    mcap = tmp_path / "m.mcap"
+    write_log(mcap, [can.Message(timestamp=1.0, arbitration_id=0x101, is_extended_id=False)])
+    mcap.write_bytes(mcap.read_bytes()[:20])
+    for path in (empty, mcap):
+        code, text = _run(capsys, "estimate", str(path), "-o", f"{path}.csv")
+        assert code == 1 and " at " in text.splitlines()[-1], text
+
+
+def test_candump_recordings_are_created_0640_whatever_the_umask(tmp_path: Path) -> None:
+    old = os.umask(0)
+    try:
+        writer = CandumpWriter(tmp_path / "x.log", "can0")
+        writer.start()
+        writer.close()
+    finally:
+        os.umask(old)
+    assert (tmp_path / "x.log").stat().st_mode & 0o777 == 0o640
+
+
+def test_random_garbage_is_an_error_not_a_frame(tmp_path: Path) -> None:
+    """Fuzzer smoke check: random bytes in every format are an error with a position."""
+    rng = np.random.default_rng(0)
+    for ext in (".log", ".asc", ".blf", ".trc", ".csv", ".mcap"):
+        path = tmp_path / f"g{ext}"
+        path.write_bytes(bytes(rng.integers(0, 256, 4096, dtype=np.uint8)))
+        err = _error(path)
+        assert err.position.split()[0] in ("line", "byte", "record", "frame"), ext
+
+
+def test_short_derandomised_fuzzing_finds_no_failure(tmp_path: Path) -> None:
+    """`make fuzz` in small: one damaged log per format, every tool, a fixed seed."""
+    from tests.fuzz import FAILURES, fuzz
+
+    cases = fuzz(1, seed=7, directory=tmp_path)
+    failed = [c for c in cases if c.outcome in FAILURES]
+    assert cases and not failed, failed
+
+
+def test_a_damaged_mf4_is_one_line_without_a_destructor_traceback(tmp_path: Path) -> None:
+    """asammdf's destructor of a reader that failed to open printed a traceback."""
+    pytest.importorskip("asammdf", reason="MF4 needs the mf4 extra (pip install 'tiremu[mf4]')")
+    import subprocess
+    import sys
+
+    from tests.fuzz import valid_log
+
+    good = valid_log(tmp_path, ".mf4")
+    cut = tmp_path / "cut.mf4"
+    cut.write_bytes(good.read_bytes()[:2740])
+    dbc = Path(__file__).parents[1] / "dbc" / "tiremu.dbc"
+    argv = ["decode", str(cut), "--dbc", str(dbc), "-o", str(tmp_path / "d.csv")]
+    done = subprocess.run([sys.executable, "-m", "tiremu.cli", *argv], capture_output=True,
+                          text=True, timeout=120, check=False)  # fmt: skip
+    assert done.returncode == 1 and "Traceback" not in done.stderr, done.stderr
+    assert done.stderr.splitlines()[-1].endswith("at frame 1")

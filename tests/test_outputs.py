@@ -1,0 +1,154 @@
+"""One output policy for every command that writes a file (tiremu.outputs): an existing
+output only with --force, an input never; and a full disk is one line, leaving nothing."""
+
+from __future__ import annotations
+
+import os
+import resource
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tiremu.cli import UsageError, main
+from tiremu.outputs import check_output
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_check_output_refuses_an_existing_file_unless_forced(tmp_path):
+    out = tmp_path / "out.csv"
+    check_output(out, [], force=False)  # new: fine
+    out.write_text("x")
+    with pytest.raises(UsageError, match="exists already"):
+        check_output(out, [], force=False)
+    check_output(out, [], force=True)
+    dangling = tmp_path / "dangling.csv"
+    dangling.symlink_to(tmp_path / "nowhere")
+    with pytest.raises(UsageError, match="exists already"):
+        check_output(dangling, [], force=False)
+    with pytest.raises(UsageError, match="is a directory"):
+        check_output(tmp_path, [], force=True)
+
+
+def test_check_output_never_accepts_an_input_even_forced(tmp_path):
+    src = tmp_path / "rec.mcap"
+    src.write_bytes(b"data")
+    link = tmp_path / "link.mcap"
+    link.symlink_to(src)
+    hard = tmp_path / "hard.mcap"
+    os.link(src, hard)
+    for out in (src, link, hard, tmp_path / "." / "rec.mcap"):
+        with pytest.raises(UsageError, match="is the input"):
+            check_output(out, [src], force=True)
+
+
+def _feed_log(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> Path:
+    log = tmp_path / "drive.mcap"
+    assert main(["feed", "-o", str(log), "--duration", "0.5"]) == 0
+    capsys.readouterr()
+    return log
+
+
+def _mu_input(tmp_path: Path) -> Path:
+    path = tmp_path / "points.csv"
+    path.write_text("Fy,Fz,Mz,a\n-2000,4000,40,0.055\n")
+    return path
+
+
+def _refused(argv: list[str], capsys: pytest.CaptureFixture[str], message: str) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+
+
+def test_every_command_refuses_its_input_as_output(tmp_path, capsys):
+    log = _feed_log(tmp_path, capsys)
+    data = log.read_bytes()
+    ref = str(ROOT / "dbc" / "tiremu.dbc")
+    for argv in (
+        ["decode", str(log), "--dbc", ref, "-o", str(log), "--force"],
+        ["estimate", str(log), "-o", str(log), "--force"],
+        ["recover", str(log), "-o", str(log), "--force"],
+    ):
+        _refused(argv, capsys, "is the input")
+    assert log.read_bytes() == data
+
+
+def test_every_command_refuses_an_existing_output_without_force(tmp_path, capsys):
+    log = _feed_log(tmp_path, capsys)
+    ref = str(ROOT / "dbc" / "tiremu.dbc")
+    cases = {
+        "decode.csv": ["decode", str(log), "--dbc", ref, "-o"],
+        "estimate.csv": ["estimate", str(log), "-o"],
+        "feed.log": ["feed", "--duration", "0.2", "-o"],
+        "recovered.mcap": ["recover", str(log), "-o"],
+        "sweep.csv": ["sim", "sweep", "--pressure", "2.4", "--wear", "new", "-o"],
+        "mu.csv": ["mu", "--csv", str(_mu_input(tmp_path)), "-o"],
+    }
+    for name, argv in cases.items():
+        out = tmp_path / name
+        out.write_bytes(b"keep me")
+        _refused([*argv, str(out)], capsys, "exists already (give --force")
+        assert out.read_bytes() == b"keep me", name
+        assert main([*argv, str(out), "--force"]) == 0, capsys.readouterr().err
+        assert out.read_bytes() != b"keep me", name
+        capsys.readouterr()
+
+
+def test_record_refuses_an_existing_output_and_an_unfinished_one(tmp_path, capsys):
+    out = tmp_path / "r.log"
+    out.write_text("keep me")
+    argv = ["record", "-i", "virtual", "-c", "x", "--duration", "0.1", "-o", str(out)]
+    _refused(argv, capsys, "exists already (give --force")
+    (tmp_path / "r.log.part").write_text("")
+    _refused([*argv, "--force"], capsys, "an unfinished recording")
+    assert out.read_text() == "keep me"
+
+
+# -- a full disk: a real file-size limit in a child process ------------------------------
+
+
+def _limited(argv: list[str], limit: int) -> subprocess.CompletedProcess[str]:
+    """``tiremu ARGV`` with files limited to ``limit`` bytes (writes beyond fail, EFBIG)."""
+
+    def setup() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    return subprocess.run(
+        [sys.executable, "-m", "tiremu", *argv],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+        preexec_fn=setup,
+    )
+
+
+def _one_line(r: subprocess.CompletedProcess[str]) -> str:
+    lines = r.stderr.strip().splitlines()
+    assert "Traceback" not in r.stderr, r.stderr
+    return lines[-1]
+
+
+def test_estimate_on_a_full_disk_is_one_line_and_leaves_no_part_file(tmp_path, capsys):
+    log = _feed_log(tmp_path, capsys)
+    out = tmp_path / "out" / "est.csv"
+    out.parent.mkdir()
+    r = _limited(["estimate", str(log), "-o", str(out)], 1024)
+    assert r.returncode == 2
+    assert str(out) in _one_line(r) and "too large" in _one_line(r)
+    assert list(out.parent.iterdir()) == []
+
+
+def test_recover_on_a_full_disk_is_one_line_and_leaves_nothing(tmp_path, capsys):
+    log = _feed_log(tmp_path, capsys)
+    out = tmp_path / "out" / "fixed.mcap"
+    out.parent.mkdir()
+    r = _limited(["recover", str(log), "-o", str(out)], 4096)
+    assert r.returncode == 1
+    assert str(out) in _one_line(r) and "too large" in _one_line(r)
+    assert list(out.parent.iterdir()) == []
