@@ -2,8 +2,8 @@
 sensor sender and a ``tiremu run`` process watched through its notify socket.
 
 Everything is sized for the test VM (QEMU/TCG: Python about 13x slower than on the host,
-and slower still while the host's CPUs are busy): the transducers at 100 Hz instead of 500,
-the slip sensor at 50 Hz, a 50 ms output tick (the tick costs the service most), generous
+and slower still while the host's CPUs are busy): the transducers at 50 Hz instead of 500,
+the slip sensor at 25 Hz, a 100 ms output tick (the tick costs the service most), generous
 deadlines, and waits measured in seconds.
 """
 
@@ -41,8 +41,11 @@ TICK_MS = 100.0  # the service's tick costs about 30x the host's under TCG: leav
 DEADLINE_MS = 1000.0
 EST_FR = 0x301
 STATUS = 0x310
-# rates of the sensor sender (and the config): 100 Hz transducer, 50 Hz slip, 10 Hz TPMS
-WFT_PERIOD_S = 0.01
+# rates of the sensor sender (and the config): 50 Hz transducer, 25 Hz slip, 5 Hz TPMS, so
+# that the service under TCG keeps up with its inputs (with frames stamped at the kernel's
+# receive instant a service that falls behind shows it in the age; at 260 frames/s and the
+# 100 ms tick it used 100 % of a CPU here)
+WFT_PERIOD_S = 0.02
 SLIP_EVERY = 2
 PRES_EVERY = 10
 
@@ -215,7 +218,7 @@ def point_frames(point: Any, wheel: str = "FR") -> tuple[list[bytes], bytes, byt
 
 
 class Feeder(threading.Thread):
-    """Sends one wheel's sensor frames on deadlines (100 Hz WFT, 50 Hz slip, 10 Hz TPMS).
+    """Sends one wheel's sensor frames on deadlines (50 Hz WFT, 25 Hz slip, 5 Hz TPMS).
 
     Survives the interface going down or away: send errors are counted and the socket is
     re-created. ``point`` can be changed while it runs; :meth:`pause` stops sending.
@@ -297,6 +300,7 @@ def service_config(
     return f"""
 [service]
 tick_ms = {tick_ms}
+max_backlog_s = {2 * DEADLINE_MS / 1000}
 startup_window_s = 0.2
 hold_time_s = 2.0
 status_cycle_ms = 100
@@ -309,22 +313,22 @@ channel = "{channel}"
 [wheels.FR]
 [wheels.FR.inputs.forces]
 message = "WFT_F_FR"
-rate_hz = 100.0
+rate_hz = 50.0
 timeout_ms = {DEADLINE_MS}
 signals = {{ fx = "Fx", fy = "Fy", fz = "Fz" }}
 [wheels.FR.inputs.moments]
 message = "WFT_M_FR"
-rate_hz = 100.0
+rate_hz = 50.0
 timeout_ms = {DEADLINE_MS}
 signals = {{ mx = "Mx", my = "My", mz = "Mz" }}
 [wheels.FR.inputs.slip]
 message = "SLIP_FR"
-rate_hz = 50.0
+rate_hz = 25.0
 timeout_ms = {DEADLINE_MS}
 signals = {{ speed = "Speed", vx = "Vx", vy = "Vy", alpha = "SlipAngle" }}
 [wheels.FR.inputs.pressure]
 message = "PRES_FR"
-rate_hz = 10.0
+rate_hz = 5.0
 timeout_ms = {2 * DEADLINE_MS}
 signals = {{ pressure = "Pressure" }}
 """

@@ -172,7 +172,8 @@ def test_feed_decoded_by_cantools(fed: Service, tmp_path: Path) -> None:
     assert len(rows) == len(sent)  # cantools decoded every frame candump captured
     check = _check_against_truth(rows, _switches(frames, points), fed.timing)
     print(f"\n[socketcan] feeder: {check.summary(fed.timing)}")
-    assert check.checked >= 60, check  # at the 50 ms tick: about 80 per point
+    # a third of the ticks of the 12 s drive, beyond the lag and the settling after each switch
+    assert check.checked >= 12.0 / (h.TICK_MS / 1000) / 3, check
     assert set(check.lags) == {0.8, 1.0, 0.6}, check  # each point was estimated
     _check_e2e(h.of_id(frames, h.EST_FR), h.EST_FR)
     _check_e2e(h.of_id(frames, h.STATUS), h.STATUS)
@@ -227,7 +228,7 @@ def test_canplayer_drive_into_the_service(fed: Service, tmp_path: Path) -> None:
         f"\n[socketcan] canplayer drive: {check.summary(fed.timing)}; longest gap between "
         f"played frames {1000 * stall:.0f} ms"
     )
-    assert check.checked >= 60, check
+    assert check.checked >= 10.0 / (h.TICK_MS / 1000) / 3, check  # a third of the 10 s
     assert {1.0, 0.5} <= set(check.lags), check  # both points were estimated
     _check_e2e(h.of_id(frames, h.EST_FR), h.EST_FR)
     _check_e2e(h.of_id(frames, h.STATUS), h.STATUS)
@@ -390,11 +391,16 @@ def test_bus_off_error_frame_then_restarted(fed: Service, tmp_path: Path) -> Non
     q_off = _runs([h.quality(f) for f in est if t_fault <= f.t < t_on])
     # BUS_FAULT holds the value; NOT_AVAILABLE once the held value is older than the hold time
     assert q_off[0] == "BUS_FAULT" and set(q_off) <= {"BUS_FAULT", "NOT_AVAILABLE"}, q_off
-    # after the restart: VALID from the first frame that is not BUS_FAULT on
+    # after the restart: VALID once the gates that hold a fresh start (the transient test,
+    # docs/excitation.md) have seen the filters' settling time, measured from this config,
+    # and two ticks; VALID only from then on
     t_clear = next((f.t for f in est if f.t > t_on and h.quality(f) != "BUS_FAULT"), None)
     assert t_clear is not None, _runs([h.quality(f) for f in est if f.t > t_on])
-    q_after = [h.quality(f) for f in est if f.t >= t_clear]
-    assert set(q_after) == {"VALID"}, _runs(q_after)
+    t_valid = t_clear + fed.timing.settle_s + 2 * h.TICK_MS / 1000
+    q_after = [h.quality(f) for f in est if f.t >= t_valid]
+    assert q_after and set(q_after) == {"VALID"}, _runs(q_after)
+    early = {h.quality(f) for f in est if t_clear <= f.t < t_valid}
+    assert early <= {"VALID", "NOT_AVAILABLE", "HELD_LOW_EXCITATION"}, early
     # the status frame goes out after the wheels' frames of its tick
     bus = [(p["_t"], str(p["BusState0"])) for p in h.status_pages(frames, 0)]
     assert {s for t, s in bus if t_fault < t < t_on} == {"BUS_OFF"}, bus
