@@ -102,7 +102,7 @@ def test_service_estimates_each_wheel_and_sends_only_its_frames(tmp_path):
 def test_malformed_frames_do_not_stop_the_service(tmp_path):
     channel = uuid.uuid4().hex
     cfg = load_config(write_config(tmp_path, channel=channel, timeouts_ms=LOOSE))
-    feeder = Feeder(channel, {"FR": Point(4.0, 0.9)}, seconds=1.2)
+    feeder = Feeder(channel, {"FR": Point(4.0, 0.9)}, seconds=2.1)
     junk = can.Bus(interface="virtual", channel=channel)
     service = Service(cfg, notifier=Notifier(None))
 
@@ -127,7 +127,9 @@ def test_malformed_frames_do_not_stop_the_service(tmp_path):
     service.core.tick = tick  # type: ignore[method-assign]
     feeder.start()
     threading.Thread(target=send_junk, daemon=True).start()
-    service.run(duration_s=1.1)
+    # random moments decoded as valid samples: the transient gate holds until the filters
+    # forgot them (docs/excitation.md), so the run lasts past that
+    service.run(duration_s=2.0)
     assert service.core.rejected.most_common(1)[0][1] == 50
     assert service.core.error_frames == 2
     valid = [f for q, f in after_junk if q.startswith("VALID/")]

@@ -376,11 +376,11 @@ def test_core_sends_the_propagated_noise_rounded_up(tmp_path, mode):
     path.chmod(0o644)
     cfg = load_config(path)
     assert cfg.noise == noise and cfg.noise_estimation.mode == mode
-    frames, _ = _drive("brush", 0.0, 1.5, seed=0)
+    frames, _ = _drive("brush", 0.0, 2.5, seed=0)
     _, std, valid = _decoded(replay_log(frames, cfg))["FR"]
     fy, mz, _ = _forces("brush", BANDS["lambda 0.6-0.75"][0])
     a = 0.0555  # the shipped config's half-length at 2.4 bar, new, 4 kN
     expected = float(estimate(fy, FZ, mz, a, EstimatorConfig(noise=noise)).mu_std)
-    ticks = np.arange(100, 149)  # the first segment, after the warm-up
+    ticks = np.arange(190, 249)  # the first segment, after the warm-up (about 1 s of ticks)
     assert valid[ticks].all()
     np.testing.assert_allclose(std[ticks], np.ceil(expected / 0.002 - 1e-6) * 0.002, atol=1e-9)
