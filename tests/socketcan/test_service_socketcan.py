@@ -217,7 +217,10 @@ def test_canplayer_drive_into_the_service(fed: Service, tmp_path: Path) -> None:
     # canplayer kept the log's timing, give or take its longest stall in this run
     played = [f for f in frames if f.can_id < 0x300]
     stall = max(b.t - a.t for a, b in itertools.pairwise(played))
-    assert abs((switches[2].first - switches[1].first) - (starts[1] - starts[0])) <= stall
+    # (canplayer polls the wall clock every 1 ms and may start late: its own slack, 0.2 s,
+    # or the longest stall, whichever is larger; this checks the harness, not tiremu)
+    slack = max(stall, 0.2)
+    assert abs((switches[2].first - switches[1].first) - (starts[1] - starts[0])) <= slack
     # the tool's view of the output frames only
     est_log = tmp_path / "est.log"
     est_log.write_text(
@@ -391,20 +394,20 @@ def test_bus_off_error_frame_then_restarted(fed: Service, tmp_path: Path) -> Non
     q_off = _runs([h.quality(f) for f in est if t_fault <= f.t < t_on])
     # BUS_FAULT holds the value; NOT_AVAILABLE once the held value is older than the hold time
     assert q_off[0] == "BUS_FAULT" and set(q_off) <= {"BUS_FAULT", "NOT_AVAILABLE"}, q_off
-    # after the restart: VALID once the gates that hold a fresh start (the transient test,
-    # docs/excitation.md) have seen the filters' settling time, measured from this config,
-    # and two ticks; VALID only from then on
-    t_clear = next((f.t for f in est if f.t > t_on and h.quality(f) != "BUS_FAULT"), None)
-    assert t_clear is not None, _runs([h.quality(f) for f in est if f.t > t_on])
+    # after the restart: the service has taken it when its status page says ERROR_ACTIVE
+    # again (a held value may have expired during the fault, so the estimates alone cannot
+    # tell); VALID once the transient test (docs/excitation.md) has seen the filters'
+    # settling time, measured from this config, and two ticks; VALID only from then on
+    bus = [(p["_t"], str(p["BusState0"])) for p in h.status_pages(frames, 0)]
+    assert {s for t, s in bus if t_fault < t < t_on} == {"BUS_OFF"}, bus
+    t_clear = next((t for t, s in bus if t > t_on and s == "ERROR_ACTIVE"), None)
+    assert t_clear is not None, bus
+    assert {s for t, s in bus if t >= t_clear} == {"ERROR_ACTIVE"}, bus
     t_valid = t_clear + fed.timing.settle_s + 2 * h.TICK_MS / 1000
     q_after = [h.quality(f) for f in est if f.t >= t_valid]
     assert q_after and set(q_after) == {"VALID"}, _runs(q_after)
-    early = {h.quality(f) for f in est if t_clear <= f.t < t_valid}
+    early = {h.quality(f) for f in est if t_clear < f.t < t_valid}
     assert early <= {"VALID", "NOT_AVAILABLE", "HELD_LOW_EXCITATION"}, early
-    # the status frame goes out after the wheels' frames of its tick
-    bus = [(p["_t"], str(p["BusState0"])) for p in h.status_pages(frames, 0)]
-    assert {s for t, s in bus if t_fault < t < t_on} == {"BUS_OFF"}, bus
-    assert {s for t, s in bus if t > t_clear} == {"ERROR_ACTIVE"}, bus
     print(
         f"\n[socketcan] bus-off: BUS_FAULT {1000 * (t_fault - t_off):.0f} ms after the error "
         f"frame, VALID again {1000 * (t_clear - t_on):.0f} ms after the restart"
