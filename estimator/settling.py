@@ -31,8 +31,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from estimator.noise import MAD_TO_SIGMA
+
 FloatArray = NDArray[np.float64]
-MAD_TO_SIGMA = 1.4826  # 1 / Phi^-1(3/4): the MAD of a normal sample, scaled to its sigma
 
 
 class SettlingTest:
