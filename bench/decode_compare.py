@@ -452,7 +452,7 @@ def main() -> int:
                     order = order[r % len(order) :] + order[: r % len(order)]
                     for tool in order:
                         c = cmds[tool]
-                        c["out"].unlink(missing_ok=True)  # tiremu refuses to replace without --force
+                        c["out"].unlink(missing_ok=True)  # tiremu refuses to overwrite
                         res = run_proc(c["cmd"], c.get("stdin"), c["out"] if "stdin" in c else None)
                         walls.setdefault((tool, size), []).append(res)
                         if size == str(sub) and r == 0:
