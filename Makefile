@@ -1,18 +1,27 @@
 # tiremu: the two commands a fresh machine needs are `make demo` and `make test`.
+# One virtual environment, two stamps: `make demo` installs tiremu with only what the demo
+# needs (the runtime and the `plot` extra); `make test` and the others add the `dev` extras.
 PYTHON ?= python3.11
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+DEMO_STAMP := $(VENV)/.installed-demo
 
-.PHONY: demo test test-random lint bench bench-quick clean test-socketcan vm-shell fuzz envelope
+.PHONY: demo test test-random lint bench bench-quick clean test-socketcan test-systemd vm-shell fuzz envelope
 
-$(STAMP): pyproject.toml
+$(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
+
+$(DEMO_STAMP): pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -e ".[plot]"
+	touch $(DEMO_STAMP)
+
+$(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet --upgrade pip setuptools wheel
 	$(BIN)/python -m pip install --quiet -e ".[dev]"
 	touch $(STAMP)
 
-demo: $(STAMP)
+demo: $(DEMO_STAMP)
 	$(BIN)/tiremu demo
 
 test: $(STAMP)
@@ -21,6 +30,7 @@ test: $(STAMP)
 	$(BIN)/mypy
 	$(BIN)/pytest -m "not socketcan" --hypothesis-profile=ci
 	$(MAKE) --no-print-directory test-socketcan
+	$(MAKE) --no-print-directory test-systemd
 
 # random exploration of the hypothesis tests (new examples each run; failures print a seed
 # and a blob to reproduce: add them to the test as @example)
@@ -32,6 +42,11 @@ test-random: $(STAMP)
 # else skipped with one line saying why.
 test-socketcan: $(STAMP)
 	$(BIN)/python tests/vm/vm.py suite
+
+# The service under systemd as PID 1 in the VM, installed as systemd/README.md says, on two
+# kvaser_pci CAN controllers (tests/vm/test_systemd_guest.py); prints what it checked.
+test-systemd: $(STAMP)
+	$(BIN)/python tests/vm/vm.py systemd
 
 # make vm-shell CMD="candump -n 3 vcan0 & cangen -n 3 vcan0; wait": a command in the VM
 vm-shell: $(STAMP)

@@ -16,7 +16,6 @@ BENCHMARKS.md); ``--quick``: 2 short logs, prints only.
 from __future__ import annotations
 
 import argparse
-import logging
 import os
 import shutil
 import subprocess
@@ -32,7 +31,7 @@ from bench.report import machine_line, update_section
 from daemon.config import DEFAULT_CONFIG, load_config
 from replay import batch
 from replay.estimate_table import arrow_table, estimate_columns
-from replay.logs import read_log
+from replay.io import read_log
 from replay.manifest import DEFAULT_MANIFEST
 from replay.offline import replay_log
 
@@ -72,31 +71,17 @@ def loop(logs: list[Path], out: Path) -> tuple[float, int, float]:
 
 def on_cluster(logs: list[Path], root: Path, workers: int) -> dict[str, Any]:
     """Start-up and batch time with ``workers`` worker processes."""
-    from distributed import Client, LocalCluster
-
     start = time.perf_counter()
-    cluster = LocalCluster(
-        n_workers=workers,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address=None,
-        silence_logs=logging.ERROR,
-    )
-    client = Client(cluster)
-    client.wait_for_workers(workers)
-    client.run(batch._entry_config, DEFAULT_MANIFEST.entries[0])  # imports, config: start-up
-    startup = time.perf_counter() - start
-    try:
+    with batch.dask_client(None, workers, None) as client:
+        client.wait_for_workers(workers)
+        client.run(batch._entry_config, DEFAULT_MANIFEST.entries[0])  # imports, config
+        startup = time.perf_counter() - start
         jobs, _ = batch.plan([str(p) for p in logs], DEFAULT_MANIFEST, root, ["estimates"])
         cpu = client.run(time.process_time)
         start = time.perf_counter()
         progress = batch.run_jobs(client, jobs)
         seconds = time.perf_counter() - start
         cpu_s = sum(t - cpu[w] for w, t in client.run(time.process_time).items())
-    finally:
-        client.close()
-        cluster.close()
     assert all(log.status == "done" for log in progress.finished), progress.finished
     tasks = [log.seconds for log in progress.finished]
     share = cpu_s / seconds / workers

@@ -3,6 +3,14 @@ highest sustained input rate, and the latency from an input frame to the next es
 
     .venv/bin/python bench/daemon.py           # full run (about 1 minute), writes BENCHMARKS.md
     .venv/bin/python bench/daemon.py --quick   # smoke run for CI, no file update
+    .venv/bin/python bench/daemon.py --baseline /tmp/base  # also the core of another tree
+    .venv/bin/python bench/daemon.py --core-only --baseline /tmp/base  # the core alone
+
+``--baseline`` takes a source tree of another commit (``git archive COMMIT | tar -x -C
+/tmp/base``) and measures its core per tick in the same run, alternating with this tree's
+in separate processes, so that the two medians are side by side under the same load.
+``--core-only`` measures only the core (no virtual bus, no paced runs) and writes its own
+section of BENCHMARKS.md.
 
 Measured on one core (the service is one Python process; the feeder runs as a thread in
 the same process because the virtual bus is in-process, so paced figures include its cost).
@@ -11,8 +19,11 @@ the same process because the virtual bus is in-process, so paced figures include
 from __future__ import annotations
 
 import argparse
+import inspect
+import json
 import os
 import statistics
+import subprocess
 import sys
 import tempfile
 import threading
@@ -30,10 +41,10 @@ from daemon.config import load_config, load_databases
 from daemon.core import Core
 from daemon.notify import Notifier
 from daemon.service import Service
+from dbc import WHEELS
 from tests.brush_frames import Point, wheel_frames
 from tests.daemon_configs import write_config
 
-WHEELS = ("FL", "FR", "RL", "RR")
 MS = 1_000_000
 
 
@@ -52,14 +63,15 @@ def per_frame_and_tick(config_dir: Path, quick: bool) -> dict[str, float]:
     core = Core(cfg, load_databases(cfg.buses), 0)
     core.bus_opened(0, "meas")
     frames = _frames(0.5 if quick else 4.0, WHEELS)
-    frame_us, tick_us = [], []
+    frame_us, tick_us, tick_cpu_us = [], [], []
     next_tick = 10 * MS
     for t_s, msg in frames:
         t = int(t_s * 1e9)
         if t > next_tick:
-            t0 = time.perf_counter_ns()
+            c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
             core.tick(next_tick)
             tick_us.append((time.perf_counter_ns() - t0) / 1e3)
+            tick_cpu_us.append((time.thread_time_ns() - c0) / 1e3)
             next_tick += 10 * MS
         t0 = time.perf_counter_ns()
         core.frame(t, "meas", msg)
@@ -68,8 +80,46 @@ def per_frame_and_tick(config_dir: Path, quick: bool) -> dict[str, float]:
         "frame_median_us": statistics.median(frame_us),
         "tick_median_us": statistics.median(tick_us[30:]),
         "tick_p99_us": float(np.percentile(tick_us[30:], 99)),
+        "tick_cpu_median_us": statistics.median(tick_cpu_us[30:]),
         "frames_per_tick": len(frame_us) / max(len(tick_us), 1),
     }
+
+
+_HARNESS = """from __future__ import annotations
+import json, statistics, sys, tempfile, time
+from pathlib import Path
+sys.path.insert(0, ".")
+import numpy as np
+from daemon.config import load_config, load_databases
+from daemon.core import Core
+from dbc import WHEELS
+from tests.brush_frames import Point, wheel_frames
+from tests.daemon_configs import write_config
+MS = 1_000_000
+"""
+
+
+def side_by_side(baseline: Path, quick: bool, rounds: int = 3) -> dict[str, list[float]]:
+    """The core's per-tick medians (wall and CPU time) of this tree and of ``baseline``,
+    alternating, each round a fresh process importing that tree's modules, measured by this
+    file's harness in both; returns the medians per tree and measure."""
+    here = Path(__file__).resolve().parents[1]
+    code = (
+        _HARNESS
+        + inspect.getsource(_frames)
+        + inspect.getsource(per_frame_and_tick)
+        + f"print(json.dumps(per_frame_and_tick(Path(tempfile.mkdtemp()), {quick})))\n"
+    )
+    out: dict[str, list[float]] = {}
+    for _ in range(rounds):
+        for name, tree in (("baseline", baseline), ("this tree", here)):
+            run = subprocess.run(
+                [sys.executable, "-c", code], cwd=tree, capture_output=True, text=True, check=True
+            )
+            cost = json.loads(run.stdout.splitlines()[-1])
+            out.setdefault(name, []).append(cost["tick_median_us"])
+            out.setdefault(f"{name} cpu", []).append(cost["tick_cpu_median_us"])
+    return out
 
 
 def drain_rate(config_dir: Path, n_frames: int) -> dict[str, float]:
@@ -216,21 +266,78 @@ def goal_verdict(runs: list[dict[str, float]], goal: float = 16000.0) -> str:
     return f"In this run at {goal:,.0f} frames/s: goal NOT met: " + "; ".join(short) + "."
 
 
+def core_only(baseline: Path | None, quick: bool) -> int:
+    """The core's per-frame and per-tick cost (and a baseline tree's, side by side)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cost = per_frame_and_tick(Path(tmp), quick)
+    compared = None if baseline is None else side_by_side(baseline, quick, rounds=5)
+    command = "bench/daemon.py --core-only" + (" --quick" if quick else "")
+    if baseline is not None:
+        command += f" --baseline {baseline}"
+    lines = [
+        "## Daemon core per tick, side by side",
+        "",
+        f"Command: `.venv/bin/python {command}`; machine: {machine_line()}; load average "
+        f"{os.getloadavg()[0]:.1f} at the end. The deterministic core alone (no bus, no "
+        "threads), four instrumented wheels on the reference schedule, 10 ms tick.",
+        "",
+        f"- Per input frame (screen + decode + buffer): median {cost['frame_median_us']:.1f} us.",
+        f"- Per tick (filters, transient test, noise estimate, input chain, estimator, gates, "
+        f"4 estimate frames + status): median {cost['tick_median_us']:.0f} us, p99 "
+        f"{cost['tick_p99_us']:.0f} us ({cost['frames_per_tick']:.0f} input frames per tick).",
+    ]
+    if compared is not None:
+        lines.append(
+            f"- Side by side ({len(compared['this tree'])} alternating rounds, each a fresh "
+            f"process): this tree {_us(compared['this tree'])}; baseline {baseline} "
+            f"{_us(compared['baseline'])}; baseline / this tree = {_ratio(compared):.1f}x. "
+            f"CPU time per tick (the same ticks, robust to other load): this tree "
+            f"{_us(compared['this tree cpu'])}; baseline {_us(compared['baseline cpu'])}; "
+            f"{_ratio(compared, ' cpu'):.1f}x."
+        )
+    text = "\n".join(lines)
+    print(text)
+    if not quick:
+        update_section("daemon-core", text)
+    return 0
+
+
+def _ratio(compared: dict[str, list[float]], measure: str = "") -> float:
+    base, this = compared[f"baseline{measure}"], compared[f"this tree{measure}"]
+    return statistics.median(base) / statistics.median(this)
+
+
+def _us(values: list[float]) -> str:
+    return (
+        f"median {statistics.median(values):.0f} us (rounds: "
+        + ", ".join(f"{v:.0f}" for v in values)
+        + ")"
+    )
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--baseline", type=Path, help="source tree of another commit")
+    parser.add_argument("--core-only", action="store_true", help="the core alone, no bus")
     args = parser.parse_args()
+    if args.core_only:
+        return core_only(args.baseline, args.quick)
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
+        compared = None if args.baseline is None else side_by_side(args.baseline, args.quick)
         cost = per_frame_and_tick(d, args.quick)
         drain = drain_rate(d, 5_000 if args.quick else 60_000)
         rates = [2000.0] if args.quick else [4000.0, 8000.0, 16000.0]
         runs = [paced(d, r, 1.0 if args.quick else 4.0) for r in rates]
     assert drain["frames"] > 0 and all(r["received"] > 0 for r in runs)
+    command = "bench/daemon.py" + (" --quick" if args.quick else "")
+    if args.baseline is not None:
+        command += f" --baseline {args.baseline}"
     lines = [
         "## Daemon pipeline (virtual bus, one process)",
         "",
-        f"Command: `.venv/bin/python bench/daemon.py{' --quick' if args.quick else ''}`; "
+        f"Command: `.venv/bin/python {command}`; "
         f"machine: {machine_line()}. Four instrumented wheels (reference schedule: 3 frames "
         "at 500 Hz, 1 at 250 Hz and 1 at 10 Hz per wheel), 10 ms tick.",
         "",
@@ -239,6 +346,17 @@ def main() -> int:
         f"- Core, per tick (filters, input chain, estimator, gates, 4 estimate frames + status):"
         f" median {cost['tick_median_us']:.0f} us, p99 {cost['tick_p99_us']:.0f} us "
         f"({cost['frames_per_tick']:.0f} input frames per tick).",
+        *(
+            []
+            if compared is None
+            else [
+                "- Core per tick, side by side in this run (median of each round, "
+                f"{len(compared['this tree'])} alternating rounds in fresh processes): "
+                f"this tree {_us(compared['this tree'])}, baseline "
+                f"({args.baseline}) {_us(compared['baseline'])}; ratio "
+                f"{_ratio(compared):.1f}x."
+            ]
+        ),
         f"- Whole service loop (virtual bus receive thread, queue, core, sends), draining a "
         f"pre-loaded bus: {drain['rate']:,.0f} frames/s sustained while ticking.",
         "",

@@ -38,7 +38,7 @@ from dbc import load_reference, reference_dbc_path  # noqa: E402
 from replay import mixedlog  # noqa: E402
 from replay.decode import Decoder  # noqa: E402
 from replay.decode_cli import decode_file  # noqa: E402
-from replay.logs import read_log_array, write_log  # noqa: E402
+from replay.io import read_log_array, write_log  # noqa: E402
 
 CACHE = ROOT / "bench" / ".cache"
 MIXED_DBC = ROOT / "tests" / "data" / "mixed.dbc"

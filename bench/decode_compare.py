@@ -92,7 +92,7 @@ def make_inputs(n: int, sub: int, tiny: int) -> dict[str, dict[str, Any]]:
     sys.path.insert(0, str(ROOT))
     from dbc import load_reference, reference_dbc_path
     from replay import mixedlog
-    from replay.logs import write_log
+    from replay.io import write_log
 
     CACHE.mkdir(parents=True, exist_ok=True)
     (CACHE / ".gitignore").write_text("*\n")
@@ -247,7 +247,7 @@ def rows_parquet(path: Path) -> Rows:
 
     tab = pq.read_table(str(path)).to_pydict()
     return collections.Counter(
-        (t, str(ch), m, s, _v(v))
+        (t, str(ch), m, s, "null" if v is None else _v(v))  # null: a reserved raw code
         for t, ch, m, s, v in zip(
             tab["t"], tab["channel"], tab["message"], tab["signal"], tab["value"], strict=True
         )
@@ -318,6 +318,7 @@ CATEGORIES = {
     "long": "frames longer than the DBC length rejected",
     "short": "frames shorter than the DBC length decoded (the loop rejects them)",
     "remote": "remote frames decoded as data (all bits 0)",
+    "reserved": "reserved raw codes (VAL_ NOT_AVAILABLE/ERROR) written as null, not a number",
 }
 
 
@@ -346,8 +347,12 @@ def compare(rows: Rows, ref: Rows, frames: dict, db: Any, allowed: set[str]) -> 
         return None
 
     seen: dict[tuple[Any, bool], str | None] = {}
+    nulls = {k[:4] for k in extra if k[4] == "null"}
     for diff, is_extra in ((missing, False), (extra, True)):
         for k, n in diff.items():
+            if k[:4] in nulls and "reserved" in allowed:  # null here, the scaled code there
+                counts["reserved"] += n if is_extra else 0
+                continue
             if not is_extra and k[4] == "nan":
                 kind: str | None = "nan"
                 counts[kind] += n
@@ -382,7 +387,7 @@ def agreement(spec: dict[str, Any], outs: dict[str, Path]) -> dict[str, tuple[st
     ours = rows_parquet(outs["tiremu decode (.log)"])
     notes = {
         "python-can + cantools loop (.log)": (f"reference ({sum(ref.values()):,} values)", True),
-        "tiremu decode (.log)": compare(ours, ref, frames, db, {"nan", "mux"}),
+        "tiremu decode (.log)": compare(ours, ref, frames, db, {"nan", "mux", "reserved"}),
         "cantools decode command (.log)": compare(
             rows_cantools_cmd(outs["cantools decode command (.log)"]), ref, frames, db,
             {"ide", "long"},

@@ -3,9 +3,9 @@
 Three senders replay the same candump log onto python-can's virtual bus (one receiving
 bus on the channel, so each send copies the frame), side by side, interleaved in rounds:
 
-- ``tiremu replay``: :class:`replay.replay_cli.Replayer` on a
+- ``tiremu replay``: :class:`replay.replayer.Replayer` on a
   :class:`replay.schedule.DeadlineScheduler` (what the command runs), reading with
-  ``replay.logs.read_log``;
+  ``replay.io.read_log``;
 - ``can.player``: ``for m in can.MessageSync(can.LogReader(log)): bus.send(m)``, the loop
   of python-can's ``can.player`` (sleeps only when more than 0.1 ms remain, so it may
   send early: negative lateness);
@@ -38,8 +38,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.report import machine_line, update_section
-from replay.logs import read_log, write_log
-from replay.replay_cli import Replayer
+from replay.io import read_log, write_log
+from replay.replayer import Replayer
 from replay.schedule import DeadlineScheduler, set_timer_slack
 
 

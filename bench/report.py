@@ -21,6 +21,7 @@ ORDER = (
     "decode-compare",
     "replay",
     "daemon",
+    "daemon-core",
     "vm",
     "batch",
     "limits",

@@ -8,8 +8,9 @@ import sys
 from pathlib import Path
 
 from daemon.config import DEFAULT_CONFIG, ServiceConfig, describe, load_config
+from daemon.journal import configure_logging
 from daemon.schema import ConfigError
-from tiremu.cli import UsageError
+from tiremu.exit_codes import OK, UsageError
 
 
 def add_check_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,7 +31,7 @@ def run_check(args: argparse.Namespace) -> int:
     except ConfigError as err:
         raise UsageError(str(err)) from None
     print(describe(config))
-    return 0
+    return OK
 
 
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
@@ -57,11 +58,8 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run_service(args: argparse.Namespace) -> int:
-    logging.basicConfig(
-        level=logging.DEBUG if args.verbose else logging.INFO,
-        format="%(levelname)s %(name)s: %(message)s",
-        stream=sys.stderr,
-    )
+    configure_logging(logging.DEBUG if args.verbose else logging.INFO)
+    _import_can_without_mf4()  # before load_config: cantools imports can
     try:
         config = load_config(args.config)
     except ConfigError as err:
@@ -84,7 +82,23 @@ def run_service(args: argparse.Namespace) -> int:
         stats.sent,
         stats.send_failures,
     )
-    return 0
+    return OK
+
+
+def _import_can_without_mf4() -> None:
+    """Import python-can with asammdf hidden: the service reads no MF4 files.
+
+    python-can 4.6 imports every log format at ``import can``, MF4 through asammdf (and
+    pandas) when it is installed: about a second of the service's start-up. Hidden, its
+    MF4 classes say "asammdf not installed" in this process only; nothing else changes.
+    """
+    if "can" in sys.modules or "asammdf" in sys.modules:
+        return
+    sys.modules["asammdf"] = None  # type: ignore[assignment]  # import asammdf: ImportError
+    try:
+        import can  # noqa: F401
+    finally:
+        del sys.modules["asammdf"]
 
 
 def _override(config: ServiceConfig, args: argparse.Namespace) -> ServiceConfig:

@@ -417,7 +417,7 @@ _RCVBUF_MAX = 2**30  # SO_RCVBUF is a C int, and the kernel doubles it
 
 
 def _buses(table: Table, files: _Files) -> dict[str, BusConfig]:
-    from dbc import reference_dbc_path
+    from dbc import REFERENCE, reference_dbc_path
 
     buses = {}
     for name in table.names():
@@ -426,13 +426,13 @@ def _buses(table: Table, files: _Files) -> dict[str, BusConfig]:
                 name, "a bus name is 1..32 letters, digits, '_' or '-' (it names files and topics)"
             )
         t = table.table(name)
-        items = t.get("dbc", list, ["reference"])
+        items = t.get("dbc", list, [REFERENCE])
         paths = []
         for item in items:
             if not isinstance(item, str):
                 raise t.error("dbc", "expected a list of file names")
             paths.append(
-                reference_dbc_path() if item == "reference" else files.resolve(t, "dbc", item)
+                reference_dbc_path() if item == REFERENCE else files.resolve(t, "dbc", item)
             )
         bitrate = t.get("bitrate", int, 0)
         if bitrate and not 1_000 <= bitrate <= 10_000_000:

@@ -12,15 +12,25 @@ tick (docs/can-interface.md section 3) and the status frame every status cycle (
 
 from __future__ import annotations
 
+import functools
 import logging
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar
 
 from daemon.config import InputConfig, ServiceConfig
 from daemon.frames import EstimateFields, StatusFields, encode_estimate, encode_status
 from daemon.inputs import Frame, InputDecoder, Reject, Screen, bus_state_from_error_frame
-from daemon.wheel import NS, InputState, WheelProcessor
+from daemon.wheel import (
+    NS,
+    EstimateAt,
+    InputState,
+    RateGroup,
+    TickState,
+    WheelProcessor,
+    estimate_wheels,
+)
 from dbc import WHEELS
 from dbc.e2e import COUNTER_MAX
 from dbc.quality import BusState, Gate, Quality, RecordingState, ServiceState
@@ -31,6 +41,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("tiremu.core")
 
+T = TypeVar("T")
 SEND_FAULT_S = 1.0  # BUS_FAULT while the service's own send failed less than this ago
 
 
@@ -64,16 +75,23 @@ class Core:
         self._next_status_ns = start_ns
         self._by_bus: dict[str, dict[tuple[int, bool], InputState]] = {b: {} for b in config.buses}
         self.wheels: list[WheelProcessor] = []
+        # the filtered inputs by rate, each rate filtered in one call per tick; the others
+        self._groups: dict[float, RateGroup] = {}
+        self._unfiltered: list[InputState] = []
         for wheel in config.wheels:
             states = []
             for inp in wheel.inputs:
                 message = databases[inp.bus].get_message_by_frame_id(inp.frame_id)
-                state = InputState(
-                    InputDecoder(inp, message),
-                    start_ns,
-                    config.filter_cutoff_hz,
-                    config.filter_order,
-                )
+                decoder = InputDecoder(inp, message)
+                group = None
+                if not InputState.is_slow(decoder.roles):
+                    group = self._groups.get(inp.rate_hz)
+                    if group is None:
+                        group = RateGroup(config.filter_cutoff_hz, inp.rate_hz, config.filter_order)
+                        self._groups[inp.rate_hz] = group
+                state = InputState(decoder, start_ns, group)
+                if group is None:
+                    self._unfiltered.append(state)
                 self._by_bus[inp.bus][(inp.frame_id, inp.extended)] = state
                 states.append(state)
             self.wheels.append(WheelProcessor(wheel, config, states, start_ns))
@@ -139,20 +157,55 @@ class Core:
             self.last_send_failure_ns is not None
             and t_ns - self.last_send_failure_ns < SEND_FAULT_S * NS
         )
-        out = []
+        try:
+            for group in self._groups.values():
+                group.flush()
+            for state in self._unfiltered:
+                state.flush_unfiltered()
+            filtered = True
+        except Exception:
+            log.exception("input filters failed at t=%d ns", t_ns)
+            filtered = False
+        begun: list[TickState | None] = []
         for wheel in self.wheels:
+            if not filtered:
+                wheel.fail()
+                begun.append(None)
+                continue
             needed = {i.config.bus for i in wheel.inputs} | {self.config.output_bus}
             bus_fault = send_fault or any(
                 not self.bus_open[b]
                 or self.bus_state[b] in (BusState.BUS_OFF, BusState.ERROR_PASSIVE)
                 for b in needed
             )
+            begun.append(
+                self._guarded(wheel, t_ns, functools.partial(wheel.begin, t_ns, bus_fault))
+            )
+        # the estimator for every wheel with inputs, in one vectorised call
+        ready = [(k, b.inputs) for k, b in enumerate(begun) if b is not None and b.inputs]
+        estimates: dict[int, EstimateAt] = {}
+        try:
+            results = estimate_wheels(self.wheels[0].estimator, [x for _, x in ready])
+            estimates = {k: e for (k, _), e in zip(ready, results, strict=True)}
+        except Exception:
+            log.exception("the estimator failed at t=%d ns", t_ns)
+            for k, _ in ready:
+                self.wheels[k].fail()
+                begun[k] = None
+        out = []
+        for k, wheel in enumerate(self.wheels):
             fid = wheel.config.estimate_id
+            tick = begun[k]
+            fields = None
+            if tick is not None:
+                finish = functools.partial(wheel.finish, tick, estimates.get(k))
+                fields = self._guarded(wheel, t_ns, finish)
+            if fields is None:
+                fields = wheel.error_fields()
             try:
-                fields = wheel.tick(t_ns, bus_fault)
                 data = encode_estimate(fields, self.counters.get(fid, 0), wheel.config.data_id)
             except Exception:
-                log.exception("wheel %s: processing failed at t=%d ns", wheel.config.position, t_ns)
+                log.exception("wheel %s: encoding failed at t=%d ns", wheel.config.position, t_ns)
                 fields = wheel.error_fields()
                 data = encode_estimate(fields, self.counters.get(fid, 0), wheel.config.data_id)
             out.append(OutFrame(fid, data, "estimate", wheel.config.position, fields))
@@ -171,6 +224,17 @@ class Core:
             self._status_page ^= 1
             out.append(OutFrame(fid, data, "status"))
         return out
+
+    @staticmethod
+    def _guarded(wheel: WheelProcessor, t_ns: int, step: Callable[[], T]) -> T | None:
+        """One step of a wheel's tick; an exception is logged and puts the wheel in ERROR
+        (section 3: the held value dropped, the filters restarted): None."""
+        try:
+            return step()
+        except Exception:
+            log.exception("wheel %s: processing failed at t=%d ns", wheel.config.position, t_ns)
+            wheel.fail()
+            return None
 
     def wheel_inputs(self) -> dict[str, dict[str, float | None]]:
         """Each wheel's latest filtered inputs (internal convention), for offline analysis."""

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from enum import Enum
 
 from dbc.e2e import E2EMode, protect
-from dbc.quality import BusState, Gate, Quality, RecordingState, ServiceState
+from dbc.quality import BusState, Gate, Quality, RecordingState, ServiceState, reserved_codes
 
 
 class Code(Enum):
@@ -36,17 +36,17 @@ class EstimateFields:
 
 
 def _raw(value: Field, lsb: float, offset: float, top: int, bits: int, *, up: bool = False) -> int:
-    """Physical value -> raw, saturated to 0..top; reserved codes are all ones (- 1).
+    """Physical value -> raw, saturated to 0..top; reserved codes from dbc.quality.reserved_codes.
 
     ``up``: rounded up, to at least 1 (a standard deviation is never understated, never 0).
     """
-    all_ones = (1 << bits) - 1
+    codes = reserved_codes(bits)
     if value is Code.NOT_AVAILABLE:
-        return all_ones
+        return codes.not_available
     if value is Code.ERROR:
-        return all_ones - 1
+        return codes.error
     if not math.isfinite(value):
-        return all_ones - 1  # a value that is not a number is an error, never a wrap
+        return codes.error  # a value that is not a number is an error, never a wrap
     scaled = (value - offset) / lsb
     # up: 1e-9 bit of slack, so that an exact multiple of the bit is not pushed up by rounding
     raw = max(math.ceil(scaled - 1e-9), 1) if up else round(scaled)

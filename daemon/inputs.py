@@ -18,7 +18,7 @@ from enum import Enum
 from typing import TYPE_CHECKING, Protocol, cast
 
 from daemon.config import InputConfig
-from dbc.quality import BusState
+from dbc.quality import BusState, reserved_codes
 from estimator.axes import QUANTITIES
 
 if TYPE_CHECKING:
@@ -77,7 +77,7 @@ def bus_state_from_error_frame(frame: Frame, current: BusState) -> BusState:
 class _SignalSpec:
     role: str
     signal: str
-    reserved: tuple[int, int] | None  # (not available, error) raw codes, unsigned fields only
+    reserved: tuple[int, ...] | None  # (not available, error) raw codes, unsigned fields only
     factor: float
     offset: float
     minimum: float | None
@@ -102,8 +102,7 @@ class InputDecoder:
             sig = message.get_signal_by_name(name)
             reserved = None
             if not sig.is_signed and not sig.is_float and sig.length >= 2:
-                top = (1 << sig.length) - 1
-                reserved = (top, top - 1)
+                reserved = tuple(reserved_codes(sig.length))
             specs.append(
                 _SignalSpec(
                     role,
@@ -116,13 +115,13 @@ class InputDecoder:
                 )
             )
         self._specs = tuple(specs)
-        # internal role -> (sensor role, sign), only where the source is in this input
-        self._axes = tuple(
-            (q, src, sign) for q, (src, sign) in config.axes.terms.items() if src in config.signals
+        # the internal quantities whose source is in this input (axis map, section 2), then
+        # the roles outside the map (speed, pressure, camber)
+        self._mapped = tuple(
+            q for q, (src, _) in config.axes.terms.items() if src in config.signals
         )
-        self.roles = tuple(
-            [q for q, _, _ in self._axes] + [r for r in config.signals if r not in QUANTITIES]
-        )
+        self._unmapped = tuple(r for r in config.signals if r not in QUANTITIES)
+        self.roles = self._mapped + self._unmapped
 
     def decode(self, data: bytes | bytearray) -> tuple[Sample, tuple[float, ...]]:
         """Role values in ``self.roles`` order, or INVALID (reserved code, out of range)."""
@@ -143,9 +142,10 @@ class InputDecoder:
             ):
                 return Sample.INVALID, ()
             sensor[spec.role] = value
-        internal = [sign * sensor[src] for _, src, sign in self._axes]
-        internal += [sensor[r] for r in self.roles[len(self._axes) :]]
-        return Sample.OK, tuple(internal)
+        internal = self.config.axes.apply(sensor)  # the axis map, once, at decode time
+        return Sample.OK, tuple(
+            [internal[q] for q in self._mapped] + [sensor[r] for r in self._unmapped]
+        )
 
 
 class Screen:

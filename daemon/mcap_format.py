@@ -16,12 +16,16 @@ Topics:
 - ``/tiremu/log``: each event again as ``foxglove.Log`` (for Foxglove's Log panel; an
   output, never read back);
 - ``/tiremu/estimate/<wheel>``: the decoded estimate frame (``tiremu.Estimate``: numbers or
-  null, ``quality``/``quality_code``/``available``; an output, never read back).
+  null, ``quality``/``quality_code``/``available``; an output, never read back);
+- ``/decoded/<message>``: the DBC signals of one frame (``tiremu.decoded.<message>``,
+  written by ``tiremu record --dbc`` and ``tiremu decode -o X.mcap``; an output).
 
-docs/recording-format.md describes every topic and field; :data:`SCHEMA_VERSION` is
-the one in the recording's ``tiremu`` metadata (1: the estimate values as number or the
-string NOT_AVAILABLE/ERROR and no ``/tiremu/log``; readers of frames, ticks and events
-read both).
+Also here: the event kinds (:data:`EventKind`), the estimate record of an estimate frame
+(:func:`estimate_record`) and the recording state as the status frame codes it
+(:class:`dbc.quality.RecordingState`, the one shape of it). docs/recording-format.md
+describes every topic and field; :data:`SCHEMA_VERSION` is the one in the recording's
+``tiremu`` metadata (:func:`header_metadata`; its table of versions says what changed).
+Files are written by :class:`daemon.mcap_writer.McapWriter`.
 """
 
 from __future__ import annotations
@@ -31,13 +35,16 @@ import math
 import re
 from collections.abc import Mapping
 from enum import Enum
-from typing import Any, Final
+from typing import Any, Final, Literal, get_args
 
 import can
 
-from dbc.quality import Quality
+import tiremu
+from daemon.frames import Code, EstimateFields
+from dbc import WHEELS
+from dbc.quality import Quality, RecordingState
 
-SCHEMA_VERSION: Final = 2
+SCHEMA_VERSION: Final = 3
 FORMAT_VERSION: Final = f"tiremu-mcap/{SCHEMA_VERSION}"
 MESSAGE_ENCODING: Final = "json"
 SCHEMA_ENCODING: Final = "jsonschema"
@@ -48,15 +55,30 @@ TICK_TOPIC: Final = "/tiremu/tick"
 EVENTS_TOPIC: Final = "/tiremu/events"
 LOG_TOPIC: Final = "/tiremu/log"
 ESTIMATE_PREFIX: Final = "/tiremu/estimate/"
+DECODED_PREFIX: Final = "/decoded/"
 
 CAN_FRAME_SCHEMA_NAME: Final = "tiremu.CanFrame"
 TICK_SCHEMA_NAME: Final = "tiremu.Tick"
 EVENT_SCHEMA_NAME: Final = "tiremu.Event"
 ESTIMATE_SCHEMA_NAME: Final = "tiremu.Estimate"
 LOG_SCHEMA_NAME: Final = "foxglove.Log"
+DECODED_SCHEMA_PREFIX: Final = "tiremu.decoded."
 
-WHEELS: Final = ("FL", "FR", "RL", "RR")
+EventKind = Literal[
+    "start", "bus_opened", "bus_closed", "send_failed", "recording_drops", "recording_state"
+]
+"""The ``kind`` of a ``tiremu.Event``: everything besides frames that changes the core's output."""
+START: Final = "start"  # fields tick_ns, version: the core starts at this t_mono_ns
+BUS_OPENED: Final = "bus_opened"  # fields bus, error
+BUS_CLOSED: Final = "bus_closed"  # fields bus, error
+SEND_FAILED: Final = "send_failed"  # field arbitration_id
+RECORDING_DROPS: Final = "recording_drops"  # field count: records the recording dropped
+RECORDING_STATE: Final = "recording_state"  # field state: a RecordingState name
+BUS_EVENTS: Final[dict[str, EventKind]] = {"opened": BUS_OPENED, "closed": BUS_CLOSED}
+"""The event kind of each bus event of daemon.supervisor (besides frames)."""
+
 _NAME_RE: Final = re.compile(r"[A-Za-z0-9_.-]+")
+_NOT_NAME: Final = re.compile(r"[^A-Za-z0-9_.-]")
 _UINT64: Final[dict[str, Any]] = {"type": "integer", "minimum": 0}
 
 CAN_FRAME_SCHEMA: Final[dict[str, Any]] = {
@@ -73,6 +95,8 @@ CAN_FRAME_SCHEMA: Final[dict[str, Any]] = {
         "error": {"type": "boolean", "description": "error frame (error class in id)"},
         "dlc": {"type": "integer", "minimum": 0, "maximum": 64},
         "data": {"type": "string", "pattern": "^([0-9a-f]{2})*$", "description": "payload, hex"},
+        "brs": {"type": "boolean", "description": "CAN FD bit-rate switch; absent: false"},
+        "esi": {"type": "boolean", "description": "CAN FD error state indicator; absent: false"},
         "t_mono_ns": {
             **_UINT64,
             "description": "monotonic receive time, ns; absent in converted logs",
@@ -103,7 +127,7 @@ EVENT_SCHEMA: Final[dict[str, Any]] = {
     "properties": {
         "kind": {
             "type": "string",
-            "description": "e.g. start, bus_state, send_failed, recording_dropped",
+            "enum": list(get_args(EventKind)),
         },
         "t_mono_ns": {**_UINT64, "description": "monotonic time of the event, ns"},
     },
@@ -192,7 +216,6 @@ _EVENT_LEVELS: Final = {
     "bus_closed": LOG_ERROR,
     "send_failed": LOG_WARNING,
     "recording_drops": LOG_WARNING,
-    "recording_dropped": LOG_WARNING,
 }
 
 SCHEMAS: Final[dict[str, dict[str, Any]]] = {
@@ -209,10 +232,25 @@ def schema_bytes(name: str) -> bytes:
     return json.dumps(SCHEMAS[name], sort_keys=True, separators=(",", ":")).encode()
 
 
+def is_name(name: str) -> bool:
+    """Whether ``name`` may be a bus name or a file prefix: ``[A-Za-z0-9_.-]+``."""
+    return isinstance(name, str) and _NAME_RE.fullmatch(name) is not None
+
+
 def _check_name(kind: str, name: str) -> str:
-    if not isinstance(name, str) or not _NAME_RE.fullmatch(name):
+    if not is_name(name):
         raise ValueError(f"{kind} name must match [A-Za-z0-9_.-]+, got {name!r}")
     return name
+
+
+def header_metadata(**fields: str) -> dict[str, str]:
+    """The ``tiremu`` metadata record of a file: versions first, then ``fields``."""
+    return {
+        "software_version": tiremu.__version__,
+        "format": FORMAT_VERSION,
+        "schema_version": str(SCHEMA_VERSION),
+        **fields,
+    }
 
 
 def can_topic(bus: str, tx: bool = False) -> str:
@@ -234,7 +272,61 @@ def parse_can_topic(topic: str) -> tuple[str, bool] | None:
     rest = topic[len(CAN_PREFIX) :]
     tx = rest.endswith(TX_SUFFIX)
     bus = rest[: -len(TX_SUFFIX)] if tx else rest
-    return (bus, tx) if _NAME_RE.fullmatch(bus) else None
+    return (bus, tx) if is_name(bus) else None
+
+
+def decoded_topic(message: str) -> str:
+    """Topic of the decoded signals of the DBC message ``message`` (other characters: ``_``)."""
+    return DECODED_PREFIX + _NOT_NAME.sub("_", message)
+
+
+def decoded_schema_name(topic: str) -> str:
+    """Schema name of a ``/decoded/<message>`` topic: ``tiremu.decoded.<message>``."""
+    return DECODED_SCHEMA_PREFIX + topic.removeprefix(DECODED_PREFIX)
+
+
+def decoded_schema(topic: str, description: str, signals: Mapping[str, Mapping[str, Any]]) -> bytes:
+    """The JSON Schema bytes of a ``/decoded/<message>`` topic: ``bus``, ``t_mono_ns``
+    (absent when decoded from a log), each signal's physical value (``signals`` adds to
+    its property, e.g. a description; null for a reserved code), ``codes`` and ``labels``."""
+    texts = {"type": "object", "additionalProperties": {"type": "string"}}
+    props: dict[str, Any] = {
+        "bus": {"type": "string", "description": "bus (or log channel) name"},
+        "t_mono_ns": {
+            **_UINT64,
+            "description": "monotonic receive time, ns; absent when decoded from a log",
+        },
+        **{name: {**_OPT_NUMBER, **prop} for name, prop in signals.items()},
+        "codes": {**texts, "description": "signal -> NOT_AVAILABLE or ERROR, for nulls"},
+        "labels": {**texts, "description": "signal -> its VAL_ text"},
+    }
+    schema = {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": decoded_schema_name(topic),
+        "description": description,
+        "type": "object",
+        "properties": props,
+        "required": ["bus"],
+        "additionalProperties": False,
+    }
+    return json.dumps(schema, sort_keys=True, separators=(",", ":")).encode()
+
+
+def decoded_json(
+    bus: str,
+    t_mono_ns: int | None,
+    values: Mapping[str, float | None],
+    codes: Mapping[str, str] | None = None,
+) -> bytes:
+    """The JSON of one frame's decoded signals: a value ``None`` (null) has its reserved
+    code in ``codes``; ``ValueError`` for a non-finite value."""
+    record: dict[str, Any] = {"bus": bus}
+    if t_mono_ns is not None:
+        record["t_mono_ns"] = int(t_mono_ns)
+    record.update(values)
+    if codes:
+        record["codes"] = dict(codes)
+    return _json(record)
 
 
 def schema_name_for_topic(topic: str) -> str:
@@ -266,16 +358,21 @@ def frame_json(
     dlc: int,
     data: bytes,
     t_mono_ns: int | None,
+    brs: bool = False,
+    esi: bool = False,
 ) -> bytes:
     """The ``tiremu.CanFrame`` JSON of one frame (fast path: no dict, no json module).
 
-    ``bus`` must be a valid bus name (see :func:`can_topic`), so it needs no escaping.
+    ``bus`` must be a valid bus name (see :func:`can_topic`), so it needs no escaping. The
+    CAN FD flags ``brs``/``esi`` are written only when set (on FD frames).
     """
     head = (
         f'{{"bus":"{bus}","id":{int(arbitration_id)},'
         f'"extended":{"true" if extended else "false"},"fd":{"true" if fd else "false"},'
         f'"remote":{"true" if remote else "false"},"error":{"true" if error else "false"},'
         f'"dlc":{int(dlc)},"data":"{data.hex()}"'
+        + (',"brs":true' if fd and brs else "")
+        + (',"esi":true' if fd and esi else "")
     )
     tail = "}" if t_mono_ns is None else f',"t_mono_ns":{int(t_mono_ns)}}}'
     return (head + tail).encode()
@@ -293,6 +390,10 @@ def frame_record(bus: str, msg: can.Message, t_mono_ns: int | None) -> dict[str,
         "dlc": int(msg.dlc),
         "data": bytes(msg.data).hex(),
     }
+    if msg.is_fd and msg.bitrate_switch:
+        record["brs"] = True
+    if msg.is_fd and msg.error_state_indicator:
+        record["esi"] = True
     if t_mono_ns is not None:
         record["t_mono_ns"] = int(t_mono_ns)
     return record
@@ -319,6 +420,9 @@ def frame_from_record(
         value = record.get(key)
         if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
             raise ValueError(f"CanFrame field {key!r} must be {kind.__name__}, got {value!r}")
+    for key in ("brs", "esi"):  # optional: absent in older recordings and classic frames
+        if not isinstance(record.get(key, False), bool):
+            raise ValueError(f"CanFrame field {key!r} must be bool, got {record[key]!r}")
     t_mono = record.get("t_mono_ns")
     if t_mono is not None and (not isinstance(t_mono, int) or isinstance(t_mono, bool)):
         raise ValueError(f"CanFrame field 't_mono_ns' must be int, got {t_mono!r}")
@@ -331,6 +435,8 @@ def frame_from_record(
         arbitration_id=record["id"],
         is_extended_id=record["extended"],
         is_fd=record["fd"],
+        bitrate_switch=record["fd"] and record.get("brs", False),
+        error_state_indicator=record["fd"] and record.get("esi", False),
         is_remote_frame=record["remote"],
         is_error_frame=record["error"],
         dlc=record["dlc"],
@@ -347,7 +453,7 @@ def tick_json(t_mono_ns: int, missed: int) -> bytes:
     return f'{{"t_mono_ns":{int(t_mono_ns)},"missed":{int(missed)}}}'.encode()
 
 
-def event_json(kind: str, t_mono_ns: int, fields: Mapping[str, Any]) -> bytes:
+def event_json(kind: EventKind, t_mono_ns: int, fields: Mapping[str, Any]) -> bytes:
     """The ``tiremu.Event`` JSON; ``fields`` must be JSON-serialisable (``TypeError`` else)."""
     return _json({"kind": str(kind), "t_mono_ns": int(t_mono_ns), **fields})
 
@@ -363,10 +469,15 @@ def quality_name(quality: object) -> str:
     raise ValueError(f"not a quality: {quality!r}")
 
 
+def recording_state(name: str) -> RecordingState:
+    """The state a ``recording_state`` event names; one it does not name is STOPPED_ERROR."""
+    return RecordingState.__members__.get(str(name).upper(), RecordingState.STOPPED_ERROR)
+
+
 def event_level(kind: str, fields: Mapping[str, Any]) -> int:
     """The ``foxglove.Log`` level of an event: ERROR for a closed bus or a stopped
     recording, WARNING for losses, else INFO."""
-    if kind == "recording_state" and str(fields.get("state", "")).lower().startswith("stopped"):
+    if kind == RECORDING_STATE and str(fields.get("state", "")).upper().startswith("STOPPED"):
         return LOG_ERROR
     return _EVENT_LEVELS.get(kind, LOG_INFO)
 
@@ -425,3 +536,20 @@ def estimate_json(wheel: str, t_mono_ns: int, fields: Mapping[str, Any]) -> byte
     if codes:
         record["codes"] = codes
     return _json(record)
+
+
+def estimate_record(fields: EstimateFields) -> dict[str, Any]:
+    """The estimate record of an estimate frame's content, as :func:`estimate_json` takes
+    it: reserved codes by name (docs/recording-format.md, ``tiremu.Estimate``)."""
+
+    def value(v: float | Code) -> float | str:
+        return v.name if isinstance(v, Code) else v
+
+    return {
+        "mu": value(fields.mu),
+        "quality": fields.quality.name,
+        "mu_std": value(fields.mu_std),
+        "age": value(fields.age_s),
+        "slip_angle": value(fields.slip_deg),
+        "lower_bound": fields.lower_bound,
+    }

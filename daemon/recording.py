@@ -1,111 +1,82 @@
 """The service's MCAP recorder: never blocks the main loop, survives a kill, stops on a full disk.
 
 The main loop calls :meth:`Recorder.frame`, :meth:`~Recorder.tx`, :meth:`~Recorder.tick`,
-:meth:`~Recorder.event` and :meth:`~Recorder.estimate`. Each takes a snapshot of its
-arguments, gives it the next sequence number (one counter shared by all channels) and
-puts it into a bounded queue with ``put_nowait``; when the queue is full the record is
-dropped and counted (:attr:`Recorder.dropped`; the service feeds that count to the core as
-an event, and a dropped record leaves a gap in the sequence numbers). None of these calls
-does I/O, and none raises.
+:meth:`~Recorder.event` and :meth:`~Recorder.estimate` (``tiremu record`` also
+:meth:`~Recorder.decoded`). Each takes a snapshot of its arguments, gives it the next
+sequence number (one counter shared by all channels) and puts it into a bounded queue with
+``put_nowait``; when the queue is full the record is dropped and counted
+(:attr:`Recorder.dropped`; the service feeds that count to the core as an event, and a
+dropped record leaves a gap in the sequence numbers). None of these calls does I/O, and
+none raises.
 
-One writer thread drains the queue into :class:`mcap.writer.Writer` (JSON messages,
-zstd or lz4 chunks of at most ``chunk_size`` bytes) and calls ``flush()`` every
-``flush_interval`` seconds, so a SIGKILL loses about that much (``flush`` does not fsync:
-a power loss may lose more). The format is :mod:`daemon.mcap_format`.
+One writer thread drains the queue into :class:`daemon.mcap_writer.McapWriter` (JSON
+messages, zstd or lz4 chunks of at most ``chunk_size`` bytes) and calls ``flush()`` every
+``flush_interval`` seconds, so a SIGKILL loses about that much (``flush`` does not fsync: a
+power loss may lose more). The format is :mod:`daemon.mcap_format`.
 
-Files: ``DIR/PREFIX-YYYYmmddTHHMMSSZ-NNNN.mcap``, written as ``....mcap.part`` and renamed
-when the segment is finished (on :meth:`Recorder.close` or rotation by size or time); an
-unfinished ``.part`` file is readable with :mod:`replay.mcap_reader` and repairable with
-``replay.mcap_reader.recover``. Every segment is self-contained: the attachments (config,
-DBC, calibration files, read once at construction), metadata ``tiremu`` (software version,
-recording id, segment index, first sequence, tire state as JSON) and ``tiremu.attachments``
-(file name -> SHA-256), and the schemas. Files are created with mode 0640 (set with
-``fchmod``, whatever the umask): the service's user writes, the operator group (the unit's
-``Group=``, or a setgid recording directory) reads, others get nothing.
+Files: ``DIR/PREFIX-YYYYmmddTHHMMSSZ-NNNN.mcap`` (or the names a ``namer`` gives each
+segment index), written as ``....mcap.part`` and renamed when the segment is finished (on
+:meth:`Recorder.close` or rotation by size or time); an unfinished ``.part`` file is
+readable with :mod:`replay.mcap_reader` and repairable with ``replay.mcap_reader.recover``.
+Every segment is self-contained: the attachments (config, DBC, calibration files, read once
+at construction), metadata ``tiremu`` (software version, recording id, segment index, first
+sequence, tire state as JSON) and ``tiremu.attachments`` (file name -> SHA-256), and the
+schemas. Files are created with mode 0640 (set with ``fchmod``, whatever the umask): the
+service's user writes, the operator group (the unit's ``Group=``, or a setgid recording
+directory) reads, others get nothing.
 
-On an ``OSError`` (ENOSPC/EDQUOT: ``stopped_disk_full``, else ``stopped_error``) the
-recorder stops writing for good, leaves the ``.part`` file as it is, and drops and counts
-every later record; :attr:`Recorder.error` says why.
+The state is a :class:`dbc.quality.RecordingState`, as the status frame reports it. On an
+``OSError`` (ENOSPC/EDQUOT: ``STOPPED_DISK_FULL``, else ``STOPPED_ERROR``) the recorder
+stops writing for good, leaves the ``.part`` file as it is, and drops and counts every
+later record; :attr:`Recorder.error` says why.
 """
 
 from __future__ import annotations
 
 import contextlib
 import errno
-import hashlib
 import json
 import logging
-import mimetypes
 import os
 import queue
 import threading
 import time
 import uuid
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import IO, Any, Final, Literal, cast
+from typing import IO, Any, Final, cast
 
 import can
-from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
-import tiremu
 from daemon import mcap_format as fmt
+from daemon.mcap_writer import COMPRESSION, AttachmentFile, Compression, McapWriter
+from dbc.quality import RecordingState
 
-__all__ = [
-    "AttachmentFile",
-    "Recorder",
-    "RecorderState",
-    "SegmentFile",
-]
+__all__ = ["Namer", "Recorder", "SegmentFile", "create_file"]
 
-RecorderState = Literal["off", "on", "stopped_disk_full", "stopped_error"]
+Namer = Callable[[int], Path]
+"""The final path of the segment with an index (0, 1, ...)."""
 
 _LOG: Final = logging.getLogger("tiremu.recording")
-_SEQ_MASK: Final = 0xFFFFFFFF  # MCAP's sequence field is 32 bits; the metadata has the full one
 _DISK_FULL: Final = frozenset({errno.ENOSPC, errno.EDQUOT})
-_COMPRESSION: Final = {
-    "zstd": CompressionType.ZSTD,
-    "lz4": CompressionType.LZ4,
-    "none": CompressionType.NONE,
-}
 _STOP: Final = object()
-_STOPPED: Final = ("stopped_disk_full", "stopped_error")
+_STOPPED: Final = (RecordingState.STOPPED_DISK_FULL, RecordingState.STOPPED_ERROR)
 
 # One queued record: (topic, sequence, log_time ns, encoder, encoder arguments).
 _Item = tuple[str, int, int, Callable[..., bytes], tuple[Any, ...]]
 
 
-@dataclass(frozen=True)
-class AttachmentFile:
-    """A file attached to every segment, read once when the recorder is built."""
-
-    name: str
-    media_type: str
-    data: bytes
-    sha256: str
-    create_time_ns: int
-
-    @classmethod
-    def read(cls, path: str | os.PathLike[str]) -> AttachmentFile:
-        """Read ``path``; a missing or unreadable file raises ``OSError`` naming it."""
-        p = Path(path)
-        data = p.read_bytes()
-        media_type = {
-            ".dbc": "text/plain",
-            ".toml": "application/toml",
-            ".json": "application/json",
-            ".yaml": "application/yaml",
-            ".yml": "application/yaml",
-        }.get(p.suffix.lower()) or mimetypes.guess_type(p.name)[0]
-        return cls(
-            name=p.name,
-            media_type=media_type or "application/octet-stream",
-            data=data,
-            sha256=hashlib.sha256(data).hexdigest(),
-            create_time_ns=p.stat().st_mtime_ns,
-        )
+def create_file(path: Path, mode: int) -> int:
+    """A new file's descriptor, open for writing, with ``mode`` whatever the umask;
+    ``OSError`` if it exists (a recording never overwrites)."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, mode)
+    try:
+        os.fchmod(fd, mode)
+    except OSError:
+        os.close(fd)
+        raise
+    return fd
 
 
 class SegmentFile:
@@ -113,13 +84,7 @@ class SegmentFile:
 
     def __init__(self, path: Path, mode: int) -> None:
         self.path = path
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, mode)
-        try:
-            os.fchmod(fd, mode)
-        except OSError:
-            os.close(fd)
-            raise
-        self._fd = fd
+        self._fd = create_file(path, mode)
         self._pos = 0
 
     def write(self, data: bytes | memoryview) -> int:
@@ -156,6 +121,8 @@ class Recorder:
     Build it, :meth:`start` it (or use it as a context manager), feed it from the main
     loop, :meth:`close` it. ``rotate_bytes``/``rotate_seconds`` of ``None`` turn that
     rotation off; a segment exceeds ``rotate_bytes`` by at most about one chunk.
+    ``namer`` names the segments instead of ``directory`` and ``prefix``; ``channels``
+    adds topics with their ``(schema name, JSON Schema)`` (for :meth:`decoded`).
     """
 
     def __init__(
@@ -163,19 +130,21 @@ class Recorder:
         directory: str | os.PathLike[str],
         *,
         prefix: str = "tiremu",
+        namer: Namer | None = None,
+        channels: Mapping[str, tuple[str, bytes]] | None = None,
         attachments: Iterable[str | os.PathLike[str]] = (),
         tire_state: Mapping[str, Any] | None = None,
         rotate_bytes: int | None = 512 * 2**20,
         rotate_seconds: float | None = None,
         queue_size: int = 16384,
-        compression: Literal["zstd", "lz4", "none"] = "zstd",
+        compression: Compression = "zstd",
         chunk_size: int = 256 * 1024,
         flush_interval: float = 0.5,
         file_mode: int = 0o640,
     ) -> None:
-        if not fmt._NAME_RE.fullmatch(prefix):
+        if not fmt.is_name(prefix):
             raise ValueError(f"recording prefix must match [A-Za-z0-9_.-]+, got {prefix!r}")
-        if compression not in _COMPRESSION:
+        if compression not in COMPRESSION:
             raise ValueError(f"compression must be zstd, lz4 or none, got {compression!r}")
         if queue_size < 1 or chunk_size < 1024:
             raise ValueError("queue_size must be >= 1 and chunk_size >= 1024")
@@ -187,6 +156,8 @@ class Recorder:
             raise ValueError(f"rotate_seconds must be > 0, got {rotate_seconds}")
         self.directory = Path(directory)
         self.prefix = prefix
+        self._namer = namer
+        self._extra_channels = dict(channels or {})
         self.attachments: tuple[AttachmentFile, ...] = tuple(
             AttachmentFile.read(p) for p in attachments
         )
@@ -200,13 +171,13 @@ class Recorder:
         self.flush_interval = flush_interval
         self.file_mode = file_mode
         self.recording_id = uuid.uuid4().hex
-        self._compression = _COMPRESSION[compression]
+        self._compression: Compression = compression
         self._chunk_size = chunk_size
         self._queue: queue.Queue[_Item | object] = queue.Queue(maxsize=queue_size)
         self._lock = threading.Lock()
         self._next_seq = 1
         self._accepting = False
-        self._state: RecorderState = "off"
+        self._state = RecordingState.OFF
         self._error: str | None = None
         self._dropped_caller = 0  # changed under self._lock only
         self._dropped_writer = 0  # changed by the writer thread only
@@ -224,17 +195,15 @@ class Recorder:
         self._base = ""
         self._segment_index = 0
         self._file: SegmentFile | None = None
-        self._writer: Writer | None = None
-        self._channels: dict[str, int] = {}
-        self._schema_ids: dict[str, int] = {}
+        self._writer: McapWriter | None = None
         self._segment_started = 0.0
         self._segment_records = 0
 
     # -- the caller's side: never blocks, never raises --------------------------------
 
     @property
-    def state(self) -> RecorderState:
-        """``off``, ``on``, ``stopped_disk_full`` or ``stopped_error``."""
+    def state(self) -> RecordingState:
+        """OFF, ON, STOPPED_DISK_FULL or STOPPED_ERROR."""
         return self._state
 
     @property
@@ -246,7 +215,7 @@ class Recorder:
         """Records dropped since the previous call (call it from one thread only).
 
         The service feeds a non-zero result to the core (and the recording) as an event,
-        e.g. ``recorder.event("recording_dropped", t, wall, count=n, total=recorder.dropped)``.
+        e.g. ``recorder.event("recording_drops", t, wall, count=n)``.
         """
         total = self.dropped
         new, self._drops_reported = total - self._drops_reported, total
@@ -285,7 +254,7 @@ class Recorder:
         """Record an output tick and the ticks missed before it."""
         self._put(fmt.TICK_TOPIC, t_wall_ns, fmt.tick_json, (t_mono_ns, missed))
 
-    def event(self, kind: str, t_mono_ns: int, t_wall_ns: int, **fields: Any) -> None:
+    def event(self, kind: fmt.EventKind, t_mono_ns: int, t_wall_ns: int, **fields: Any) -> None:
         """Record an event (bus state, send failure, recording drops, ...) with its fields,
         and the same as ``foxglove.Log`` on ``/tiremu/log`` (the next sequence number)."""
         self._put(fmt.EVENTS_TOPIC, t_wall_ns, fmt.event_json, (kind, t_mono_ns, fields))
@@ -309,6 +278,23 @@ class Recorder:
             return
         self._put(topic, t_wall_ns, fmt.estimate_json, args)
 
+    def decoded(
+        self,
+        topic: str,
+        bus: str,
+        t_mono_ns: int,
+        t_wall_ns: int,
+        values: Mapping[str, float | None],
+        codes: Mapping[str, str],
+    ) -> None:
+        """Record the decoded signals of one frame on ``topic``, one of the ``channels``
+        (a value ``None`` has its reserved code in ``codes``)."""
+        if topic not in self._extra_channels:
+            self._reject(f"decoded: no channel {topic!r}")
+            return
+        args = (bus, t_mono_ns, dict(values), dict(codes))
+        self._put(topic, t_wall_ns, fmt.decoded_json, args)
+
     def _frame(self, bus: str, tx: bool, msg: can.Message, t_mono_ns: int, t_wall: int) -> None:
         topic = self._topics.get((bus, tx))
         if topic is None:
@@ -328,6 +314,8 @@ class Recorder:
                 msg.dlc,
                 bytes(msg.data or b""),
                 t_mono_ns,
+                msg.bitrate_switch,
+                msg.error_state_indicator,
             )
         except Exception as exc:
             self._reject(f"frame: not a python-can message: {exc!r}")
@@ -362,11 +350,11 @@ class Recorder:
 
     # -- life cycle --------------------------------------------------------------------
 
-    def start(self, timeout: float = 1.0) -> RecorderState:
+    def start(self, timeout: float = 1.0) -> RecordingState:
         """Start the writer thread and open the first segment; returns the state.
 
         A failure to open the first segment (missing directory, no space) gives state
-        ``stopped_error`` / ``stopped_disk_full``, not an exception.
+        STOPPED_ERROR / STOPPED_DISK_FULL, not an exception.
         """
         if self._thread is not None:
             raise RuntimeError("a Recorder is started once")
@@ -412,7 +400,7 @@ class Recorder:
         except Exception as exc:
             self._fail(exc)
         finally:
-            self._accepting = self._state == "on" and not self._closing.is_set()
+            self._accepting = self._state is RecordingState.ON and not self._closing.is_set()
             self._opened.set()
         next_flush = time.monotonic() + self.flush_interval
         while not self._closing.is_set():
@@ -444,10 +432,10 @@ class Recorder:
                 self._safe_handle(cast(_Item, item))
             else:
                 self._dropped_writer += 1
-        if self._state == "on":
+        if self._state is RecordingState.ON:
             self._guard(lambda: self._finish_segment("close"))
-        if self._state == "on":
-            self._state = "off"
+        if self._state is RecordingState.ON:
+            self._state = RecordingState.OFF
 
     def _safe_handle(self, item: _Item) -> None:
         self._guard(lambda: self._handle(item))
@@ -462,7 +450,7 @@ class Recorder:
     def _handle(self, item: _Item) -> None:
         topic, seq, t_wall, encode, args = item
         writer = self._writer
-        if self._state != "on" or writer is None:
+        if self._state is not RecordingState.ON or writer is None:
             self._dropped_writer += 1
             return
         try:
@@ -474,47 +462,20 @@ class Recorder:
                 self._warned.add(why)
                 _LOG.error("recording: dropped a record that cannot be encoded: %s", why)
             return
-        channel_id = self._channels.get(topic)
-        if channel_id is None:
-            channel_id = self._register_channel(writer, topic)
-        writer.add_message(
-            channel_id=channel_id,
-            log_time=t_wall,
-            data=data,
-            publish_time=t_wall,
-            sequence=seq & _SEQ_MASK,
-        )
+        writer.message(topic, t_wall, data, seq)
         self._written += 1
         self._last_written_seq = seq
         self._segment_records += 1
         if self.rotate_bytes is not None and self._segment_size() >= self.rotate_bytes:
             self._rotate("size")
 
-    def _register_channel(self, writer: Writer, topic: str) -> int:
-        schema = fmt.schema_name_for_topic(topic)
-        meta: dict[str, str] = {}
-        parsed = fmt.parse_can_topic(topic)
-        if parsed is not None:
-            meta = {"bus": parsed[0], "direction": "tx" if parsed[1] else "rx"}
-        channel_id: int = writer.register_channel(
-            topic=topic,
-            message_encoding=fmt.MESSAGE_ENCODING,
-            schema_id=self._schema_ids[schema],
-            metadata=meta,
-        )
-        self._channels[topic] = channel_id
-        # Outside the chunks and on disk at once: a reader of a damaged file still knows
-        # the channel when the chunk holding its channel record is lost.
-        writer.add_metadata(
-            "tiremu.channel", {"id": str(channel_id), "topic": topic, "schema": schema}
-        )
-        return channel_id
-
     def _segment_size(self) -> int:
         f = self._file
         return f.tell() if f is not None else 0
 
     def _choose_base(self) -> str:
+        if self._namer is not None:
+            return ""
         self.directory.mkdir(parents=True, exist_ok=True)
         stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
         existing = {p.name for p in self.directory.iterdir()}
@@ -526,62 +487,47 @@ class Recorder:
         return base
 
     def _final_path(self) -> Path:
+        if self._namer is not None:
+            return self._namer(self._segment_index)
         return self.directory / f"{self._base}-{self._segment_index:04d}.mcap"
 
     def _open_segment(self) -> None:
         final = self._final_path()
         f = SegmentFile(final.with_name(final.name + ".part"), self.file_mode)
         self._file = f
-        writer = Writer(
-            cast(IO[Any], f),
-            chunk_size=self._chunk_size,
-            compression=self._compression,
-        )
-        writer.start(profile="", library=f"tiremu/{tiremu.__version__} {LIBRARY_IDENTIFIER}")
-        self._schema_ids = {
-            name: writer.register_schema(
-                name=name, encoding=fmt.SCHEMA_ENCODING, data=fmt.schema_bytes(name)
-            )
-            for name in fmt.SCHEMAS
-        }
-        self._channels = {}
-        for topic in (fmt.TICK_TOPIC, fmt.EVENTS_TOPIC):
-            self._register_channel(writer, topic)
         now_wall = time.time_ns()
-        writer.add_metadata(
-            "tiremu",
-            {
-                "software_version": tiremu.__version__,
-                "format": fmt.FORMAT_VERSION,
-                "schema_version": str(fmt.SCHEMA_VERSION),
-                "recording_id": self.recording_id,
-                "segment": str(self._segment_index),
-                "first_sequence": str(self._last_written_seq + 1),
-                "start_wall_ns": str(now_wall),
-                "start_mono_ns": str(time.monotonic_ns()),
-                "tire_state": self._tire_state_json,
-            },
+        header = fmt.header_metadata(
+            recording_id=self.recording_id,
+            segment=str(self._segment_index),
+            first_sequence=str(self._last_written_seq + 1),
+            start_wall_ns=str(now_wall),
+            start_mono_ns=str(time.monotonic_ns()),
+            tire_state=self._tire_state_json,
         )
-        writer.add_metadata("tiremu.attachments", {a.name: a.sha256 for a in self.attachments})
+        writer = McapWriter(
+            cast(IO[Any], f),
+            header=header,
+            channels=self._extra_channels,
+            schemas=fmt.SCHEMAS,
+            compression=self._compression,
+            chunk_size=self._chunk_size,
+        )
+        for topic in (fmt.TICK_TOPIC, fmt.EVENTS_TOPIC):
+            writer.channel(topic)
+        writer.metadata("tiremu.attachments", {a.name: a.sha256 for a in self.attachments})
         for a in self.attachments:
-            writer.add_attachment(
-                create_time=a.create_time_ns,
-                log_time=now_wall,
-                name=a.name,
-                media_type=a.media_type,
-                data=a.data,
-            )
-        writer.flush()  # type: ignore[no-untyped-call]
+            writer.attach(a.name, a.media_type, a.data, a.create_time_ns, now_wall)
+        writer.flush()
         self._writer = writer
         self._segment_started = time.monotonic()
         self._segment_records = 0
-        self._state = "on"
+        self._state = RecordingState.ON
 
     def _finish_segment(self, reason: str) -> None:
         writer, f = self._writer, self._file
         if writer is None or f is None:
             return
-        writer.add_metadata(
+        writer.metadata(
             "tiremu.segment_end",
             {
                 "reason": reason,
@@ -590,7 +536,7 @@ class Recorder:
                 "end_wall_ns": str(time.time_ns()),
             },
         )
-        writer.finish()  # type: ignore[no-untyped-call]
+        writer.finish()
         f.fsync()
         self._writer = None
         f.close()
@@ -606,7 +552,7 @@ class Recorder:
 
     def _maybe_rotate_by_time(self) -> None:
         if (
-            self._state == "on"
+            self._state is RecordingState.ON
             and self.rotate_seconds is not None
             and time.monotonic() - self._segment_started >= self.rotate_seconds
             and self._segment_records > 0
@@ -614,19 +560,21 @@ class Recorder:
             self._rotate("time")
 
     def _flush(self) -> None:
-        if self._state == "on" and self._writer is not None:
-            self._writer.flush()  # type: ignore[no-untyped-call]
+        if self._state is RecordingState.ON and self._writer is not None:
+            self._writer.flush()
 
     def _fail(self, exc: BaseException) -> None:
         """Stop for good: state, reason, close the file as it is (left as ``.part``)."""
         if self._state in _STOPPED:
             return
         disk_full = isinstance(exc, OSError) and exc.errno in _DISK_FULL
-        self._state = "stopped_disk_full" if disk_full else "stopped_error"
+        self._state = (
+            RecordingState.STOPPED_DISK_FULL if disk_full else RecordingState.STOPPED_ERROR
+        )
         where = self._file.path if self._file is not None else self.directory
         self._error = f"{where}: {exc!r}"
         self._accepting = False
-        _LOG.error("recording stopped (%s): %s", self._state, self._error)
+        _LOG.error("recording stopped (%s): %s", self._state.name, self._error)
         self._writer = None
         if self._file is not None:
             with contextlib.suppress(OSError):

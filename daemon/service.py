@@ -23,9 +23,9 @@ from typing import Any, Protocol
 
 import can
 
+from daemon import mcap_format as fmt
 from daemon.config import ServiceConfig, load_databases
 from daemon.core import Core, OutFrame
-from daemon.frames import Code, EstimateFields
 from daemon.notify import Notifier
 from daemon.ratelimit import RateLimitedLog
 from daemon.supervisor import BusEvent, BusFactory, BusSupervisor, open_python_can_bus
@@ -33,12 +33,6 @@ from dbc.quality import RecordingState
 from tiremu import __version__
 
 log = logging.getLogger("tiremu.service")
-RECORDER_STATES = {
-    "off": RecordingState.OFF,
-    "on": RecordingState.ON,
-    "stopped_disk_full": RecordingState.STOPPED_DISK_FULL,
-    "stopped_error": RecordingState.STOPPED_ERROR,
-}
 STATUS_LINE_S = 1.0
 
 
@@ -48,14 +42,14 @@ class Recording(Protocol):
     def frame(self, bus: str, msg: Any, t_mono_ns: int, t_wall_ns: int) -> None: ...
     def tx(self, bus: str, msg: Any, t_mono_ns: int, t_wall_ns: int) -> None: ...
     def tick(self, t_mono_ns: int, t_wall_ns: int, missed: int) -> None: ...
-    def event(self, kind: str, t_mono_ns: int, t_wall_ns: int, **fields: Any) -> None: ...
+    def event(self, kind: fmt.EventKind, t_mono_ns: int, t_wall_ns: int, **fields: Any) -> None: ...
     def estimate(
         self, wheel: str, t_mono_ns: int, t_wall_ns: int, fields: Mapping[str, Any]
     ) -> None: ...
     def close(self) -> None: ...
     def new_drops(self) -> int: ...
     @property
-    def state(self) -> str: ...
+    def state(self) -> RecordingState: ...
 
 
 @dataclass
@@ -137,7 +131,7 @@ class Service:
         last_status = self.start_ns
         if self.recorder is not None:  # offline estimation starts the core at this time
             self.recorder.event(
-                "start", self.start_ns, self.wall_clock(), tick_ns=tick_ns, version=__version__
+                fmt.START, self.start_ns, self.wall_clock(), tick_ns=tick_ns, version=__version__
             )
         self.notifier.ready()
         try:
@@ -192,7 +186,8 @@ class Service:
             self.core.frame(ev.t_ns, ev.bus, ev.message)
             return
         if self.recorder is not None:
-            self.recorder.event(f"bus_{ev.kind}", ev.t_ns, wall, bus=ev.bus, error=ev.error)
+            kind = fmt.BUS_EVENTS[ev.kind]
+            self.recorder.event(kind, ev.t_ns, wall, bus=ev.bus, error=ev.error)
         if ev.kind == "opened":
             self.core.bus_opened(ev.t_ns, ev.bus)
         elif ev.kind == "closed":
@@ -237,10 +232,11 @@ class Service:
                 self.recorder.tx(self.config.output_bus, msg, t_sent, self.wall_clock())
             else:
                 self.recorder.event(
-                    "send_failed", t_sent, self.wall_clock(), arbitration_id=frame.arbitration_id
+                    fmt.SEND_FAILED, t_sent, self.wall_clock(), arbitration_id=frame.arbitration_id
                 )
             if frame.fields is not None and frame.wheel is not None:
-                self.recorder.estimate(frame.wheel, t_tick, wall, estimate_record(frame.fields))
+                record = fmt.estimate_record(frame.fields)
+                self.recorder.estimate(frame.wheel, t_tick, wall, record)
 
     def _follow_recorder(self, t_ns: int) -> None:
         """Recording state changes are events for the core (status frame), and recorded."""
@@ -250,11 +246,11 @@ class Service:
             self._warn.warning(
                 "drops", "recording dropped %d record(s): the writer is behind", drops
             )
-            self.recorder.event("recording_drops", t_ns, self.wall_clock(), count=drops)
-        state = RECORDER_STATES.get(self.recorder.state, RecordingState.STOPPED_ERROR)
+            self.recorder.event(fmt.RECORDING_DROPS, t_ns, self.wall_clock(), count=drops)
+        state = self.recorder.state
         if state is not self.core.recording:
             self.core.recording_state(t_ns, state)
-            self.recorder.event("recording_state", t_ns, self.wall_clock(), state=state.name)
+            self.recorder.event(fmt.RECORDING_STATE, t_ns, self.wall_clock(), state=state.name)
 
     def status_line(self) -> str:
         parts = []
@@ -268,19 +264,3 @@ class Service:
             f"{'; '.join(parts)}; buses: {buses}; {self.stats.frames} frames in, "
             f"{rejected} rejected, {self.core.missed_ticks} ticks missed"
         )
-
-
-def estimate_record(fields: EstimateFields) -> dict[str, Any]:
-    """The decoded estimate for ``/tiremu/estimate/<wheel>`` (docs/can-interface.md section 7)."""
-
-    def value(v: float | Code) -> float | str:
-        return v.name if isinstance(v, Code) else v
-
-    return {
-        "mu": value(fields.mu),
-        "quality": fields.quality.name,
-        "mu_std": value(fields.mu_std),
-        "age": value(fields.age_s),
-        "slip_angle": value(fields.slip_deg),
-        "lower_bound": fields.lower_bound,
-    }

@@ -22,12 +22,13 @@ from dbc.quality import Gate, Quality
 from estimator import EstimatorConfig, SensorNoise, Status, estimate
 from estimator.chain import InputChain
 from estimator.combined_slip import carcass_lateral_stiffness, pure_slip_moment
+from estimator.conditioning import NoisePerSample
 from estimator.contact import Wear, contact_half_length
-from estimator.contact_load import scale_to_load
-from estimator.filters import StreamingLowPass
+from estimator.contact_load import half_length_at_load
+from estimator.filters import FilterGroup
 from estimator.noise import NoiseEstimator, lags_for
 from estimator.plausibility import Finding, Plausibility, State, TickInputs, judge, message
-from estimator.settling import SettlingTest
+from estimator.settling import SettlingGroup
 
 NS = 1_000_000_000
 log = logging.getLogger("tiremu.core")
@@ -44,17 +45,58 @@ def _table1(pressure: float, wear: Wear, extrapolate: bool) -> float:
     return float(contact_half_length(pressure, wear, extrapolate=extrapolate))
 
 
-class InputState:
-    """Samples since the last tick, the deadline and the filter of one input message."""
+class RateGroup:
+    """The low-pass filters and transient tests of every filtered input at one rate: one
+    ``sosfilt`` call and a few numpy calls per tick for all of them (estimator.filters,
+    estimator.settling), each input's state carried on its own."""
 
-    def __init__(self, decoder: InputDecoder, start_ns: int, cutoff_hz: float, order: int) -> None:
+    def __init__(self, cutoff_hz: float, rate_hz: float, order: int) -> None:
+        self.filter = FilterGroup(cutoff_hz, rate_hz, order)
+        self.group_delay_s = self.filter.group_delay_s
+        self.settling = SettlingGroup(rate_hz, self.group_delay_s)
+        self.members: list[InputState] = []
+
+    def join(self, state: InputState) -> int:
+        """Add an input; returns its member index in the filter and the transient test."""
+        member = self.filter.add(len(state.roles))
+        floor = [SETTLING_FLOORS.get(r, np.inf) for r in state.roles]
+        if self.settling.add(floor) != member:
+            raise AssertionError("filter and transient test members out of step")
+        self.members.append(state)
+        return member
+
+    def flush(self) -> None:
+        """Filter every member's samples since the last tick; each keeps its latest output."""
+        pending = {
+            m: np.asarray(s.pending_v, dtype=np.float64)
+            for m, s in enumerate(self.members)
+            if s.pending_v
+        }
+        if not pending:
+            return
+        out = self.filter.process(pending)
+        settled = self.settling.update({m: (pending[m], out[m][-1]) for m in pending})
+        for m in pending:
+            self.members[m].take(out[m][-1], settled[m])
+
+    def restart(self, member: int) -> None:
+        self.filter.reset(member)
+        self.settling.reset(member)
+
+
+class InputState:
+    """Samples since the last tick, the deadline and the filtered value of one input message.
+
+    Filtered inputs belong to the :class:`RateGroup` of their rate; slow optional inputs
+    (pressure, camber) have none and use their latest sample, unfiltered.
+    """
+
+    def __init__(self, decoder: InputDecoder, start_ns: int, group: RateGroup | None) -> None:
         self.decoder = decoder
         self.config: InputConfig = decoder.config
         self.roles = decoder.roles
-        slow = set(self.roles) <= {"pressure", "camber"}
-        # slow optional inputs (pressure, camber) use their latest sample, unfiltered
-        self.filter = None if slow else StreamingLowPass(cutoff_hz, self.config.rate_hz, order)
-        self.group_delay_s = 0.0 if self.filter is None else self.filter.group_delay_s
+        self.group = group
+        self.group_delay_s = 0.0 if group is None else group.group_delay_s
         self.group_delay_ns = round(self.group_delay_s * NS)
         self.pending_t: list[int] = []
         self.pending_v: list[tuple[float, ...]] = []
@@ -65,18 +107,14 @@ class InputState:
         self.value: np.ndarray | None = None
         self.value_t_ns = 0
         # the transient gate (docs/excitation.md): whether each filtered role has settled
-        self.settling = (
-            None
-            if self.filter is None
-            else SettlingTest(
-                len(self.roles),
-                self.config.rate_hz,
-                self.group_delay_s,
-                floor=np.array([SETTLING_FLOORS.get(r, np.inf) for r in self.roles]),
-            )
-        )
         self.settled: np.ndarray | None = None
         self._settling_index = [k for k, r in enumerate(self.roles) if r in SETTLING_FLOORS]
+        self._member = -1 if group is None else group.join(self)
+
+    @staticmethod
+    def is_slow(roles: tuple[str, ...]) -> bool:
+        """Slow optional inputs (pressure, camber only) are not filtered."""
+        return set(roles) <= {"pressure", "camber"}
 
     def add(self, t_ns: int, data: bytes | bytearray) -> None:
         status, values = self.decoder.decode(data)
@@ -101,33 +139,93 @@ class InputState:
             base = self.last_ok_ns
         return t_ns - base > self.timeout_ns
 
-    def flush(self) -> None:
-        """Filter the samples since the last tick in one call; keep the latest output."""
-        if not self.pending_v:
-            return
-        block = np.asarray(self.pending_v, dtype=np.float64)
-        out = block if self.filter is None else self.filter.process(block)
-        self.value = out[-1]
-        if self.settling is not None:
-            self.settled = self.settling.update(block, self.value)
+    def flush_unfiltered(self) -> None:
+        """An input without a filter: its latest sample since the last tick is its value."""
+        if self.pending_v:
+            self.take(np.asarray(self.pending_v[-1], dtype=np.float64), None)
+
+    def take(self, value: np.ndarray, settled: np.ndarray | None) -> None:
+        """The filtered value at the last pending sample (from the group's flush)."""
+        self.value = value
+        self.settled = settled
         self.value_t_ns = self.pending_t[-1]
         self.pending_t.clear()
         self.pending_v.clear()
 
     def has_settled(self) -> bool:
         """Its filtered values of the roles in SETTLING_FLOORS are no mixture of two states."""
-        if self.settling is None or not self._settling_index:
+        if self.group is None or not self._settling_index:
             return True
-        return self.settled is not None and bool(self.settled[self._settling_index].all())
+        if self.settled is None:
+            return False
+        flags = self.settled.tolist()
+        return all(flags[k] for k in self._settling_index)
 
     def restart(self) -> None:
         """Forget the value and the filter state: a stale input is never held."""
         self.value = None
         self.settled = None
-        if self.filter is not None:
-            self.filter.reset()
-        if self.settling is not None:
-            self.settling.reset()
+        if self.group is not None:
+            self.group.restart(self._member)
+
+
+@dataclass(frozen=True)
+class EstimatorInputs:
+    """One wheel's estimator inputs at a tick: contact frame, road axes, internal convention."""
+
+    fx: float
+    fy: float
+    fz: float
+    mz: float  # pure-slip Mz when the wheel's combined-slip correction is on
+    speed: float
+    alpha: float
+    a: float  # contact half-length [m]
+    noise: SensorNoise  # of (Fy, Mz, Fz) as the estimator gets them
+
+
+@dataclass(frozen=True)
+class EstimateAt:
+    """The estimator's result for one wheel at one tick."""
+
+    mu: float
+    mu_std: float
+    x_pa: float
+    status: Status
+
+
+@dataclass(frozen=True)
+class TickState:
+    """What :meth:`WheelProcessor.begin` found, for :meth:`WheelProcessor.finish`."""
+
+    t_ns: int
+    bus_fault: bool
+    invalid: set[int]  # id() of the inputs with an invalid sample since the last tick
+    healthy: set[int]  # id() of the inputs neither timed out nor invalid
+    req_timeout: bool
+    req_invalid: bool
+    pressure: float | None
+    camber: float | None
+    inputs: EstimatorInputs | None  # None: no estimate this tick
+
+
+def estimate_wheels(config: EstimatorConfig, inputs: list[EstimatorInputs]) -> list[EstimateAt]:
+    """The estimator for several wheels in one vectorised call, each with its own noise."""
+    if not inputs:
+        return []
+    e = estimate(
+        np.array([x.fy for x in inputs]),
+        np.array([x.fz for x in inputs]),
+        np.array([x.mz for x in inputs]),
+        np.array([x.a for x in inputs]),
+        config,
+        noise=NoisePerSample.stack([x.noise for x in inputs]),
+    )
+    return [
+        EstimateAt(mu, std, x, Status(s))
+        for mu, std, x, s in zip(
+            e.mu.tolist(), e.mu_std.tolist(), e.x_pa.tolist(), e.status.tolist(), strict=True
+        )
+    ]
 
 
 @dataclass
@@ -202,27 +300,24 @@ class WheelProcessor:
                 return float(i.value[i.roles.index(role)])
         return None
 
-    def tick(self, t_ns: int, bus_fault: bool) -> EstimateFields:
-        try:
-            return self._tick(t_ns, bus_fault)
-        except Exception:
-            # section 3: ERROR, the held value dropped and the filters restarted
-            self.held = None
-            for i in self.inputs:
-                i.restart()
-                i.pending_t.clear()
-                i.pending_v.clear()
-                i.invalid_since_tick = False
-            self.noise.gap()  # the filters restart: no difference spans the restart
-            self.report = WheelReport(Quality.ERROR, Gate.NONE, False, False, False, False)
-            raise
+    def fail(self) -> None:
+        """This tick's processing failed (section 3): ERROR, the held value dropped and the
+        filters restarted."""
+        self.held = None
+        for i in self.inputs:
+            i.restart()
+            i.pending_t.clear()
+            i.pending_v.clear()
+            i.invalid_since_tick = False
+        self.noise.gap()  # the filters restart: no difference spans the restart
+        self.report = WheelReport(Quality.ERROR, Gate.NONE, False, False, False, False)
 
     def error_fields(self) -> EstimateFields:
         return EstimateFields(Code.ERROR, Quality.ERROR, Code.ERROR, Code.ERROR, Code.ERROR, False)
 
-    def _tick(self, t_ns: int, bus_fault: bool) -> EstimateFields:
-        for i in self.inputs:
-            i.flush()
+    def begin(self, t_ns: int, bus_fault: bool) -> TickState:
+        """The state rule at ``t_ns`` up to the estimator: deadlines, validity, start-up and
+        the estimator's inputs; the inputs' samples are already filtered (Core.tick)."""
         timed_out = {id(i) for i in self.inputs if i.timed_out(t_ns)}
         invalid = {id(i) for i in self.inputs if i.invalid_since_tick}
         for i in self.inputs:
@@ -247,21 +342,35 @@ class WheelProcessor:
                     self.initialised = True
             else:
                 self.healthy_since_ns = None
-
         pressure = self.latest("pressure")
-        camber = self.latest("camber")
         self.finding = Finding.NOT_EVALUABLE
-        fresh, gate = self._estimate(t_ns, pressure) if all_healthy else (None, Gate.NONE)
+        return TickState(
+            t_ns,
+            bus_fault,
+            invalid,
+            healthy,
+            req_timeout,
+            req_invalid,
+            pressure,
+            self.latest("camber"),
+            self._estimator_inputs(t_ns, pressure) if all_healthy else None,
+        )
+
+    def finish(self, tick: TickState, e: EstimateAt | None) -> EstimateFields:
+        """The rest of the rule, given this wheel's estimate (None when it has no inputs)."""
+        t_ns = tick.t_ns
+        fresh, gate = (None, Gate.NONE) if e is None else self._judged(tick, e)
         fresh, gate = self._plausible(t_ns, fresh, gate)
         confirmed = self.plausibility.state is State.CONFIRMED
+        invalid, healthy = tick.invalid, tick.healthy
 
-        if bus_fault:
+        if tick.bus_fault:
             quality = Quality.BUS_FAULT
         elif not self.initialised:
             quality = Quality.INITIALISING
-        elif req_invalid or confirmed or (fresh is not None and fresh[0] == "invalid"):
+        elif tick.req_invalid or confirmed or (fresh is not None and fresh[0] == "invalid"):
             quality = Quality.HELD_INPUT_INVALID
-        elif req_timeout:
+        elif tick.req_timeout:
             quality = Quality.HELD_INPUT_TIMEOUT
         elif fresh is not None and fresh[0] in ("sliding", "valid"):
             quality = Quality.FULL_SLIDING if fresh[0] == "sliding" else Quality.VALID
@@ -280,8 +389,8 @@ class WheelProcessor:
             gate,
             all(id(i) in healthy for i in self._wft),
             all(id(i) in healthy for i in self._slip),
-            pressure is None,
-            camber is None,
+            tick.pressure is None,
+            tick.camber is None,
         )
         if quality in (Quality.VALID, Quality.FULL_SLIDING):
             assert fresh is not None
@@ -310,15 +419,13 @@ class WheelProcessor:
         age = (t_ns - held.t_info_ns) / NS
         return EstimateFields(held.mu, quality, held.mu_std, age, slip, held.lower_bound)
 
-    def _estimate(
-        self, t_ns: int, pressure: float | None
-    ) -> tuple[tuple[str, float, float, int] | None, Gate]:
-        """(kind, mu, mu_std, t_info) of this tick's estimate, and the first failing gate."""
+    def _estimator_inputs(self, t_ns: int, pressure: float | None) -> EstimatorInputs | None:
+        """This tick's contact-frame inputs of the estimator, None while a role has no value."""
         names = ("fx", "fy", "fz", "mx", "my", "mz", "speed", "alpha")
         found = [self.latest(r) for r in names]
         values = [v for v in found if v is not None]
         if len(values) < len(found):
-            return None, Gate.NONE
+            return None
         fx, fy, fz, mx, my, mz, speed, alpha = values
         if self.chain is not None:
             # the input chain (docs/input-chain.md): hub, transducer axes -> contact, road axes
@@ -329,25 +436,30 @@ class WheelProcessor:
             fx, fy, fz, mz = (float(c[k]) for k in ("fx", "fy", "fz", "mz"))
         if self.config.combined_slip:
             mz = self._pure_slip_moment(mz, fx, fy, pressure)
-        a, _ = self._contact_half_length(pressure, fz)  # a_rel is model error, not in mu_std
+        a = self._contact_half_length(pressure, fz)
         noise = self._input_noise(t_ns, fy, mz, fz)
-        config = self.estimator if noise is None else replace(self.estimator, noise=noise)
-        e = estimate(fy, fz, mz, a, config)
-        self.finding = judge(
-            TickInputs(fx, fy, fz, mz, alpha, a, config.noise.mz), self.plausibility.config
+        return EstimatorInputs(
+            fx, fy, fz, mz, speed, alpha, a, self.estimator.noise if noise is None else noise
         )
-        status = Status(int(e.status))
-        mu, mu_std, x_pa = float(e.mu), float(e.mu_std), float(e.x_pa)
+
+    def _judged(self, tick: TickState, e: EstimateAt) -> tuple[tuple[str, float, float, int], Gate]:
+        """(kind, mu, mu_std, t_info) of this tick's estimate, and the first failing gate."""
+        x = tick.inputs
+        assert x is not None
+        self.finding = judge(
+            TickInputs(x.fx, x.fy, x.fz, x.mz, x.alpha, x.a, x.noise.mz), self.plausibility.config
+        )
+        mu, mu_std = e.mu, e.mu_std
         t_oldest = min(i.value_t_ns for i in self.required)
         t_info = t_oldest - self.group_delay_ns
-        if status is Status.INVALID_INPUT:
+        if e.status is Status.INVALID_INPUT:
             return ("invalid", mu, mu_std, t_info), Gate.NONE
-        gate = self._first_failing_gate(fx, fy, fz, speed, alpha, x_pa, mu, mu_std)
+        gate = self._first_failing_gate(x.fx, x.fy, x.fz, x.speed, x.alpha, e.x_pa, mu, mu_std)
         # FULL_SLIDING: every gate but conditioning and mu_std passes (section 3)
         sliding_gates_pass = gate in (Gate.NONE, Gate.CONDITIONING, Gate.MU_STD)
-        if status is Status.FULL_SLIDING and sliding_gates_pass and mu <= self.gates.mu_max:
+        if e.status is Status.FULL_SLIDING and sliding_gates_pass and mu <= self.gates.mu_max:
             return ("sliding", mu, mu_std, t_info), gate
-        if status is Status.VALID and gate is Gate.NONE:
+        if e.status is Status.VALID and gate is Gate.NONE:
             return ("valid", mu, mu_std, t_info), gate
         return ("low", mu, mu_std, t_info), gate
 
@@ -355,8 +467,9 @@ class WheelProcessor:
         self, t_ns: int, fresh: tuple[str, float, float, int] | None, gate: Gate
     ) -> tuple[tuple[str, float, float, int] | None, Gate]:
         """Gate 9 (docs/plausibility.md): a suspicion fails like any gate (last in the
-        order); a confirmation is reported whatever else fails, drops a held value that
-        does not predate the suspicion and is logged once."""
+        order); a confirmation is reported whatever else fails and is logged once. No
+        estimate is held while suspected, so a held value always predates the suspicion
+        and keeps its age and hold time like any other."""
         p = self.plausibility
         confirmation = p.update(t_ns, self.finding)
         if p.state is State.CLEAR:
@@ -365,9 +478,6 @@ class WheelProcessor:
             position = self.config.position
             event = (position, confirmation.culprit, t_ns)  # for tiremu check-axes
             log.warning("%s", message(position, confirmation), extra={"plausibility": event})
-            since = p.suspected_since_ns
-            if self.held is not None and since is not None and self.held.t_info_ns >= since:
-                self.held = None
         if fresh is not None and fresh[0] in ("sliding", "valid"):
             fresh = ("low", *fresh[1:])
         if p.state is State.CONFIRMED or gate is Gate.NONE:
@@ -401,9 +511,9 @@ class WheelProcessor:
         kcl = carcass_lateral_stiffness(p, c.kcl_slope, c.kcl_offset)  # > 0 on 0.5..6 bar
         return float(pure_slip_moment(mz, fx, fy, kcl))
 
-    def _contact_half_length(self, pressure: float | None, fz: float) -> tuple[float, float | None]:
-        """a [m] at the load and, under a load law, its relative uncertainty: Table 1 (docs/model.md
-        2.10) at the pressure and wear, moved to the load by estimator.contact_load."""
+    def _contact_half_length(self, pressure: float | None, fz: float) -> float:
+        """a [m] at the load: Table 1 (docs/model.md 2.10) at the pressure and wear, moved to
+        the load by estimator.contact_load (its uncertainty is model error, not in mu_std)."""
         c = self.config.contact
         if c.source == "fixed":
             assert c.fixed_m is not None
@@ -414,9 +524,8 @@ class WheelProcessor:
                 p = min(max(p, 2.0), 2.8)  # outside Table 1 the nearest row (config: extrapolate)
             a_ref = _table1(p, c.wear, c.extrapolate)
         if c.load_model.law == "fixed":
-            return a_ref, None
-        scaled = scale_to_load(a_ref, max(fz, 1.0), c.load_model)
-        return float(scaled.a), float(scaled.a_rel)
+            return a_ref
+        return float(half_length_at_load(a_ref, max(fz, 1.0), c.load_model))
 
     def _settled(self) -> bool:
         """Every role the estimate is built from has settled (the transient gate)."""

@@ -44,12 +44,22 @@ STATUS_DATA_ID: Final = STATUS_FRAME_ID
 
 _DBC_NAME: Final = "tiremu.dbc"
 
+REFERENCE: Final = "reference"
+"""The name of the reference DBC in a config's ``dbc`` list and after ``--dbc``
+(``./reference`` names a file of that name)."""
+
 
 def reference_dbc_path() -> Path:
     """Path of the reference DBC shipped in this package (also from an installed wheel)."""
     from importlib.resources import files
 
     return Path(str(files(__name__).joinpath(_DBC_NAME)))
+
+
+def dbc_path(name: str) -> Path:
+    """The DBC file ``name`` stands for: :data:`REFERENCE` is the shipped one, any other
+    name a path (an argparse ``type`` for ``--dbc``)."""
+    return reference_dbc_path() if name == REFERENCE else Path(name)
 
 
 def load_reference() -> Database:

@@ -25,7 +25,9 @@ class Quality(IntEnum):
 
 
 class Gate(IntEnum):
-    """First failing gate of a wheel, in the order the gates are checked (STATUS page 1)."""
+    """First failing gate of a wheel (STATUS page 1). The codes are not the check order:
+    the gates are checked SPEED, FZ, FX, FY, SLIP_ANGLE, TRANSIENT, CONDITIONING, MU_STD,
+    MU_MAX, PLAUSIBILITY (docs/can-interface.md section 3, "Gates")."""
 
     NONE = 0
     SPEED = 1
@@ -37,8 +39,7 @@ class Gate(IntEnum):
     MU_STD = 7
     MU_MAX = 8
     PLAUSIBILITY = 9  # contradictory input signs (docs/plausibility.md)
-    TRANSIENT = 10  # an input not yet settled after a change; checked after SLIP_ANGLE
-    # (docs/excitation.md, "The transient gate")
+    TRANSIENT = 10  # an input not yet settled after a change (docs/excitation.md)
 
 
 class ServiceState(IntEnum):

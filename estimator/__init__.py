@@ -3,8 +3,8 @@
 Pure functions and small stateful objects on numpy arrays; no bus, socket or clock (the
 one file it reads is a calibration file, in estimator.calibration). The package exports
 the estimator itself; the other modules (axes, calibration, chain, contact, contact_load,
-corrected, filters, align, residual) are imported by name, so importing the estimator
-stays cheap (no scipy).
+corrected, filters, noise, settling, residual) are imported by name, so importing the
+estimator stays cheap (no scipy).
 """
 
 from estimator.brush import BrushForces, brush_forces, brush_theta, sliding_limit_angle

@@ -22,9 +22,10 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 QUANTITIES: tuple[str, ...] = ("fx", "fy", "fz", "mx", "my", "mz", "vx", "vy", "alpha")
 
@@ -35,6 +36,7 @@ _NEGATED: dict[str, frozenset[str]] = {
     "iso-mirrored": frozenset({"fy", "mx", "mz", "vy", "alpha"}),
 }
 CONVENTIONS: tuple[str, ...] = tuple(_NEGATED)
+V = TypeVar("V", float, NDArray[np.float64])
 
 
 @dataclass(frozen=True)
@@ -89,10 +91,7 @@ class AxisMap:
         """The map from the internal convention back into the sensor's axes."""
         return AxisMap({src: (q, sign) for q, (src, sign) in self.terms.items()})
 
-    def apply(self, sensor: Mapping[str, ArrayLike]) -> dict[str, NDArray[np.float64]]:
-        """Internal quantities for every internal quantity whose source is in ``sensor``."""
-        out: dict[str, NDArray[np.float64]] = {}
-        for quantity, (src, sign) in self.terms.items():
-            if src in sensor:
-                out[quantity] = sign * np.asarray(sensor[src], dtype=np.float64)
-        return out
+    def apply(self, sensor: Mapping[str, V]) -> dict[str, V]:
+        """Internal quantities for every internal quantity whose source is in ``sensor``
+        (floats, e.g. one decoded frame, or arrays of samples)."""
+        return {q: sign * sensor[src] for q, (src, sign) in self.terms.items() if src in sensor}

@@ -50,11 +50,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from dbc import WHEELS
 from estimator.contact_load import CONTACT_LIMITS, LAWS, ContactLoadModel
 
 FloatArray = NDArray[np.float64]
 
-WHEELS: tuple[str, ...] = ("FL", "FR", "RL", "RR")
 LEFT_WHEELS: frozenset[str] = frozenset({"FL", "RL"})
 
 # key -> (low, high, rule) for every number in a wheel's tables [O]

@@ -10,9 +10,11 @@ Frames (docs/input-chain.md has the figures in words):
 - R: road axes at the contact centre C (ISO 8855 W-axes): x = x_W, z normal to the road,
   y in the road plane to the left.
 
-Steps of :meth:`InputChain.to_contact` (each one can be switched off, :class:`ChainSteps`):
+Step 1, the axis map q_T = sign_q * s[source_q] (estimator.axes.AxisMap.apply), is applied
+once, where the values are decoded (daemon/inputs.py; docs/can-interface.md section 2): the
+chain takes values in T. Steps of :meth:`InputChain.to_contact` (each one can be switched
+off, :class:`ChainSteps`):
 
-1. axes      q_T = sign_q * s[source_q]                      (estimator.axes.AxisMap)
 2. offsets   F_T -= F_0,  M_T -= M_0                          (static offsets, in T)
 3. mounting  F_W = R_WT F_T,  M_W = R_WT M_T,  R_WT = Rx(roll) Ry(pitch) Rz(yaw): T is W
              turned by roll about x_W, then pitch about the once-turned y, then yaw about
@@ -33,7 +35,7 @@ Steps of :meth:`InputChain.to_contact` (each one can be switched off, :class:`Ch
 Forces are those of the road on the tyre (ISO 8855), the transducer reads them reduced to
 its centre, and nothing acts between the contact patch and the transducer (wheel mass and
 inertia are neglected). The rotations are exact (no small-angle approximation), so
-:meth:`InputChain.to_sensor` inverts the chain to rounding error.
+:meth:`InputChain.to_sensor` inverts the chain to rounding error (back to T).
 """
 
 from __future__ import annotations
@@ -44,7 +46,6 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from estimator.axes import AxisMap
 from estimator.calibration import Calibration, LoadedRadius, WheelCalibration, side_sign
 
 FloatArray = NDArray[np.float64]
@@ -147,7 +148,6 @@ def transfer_moment_back(force: Vec, moment: Vec, d: float, r_l: ArrayLike) -> V
 class ChainSteps:
     """Which steps run; a step that is off is the identity (for chain-on/off studies)."""
 
-    axes: bool = True
     offsets: bool = True
     mounting: bool = True
     transfer: bool = True
@@ -155,8 +155,8 @@ class ChainSteps:
 
     @classmethod
     def none(cls) -> ChainSteps:
-        """Every step off: the chain passes the sensor's channels through by name."""
-        return cls(False, False, False, False, False)
+        """Every step off: the chain passes the channels through by name."""
+        return cls(False, False, False, False)
 
 
 @dataclass(frozen=True)
@@ -164,7 +164,6 @@ class InputChain:
     """The chain for one wheel, precomputed; apply it per tick to arrays of samples."""
 
     wheel: str
-    axes: AxisMap
     offsets: FloatArray  # (fx, fy, fz, mx, my, mz) in T [N, Nm]
     mounting: FloatArray  # R_WT
     spin_offset_m: float  # d: y of the wheel centre plane seen from the transducer, in W
@@ -185,15 +184,13 @@ class InputChain:
         cal: Calibration | WheelCalibration,
         wheel: str,
         *,
-        axes: AxisMap | None = None,
         steps: ChainSteps | None = None,
     ) -> InputChain:
-        """The chain of ``wheel``; ``axes`` defaults to ISO (identity), all steps on."""
+        """The chain of ``wheel``, all steps on unless ``steps`` says otherwise."""
         wc = cal.wheel(wheel) if isinstance(cal, Calibration) else cal
         m = wc.mounting
         return cls(
             wheel=wheel,
-            axes=axes or AxisMap.named("iso"),
             offsets=wc.offsets.as_array(),
             mounting=mounting_matrix(
                 np.deg2rad(m.roll_deg), np.deg2rad(m.pitch_deg), np.deg2rad(m.yaw_deg)
@@ -215,17 +212,10 @@ class InputChain:
         return inclination(self.camber_deg if camber_deg is None else camber_deg, self.wheel)
 
     def _mapped(self, sensor: Mapping[str, ArrayLike]) -> tuple[Vec, Vec]:
-        if self.steps.axes:
-            needed = [self.axes.terms[q][0] for q in CHANNELS]
-            missing = [s for s in needed if s not in sensor]
-            if missing:
-                raise KeyError(f"input chain {self.wheel}: sensor channels missing: {missing}")
-            q = self.axes.apply(sensor)
-        else:
-            missing = [s for s in CHANNELS if s not in sensor]
-            if missing:
-                raise KeyError(f"input chain {self.wheel}: channels missing: {missing}")
-            q = {k: np.asarray(sensor[k], dtype=np.float64) for k in CHANNELS}
+        missing = [s for s in CHANNELS if s not in sensor]
+        if missing:
+            raise KeyError(f"input chain {self.wheel}: channels missing: {missing}")
+        q = {k: np.asarray(sensor[k], dtype=np.float64) for k in CHANNELS}
         arrays = np.broadcast_arrays(*(q[k] for k in CHANNELS))
         f = (arrays[0], arrays[1], arrays[2])
         m = (arrays[3], arrays[4], arrays[5])
@@ -234,9 +224,9 @@ class InputChain:
     def to_contact(
         self, sensor: Mapping[str, ArrayLike], camber_deg: ArrayLike | None = None
     ) -> dict[str, FloatArray]:
-        """Forces [N] and moments [Nm] at the contact centre in road axes (steps 1-5).
+        """Forces [N] and moments [Nm] at the contact centre in road axes (steps 2-5).
 
-        ``sensor`` holds the sensor's channels by their names in the axis map (other keys
+        ``sensor`` holds the transducer's channels in T, after the axis map (other keys
         are ignored); ``camber_deg`` is an optional per-sample camber signal [deg, ISO].
         """
         f, m = self._mapped(sensor)
@@ -256,7 +246,8 @@ class InputChain:
     def to_sensor(
         self, contact: Mapping[str, ArrayLike], camber_deg: ArrayLike | None = None
     ) -> dict[str, FloatArray]:
-        """The exact inverse of :meth:`to_contact`: what the sensor reads for a contact load."""
+        """The exact inverse of :meth:`to_contact`: what the transducer reads in T (before
+        the inverse axis map, ``AxisMap.inverse().apply``) for a contact load."""
         arrays = np.broadcast_arrays(*(np.asarray(contact[k], dtype=np.float64) for k in CHANNELS))
         f: Vec = (arrays[0], arrays[1], arrays[2])
         m: Vec = (arrays[3], arrays[4], arrays[5])
@@ -272,8 +263,7 @@ class InputChain:
             o = self.offsets
             f = (f[0] + o[0], f[1] + o[1], f[2] + o[2])
             m = (m[0] + o[3], m[1] + o[4], m[2] + o[5])
-        out = _as_dict(f, m)
-        return self.axes.inverse().apply(out) if self.steps.axes else out
+        return _as_dict(f, m)
 
 
 def _as_dict(f: Vec, m: Vec) -> dict[str, FloatArray]:

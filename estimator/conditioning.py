@@ -12,7 +12,9 @@ Logarithmic sensitivities (docs/model.md 1.5): d ln mu / d ln|Mz| = kappa_x, d l
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -68,6 +70,59 @@ class SensorNoise:
         )
 
 
+class Noise(Protocol):
+    """The noise fields :func:`mu_std_from_derivative` reads: one SensorNoise for every
+    sample, or a :class:`NoisePerSample`."""
+
+    @property
+    def fy(self) -> float | FloatArray: ...
+    @property
+    def mz(self) -> float | FloatArray: ...
+    @property
+    def fz(self) -> float | FloatArray: ...
+    @property
+    def a_rel(self) -> float | FloatArray: ...
+    @property
+    def rho_fy_mz(self) -> float | FloatArray: ...
+    @property
+    def rho_fy_fz(self) -> float | FloatArray: ...
+    @property
+    def rho_mz_fz(self) -> float | FloatArray: ...
+
+
+@dataclass(frozen=True)
+class NoisePerSample:
+    """A SensorNoise per sample, field by field as arrays (e.g. one wheel per sample, each
+    with its own online estimate), for the estimator's vectorised noise propagation."""
+
+    fy: FloatArray
+    mz: FloatArray
+    fz: FloatArray
+    a_rel: FloatArray
+    rho_fy_mz: FloatArray
+    rho_fy_fz: FloatArray
+    rho_mz_fz: FloatArray
+
+    @classmethod
+    def stack(cls, noises: Sequence[SensorNoise]) -> NoisePerSample:
+        """One sample per entry of ``noises``, in order."""
+        names = ("fy", "mz", "fz", "a_rel", "rho_fy_mz", "rho_fy_fz", "rho_mz_fz")
+        columns = (np.array([getattr(n, k) for n in noises], dtype=np.float64) for k in names)
+        return cls(*columns)
+
+    def __getitem__(self, sl: slice) -> NoisePerSample:
+        """The samples in ``sl`` (a block of the estimator's work)."""
+        return NoisePerSample(
+            self.fy[sl],
+            self.mz[sl],
+            self.fz[sl],
+            self.a_rel[sl],
+            self.rho_fy_mz[sl],
+            self.rho_fy_fz[sl],
+            self.rho_mz_fz[sl],
+        )
+
+
 def dmu_dx_over_mu(lam: ArrayLike) -> FloatArray:
     """(1/mu) d mu / d x_pa as a function of lambda (docs/model.md 1.5); 1 at lambda = 0."""
     lam = np.asarray(lam, dtype=np.float64)
@@ -90,7 +145,7 @@ def mu_std_from_derivative(
     fy: FloatArray,
     fz: FloatArray,
     a: FloatArray,
-    noise: SensorNoise,
+    noise: Noise,
     mz_sign: FloatArray | None = None,
 ) -> FloatArray:
     """Standard deviation of mu from correlated input noise (first order, docs/mu-std.md).
@@ -102,7 +157,8 @@ def mu_std_from_derivative(
         d mu/d Fz            = -mu / Fz
         d mu/d ln a          = -(d mu/dx) x
     and Var(mu) = g^T Sigma g + (a_rel d mu/d ln a)^2, Sigma the noise covariance
-    (docs/mu-std.md section 4). ``mz_sign`` is t; None means the sign-aware form.
+    (docs/mu-std.md section 4). ``mz_sign`` is t; None means the sign-aware form. ``noise``
+    is one SensorNoise for all samples or a :class:`NoisePerSample` (the same arithmetic).
     """
     with np.errstate(divide="ignore", invalid="ignore"):
         s = np.where(fy < 0.0, -1.0, 1.0)

@@ -155,12 +155,19 @@ def load_exponent(fz: ArrayLike, model: ContactLoadModel) -> FloatArray:
     return np.asarray((_Q2 * s * s + 0.5 * _Q1 * s) / (_Q2 * s * s + _Q1 * s))
 
 
+def half_length_at_load(a_ref: ArrayLike, fz: ArrayLike, model: ContactLoadModel) -> FloatArray:
+    """a at load Fz [N] from the half-length a_ref [m] at the model's F_ref: eq (1)."""
+    f = np.asarray(fz, dtype=np.float64)
+    g_ref = _shape(np.asarray(model.reference_load_n, dtype=np.float64), model)
+    return np.asarray(np.asarray(a_ref, dtype=np.float64) * _shape(f, model) / g_ref)
+
+
 def scale_to_load(a_ref: ArrayLike, fz: ArrayLike, model: ContactLoadModel) -> ContactLength:
-    """a at load Fz [N] from the half-length a_ref [m] at the model's F_ref: eqs (1), (2)."""
+    """a at load Fz [N] from the half-length a_ref [m] at the model's F_ref, and its relative
+    uncertainty: eqs (1), (2)."""
     f = np.asarray(fz, dtype=np.float64)
     ref = model.reference_load_n
-    g_ref = _shape(np.asarray(ref, dtype=np.float64), model)
-    a = np.asarray(a_ref, dtype=np.float64) * _shape(f, model) / g_ref
+    a = half_length_at_load(a_ref, f, model)
     n_ref = load_exponent(ref, model)
     with np.errstate(divide="ignore", invalid="ignore"):
         log_load = np.log(f / ref)

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from estimator.closed_form import BLOCK, cubic_root_into
-from estimator.conditioning import SensorNoise, mu_std_from_derivative
+from estimator.conditioning import Noise, NoisePerSample, SensorNoise, mu_std_from_derivative
 
 FloatArray = NDArray[np.float64]
 TrailForm = Literal["sign-aware", "magnitude"]
@@ -81,15 +81,20 @@ def estimate(
     mz: ArrayLike,
     a: ArrayLike,
     config: EstimatorConfig | None = None,
+    noise: NoisePerSample | None = None,
 ) -> Estimate:
     """Estimate mu from Fy [N], Fz [N], Mz [Nm] and the contact half-length a [m].
 
     Inputs are in the internal convention (ISO 8855 wheel axes) and broadcast together.
+    ``noise``, one entry per sample of the flattened inputs, replaces ``config.noise``
+    (e.g. several wheels, each with its own noise estimate, in one call).
     Never raises for float input: bad samples get ``Status.INVALID_INPUT``.
     """
     cfg = config or EstimatorConfig()
     shape, (fy_f, fz_f, mz_f, a_f) = _as_flat(fy, fz, mz, a)
     n = int(np.prod(shape))
+    if noise is not None and noise.fy.shape != (n,):
+        raise ValueError(f"noise per sample: {noise.fy.shape[0]} entries for {n} samples")
     outs = [np.empty(n) for _ in range(5)]
     status = np.empty(n, dtype=np.uint8)
     for start in range(0, n, BLOCK):
@@ -100,6 +105,7 @@ def estimate(
             _block(mz_f, sl),
             _block(a_f, sl),
             cfg,
+            cfg.noise if noise is None else noise[sl],
             [o[sl] for o in outs],
             status[sl],
         )
@@ -113,11 +119,11 @@ def _estimate_block(
     mz: FloatArray,
     a: FloatArray,
     cfg: EstimatorConfig,
+    noise: Noise,
     outs: list[FloatArray],
     status: NDArray[np.uint8],
 ) -> None:
     mu, lam, x_out, mu_std, kap = outs
-    noise = cfg.noise
     with np.errstate(all="ignore"):
         abs_fy = np.abs(fy)
         a_fy = a * abs_fy

@@ -1,10 +1,14 @@
 """Streaming low-pass filters with explicit state (scipy.signal second-order sections).
 
-One :class:`StreamingLowPass` per signal, fed once per output tick with the block of samples
-that arrived since the last tick (a ``sosfilt`` call costs tens of microseconds whatever
-its length; docs/can-interface.md section 6). The state starts at the filter's steady state for
-the first sample (``sosfilt_zi`` times that sample; docs/can-interface.md section 3), so the
-output does not depend on how the samples are split into blocks.
+A :class:`FilterGroup` holds the filters of every input at one sample rate (one design, one
+``sos``). Once per output tick it is fed the block of samples each member received since the
+last tick and filters them in one ``sosfilt`` call per distinct block length (usually one
+call for the whole group: a call costs tens of microseconds whatever its size;
+docs/can-interface.md section 6), each member's state (``zi`` columns) carried between calls.
+A member's state starts at the filter's steady state for its first sample (``sosfilt_zi``
+times that sample; docs/can-interface.md section 3), so the output depends neither on how
+the samples are split into blocks nor on which members share a call.
+:class:`StreamingLowPass` is a group of one member, for one signal or one input.
 """
 
 from __future__ import annotations
@@ -39,27 +43,80 @@ def group_delay_at_dc(sos: ArrayLike, sample_rate_hz: float) -> float:
     return float(samples.sum() / sample_rate_hz)
 
 
-class StreamingLowPass:
-    """A low-pass filter fed a block at a time; state carried between calls.
+class FilterGroup:
+    """The low-pass filters of several members (inputs) at one rate; state carried per member.
 
-    A block is 1-D (one signal) or 2-D with samples along axis 0 and one column per signal
-    (several signals of one input at the same rate, filtered in one ``sosfilt`` call).
+    A member has a fixed number of signals (columns); :meth:`process` takes, per member, a
+    block of shape (samples, signals) and returns the filtered block of the same shape.
     """
 
     def __init__(self, cutoff_hz: float, sample_rate_hz: float, order: int = 2) -> None:
         self.sos = butterworth_sos(cutoff_hz, sample_rate_hz, order)
         self.group_delay_s = group_delay_at_dc(self.sos, sample_rate_hz)
-        self._zi_unit = signal.sosfilt_zi(self.sos)
-        self._zi: FloatArray | None = None
+        self._zi_unit = signal.sosfilt_zi(self.sos)[:, :, np.newaxis]  # (sections, 2, 1)
+        self._zi = np.zeros((self.sos.shape[0], 2, 0))  # (sections, 2, columns of all members)
+        self._columns: list[NDArray[np.intp]] = []
+        self._started: list[bool] = []
+
+    def add(self, n_signals: int) -> int:
+        """A new member with ``n_signals`` columns; returns its index."""
+        start = self._zi.shape[2]
+        self._zi = np.concatenate([self._zi, np.zeros((self._zi.shape[0], 2, n_signals))], axis=2)
+        self._columns.append(np.arange(start, start + n_signals))
+        self._started.append(False)
+        return len(self._columns) - 1
+
+    def started(self, member: int) -> bool:
+        """True once the member had a sample filtered since it was added or last reset."""
+        return self._started[member]
+
+    def reset(self, member: int) -> None:
+        """Forget a member's state: its next sample starts it at its steady state again."""
+        self._started[member] = False
+
+    def process(self, blocks: dict[int, FloatArray]) -> dict[int, FloatArray]:
+        """Filter each member's block of new samples (rows in time order, at least one)."""
+        by_length: dict[int, list[int]] = {}
+        for member, block in blocks.items():
+            if not self._started[member]:
+                self._zi[:, :, self._columns[member]] = self._zi_unit * block[0]
+                self._started[member] = True
+            by_length.setdefault(block.shape[0], []).append(member)
+        out: dict[int, FloatArray] = {}
+        for members in by_length.values():
+            cols = np.concatenate([self._columns[m] for m in members])
+            x = np.concatenate([blocks[m] for m in members], axis=1)
+            y, self._zi[:, :, cols] = signal.sosfilt(self.sos, x, axis=0, zi=self._zi[:, :, cols])
+            start = 0
+            for m in members:
+                width = self._columns[m].size
+                out[m] = y[:, start : start + width]
+                start += width
+        return out
+
+
+class StreamingLowPass:
+    """One filter fed a block at a time (a :class:`FilterGroup` of one member).
+
+    A block is 1-D (one signal) or 2-D with samples along axis 0 and one column per signal
+    (several signals of one input at the same rate, filtered in one call).
+    """
+
+    def __init__(self, cutoff_hz: float, sample_rate_hz: float, order: int = 2) -> None:
+        self._group = FilterGroup(cutoff_hz, sample_rate_hz, order)
+        self.sos = self._group.sos
+        self.group_delay_s = self._group.group_delay_s
+        self._width: int | None = None
 
     @property
     def started(self) -> bool:
         """True once a sample has been filtered since construction or the last reset."""
-        return self._zi is not None
+        return self._width is not None and self._group.started(0)
 
     def reset(self) -> None:
         """Forget the state: the next sample starts the filter at its steady state again."""
-        self._zi = None
+        if self._width is not None:
+            self._group.reset(0)
 
     def process(self, block: ArrayLike) -> FloatArray:
         """Filter the samples that arrived since the last call; returns as many outputs."""
@@ -68,16 +125,10 @@ class StreamingLowPass:
             raise ValueError(f"a block is 1-D or 2-D (samples, signals), got shape {x.shape}")
         if x.shape[0] == 0:
             return x
-        if self._zi is None:
-            unit = self._zi_unit if x.ndim == 1 else self._zi_unit[:, :, np.newaxis]
-            self._zi = unit * x[0]
-        y, self._zi = signal.sosfilt(self.sos, x, axis=0, zi=self._zi)
-        return np.asarray(y)
-
-
-def zero_phase_low_pass(
-    x: ArrayLike, cutoff_hz: float, sample_rate_hz: float, order: int = 2
-) -> FloatArray:
-    """Forward-backward filtering for offline analysis only (non-causal, no delay)."""
-    sos = butterworth_sos(cutoff_hz, sample_rate_hz, order)
-    return np.asarray(signal.sosfiltfilt(sos, np.asarray(x, dtype=np.float64)))
+        columns = x.reshape(x.shape[0], -1)
+        if self._width is None:
+            self._width = columns.shape[1]
+            self._group.add(self._width)
+        elif columns.shape[1] != self._width:
+            raise ValueError(f"a block has {self._width} signals, got shape {x.shape}")
+        return self._group.process({0: columns})[0].reshape(x.shape)

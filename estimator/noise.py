@@ -84,6 +84,7 @@ class NoiseEstimator:
         self._weights = (-1.0) ** j * np.array([math.comb(order, int(i)) for i in j])
         self._gain = float(math.comb(2 * order, order))  # Var(D) / Var(y), independent terms
         self._span = order * max(lags)
+        self._offsets = np.array([[j * lag for j in range(order + 1)] for lag in lags])
         self._history = np.empty((0, n))  # the last order * max(lags) rows since the last gap
         self._ring = np.zeros((window, len(lags), n))  # differences, oldest overwritten
         self._count = 0  # difference rows seen (the ring holds min(count, window))
@@ -104,14 +105,14 @@ class NoiseEstimator:
         y = np.asarray(rows, dtype=np.float64).reshape(-1, self.n)
         if y.shape[0] == 0:
             return
-        run = np.concatenate([self._history, y])
+        run = np.concatenate([self._history, y]) if self._history.shape[0] else y
         span, m = self._span, run.shape[0]
         if m > span:
-            d = np.zeros((m - span, len(self.lags), self.n))
-            for li, lag in enumerate(self.lags):  # a few lags and terms, each vectorised
-                for j, w in enumerate(self._weights):
-                    d[:, li] += w * run[span - j * lag : m - j * lag]
-            d = d[-self.window :]
+            # D_n(L) for each new row n and lag L: its terms gathered, weighted and summed
+            # in the order j = 0..k (one gather for every lag and term)
+            first = max(span, m - self.window)
+            terms = run[np.arange(first, m)[:, None, None] - self._offsets]  # (rows, lags, k+1, n)
+            d = np.sum(terms * self._weights[:, None], axis=2)
             idx = (self._count + np.arange(d.shape[0])) % self.window
             self._ring[idx] = d
             self._count += d.shape[0]

@@ -24,84 +24,130 @@ Two linear filters with the same gain and the same delay have step responses tha
 (their difference has zero area), so r passes through 0 once during a step. A signal is
 therefore settled only when every residual of the last 4 tau_g (the filter's settling
 time) passed. No clock is read here: the caller feeds samples in order.
+
+:class:`SettlingGroup` runs the test for every input at one rate (one filter design, so
+one window and hold) in a few numpy calls per tick for the whole group, like
+estimator.filters.FilterGroup; a member's result does not depend on the other members.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from estimator.noise import MAD_TO_SIGMA
 
 FloatArray = NDArray[np.float64]
 
 
-class SettlingTest:
-    """Per signal of one input message: the raw window and the residual history.
+class SettlingGroup:
+    """The transient test of several members (inputs) at one rate and filter delay.
 
-    ``update`` takes the raw samples of one tick (rows: samples, columns: signals) and the
-    filter's output at the last of them, and returns per signal whether it has settled.
-    Like the filter (which starts in its steady state for the first sample), the test takes
-    the past before the first sample to equal it: a steady start is settled at once.
-    ``reset`` forgets everything (the filter restarted). Both buffers are preallocated
-    rings: a tick costs a few numpy calls.
+    A member has a fixed number of signals (columns). :meth:`update` takes, per member, the
+    raw samples of one tick (rows: samples, columns: signals) and the filter's output at
+    the last of them, and returns per signal whether it has settled. Like the filter
+    (which starts in its steady state for the first sample), the test takes the past
+    before a member's first sample to equal it: a steady start is settled at once.
+    :meth:`reset` forgets a member's past (its filter restarted). The buffers are
+    preallocated rings shared by the members.
     """
 
     def __init__(
         self,
-        n_signals: int,
         rate_hz: float,
         group_delay_s: float,
         *,
-        floor: FloatArray | None = None,
         k: float = 4.0,
         rel: float = 0.01,
         history: int = 200,
         refresh: int = 20,
     ) -> None:
-        """``floor``: per signal, the residual that always passes, in the signal's unit
-        (default 0: a noise-free signal must match its window to rounding)."""
         if not (rate_hz > 0 and group_delay_s >= 0 and k > 0 and rel >= 0 and history >= 8):
-            raise ValueError("SettlingTest: need rate_hz > 0, group_delay_s >= 0, k > 0")
+            raise ValueError("SettlingGroup: need rate_hz > 0, group_delay_s >= 0, k > 0")
         self.window = max(1, round(2.0 * group_delay_s * rate_hz) + 1)
         self.hold = max(1, round(4.0 * group_delay_s * rate_hz))  # samples that must pass
         self.k, self.rel = k, rel
-        self._raw = np.zeros((self.window, n_signals))
-        self._residuals = np.zeros((history, n_signals))
-        self._passed = np.zeros(n_signals, dtype=np.int64)  # samples since the last failure
-        self._floor = np.zeros(n_signals) if floor is None else np.asarray(floor, dtype=float)
+        self._history = history
         self._refresh = refresh  # updates between two computations of the robust scale
-        self.reset()
+        self._raw = np.zeros((self.window, 0))  # each member's last `window` samples, rings
+        self._residuals = np.zeros((history, 0))  # each member's last residuals, rings
+        self._passed = np.zeros(0, dtype=np.int64)  # samples since the last failure
+        self._floor = np.zeros(0)
+        self._scale = np.zeros(0)  # no history yet: the relative bound alone
+        self._columns: list[NDArray[np.intp]] = []
+        self._n_raw: list[int] = []  # samples seen since the member's start (0: not started)
+        self._n_res: list[int] = []  # residuals seen since then
 
-    def reset(self) -> None:
-        self._n_raw = 0  # samples seen since the start (0: not started)
-        self._n_res = 0
-        self._passed[:] = 0
-        self._scale = np.zeros(self._passed.shape)  # no history yet: the relative bound alone
+    def add(self, floor: ArrayLike) -> int:
+        """A new member, one column per entry of ``floor`` (the residual that always passes,
+        in the signal's unit; 0: a noise-free signal must match its window to rounding)."""
+        f = np.asarray(floor, dtype=np.float64).reshape(-1)
+        start, n = self._floor.size, f.size
+        self._raw = np.concatenate([self._raw, np.zeros((self.window, n))], axis=1)
+        self._residuals = np.concatenate([self._residuals, np.zeros((self._history, n))], axis=1)
+        self._passed = np.concatenate([self._passed, np.zeros(n, dtype=np.int64)])
+        self._floor = np.concatenate([self._floor, f])
+        self._scale = np.concatenate([self._scale, np.zeros(n)])
+        self._columns.append(np.arange(start, start + n))
+        self._n_raw.append(0)
+        self._n_res.append(0)
+        return len(self._columns) - 1
 
-    def update(self, raw: FloatArray, filtered_last: FloatArray) -> NDArray[np.bool_]:
-        """Whether each signal has settled at the last sample of ``raw``."""
-        raw = np.asarray(raw, dtype=np.float64)
-        n = raw.shape[0]
-        if self._n_raw == 0:  # the filter's start: the past equals the first sample
-            self._raw[:] = raw[0]
-            self._n_raw = self.window
-            self._passed[:] = self.hold
-        tail = raw[-self.window :]
-        idx = (self._n_raw + n - tail.shape[0] + np.arange(tail.shape[0])) % self.window
-        self._raw[idx] = tail
-        self._n_raw += n
-        y = np.asarray(filtered_last, dtype=np.float64)
-        r = y - self._raw.mean(axis=0)
-        if self._n_res >= 8 and (
-            self._n_res < 2 * self._refresh or self._n_res % self._refresh == 0
-        ):
-            past = self._residuals[: min(self._n_res, self._residuals.shape[0])]
-            self._scale = MAD_TO_SIGMA * np.median(np.abs(past - np.median(past, axis=0)), axis=0)
-        s = self._scale
-        self._residuals[self._n_res % self._residuals.shape[0]] = r
-        self._n_res += 1
-        floor = np.maximum(self._floor, 1e-9 * (1.0 + np.abs(y)))  # and rounding
-        limit = np.maximum(np.maximum(self.k * s, self.rel * np.abs(y)), floor)
-        self._passed = np.where(np.abs(r) <= limit, self._passed + n, 0)
-        return np.asarray(self._passed >= self.hold)
+    def reset(self, member: int) -> None:
+        """Forget a member's past: its next sample is a new start."""
+        cols = self._columns[member]
+        self._n_raw[member] = 0
+        self._n_res[member] = 0
+        self._passed[cols] = 0
+        self._scale[cols] = 0.0
+
+    def update(
+        self, blocks: dict[int, tuple[FloatArray, FloatArray]]
+    ) -> dict[int, NDArray[np.bool_]]:
+        """Per member (raw samples of this tick, filter output at the last of them): whether
+        each of its signals has settled at that sample."""
+        w, history = self.window, self._history
+        members = list(blocks)
+        for m in members:  # the raw windows
+            raw = blocks[m][0]
+            cols, n = self._columns[m], raw.shape[0]
+            if self._n_raw[m] == 0:  # the filter's start: the past equals the first sample
+                self._raw[:, cols] = raw[0]
+                self._n_raw[m] = w
+                self._passed[cols] = self.hold
+            tail = raw[-w:]
+            first = self._n_raw[m] + n - tail.shape[0]
+            self._raw[(np.arange(first, first + tail.shape[0]) % w)[:, None], cols] = tail
+            self._n_raw[m] += n
+        # the robust scale from each member's past residuals, one call per residual count
+        due: dict[int, list[int]] = {}
+        for m in members:
+            n_res = self._n_res[m]
+            if n_res >= 8 and (n_res < 2 * self._refresh or n_res % self._refresh == 0):
+                due.setdefault(n_res, []).append(m)
+        for n_res, group in due.items():
+            cols = np.concatenate([self._columns[m] for m in group])
+            past = self._residuals[: min(n_res, history), cols]
+            self._scale[cols] = MAD_TO_SIGMA * np.median(
+                np.abs(past - np.median(past, axis=0)), axis=0
+            )
+        cols = np.concatenate([self._columns[m] for m in members])
+        y = np.concatenate([blocks[m][1] for m in members])
+        widths = [self._columns[m].size for m in members]
+        n = np.repeat([blocks[m][0].shape[0] for m in members], widths)
+        r = y - self._raw[:, cols].mean(axis=0)
+        rows = np.repeat([self._n_res[m] % history for m in members], widths)
+        self._residuals[rows, cols] = r
+        for m in members:
+            self._n_res[m] += 1
+        floor = np.maximum(self._floor[cols], 1e-9 * (1.0 + np.abs(y)))  # and rounding
+        limit = np.maximum(np.maximum(self.k * self._scale[cols], self.rel * np.abs(y)), floor)
+        passed = np.where(np.abs(r) <= limit, self._passed[cols] + n, 0)
+        self._passed[cols] = passed
+        settled = passed >= self.hold
+        out, start = {}, 0
+        for m in members:
+            width = self._columns[m].size
+            out[m] = settled[start : start + width]
+            start += width
+        return out

@@ -12,10 +12,12 @@ log when its last segment is written.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import functools
 import glob
 import itertools
+import logging
 import tempfile
 import time
 import uuid
@@ -29,12 +31,12 @@ import numpy as np
 from daemon.config import ServiceConfig
 from replay import dataset
 from replay.estimate_table import arrow_table, estimate_columns, is_recording, log_config
-from replay.logs import SUPPORTED
+from replay.io import SUPPORTED
 from replay.manifest import Manifest, VehicleEntry
 from replay.offline import NS, Checkpoint, OfflineResult, finish, replay_segment
+from replay.timebase import EPOCH_MIN_S, WallClock
 
 DEFAULT_SEGMENT_FRAMES: Final = 500_000  # a few minutes of a 4-wheel drive
-EPOCH_MIN_S: Final = 946_684_800.0  # 2000-01-01: earlier log times are relative
 TRUTH_SUFFIX: Final = ".truth.csv"
 Status = Literal["more", "done", "skipped", "failed"]
 
@@ -149,7 +151,7 @@ def run_segment(job: LogJob, index: int, previous: SegmentOutcome | None) -> Seg
     """Run segment ``index`` of a log (0: also decide whether the log is done already) and
     write its part; damage or a bad config is a ``failed`` outcome with the reason."""
     from daemon.schema import ConfigError
-    from replay.logs import LogError
+    from replay.io import LogError
     from replay.mcap_reader import RecordingError
 
     start = time.perf_counter()
@@ -182,7 +184,7 @@ def _first_outcome(job: LogJob, config: ServiceConfig) -> SegmentOutcome:
 
 
 def _log_segment(job: LogJob, index: int, previous: SegmentOutcome | None) -> SegmentOutcome:
-    from replay.logs import read_log
+    from replay.io import read_log
 
     config = _entry_config(job.entry)
     if previous is None:
@@ -231,7 +233,7 @@ def _recording(job: LogJob) -> SegmentOutcome:
             return out
         records = list(read_records(job.path))
     start = next(
-        (r for r in records if r.topic == fmt.EVENTS_TOPIC and r.data.get("kind") == "start"),
+        (r for r in records if r.topic == fmt.EVENTS_TOPIC and r.data.get("kind") == fmt.START),
         None,
     )
     if start is not None:
@@ -240,22 +242,26 @@ def _recording(job: LogJob) -> SegmentOutcome:
     times = [r.t_ns / NS for r in result.rows]
     out.t_first_s, out.t_last_s = (min(times), max(times)) if times else (0.0, 0.0)
     out.date = _date(out.wall_origin_s + out.t_first_s)
-    _write_estimates(out, result)
+    _write_estimates(out, result, WallClock.from_records(records))
     out.status = "done"
     return out
 
 
-def _write_estimates(out: SegmentOutcome, result: OfflineResult) -> None:
+def _write_estimates(
+    out: SegmentOutcome, result: OfflineResult, clock: WallClock | None = None
+) -> None:
     """The segment's rows as part ``out.index``: the estimate table plus wall time (no
-    part for no rows: a file without columns would break a reader's schema)."""
+    part for no rows: a file without columns would break a reader's schema). ``clock``:
+    a recording's (its ``t_s`` is wall time already)."""
     import pyarrow as pa
 
-    table = arrow_table(estimate_columns(result))
+    table = arrow_table(estimate_columns(result, clock))
     out.frames, out.ticks, out.rows = result.frames, result.ticks, table.num_rows
     if not table.num_rows:
         return
     t = table.column("t_s").to_numpy()
-    wall_us = np.round((out.wall_origin_s + t) * 1e6).astype(np.int64)
+    origin = 0.0 if clock is not None else out.wall_origin_s
+    wall_us = np.round((origin + t) * 1e6).astype(np.int64)
     table = table.append_column("wall_time", pa.array(wall_us, pa.timestamp("us", "UTC")))
     job = out.job
     dataset.write_part(dataset.staging_dir(job.root, job.kind, job.key, job.run), out.index, table)
@@ -266,7 +272,7 @@ def _decode(job: LogJob) -> SegmentOutcome:
     from dbc.load import load_dbc_files
     from replay.decode import Decoder
     from replay.decode_cli import decode_file
-    from replay.logs import read_log
+    from replay.io import read_log
 
     config = _entry_config(job.entry)
     out = _first_outcome(job, config)
@@ -390,3 +396,39 @@ def _finish(out: SegmentOutcome, log: LogOutcome) -> None:
                 "seconds": log.seconds,
             },
         )
+
+
+class SchedulerError(Exception):
+    """A Dask scheduler that cannot be reached."""
+
+
+@contextlib.contextmanager
+def dask_client(scheduler: str | None, workers: int, dashboard: str | None) -> Iterator[Any]:
+    """A Dask client: of ``scheduler`` (an address or a scheduler file; SchedulerError when
+    it cannot be reached), else of a new local cluster of ``workers`` processes on the
+    loopback interface (``dashboard``: its address, ``None`` for none)."""
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            if Path(scheduler).is_file():
+                client = Client(scheduler_file=scheduler, timeout=30)
+            else:
+                client = Client(scheduler, timeout=30)
+        except (OSError, ValueError, TimeoutError) as err:
+            raise SchedulerError(str(err)) from None
+        with client:
+            yield client
+        return
+    with (
+        LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=dashboard,
+            silence_logs=logging.ERROR,
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        yield client

@@ -7,7 +7,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib.util
-import logging
 import os
 import sys
 import time
@@ -15,7 +14,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from tiremu.cli import UsageError
+from tiremu.exit_codes import FAILED, OK, UsageError
 
 BAR_WIDTH = 24
 
@@ -79,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
         if not (args.report_only / "_markers").is_dir():
             raise UsageError(f"{args.report_only}: not a tiremu batch dataset")
         print(f"tiremu batch: wrote {write_report(args.report_only)}", file=sys.stderr)
-        return 0
+        return OK
     if not args.inputs or args.output is None:
         raise UsageError("give the logs and -o DATASET (or --report-only DATASET)")
     if args.workers < 1 or (args.segment_frames is not None and args.segment_frames < 1):
@@ -128,33 +127,14 @@ def run(args: argparse.Namespace) -> int:
 
 @contextlib.contextmanager
 def _client(args: argparse.Namespace) -> Iterator[Any]:
-    """A Dask client: of the scheduler given, else of a new local cluster (loopback)."""
-    from distributed import Client, LocalCluster
+    """The Dask client of ``--scheduler`` (a bad one is a UsageError), else a local one."""
+    from replay.batch import SchedulerError, dask_client
 
-    if args.scheduler:
-        try:
-            if Path(args.scheduler).is_file():
-                client = Client(scheduler_file=args.scheduler, timeout=30)
-            else:
-                client = Client(args.scheduler, timeout=30)
-        except (OSError, ValueError, TimeoutError) as err:
-            raise UsageError(f"--scheduler {args.scheduler}: {err}") from None
-        with client:
+    try:
+        with dask_client(args.scheduler, args.workers, _dashboard(args)) as client:
             yield client
-        return
-    dashboard = _dashboard(args)
-    with (
-        LocalCluster(
-            n_workers=args.workers,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address=dashboard,
-            silence_logs=logging.ERROR,
-        ) as cluster,
-        Client(cluster) as client,
-    ):
-        yield client
+    except SchedulerError as err:
+        raise UsageError(f"--scheduler {args.scheduler}: {err}") from None
 
 
 def _dashboard(args: argparse.Namespace) -> str | None:
@@ -210,4 +190,4 @@ def _summary(progress: Any, seconds: float, root: Path, unmatched: int) -> int:
     for log in progress.finished:
         if log.status == "failed":
             print(f"tiremu batch: failed: {log.error}", file=sys.stderr)
-    return 1 if counts["failed"] or unmatched else 0
+    return FAILED if counts["failed"] or unmatched else OK

@@ -18,14 +18,19 @@ import can
 import can.cli
 import can.util
 
+from tiremu.exit_codes import BUS_UNAVAILABLE, CommandError
+
 __all__ = ["BusOpenError", "add_bus_arguments", "bus_settings", "describe", "open_bus"]
 
 GROUP_TITLE: Final = "bus (python-can options)"
 _KEYS: Final = ("interface", "channel", "bitrate", "fd", "data_bitrate", "timing")
 
 
-class BusOpenError(Exception):
-    """The bus cannot be opened: one line naming interface, channel and the reason."""
+class BusOpenError(CommandError):
+    """The bus cannot be opened: one line naming interface, channel and the reason; the
+    command's exit status is ``BUS_UNAVAILABLE``."""
+
+    code = BUS_UNAVAILABLE
 
 
 def python_can_config() -> dict[str, Any]:

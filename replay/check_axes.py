@@ -15,6 +15,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from enum import Enum
+from pathlib import Path
 
 from daemon.config import ServiceConfig, WheelConfig
 from estimator.axes import AxisMap
@@ -151,3 +152,39 @@ def _confirmations() -> Iterator[list[tuple[str, Finding, int]]]:
     finally:
         logger.removeFilter(collect)
         logger.setLevel(level)
+
+
+def log_replayer(
+    log: Path, tolerant: bool
+) -> tuple[Callable[[ServiceConfig], OfflineResult], str | None]:
+    """A function running ``log`` through the core with a config, and the read error that
+    ended the reading early (``None``: read whole). A log that gives nothing before its
+    error raises that :class:`~replay.mcap_reader.RecordingError` or
+    :class:`~replay.io.LogError`."""
+    from replay.estimate_table import is_recording
+    from replay.offline import replay_log, replay_recording
+
+    if is_recording(log):
+        from replay.mcap_reader import RecordingError, read_records
+
+        records = []
+        try:
+            for rec in read_records(log, tolerant=tolerant):
+                records.append(rec)
+        except RecordingError as err:
+            if not records:
+                raise
+            return (lambda config: replay_recording(records, config)), str(err)
+        return (lambda config: replay_recording(records, config)), None
+    from replay.io import LogError, read_log
+
+    frames = []
+    error = None
+    try:
+        for f in read_log(log, tolerant=tolerant):
+            frames.append((f.t_s, f.channel, f.msg))
+    except LogError as err:
+        if not frames:
+            raise
+        error = str(err)
+    return (lambda config: replay_log(frames, config)), error

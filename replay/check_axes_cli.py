@@ -12,13 +12,20 @@ from __future__ import annotations
 import argparse
 import sys
 import tempfile
-from collections.abc import Callable
 from pathlib import Path
 
-from daemon.config import DEFAULT_CONFIG, ServiceConfig
-from replay.check_axes import MIN_VALID_S, ROLES, Verdict, WheelCheck, check_axes
-from replay.offline import OfflineResult
-from tiremu.cli import UsageError
+from daemon.config import DEFAULT_CONFIG
+from replay.check_axes import (
+    MIN_VALID_S,
+    ROLES,
+    Verdict,
+    WheelCheck,
+    check_axes,
+    log_replayer,
+)
+from replay.io import LogError
+from replay.mcap_reader import RecordingError
+from tiremu.exit_codes import FAILED, OK, UsageError
 
 NAMES = {"fy": "Fy", "mz": "Mz", "alpha": "slip angle"}
 
@@ -52,46 +59,16 @@ def run(args: argparse.Namespace) -> int:
             config = log_config(args.config, log, Path(tmp))
         except ConfigError as err:
             raise UsageError(str(err)) from None
-        replay, error = _replayer(log, args.tolerant)
+        try:
+            replay, error = log_replayer(log, args.tolerant)
+        except (RecordingError, LogError) as err:
+            raise UsageError(str(err)) from None
         checks = check_axes(config, replay)
     if error is not None:
         print(f"tiremu check-axes: {error} (checked the log up to there)", file=sys.stderr)
     for c in checks:
         print(_describe(c))
-    return 1 if any(c.as_configured.verdict is Verdict.CONTRADICTION for c in checks) else 0
-
-
-def _replayer(
-    log: Path, tolerant: bool
-) -> tuple[Callable[[ServiceConfig], OfflineResult], str | None]:
-    """A function running the log through the core with a config, and the read error."""
-    from replay.estimate_table import is_recording
-    from replay.offline import replay_log, replay_recording
-
-    if is_recording(log):
-        from replay.mcap_reader import RecordingError, read_records
-
-        records = []
-        try:
-            for rec in read_records(log, tolerant=tolerant):
-                records.append(rec)
-        except RecordingError as err:
-            if not records:
-                raise UsageError(str(err)) from None
-            return (lambda config: replay_recording(records, config)), str(err)
-        return (lambda config: replay_recording(records, config)), None
-    from replay.logs import LogError, read_log
-
-    frames = []
-    error = None
-    try:
-        for f in read_log(log, tolerant=tolerant):
-            frames.append((f.t_s, f.channel, f.msg))
-    except LogError as err:
-        if not frames:
-            raise UsageError(str(err)) from None
-        error = str(err)
-    return (lambda config: replay_log(frames, config)), error
+    return FAILED if any(c.as_configured.verdict is Verdict.CONTRADICTION for c in checks) else OK
 
 
 def _describe(c: WheelCheck) -> str:

@@ -1,18 +1,23 @@
 """Vectorised DBC decoding of whole logs (the engine of ``tiremu decode``).
 
-Frames (:class:`replay.logs.FrameArray`) are grouped by (ID, extended flag); the payloads
+Frames (:class:`replay.io.FrameArray`) are grouped by (ID, extended flag); the payloads
 of a group are viewed as little- and big-endian unsigned 64-bit integers, and every signal
 is one shift and mask (a window of nine bytes for signals of longer frames), two's
 complement sign extension, an IEEE float view for float signals, then ``raw * scale +
 offset``: the same arithmetic as cantools' ``decode(..., decode_choices=False)``, which
 the tests check signal by signal.
 
-- ``VAL_`` codes (e.g. NOT_AVAILABLE) come out as the raw code scaled like any other
-  value; the decoder does not range-check.
+- Reserved raw codes (docs/can-interface.md section 2): a signal whose ``VAL_`` table
+  names only codes of :func:`dbc.quality.reserved_codes` (NOT_AVAILABLE, ERROR) is a
+  physical signal; where its raw value is such a code there is no number: the value is
+  NaN and :attr:`MessageTable.null` marks the row (the ``VAL_`` text is in
+  :meth:`MessageTable.label_codes`). Enumerations (other ``VAL_`` tables) keep their codes
+  as values. Genuine NaN float values stay NaN without a null mark. The decoder does not
+  range-check.
 - A multiplexed signal is decoded only in rows whose multiplexer (and its multiplexer,
-  for nested multiplexing) selects it; elsewhere its value is NaN. Rows with a
-  multiplexer value that selects nothing keep the unmultiplexed signals (cantools
-  raises DecodeError on them).
+  for nested multiplexing) selects it (:attr:`MessageTable.present`); elsewhere its value
+  is NaN. Rows with a multiplexer value that selects nothing keep the unmultiplexed
+  signals (cantools raises DecodeError on them).
 - Signals longer than 53 bits are scaled with Python integers (exact, like cantools; slow).
 - Frames shorter than the DBC length are counted as bad length and not decoded (longer
   ones are decoded, as cantools does); so are frames of the other kind than the
@@ -30,7 +35,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from replay.logs import FrameArray
+from dbc.quality import reserved_codes
+from replay.io import FrameArray
 
 __all__ = [
     "DecodeResult",
@@ -55,10 +61,19 @@ class SignalSpec:
     multiplexer_signal: str | None = None
     multiplexer_ids: tuple[int, ...] = ()
     unit: str = ""
+    choices: tuple[tuple[int, str], ...] = ()  # the VAL_ table: (raw code, text)
+    reserved: tuple[int, ...] = ()  # raw codes with no number (see the module docstring)
+    comment: str = ""
 
     @classmethod
     def from_cantools(cls, s: Any) -> SignalSpec:
         """The spec of a cantools signal."""
+        choices = tuple((int(k), str(v)) for k, v in (s.choices or {}).items())
+        reserved: tuple[int, ...] = ()
+        if choices and not s.is_signed and not s.is_float and s.length >= 2:
+            codes = set(reserved_codes(int(s.length)))
+            if {k for k, _ in choices} <= codes:
+                reserved = tuple(sorted(k for k, _ in choices))
         return cls(
             name=s.name,
             start=int(s.start),
@@ -71,6 +86,9 @@ class SignalSpec:
             multiplexer_signal=s.multiplexer_signal,
             multiplexer_ids=tuple(s.multiplexer_ids or ()),
             unit=s.unit or "",
+            choices=choices,
+            reserved=reserved,
+            comment=s.comment or "",
         )
 
     def first_bit(self) -> int:
@@ -124,6 +142,16 @@ class SignalSpec:
             return val.astype(np.float64) * float(self.scale) + float(self.offset)
 
 
+def _reserved(raw: NDArray[np.uint64], spec: SignalSpec) -> NDArray[np.bool_]:
+    """Rows whose raw value is one of ``spec.reserved``: the highest raw values, so one
+    comparison when the highest is among them."""
+    top = spec.reserved[-1] == (1 << spec.length) - 1  # else only all ones - 1
+    codes: NDArray[np.bool_] = (
+        raw >= np.uint64(spec.reserved[0]) if top else raw == np.uint64(spec.reserved[0])
+    )
+    return codes
+
+
 def _window(data: NDArray[np.uint8], b0: int, big: bool) -> NDArray[np.uint64]:
     w = np.ascontiguousarray(data[:, b0 : b0 + 8]).view(">u8" if big else "<u8").ravel()
     return w.astype(np.uint64)
@@ -141,9 +169,34 @@ class MessageTable:
     columns: dict[str, NDArray[np.float64]]
     units: dict[str, str] = field(default_factory=dict)
     row: NDArray[np.int64] = field(default_factory=lambda: np.empty(0, np.int64))
+    # multiplexed signals: the rows whose multiplexer selects the signal
+    present: dict[str, NDArray[np.bool_]] = field(default_factory=dict)
+    # signals with a reserved code in some row: those rows (no number there)
+    null: dict[str, NDArray[np.bool_]] = field(default_factory=dict)
+    # signals with a VAL_ table: the raw codes of every row, and the table
+    raw: dict[str, NDArray[np.uint64]] = field(default_factory=dict)
+    choices: dict[str, dict[int, str]] = field(default_factory=dict)
+    t_mono: NDArray[np.int64] | None = None  # a recording's monotonic receive times [ns]
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
+
+    def values(self, name: str) -> int:
+        """Rows that have signal ``name`` (its multiplexer selects it)."""
+        sel = self.present.get(name)
+        return len(self) if sel is None else int(np.count_nonzero(sel))
+
+    def label_codes(self, name: str, texts: dict[str, int]) -> NDArray[np.int32] | None:
+        """Per row, the index in ``texts`` (added to as needed) of the ``VAL_`` text of the
+        row's raw code; -1 where the code has none. None for a signal without a table."""
+        table = self.choices.get(name)
+        if not table:
+            return None
+        raw = self.raw[name]
+        out = np.full(raw.shape[0], -1, np.int32)
+        for code, text in table.items():
+            out[raw == np.uint64(code)] = texts.setdefault(text, len(texts))
+        return out
 
 
 @dataclass
@@ -163,11 +216,20 @@ class DecodeResult:
     counted_values: int = 0  # values of absorbed results (their tables dropped)
     counted_messages: set[str] = field(default_factory=set)
 
+    counted_nulls: int = 0
+    first_t: float | None = None  # the first frame's timestamp [s]
+    last_t: float | None = None  # the latest frame timestamp [s]
+
     @property
     def values(self) -> int:
-        """Number of signal values (non-NaN)."""
-        return self.counted_values + sum(
-            int(np.count_nonzero(~np.isnan(c))) for t in self.tables for c in t.columns.values()
+        """Number of signal values (rows of the long table, nulls and NaN floats included)."""
+        return self.counted_values + sum(t.values(c) for t in self.tables for c in t.columns)
+
+    @property
+    def nulls(self) -> int:
+        """Values that are a reserved raw code (no number)."""
+        return self.counted_nulls + sum(
+            int(np.count_nonzero(m)) for t in self.tables for m in t.null.values()
         )
 
     def absorb(self, other: DecodeResult) -> None:
@@ -183,12 +245,18 @@ class DecodeResult:
         for name, v in other.wrong_kind.items():
             self.wrong_kind[name] = self.wrong_kind.get(name, 0) + v
         self.counted_values += other.values
+        self.counted_nulls += other.nulls
+        if self.first_t is None:
+            self.first_t = other.first_t
+        if other.last_t is not None:
+            self.last_t = max(other.last_t, self.last_t or other.last_t)
         self.counted_messages |= {t.name for t in other.tables} | other.counted_messages
 
     def summary(self) -> str:
         """One line for stderr: decoded, unknown, error, remote and bad-length counts."""
         messages = len(self.counted_messages | {t.name for t in self.tables})
         parts = [f"decoded {self.decoded} of {self.frames} frames into {messages} messages"]
+        parts.append(f"{self.nulls} values NOT_AVAILABLE or ERROR (no number)")
         unknown = sum(self.unknown.values())
         parts.append(f"{unknown} frames with unknown IDs ({len(self.unknown)} distinct)")
         parts.append(f"{self.error_frames} error frames")
@@ -251,6 +319,8 @@ class Decoder:
     ) -> DecodeResult:
         """Decode every frame of a known message; count the rest."""
         result = DecodeResult([], frames.channels, frames=len(frames))
+        if len(frames):
+            result.first_t, result.last_t = float(frames.t[0]), float(frames.t.max())
         special = frames.error | frames.remote
         result.error_frames = int(np.count_nonzero(frames.error))
         result.remote_frames = int(np.count_nonzero(frames.remote & ~frames.error))
@@ -302,6 +372,8 @@ class Decoder:
         raws: dict[str, NDArray[np.uint64]] = {}
         active: dict[str, NDArray[np.bool_] | None] = {}
         columns: dict[str, NDArray[np.float64]] = {}
+        present: dict[str, NDArray[np.bool_]] = {}
+        null: dict[str, NDArray[np.bool_]] = {}
         needed = _needed(plan)
         for s in plan.signals:
             if s.name not in needed:
@@ -318,18 +390,33 @@ class Decoder:
             active[s.name] = sel
             if s.name in plan.wanted:
                 value = s.physical(raw)
+                if s.reserved:
+                    codes = _reserved(raw, s)
+                    if sel is not None:
+                        codes &= sel
+                    if codes.any():
+                        np.copyto(value, np.nan, where=codes)
+                        null[s.name] = codes
                 if sel is not None:
                     value[~sel] = np.nan
+                    present[s.name] = sel
                 columns[s.name] = value
         return MessageTable(
             name=plan.name,
             frame_id=plan.frame_id,
             extended=plan.extended,
             t=frames.t[rows],
+            t_mono=None if frames.t_mono is None else frames.t_mono[rows],
             channel=frames.channel[rows],
             columns=columns,
             units={s.name: s.unit for s in plan.signals if s.name in columns},
             row=rows.astype(np.int64),
+            present=present,
+            null=null,
+            raw={s.name: raws[s.name] for s in plan.signals if s.name in columns and s.choices},
+            choices={
+                s.name: dict(s.choices) for s in plan.signals if s.name in columns and s.choices
+            },
         )
 
 

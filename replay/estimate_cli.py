@@ -6,6 +6,7 @@ import argparse
 import csv
 import sys
 import tempfile
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +24,10 @@ from replay.estimate_table import (
     log_config,
 )
 from replay.offline import OfflineResult, replay_log, replay_recording
-from tiremu.cli import UsageError
+from replay.progress import Progress, add_quiet_argument
+from replay.timebase import WallClock, is_relative, relative_note
+from tiremu import unmatched
+from tiremu.exit_codes import FAILED, OK, UsageError
 from tiremu.outputs import add_force_argument, check_output
 
 FRESH = ("VALID", "FULL_SLIDING")
@@ -65,6 +69,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--tolerant", action="store_true", help="skip damaged records, report counts, exit 0"
     )
+    unmatched.add_strict_argument(parser, "a required input of the config")
+    add_quiet_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -79,8 +85,17 @@ def run(args: argparse.Namespace) -> int:
         if output is not None:
             check_output(output, inputs, force=args.force)
     truth: truth_io.Truth = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        result, config, error = _run_core(log, args.config, Path(tmp), args.tolerant, truth)
+    seen: Counter[tuple[str, int, bool]] = Counter()  # frames by (bus, ID, extended)
+    notes: list[str] = []
+    with tempfile.TemporaryDirectory() as tmp, Progress(enabled=not args.quiet) as progress:
+        result, config, clock, error = _run_core(
+            log, args.config, Path(tmp), args.tolerant, truth, seen, progress, notes
+        )
+        columns = estimate_columns(result, clock)
+        progress.phase("writing")
+        _write(args.output, columns)
+    for note in notes:
+        print(note, file=sys.stderr)
     if args.truth is not None:
         try:
             truth = truth_io.read_csv(args.truth)
@@ -88,8 +103,6 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(str(err)) from None
     elif not truth and truth_io.sibling_csv(log).is_file():
         truth = truth_io.read_csv(truth_io.sibling_csv(log))
-    columns = estimate_columns(result)
-    _write(args.output, columns)
     _report(result, columns, truth)
     if args.plot is not None or args.compare_model is not None:
         try:
@@ -102,10 +115,28 @@ def run(args: argparse.Namespace) -> int:
         _plot(args.plot, columns, truth, log.name, config.gates.alpha_min_deg)
     if args.compare_model is not None:
         _compare(args, result, config)
+    no_match = None if is_recording(log) else _no_match(log, config, seen, args.strict)
     if error is not None:
         print(f"tiremu estimate: error: {error}", file=sys.stderr)
-        return 1
-    return 0
+        return FAILED
+    return OK if no_match is None else no_match
+
+
+def _no_match(
+    log: Path, config: ServiceConfig, seen: Counter[tuple[str, int, bool]], strict: bool
+) -> int | None:
+    """Warn when required inputs never arrived (``unmatched.report``'s status)."""
+    missing = unmatched.missing_inputs(config, seen)
+    if not missing:
+        return None
+    ids: Counter[tuple[int, bool]] = Counter()
+    for (_, ident, extended), n in seen.items():
+        ids[ident, extended] += n
+    line = (
+        f"{log}: no frame of the config's required input(s) {', '.join(missing)}; "
+        f"the log's most frequent IDs: {unmatched.most_frequent(ids)}"
+    )
+    return unmatched.report("estimate", [line], strict)
 
 
 def _config(path: Path | None, log: Path, tmp: Path) -> ServiceConfig:
@@ -116,34 +147,53 @@ def _config(path: Path | None, log: Path, tmp: Path) -> ServiceConfig:
 
 
 def _run_core(
-    log: Path, config_path: Path | None, tmp: Path, tolerant: bool, truth: truth_io.Truth
-) -> tuple[OfflineResult, ServiceConfig, str | None]:
-    """Run the core; a damaged log gives the result up to the damage and the error line."""
+    log: Path,
+    config_path: Path | None,
+    tmp: Path,
+    tolerant: bool,
+    truth: truth_io.Truth,
+    seen: Counter[tuple[str, int, bool]],
+    progress: Progress,
+    notes: list[str],
+) -> tuple[OfflineResult, ServiceConfig, WallClock | None, str | None]:
+    """Run the core; a damaged log gives the result up to the damage and the error line.
+    A recording also gives its wall clock (any other log's times are wall time already).
+    ``seen`` gets a log's frames by (bus, ID, extended), as the core takes them; ``notes``
+    the lines to print after the progress display."""
     config = _config(config_path, log, tmp)
     if is_recording(log):
         from replay.mcap_reader import RecordingError, read_records
 
         records = []
         error = None
+        progress.phase("reading", unit="records")
         try:
-            for rec in read_records(log, tolerant=tolerant):
+            for rec in progress.count(read_records(log, tolerant=tolerant)):
                 records.append(rec)
         except RecordingError as err:
             error = str(err)
         truth.update(_truth_from_records(records))
-        return replay_recording(records, config), config, error
-    from replay.logs import LogError, read_log
+        progress.phase("estimating", total=len(records), unit="records")
+        result = replay_recording(progress.count(records, len(records)), config)
+        return result, config, WallClock.from_records(records), error
+    from replay.io import LogError, read_log
 
     frames: list[tuple[float, str | None, Any]] = []
     error = None
+    progress.phase("reading", unit="frames")
     try:
-        for f in read_log(log, tolerant=tolerant):
+        for f in progress.count(read_log(log, tolerant=tolerant)):
             frames.append((f.t_s, f.channel, f.msg))
     except LogError as err:
         error = str(err)
     if log.suffix == ".mcap":
         truth.update(_truth_from_mcap(log))
-    return replay_log(frames, config), config, error
+    keys = ((ch, int(m.arbitration_id), bool(m.is_extended_id)) for _, ch, m in frames)
+    seen.update(unmatched.frames_by_bus(config, keys))
+    if frames and is_relative(frames[0][0]):
+        notes.append(relative_note("estimate", log, frames[0][0]))
+    progress.phase("estimating", total=len(frames), unit="frames")
+    return replay_log(progress.count(frames, len(frames)), config), config, None, error
 
 
 def _truth_from_records(records: list[Any]) -> truth_io.Truth:
@@ -175,15 +225,9 @@ def _write(path: Path, columns: dict[str, dict[str, np.ndarray]]) -> None:
                 w = csv.writer(f, lineterminator="\n")
                 w.writerow(COLUMNS)
                 for cols in columns.values():
-                    for i in range(cols["t_s"].size):
-                        w.writerow(
-                            [
-                                ""
-                                if isinstance(cols[c][i], float) and np.isnan(cols[c][i])
-                                else cols[c][i]
-                                for c in COLUMNS
-                            ]
-                        )
+                    lists = [cols[c].tolist() for c in COLUMNS]
+                    for row in zip(*lists, strict=True):
+                        w.writerow(["" if v != v else v for v in row])  # NaN: empty
         elif path.suffix == ".parquet":
             import pyarrow.parquet as pq
 
@@ -197,33 +241,29 @@ def _write(path: Path, columns: dict[str, dict[str, np.ndarray]]) -> None:
 
 
 def _write_mcap(path: Path, columns: dict[str, dict[str, np.ndarray]]) -> None:
-    from mcap.writer import Writer
-
     from daemon import mcap_format as fmt
+    from daemon.mcap_writer import McapWriter
 
     with path.open("wb") as f:
-        writer = Writer(f)
-        writer.start(profile="", library="tiremu")
-        schema = writer.register_schema(
-            fmt.ESTIMATE_SCHEMA_NAME,
-            fmt.SCHEMA_ENCODING,
-            fmt.schema_bytes(fmt.ESTIMATE_SCHEMA_NAME),
-        )
+        writer = McapWriter(f, header=fmt.header_metadata())
         seq = 0
         for wheel, cols in columns.items():
-            channel = writer.register_channel(
-                fmt.estimate_topic(wheel), fmt.MESSAGE_ENCODING, schema
-            )
+            topic = fmt.estimate_topic(wheel)
+            writer.channel(topic)  # also for a wheel without rows
             for i in range(cols["t_s"].size):
                 seq += 1
                 t = round(float(cols["t_s"][i]) * 1e9)
-                fields = {c: _plain(cols[c][i]) for c in COLUMNS if c not in ("t_s", "wheel")}
-                writer.add_message(
-                    channel,
+                codes = dict(c.split("=") for c in str(cols["codes"][i]).split(";") if c)
+                fields = {
+                    c: codes.get(c, _plain(cols[c][i]))
+                    for c in COLUMNS
+                    if c not in ("t_s", "t_mono_ns", "wheel", "gate", "codes")
+                }
+                writer.message(
+                    topic,
                     log_time=t,
-                    publish_time=t,
                     sequence=seq,
-                    data=fmt.estimate_json(wheel, t, fields),
+                    data=fmt.estimate_json(wheel, int(cols["t_mono_ns"][i]), fields),
                 )
         writer.finish()
 
@@ -279,8 +319,10 @@ def _plot(
 
     wheels = {}
     for wheel, cols in columns.items():
+        t_s = cols["t_s"]
+        wall = t_s.size and not is_relative(float(t_s[0]))  # wall-clock time: UTC dates
         d = {
-            "t_s": cols["t_s"],
+            "t_s": (t_s * 1e6).astype("datetime64[us]") if wall else t_s,
             "mu": cols["mu"].astype(float),
             "quality": cols["quality"],
             "slip_deg": cols["slip_angle"].astype(float),

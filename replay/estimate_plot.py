@@ -25,7 +25,8 @@ def plot_estimates(
     title: str,
     alpha_min_deg: float,
 ) -> None:
-    """``wheels``: wheel -> t_s, mu (NaN where not available), quality (names), slip_deg,
+    """``wheels``: wheel -> t_s (s, or datetime64 wall-clock time), mu (NaN where not
+    available), quality (names), slip_deg,
     and optionally mu_true, slip_true_deg; ``alpha_min_deg``: the slip-angle floor shaded
     (docs/excitation.md)."""
     import matplotlib
@@ -65,7 +66,16 @@ def plot_estimates(
         ax_s.plot(d["t_s"], np.abs(slip), color="0.55", lw=0.8, ls="--")
         ax_s.set_ylabel("|slip angle| [deg] (dashed)", color="0.4")
         ax_s.set_ylim(0, max(8.0, float(np.nanmax(np.abs(slip))) * 1.1 if slip.size else 8.0))
-        ax_t.set_xlabel("time [s]")
+        if np.issubdtype(np.asarray(d["t_s"]).dtype, np.datetime64):  # wall-clock time
+            import matplotlib.dates as mdates
+
+            locator = mdates.AutoDateLocator()  # type: ignore[no-untyped-call]
+            ax_t.xaxis.set_major_locator(locator)
+            formatter = mdates.ConciseDateFormatter(locator)  # type: ignore[no-untyped-call]
+            ax_t.xaxis.set_major_formatter(formatter)
+            ax_t.set_xlabel("time (UTC)")
+        else:
+            ax_t.set_xlabel("time [s]")
         ax_t.set_ylabel("mu [-]")
         ax_t.set_title(f"{wheel}: estimate by quality against time")
         ax_a.set_xlabel("|slip angle| [deg]")

@@ -2,7 +2,13 @@
 ``tiremu estimate`` (one home for both that command and ``tiremu batch``).
 
 Rows are grouped by wheel (in the order the wheels first appear), each wheel's rows in
-tick order; a field the estimate frame reports as not available is NaN.
+tick order. ``t_s`` is wall-clock time and ``t_mono_ns`` the tick's monotonic time
+(docs/can-interface.md section 1; :mod:`replay.timebase`). A value field the estimate
+frame reports as NOT_AVAILABLE or ERROR has no number: NaN in the arrays, null in
+Parquet, an empty CSV cell; ``codes`` names each such field's code (``mu=NOT_AVAILABLE``,
+``;``-separated), as the MCAP estimate's ``codes`` object does. ``gate`` is the tick's first
+failing gate (``dbc.quality.Gate`` name, NONE when every gate passes; docs/plausibility.md
+and docs/excitation.md list them), why a tick is not VALID.
 """
 
 from __future__ import annotations
@@ -13,28 +19,57 @@ from typing import Any, Final
 import numpy as np
 
 from daemon.config import DEFAULT_CONFIG, ServiceConfig, load_config
-from replay.offline import OfflineResult, rows_as_columns
+from daemon.mcap_format import VALUE_FIELDS
+from replay.offline import NS, OfflineResult
+from replay.timebase import WallClock
 
-COLUMNS: Final = ("t_s", "wheel", "mu", "quality", "mu_std", "age", "slip_angle", "lower_bound")
+COLUMNS: Final = (
+    "t_s", "t_mono_ns", "wheel", "mu", "quality", "mu_std", "age", "slip_angle",
+    "lower_bound", "gate", "codes",
+)  # fmt: skip
 Columns = dict[str, dict[str, np.ndarray]]  # wheel -> column -> values
 
 
-def estimate_columns(result: OfflineResult) -> Columns:
-    """Per wheel: arrays of every output column (NaN where a field is not available)."""
+def estimate_columns(result: OfflineResult, clock: WallClock | None = None) -> Columns:
+    """Per wheel: arrays of every output column (NaN where a field has a reserved code).
+
+    ``clock``: a recording's wall clock; None: the ticks' times are the log's own, wall
+    time already."""
     per: dict[str, dict[str, list[Any]]] = {}
-    for row in rows_as_columns(result.rows):
-        cols = per.setdefault(row["wheel"], {c: [] for c in COLUMNS})
-        for c in COLUMNS:
-            v = row[c]
-            cols[c].append(np.nan if isinstance(v, str) and c not in ("quality", "wheel") else v)
-    return {w: {c: np.asarray(v) for c, v in cols.items()} for w, cols in per.items()}
+    for row in result.rows:
+        cols = per.setdefault(row.wheel, {c: [] for c in COLUMNS if c != "t_s"})
+        cols["t_mono_ns"].append(row.t_ns)
+        cols["wheel"].append(row.wheel)
+        cols["gate"].append(row.gate)
+        codes = []
+        for c, v in row.fields.items():
+            if c in VALUE_FIELDS and isinstance(v, str):
+                codes.append(f"{c}={v}")
+                v = np.nan
+            cols[c].append(v)
+        cols["codes"].append(";".join(codes))
+    out: Columns = {}
+    for wheel, cols in per.items():
+        arrays = {c: np.asarray(v) for c, v in cols.items()}
+        mono = arrays["t_mono_ns"].astype(np.int64)
+        wall = mono if clock is None else clock.wall_ns(mono)
+        arrays["t_mono_ns"] = mono
+        out[wheel] = {"t_s": wall / NS, **arrays}
+        out[wheel] = {c: out[wheel][c] for c in COLUMNS}
+    return out
 
 
 def arrow_table(columns: Columns) -> Any:
-    """The Parquet table ``tiremu estimate -o X.parquet`` writes (a ``pyarrow.Table``)."""
+    """The Parquet table ``tiremu estimate -o X.parquet`` writes (a ``pyarrow.Table``):
+    the value fields' NaN (a reserved code) are nulls."""
     import pyarrow as pa
 
-    tables = [pa.table({c: cols[c] for c in COLUMNS}) for cols in columns.values()]
+    def column(name: str, values: np.ndarray) -> Any:
+        if name in VALUE_FIELDS:
+            return pa.array(values.astype(np.float64), mask=np.isnan(values.astype(np.float64)))
+        return pa.array(values)
+
+    tables = [pa.table({c: column(c, cols[c]) for c in COLUMNS}) for cols in columns.values()]
     return pa.concat_tables(tables) if tables else pa.table({})
 
 
@@ -47,7 +82,7 @@ def is_recording(log: Path) -> bool:
 
     try:
         for i, rec in enumerate(read_records(log, tolerant=True)):
-            if rec.topic == fmt.EVENTS_TOPIC and rec.data.get("kind") == "start":
+            if rec.topic == fmt.EVENTS_TOPIC and rec.data.get("kind") == fmt.START:
                 return True
             if i > 1000:
                 return False

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import datetime as dt
 import inspect
+import os
 import signal
 import sys
 import threading
@@ -11,12 +13,13 @@ import time
 from pathlib import Path
 
 from replay import truth as truth_io
-from replay.bus_options import BusOpenError, add_bus_arguments, open_bus
+from replay.bus_options import add_bus_arguments, open_bus
 from replay.feed import Drive, FeedOptions, simulate
+from replay.progress import Progress, add_quiet_argument
 from sim.errors import ConvergenceError
 from sim.presets import load_preset
 from sim.scenarios import SCENARIOS, Setup, params, scenario
-from tiremu.cli import UsageError
+from tiremu.exit_codes import OK, CommandError, UsageError
 from tiremu.outputs import add_force_argument, check_output
 
 LOG_FORMATS = (".log", ".asc", ".blf", ".mcap")
@@ -62,10 +65,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, help="cut the drive after this many seconds")
     out = parser.add_argument_group("where the frames go")
     out.add_argument("-o", "--output", type=Path, help=f"a log: {', '.join(LOG_FORMATS)}")
+    out.add_argument(
+        "--start",
+        type=_start_time,
+        metavar="TIME",
+        help="-o: wall-clock time of the drive's start, ISO 8601 (2026-05-04T10:00:00Z; "
+        "UTC if no zone) or seconds since the epoch; 0 gives relative times (default: now)",
+    )
     out.add_argument("--speed", type=float, default=1.0, help="faster than real time by this")
     out.add_argument("--truth", type=Path, help="on a bus: write the truth CSV here")
     add_force_argument(out)
+    add_quiet_argument(out)
     add_bus_arguments(parser, interface="socketcan", channel="vcan0")
+
+
+def _start_time(text: str) -> float:
+    """``--start``: seconds since the epoch, from a number or an ISO 8601 time."""
+    try:
+        return float(text)
+    except ValueError:
+        pass
+    try:
+        when = dt.datetime.fromisoformat(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected an ISO 8601 time (2026-05-04T10:00:00Z) or seconds"
+        ) from None
+    if when.tzinfo is None:
+        when = when.replace(tzinfo=dt.UTC)
+    return when.timestamp()
 
 
 def parse_settings(items: list[str]) -> dict[str, str]:
@@ -153,7 +181,7 @@ def listing() -> str:
 def run(args: argparse.Namespace) -> int:
     if args.list_scenarios:
         print(listing())
-        return 0
+        return OK
     outputs = (
         [args.truth] if args.output is None else [args.output, truth_io.sibling_csv(args.output)]
     )
@@ -161,6 +189,22 @@ def run(args: argparse.Namespace) -> int:
         if output is not None:
             check_output(output, [], force=args.force)
     options = _options(args)
+    if args.output is not None:
+        if args.output.suffix not in LOG_FORMATS:
+            raise UsageError(f"{args.output}: unknown log format (use {', '.join(LOG_FORMATS)})")
+        start = round(time.time(), 3) if args.start is None else args.start
+        with Progress(enabled=not args.quiet) as progress:
+            progress.phase("simulating", unit="")
+            drive = _simulate(options)
+            return _to_log(args.output, drive, start, progress)
+    drive = _simulate(options)
+    if args.truth is not None:
+        truth_io.write_csv(args.truth, drive.truth)
+    return _to_bus(args, args.speed, drive)
+
+
+def _simulate(options: FeedOptions) -> Drive:
+    """The drive, and its summary line on stderr."""
     try:
         drive = simulate(options)
     except (ValueError, KeyError, ConvergenceError) as err:
@@ -172,28 +216,38 @@ def run(args: argparse.Namespace) -> int:
     )
     if drive.at_limit_s > 0:
         print(f"tiremu feed: note: {limit_note(drive)}", file=sys.stderr)
-    if args.output is not None:
-        return _to_log(args.output, drive)
-    if args.truth is not None:
-        truth_io.write_csv(args.truth, drive.truth)
-    return _to_bus(args, args.speed, drive)
+    return drive
 
 
-def _to_log(path: Path, drive: Drive) -> int:
-    from replay.logs import write_log
+def _to_log(path: Path, drive: Drive, start_s: float, progress: Progress) -> int:
+    """The drive into a log and its truth beside it, its times from ``start_s`` (wall
+    clock). Each file is written under a temporary name and renamed when complete, so a
+    full disk leaves no truncated log: one error line, exit status FAILED."""
+    from replay.io import write_log
 
-    if path.suffix not in LOG_FORMATS:
-        raise UsageError(f"{path}: unknown log format (use {', '.join(LOG_FORMATS)})")
+    truth = truth_io.sibling_csv(path)
+    shifted = {w: {**ch, "t_s": ch["t_s"] + start_s} for w, ch in drive.truth.items()}
+    messages = drive.messages("vcan0")
+    for m in messages:
+        m.timestamp += start_s
+    parts = [_partial(path), _partial(truth)]
     try:
-        n = write_log(path, drive.messages("vcan0"), channel="vcan0")
-        truth_io.write_csv(truth_io.sibling_csv(path), drive.truth)
+        progress.phase("writing", total=len(messages), unit="frames")
+        n = write_log(parts[0], progress.count(messages, len(messages)), channel="vcan0")
+        truth_io.write_csv(parts[1], shifted)
+        os.replace(parts[0], path)
+        os.replace(parts[1], truth)
     except OSError as err:
-        raise UsageError(f"{path}: {err.strerror}") from None
-    print(
-        f"tiremu feed: wrote {n} frames to {path}, truth to {truth_io.sibling_csv(path)}",
-        file=sys.stderr,
-    )
-    return 0
+        for part in parts:
+            part.unlink(missing_ok=True)
+        raise CommandError(f"{path}: cannot write: {err.strerror or err}") from None
+    print(f"tiremu feed: wrote {n} frames to {path}, truth to {truth}", file=sys.stderr)
+    return OK
+
+
+def _partial(path: Path) -> Path:
+    """The temporary name of ``path`` while it is written (same directory and suffix)."""
+    return path.with_name(f".{path.stem}.partial{path.suffix}")
 
 
 def _to_bus(args: argparse.Namespace, speed: float, drive: Drive) -> int:
@@ -201,10 +255,7 @@ def _to_bus(args: argparse.Namespace, speed: float, drive: Drive) -> int:
 
     from replay.schedule import DeadlineScheduler
 
-    try:
-        bus = open_bus(args)
-    except BusOpenError as err:
-        raise UsageError(str(err)) from None
+    bus = open_bus(args)  # BusOpenError: exit status BUS_UNAVAILABLE
     stop = False
 
     def on_signal(*_: object) -> None:
@@ -238,4 +289,4 @@ def _to_bus(args: argparse.Namespace, speed: float, drive: Drive) -> int:
         f"{sched.lateness.summary().line()}",
         file=sys.stderr,
     )
-    return 0
+    return OK

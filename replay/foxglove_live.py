@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any, Final
 import foxglove
 
 from daemon import mcap_format as fmt
-from replay.record_cli import DECODED_PREFIX, DbcDecoder, _decoded_json
+from replay.decoded import DbcDecoder
 
 if TYPE_CHECKING:
     import can
@@ -106,8 +106,7 @@ class FoxgloveLive:
                 found = decoder.messages.get((i.frame_id, i.extended))
                 if found is not None:
                     topic = found[1]
-                    name = "tiremu.decoded." + topic.removeprefix(DECODED_PREFIX)
-                    self._channel(topic, name, decoder.schemas[topic])
+                    self._channel(topic, *decoder.channels[topic])
         self._channel(fmt.LOG_TOPIC, fmt.LOG_SCHEMA_NAME, fmt.schema_bytes(fmt.LOG_SCHEMA_NAME))
         self._channel(STATUS_TOPIC, "tiremu.Status", _schema(STATUS_SCHEMA))
         self._channel(INPUTS_TOPIC, "tiremu.Inputs", _schema(INPUTS_SCHEMA))
@@ -178,10 +177,9 @@ class FoxgloveLive:
         elif kind == "input" and self._decoder is not None:
             decoded = self._decoder.decode(msg)
             if decoded is not None:
-                topic, values = decoded
-                name = "tiremu.decoded." + topic.removeprefix(DECODED_PREFIX)
-                data = _decoded_json(self._bus, t_ns, values)
-                self._log(topic, name, self._decoder.schemas[topic], data)
+                topic, values, codes = decoded
+                data = fmt.decoded_json(self._bus, t_ns, values, codes)
+                self._log(topic, *self._decoder.channels[topic], data)
 
     def snapshot(self, snap: Snapshot) -> None:
         """Publish the inputs' health at one monitor interval."""

@@ -24,12 +24,11 @@ import re
 import struct
 import time
 import zlib
-from collections.abc import Iterator
+from collections.abc import Generator, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, Final, NamedTuple
 
-import can
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
@@ -42,13 +41,12 @@ from mcap.records import (
     Schema,
 )
 from mcap.stream_reader import breakup_chunk
-from mcap.writer import CompressionType, Writer
 
 from daemon import mcap_format as fmt
+from daemon.mcap_writer import McapWriter
 
 __all__ = [
     "AttachmentRecord",
-    "Frame",
     "ReadStats",
     "Record",
     "RecordReader",
@@ -56,7 +54,6 @@ __all__ = [
     "RecoverReport",
     "attachments",
     "metadata",
-    "read_frames",
     "read_records",
     "recover",
 ]
@@ -77,6 +74,8 @@ class RecordingError(Exception):
         super().__init__(f"{os.fspath(path)}: {message.replace('{where}', where)}")
         self.path = Path(path)
         self.offset = offset
+        # the message without the path, the offset in parentheses (a LogError's "what")
+        self.detail = message.replace("{where}", f" (byte offset {offset})" if where else "")
 
 
 class Record(NamedTuple):
@@ -86,17 +85,6 @@ class Record(NamedTuple):
     sequence: int
     log_time: int
     data: dict[str, Any]
-
-
-class Frame(NamedTuple):
-    """One CAN frame of a ``/can/<bus>`` topic with both its times."""
-
-    bus: str
-    tx: bool
-    msg: can.Message  # msg.timestamp = t_wall_ns / 1e9, msg.channel = bus
-    t_mono_ns: int | None  # None in logs converted from other formats
-    t_wall_ns: int
-    sequence: int
 
 
 class AttachmentRecord(NamedTuple):
@@ -145,6 +133,7 @@ class _Msg:
 class _ChunkLost:
     offset: int
     messages: int
+    reason: str = ""
 
 
 _Event = Schema | Channel | _Msg | Attachment | Metadata | _ChunkLost | _DamageError
@@ -314,15 +303,87 @@ def _indexed_events(raw: _File, summary: Any, tolerant: bool, stats: ReadStats) 
             yield damage
 
 
+def _record_events(opcode: int, body: bytes, offset: int) -> list[_Event] | _ChunkLost | None:
+    """The events of the record at ``offset``: a list (empty for records passed over), a
+    :class:`_ChunkLost` for a corrupt chunk, ``None`` at the end of the data section.
+
+    Other damage raises :class:`_DamageError`.
+    """
+    try:
+        if opcode == Opcode.CHUNK:
+            try:
+                records = _decode_chunk(body, offset)
+            except _DamageError as damage:
+                return _ChunkLost(offset, 0, damage.reason)
+            return list(_chunk_events(records, offset))
+        if opcode == Opcode.SCHEMA:
+            return [_parse(body, Schema.read)]
+        if opcode == Opcode.CHANNEL:
+            return [_parse(body, Channel.read)]
+        if opcode == Opcode.MESSAGE:
+            return [_Msg(Message.read(ReadDataStream(io.BytesIO(body)), len(body)), None)]
+        if opcode == Opcode.ATTACHMENT:
+            return [_attachment(body, offset)]
+        if opcode == Opcode.METADATA:
+            return [_parse(body, Metadata.read)]
+        if opcode in (Opcode.DATA_END, Opcode.FOOTER):
+            return None
+    except _DamageError:
+        raise
+    except Exception as exc:
+        raise _DamageError("record", offset, f"{Opcode(opcode).name}: {exc}") from None
+    return []
+
+
+@dataclass
+class _Pending:
+    """A corrupt chunk whose loss is yielded once its message indexes are counted."""
+
+    lost: _ChunkLost | None = None
+
+
+def _step(
+    pending: _Pending, opcode: int, body: bytes, offset: int, strict: bool
+) -> Generator[_Event, None, bool]:
+    """The events of one record read in file order; ``False`` at the end of the data.
+
+    A corrupt chunk is damage (``strict``) or waits in ``pending`` while the message
+    index records after it count its messages.
+    """
+    if opcode == Opcode.MESSAGE_INDEX:
+        if pending.lost is not None:
+            pending.lost.messages += _count_index_entries(body)
+        return True
+    if pending.lost is not None:
+        yield pending.lost
+        pending.lost = None
+    try:
+        events = _record_events(opcode, body, offset)
+    except _DamageError as damage:
+        if strict:
+            raise
+        yield damage
+        return True
+    if events is None:
+        return False
+    if isinstance(events, _ChunkLost):
+        if strict:
+            raise _DamageError("chunk", offset, events.reason)
+        pending.lost = events
+        return True
+    yield from events
+    return True
+
+
 def _sequential_events(raw: _File, tolerant: bool, stats: ReadStats) -> Iterator[_Event]:
     pos = len(MAGIC)
-    lost: _ChunkLost | None = None
+    pending = _Pending()
     while pos < raw.size:
         try:
             opcode, body = raw.record_at(pos)
         except _DamageError as damage:
-            if lost is not None:
-                yield lost
+            if pending.lost is not None:
+                yield pending.lost
             if damage.kind == "truncated":
                 stats.truncated_at = pos
             if not tolerant:
@@ -330,46 +391,10 @@ def _sequential_events(raw: _File, tolerant: bool, stats: ReadStats) -> Iterator
             yield damage
             return  # the record framing is lost: nothing after it can be found
         offset, pos = pos, pos + 9 + len(body)
-        if opcode == Opcode.MESSAGE_INDEX:
-            if lost is not None:
-                lost.messages += _count_index_entries(body)
-            continue
-        if lost is not None:
-            yield lost
-            lost = None
-        try:
-            if opcode == Opcode.CHUNK:
-                try:
-                    records = _decode_chunk(body, offset)
-                except _DamageError:
-                    if not tolerant:
-                        raise
-                    lost = _ChunkLost(offset, 0)
-                    continue
-                yield from _chunk_events(records, offset)
-            elif opcode == Opcode.SCHEMA:
-                yield _parse(body, Schema.read)
-            elif opcode == Opcode.CHANNEL:
-                yield _parse(body, Channel.read)
-            elif opcode == Opcode.MESSAGE:
-                yield _Msg(Message.read(ReadDataStream(io.BytesIO(body)), len(body)), None)
-            elif opcode == Opcode.ATTACHMENT:
-                yield _attachment(body, offset)
-            elif opcode == Opcode.METADATA:
-                yield _parse(body, Metadata.read)
-            elif opcode in (Opcode.DATA_END, Opcode.FOOTER):
-                return
-        except _DamageError as damage:
-            if not tolerant:
-                raise
-            yield damage
-        except Exception as exc:
-            bad = _DamageError("record", offset, f"{Opcode(opcode).name}: {exc}")
-            if not tolerant:
-                raise bad from None
-            yield bad
-    if lost is not None:
-        yield lost
+        if not (yield from _step(pending, opcode, body, offset, not tolerant)):
+            return
+    if pending.lost is not None:
+        yield pending.lost
 
 
 class _Channels:
@@ -412,6 +437,14 @@ def _error(path: Path, damage: _DamageError, before: int) -> RecordingError:
     )
 
 
+def _open(path: Path) -> IO[bytes]:
+    """``path`` opened for reading (the caller closes it); RecordingError if it cannot be."""
+    try:
+        return open(path, "rb")
+    except OSError as exc:
+        raise RecordingError(path, None, f"cannot open: {exc.strerror}") from None
+
+
 class RecordReader:
     """Iterates the records of one recording; :attr:`stats` tells what it saw."""
 
@@ -426,11 +459,7 @@ class RecordReader:
         path, stats, tolerant = self.path, self.stats, self.tolerant
         tables = _Channels()
         last: int | None = None
-        try:
-            f = open(path, "rb")  # noqa: SIM115 - closed below, also when the caller stops early
-        except OSError as exc:
-            raise RecordingError(path, None, f"cannot open: {exc.strerror}") from None
-        with f:
+        with _open(path) as f:  # closed also when the caller stops early
             try:
                 for event in _events(path, f, tolerant, stats):
                     if isinstance(event, Schema | Channel):
@@ -525,33 +554,10 @@ def read_records(path: str | os.PathLike[str], *, tolerant: bool = False) -> Rec
     return RecordReader(path, tolerant=tolerant)
 
 
-def read_frames(
-    path: str | os.PathLike[str], *, include_tx: bool = False, tolerant: bool = False
-) -> Iterator[Frame]:
-    """The CAN frames of the ``/can/<bus>`` topics (and ``/can/<bus>/tx`` if asked)."""
-    for record in read_records(path, tolerant=tolerant):
-        parsed = fmt.parse_can_topic(record.topic)
-        if parsed is None or (parsed[1] and not include_tx):
-            continue
-        try:
-            msg, t_mono = fmt.frame_from_record(record.data, record.log_time, tx=parsed[1])
-        except ValueError as exc:
-            if tolerant:
-                continue
-            raise RecordingError(
-                path, None, f"record {record.sequence} on {record.topic}: {exc}"
-            ) from None
-        yield Frame(parsed[0], parsed[1], msg, t_mono, record.log_time, record.sequence)
-
-
 def _side_records(path: str | os.PathLike[str], tolerant: bool) -> Iterator[Attachment | Metadata]:
     p = Path(path)
     stats = ReadStats()
-    try:
-        f = open(p, "rb")  # noqa: SIM115
-    except OSError as exc:
-        raise RecordingError(p, None, f"cannot open: {exc.strerror}") from None
-    with f:
+    with _open(p) as f:
         try:
             for event in _events(p, f, tolerant, stats):
                 if isinstance(event, Attachment | Metadata):
@@ -695,7 +701,7 @@ def _salvage_events(raw: _File, stats: ReadStats, salvage: _Salvage) -> Iterator
         if first is None:
             raise RecordingError(raw.path, 0, "not an MCAP file (bad magic){where}")
         pos = first
-    lost: _ChunkLost | None = None
+    pending = _Pending()
     while pos < end:
         try:
             opcode, body = raw.record_at(pos, end)
@@ -708,39 +714,10 @@ def _salvage_events(raw: _File, stats: ReadStats, salvage: _Salvage) -> Iterator
             pos = nxt
             continue
         offset, pos = pos, pos + 9 + len(body)
-        if opcode == Opcode.MESSAGE_INDEX:
-            if lost is not None:
-                lost.messages += _count_index_entries(body)
-            continue
-        if lost is not None:
-            yield lost
-            lost = None
-        try:
-            if opcode == Opcode.CHUNK:
-                try:
-                    records = _decode_chunk(body, offset)
-                except _DamageError:
-                    lost = _ChunkLost(offset, 0)
-                    continue
-                yield from _chunk_events(records, offset)
-            elif opcode == Opcode.SCHEMA:
-                yield _parse(body, Schema.read)
-            elif opcode == Opcode.CHANNEL:
-                yield _parse(body, Channel.read)
-            elif opcode == Opcode.MESSAGE:
-                yield _Msg(Message.read(ReadDataStream(io.BytesIO(body)), len(body)), None)
-            elif opcode == Opcode.ATTACHMENT:
-                yield _attachment(body, offset)
-            elif opcode == Opcode.METADATA:
-                yield _parse(body, Metadata.read)
-            elif opcode in (Opcode.DATA_END, Opcode.FOOTER):
-                break
-        except _DamageError as damage:
-            yield damage
-        except Exception as exc:
-            yield _DamageError("record", offset, f"{Opcode(opcode).name}: {exc}")
-    if lost is not None:
-        yield lost
+        if not (yield from _step(pending, opcode, body, offset, False)):
+            break
+    if pending.lost is not None:
+        yield pending.lost
 
 
 def _skip(
@@ -778,10 +755,7 @@ def recover(
     if part.resolve() == s.resolve():  # recover("X.mcap.part", "X.mcap") must not eat X.mcap.part
         part = d.with_name(d.name + ".recovering")
     tables = _Channels()
-    try:
-        fin = open(s, "rb")  # noqa: SIM115
-    except OSError as exc:
-        raise RecordingError(s, None, f"cannot open: {exc.strerror}") from None
+    fin = _open(s)
     try:
         fd = os.open(part, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC, file_mode)
         os.fchmod(fd, file_mode)
@@ -802,52 +776,32 @@ def _copy(
     s: Path, d: Path, fin: IO[bytes], fd: int, tables: _Channels, stats: ReadStats
 ) -> RecoverReport:
     """The body of :func:`recover`: copy what survives from ``fin`` into the file ``fd``."""
-    schema_map: dict[int, int] = {}
-    channel_map: dict[int, int] = {}
-    named_schemas: dict[str, int] = {}
     kept = dropped = gaps = 0
     last_seq: int | None = None
     kept_attachments: list[str] = []
     kept_metadata: list[str] = []
     salvage = _Salvage()
     with fin, os.fdopen(fd, "wb") as fout:
-        writer = Writer(fout, compression=CompressionType.ZSTD)
-        writer.start(profile="", library="tiremu recover")
+        writer = McapWriter(fout, header=None, compression="zstd")
+        topics: dict[int, str] = {}  # src channel id -> topic of its channel in dst
 
-        def out_channel(channel_id: int) -> int | None:
-            if channel_id in channel_map:
-                return channel_map[channel_id]
+        def out_topic(channel_id: int) -> str | None:
+            if channel_id in topics:
+                return topics[channel_id]
             ch = tables.channels.get(channel_id)
             topic = ch.topic if ch is not None else tables.named.get(channel_id)
             if topic is None:
                 return None
-            schema_id = 0
             src_schema = tables.schemas.get(ch.schema_id) if ch is not None else None
-            if src_schema is not None:
-                if src_schema.id not in schema_map:
-                    schema_map[src_schema.id] = writer.register_schema(
-                        src_schema.name, src_schema.encoding, src_schema.data
-                    )
-                schema_id = schema_map[src_schema.id]
-            else:
-                with contextlib.suppress(ValueError):
-                    name = fmt.schema_name_for_topic(topic)
-                    if name not in named_schemas:
-                        named_schemas[name] = writer.register_schema(
-                            name, fmt.SCHEMA_ENCODING, fmt.schema_bytes(name)
-                        )
-                    schema_id = named_schemas[name]
-            channel_map[channel_id] = writer.register_channel(
+            writer.channel(
                 topic,
-                ch.message_encoding if ch is not None else fmt.MESSAGE_ENCODING,
-                schema_id,
-                dict(ch.metadata) if ch is not None else {},
+                None if src_schema is None else (src_schema.name, src_schema.data),
+                schema_encoding=fmt.SCHEMA_ENCODING if src_schema is None else src_schema.encoding,
+                message_encoding=fmt.MESSAGE_ENCODING if ch is None else ch.message_encoding,
+                metadata=None if ch is None else dict(ch.metadata),
             )
-            # as the recorder does: the channel's topic outside the chunks, with dst's id
-            writer.add_metadata(
-                "tiremu.channel", {"id": str(channel_map[channel_id]), "topic": topic}
-            )
-            return channel_map[channel_id]
+            topics[channel_id] = topic
+            return topic
 
         for event in _salvage_events(_File(s, fin), stats, salvage):
             if isinstance(event, Schema | Channel):
@@ -855,11 +809,11 @@ def _copy(
             elif isinstance(event, Metadata):
                 tables.add(event)
                 if event.name != "tiremu.channel":  # src's channel ids: rewritten for dst
-                    writer.add_metadata(event.name, dict(event.metadata))
+                    writer.metadata(event.name, dict(event.metadata))
                     kept_metadata.append(event.name)
             elif isinstance(event, Attachment):
-                writer.add_attachment(
-                    event.create_time, event.log_time, event.name, event.media_type, event.data
+                writer.attach(
+                    event.name, event.media_type, event.data, event.create_time, event.log_time
                 )
                 kept_attachments.append(event.name)
             elif isinstance(event, _ChunkLost):
@@ -872,8 +826,8 @@ def _copy(
                 stats.problems.append(f"{event.kind} at byte offset {event.offset}: {event.reason}")
             elif isinstance(event, _Msg):
                 m = event.message
-                cid = out_channel(m.channel_id)
-                if cid is None:
+                topic = out_topic(m.channel_id)
+                if topic is None:
                     dropped += 1
                     stats.problems.append(f"message {m.sequence} on unknown channel {m.channel_id}")
                     continue
@@ -881,7 +835,7 @@ def _copy(
                 if last_seq is not None and seq > last_seq + 1:
                     gaps += seq - last_seq - 1
                 last_seq = seq if last_seq is None else max(seq, last_seq)
-                writer.add_message(cid, m.log_time, m.data, m.publish_time, m.sequence)
+                writer.message(topic, m.log_time, m.data, m.sequence, m.publish_time)
                 kept += 1
         report = RecoverReport(
             src=s,
@@ -899,7 +853,7 @@ def _copy(
             skipped_bytes=salvage.skipped_bytes,
             expected=salvage.expected,
         )
-        writer.add_metadata(
+        writer.metadata(
             "tiremu.recovered",
             {
                 "source": str(s),
@@ -914,7 +868,7 @@ def _copy(
                 "lost_at_least": str(report.lost_at_least),
             },
         )
-        writer.finish()  # type: ignore[no-untyped-call]
+        writer.finish()
         fout.flush()
         os.fsync(fout.fileno())
     return report

@@ -6,7 +6,7 @@ shorter than the DBC length (and some longer), error frames and remote frames.
 :func:`regular` sends every DBC message at its ``GenMsgCycleTime`` (10 ms if none) with
 the DBC length, like the feeder. Payloads are uniformly random bytes, so every bit
 pattern of every signal occurs (including VAL_ codes and multiplexer values that select
-nothing). Both return a :class:`replay.logs.FrameArray` (``write_log`` takes
+nothing). Both return a :class:`replay.io.FrameArray` (``write_log`` takes
 ``frames.messages()``).
 """
 
@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from replay.logs import FrameArray
+from replay.io import FrameArray
 
 __all__ = ["UNKNOWN_IDS", "mixed", "regular"]
 
@@ -62,6 +62,8 @@ def _assemble(
         error=np.concatenate(err)[order],
         remote=remote,
         fd=np.zeros(order.size, np.bool_),
+        brs=np.zeros(order.size, np.bool_),
+        esi=np.zeros(order.size, np.bool_),
         channel=np.concatenate(chan)[order].astype(np.uint16),
         channels=("can0", "can1"),
     )

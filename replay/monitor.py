@@ -326,3 +326,11 @@ class Monitor:
             for v in self.wheels.values()
         )
         return Snapshot(t, wheels, self.status_view(t), self.input_health(t), self.other_frames)
+
+
+def reference_monitor(config: ServiceConfig) -> Monitor:
+    """A monitor decoding tiremu's frames with the reference DBC's layouts."""
+    from dbc import load_reference
+
+    db = load_reference()
+    return Monitor(config, db.get_message_by_name("EST_FL"), db.get_message_by_name("STATUS"))

@@ -16,8 +16,8 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from replay.bus_options import BusOpenError, add_bus_arguments, open_bus
-from tiremu.cli import UsageError
+from replay.bus_options import add_bus_arguments, open_bus
+from tiremu.exit_codes import FAILED, OK, UsageError
 
 if TYPE_CHECKING:
     import can
@@ -63,6 +63,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from daemon.config import DEFAULT_CONFIG, load_config
     from daemon.schema import ConfigError
+    from replay.monitor import reference_monitor
 
     if not args.interval > 0 or not args.speed > 0:
         raise UsageError("--interval and --speed must be > 0")
@@ -98,22 +99,10 @@ def _need(module: str, what: str, needed: bool) -> None:
         raise UsageError(f"{what} needs {module}: pip install 'tiremu[monitor]'")
 
 
-def reference_monitor(config: ServiceConfig) -> Monitor:
-    """A monitor decoding tiremu's frames with the reference DBC's layouts."""
-    from dbc import load_reference
-    from replay.monitor import Monitor
-
-    db = load_reference()
-    return Monitor(config, db.get_message_by_name("EST_FL"), db.get_message_by_name("STATUS"))
-
-
 def _open(args: argparse.Namespace, config: ServiceConfig) -> can.BusABC:
     out = config.buses[config.output_bus]
-    try:
-        defaults = {"interface": out.interface, "channel": out.channel}
-        return open_bus(args, defaults, receive_own_messages=False)
-    except BusOpenError as err:
-        raise UsageError(str(err)) from None
+    defaults = {"interface": out.interface, "channel": out.channel}
+    return open_bus(args, defaults, receive_own_messages=False)  # BusOpenError: BUS_UNAVAILABLE
 
 
 def _bus_source(bus: can.BusABC, poll_s: float) -> Source:
@@ -123,7 +112,7 @@ def _bus_source(bus: can.BusABC, poll_s: float) -> Source:
 
 
 def _log_source(path: Path, speed: float) -> Source:
-    from replay.logs import read_log
+    from replay.io import read_log
     from replay.schedule import DeadlineScheduler
 
     sched = DeadlineScheduler(speed=speed, max_gap_s=None)
@@ -142,7 +131,7 @@ def _loop(
     plain: bool,
     publish: Any,
 ) -> int:
-    from replay.logs import LogError
+    from replay.io import LogError
 
     show, close = (_print_plain, None) if plain else _rich_view(monitor)
     start: float | None = None
@@ -173,11 +162,11 @@ def _loop(
                 print(f"tiremu monitor: warning: {warning}", file=sys.stderr)
     except LogError as err:
         print(f"tiremu monitor: error: {err}", file=sys.stderr)
-        return 1
+        return FAILED
     finally:
         if close is not None:
             close()
-    return 0
+    return OK
 
 
 def _num(v: Any, spec: str) -> str:

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any, cast
 
@@ -31,7 +31,6 @@ from daemon import mcap_format as fmt
 from daemon.config import ServiceConfig, load_databases
 from daemon.core import SEND_FAULT_S, Core, OutFrame
 from daemon.inputs import Frame
-from daemon.service import RECORDER_STATES, estimate_record
 from dbc.e2e import COUNTER_MAX
 from replay.mcap_reader import Record
 
@@ -45,6 +44,7 @@ class EstimateRow:
     t_ns: int
     wheel: str
     fields: dict[str, Any]
+    gate: str  # the first failing gate's name (dbc.quality.Gate), NONE when all pass
 
 
 @dataclass
@@ -76,9 +76,11 @@ class OfflineResult:
 
 def _collect(result: OfflineResult, t_ns: int, out: list[OutFrame], core: Core) -> None:
     result.inputs.append((t_ns, core.wheel_inputs()))
+    gates = {w.config.position: w.report.gate.name for w in core.wheels}
     for f in out:
         if f.fields is not None and f.wheel is not None:
-            result.rows.append(EstimateRow(t_ns, f.wheel, estimate_record(f.fields)))
+            record = fmt.estimate_record(f.fields)
+            result.rows.append(EstimateRow(t_ns, f.wheel, record, gates[f.wheel]))
 
 
 def replay_recording(records: Iterable[Record], config: ServiceConfig) -> OfflineResult:
@@ -94,7 +96,7 @@ def replay_recording(records: Iterable[Record], config: ServiceConfig) -> Offlin
             result.dropped_records += rec.sequence - last_seq - 1
         last_seq = rec.sequence
         data = rec.data
-        if rec.topic == fmt.EVENTS_TOPIC and data.get("kind") == "start":
+        if rec.topic == fmt.EVENTS_TOPIC and data.get("kind") == fmt.START:
             core = Core(config, databases, int(data["t_mono_ns"]))
             continue
         if core is None:
@@ -118,7 +120,7 @@ def replay_recording(records: Iterable[Record], config: ServiceConfig) -> Offlin
             result.ticks += 1
             _collect(result, t, pending, core)
         elif rec.topic == fmt.EVENTS_TOPIC:
-            if data.get("kind") == "recording_drops":
+            if data.get("kind") == fmt.RECORDING_DROPS:
                 result.dropped_records += int(data.get("count", 0))
             _event(core, pending, data, t)
     return result
@@ -135,17 +137,16 @@ def _match_send(core: Core, pending: list[OutFrame], fid: int, t: int, ok: bool)
 
 def _event(core: Core, pending: list[OutFrame], data: dict[str, Any], t: int) -> None:
     kind = data.get("kind")
-    if kind in ("bus_opened", "bus_closed") and str(data.get("bus")) not in core.bus_open:
+    if kind in (fmt.BUS_OPENED, fmt.BUS_CLOSED) and str(data.get("bus")) not in core.bus_open:
         return  # a bus the config does not have (its frames count as unknown_bus_frames)
-    if kind == "bus_opened":
+    if kind == fmt.BUS_OPENED:
         core.bus_opened(t, str(data["bus"]))
-    elif kind == "bus_closed":
+    elif kind == fmt.BUS_CLOSED:
         core.bus_closed(t, str(data["bus"]))
-    elif kind == "send_failed":
+    elif kind == fmt.SEND_FAILED:
         _match_send(core, pending, int(data["arbitration_id"]), t, ok=False)
-    elif kind == "recording_state":
-        name = str(data["state"]).lower()
-        core.recording_state(t, RECORDER_STATES.get(name, RECORDER_STATES["stopped_error"]))
+    elif kind == fmt.RECORDING_STATE:
+        core.recording_state(t, fmt.recording_state(str(data["state"])))
 
 
 def steady_after_ns(config: ServiceConfig) -> int:
@@ -286,9 +287,3 @@ def _tick(core: Core, t: int, result: OfflineResult, gap: _Gap) -> None:
     output = (tuple(f.fields for f in out if f.kind == "estimate"), core.status_fields())
     gap.repeated = output == gap.last_output
     gap.last_output = output
-
-
-def rows_as_columns(rows: list[EstimateRow]) -> Iterator[dict[str, Any]]:
-    """Flat dicts (t_s, wheel, mu, quality, ...) for CSV/Parquet writers."""
-    for r in rows:
-        yield {"t_s": r.t_ns / NS, "wheel": r.wheel, **r.fields}

@@ -17,43 +17,24 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import errno
 import math
-import os
 import sys
 import time
-from collections import deque
-from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from collections import Counter
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TextIO
 
 import can
 
 from replay.bus_options import BusOpenError, add_bus_arguments, bus_settings, open_bus
-from replay.logs import SUPPORTED, LogError, LogFrame, read_log
-from replay.schedule import DeadlineScheduler, Lateness
-from tiremu.cli import UsageError
+from replay.io import SUPPORTED, LogError, LogFrame, read_log
+from replay.replayer import IdFilter, Replayer, SendError, last_log_time
+from replay.schedule import DeadlineScheduler
+from tiremu import unmatched
+from tiremu.exit_codes import FAILED, INTERRUPTED, OK, UsageError
 
-__all__ = [
-    "IdFilter",
-    "ReplayStats",
-    "Replayer",
-    "SendError",
-    "add_arguments",
-    "parse_channel_map",
-    "run",
-]
-
-# errno values that mean "the transmit queue is full, try again": back-pressure.
-BACKPRESSURE_ERRNOS = frozenset({errno.ENOBUFS, errno.EAGAIN})
-RETRY_SLEEP_S = (0.0002, 0.005)  # first and longest sleep between retries (doubling)
-FATAL_AFTER_S = 2.0  # a send error that is not back-pressure and lasts this long aborts
-READ_AHEAD = 4096  # frames read ahead while waiting for a deadline
-
-
-class SendError(Exception):
-    """A send error that is not back-pressure and did not go away."""
+__all__ = ["add_arguments", "parse_channel_map", "parse_ids", "run"]
 
 
 def parse_ids(text: str) -> list[tuple[int, int]]:
@@ -77,20 +58,6 @@ def parse_ids(text: str) -> list[tuple[int, int]]:
     return ranges
 
 
-@dataclass(frozen=True)
-class IdFilter:
-    """Keeps a frame if its ID is in ``include`` (all when empty) and not in ``exclude``."""
-
-    include: tuple[tuple[int, int], ...] = ()
-    exclude: tuple[tuple[int, int], ...] = ()
-
-    def __call__(self, arbitration_id: int) -> bool:
-        """Whether the frame with ``arbitration_id`` passes."""
-        if self.include and not any(lo <= arbitration_id <= hi for lo, hi in self.include):
-            return False
-        return not any(lo <= arbitration_id <= hi for lo, hi in self.exclude)
-
-
 def parse_channel_map(items: Sequence[str]) -> dict[str, str]:
     """``["vcan0=can0", "vcan1=can1,vcan2=can2"]`` -> log channel -> bus channel."""
     mapping: dict[str, str] = {}
@@ -110,58 +77,11 @@ def parse_channel_map(items: Sequence[str]) -> dict[str, str]:
     return mapping
 
 
-@dataclass
-class ReplayStats:
-    """Counts of one replay (all loops)."""
-
-    sent: int = 0
-    skipped_filter: int = 0  # by --ids / --exclude-ids
-    skipped_channel: int = 0  # log channel not in the mapping
-    skipped_window: int = 0  # before --start
-    error_frames: int = 0  # never sent
-    retries: int = 0  # sends repeated after back-pressure or an error
-    loops: int = 0  # passes completed
-
-
-class _Source:
-    """The log's frames with a read-ahead buffer; a read error waits until the buffer is empty."""
-
-    def __init__(self, frames: Iterator[LogFrame], limit: int = READ_AHEAD) -> None:
-        self._frames = frames
-        self._limit = limit
-        self._buf: deque[LogFrame] = deque()
-        self._done = False
-        self.error: Exception | None = None
-
-    def fill_one(self) -> bool:
-        """Read one more frame into the buffer; ``False`` if full, finished or failed."""
-        if self._done or len(self._buf) >= self._limit:
-            return False
-        try:
-            self._buf.append(next(self._frames))
-        except StopIteration:
-            self._done = True
-            return False
-        except (LogError, OSError) as exc:
-            self.error = exc
-            self._done = True
-            return False
-        return True
-
-    def next(self) -> LogFrame | None:
-        """The next frame, ``None`` at the end; raises the read error after the frames before it."""
-        if not self._buf and not self.fill_one():
-            if self.error is not None:
-                raise self.error
-            return None
-        return self._buf.popleft()
-
-
 class _Progress:
     """A one-line progress display on a terminal, redrawn at most 4 times a second.
 
     ``last_t`` is the log time of the last frame when it is known cheaply (see
-    :func:`_last_time`): then a bar over the log time, else counters only.
+    :func:`replay.replayer.last_log_time`): then a bar over the log time, else counters only.
     """
 
     def __init__(
@@ -203,128 +123,6 @@ class _Progress:
         if self.stream is not None and self._shown:
             self.stream.write("\r\x1b[K")
             self.stream.flush()
-
-
-class Replayer:
-    """Sends log frames to buses on a :class:`DeadlineScheduler` (or as fast as possible).
-
-    ``route(frame)`` names the bus (a key of ``buses``) of a frame, ``None`` = skip it.
-    ``start_s``/``end_s`` are seconds after the log's first frame. ``sleep`` and the
-    scheduler's clock are injectable for tests.
-    """
-
-    def __init__(
-        self,
-        buses: Mapping[str, can.BusABC],
-        route: Callable[[LogFrame], str | None],
-        *,
-        scheduler: DeadlineScheduler | None,
-        id_filter: IdFilter | None = None,
-        start_s: float = 0.0,
-        end_s: float | None = None,
-        sleep: Callable[[float], None] = time.sleep,
-        progress: _Progress | None = None,
-    ) -> None:
-        self.buses = buses
-        self.route = route
-        self.scheduler = scheduler
-        self.id_filter = id_filter if id_filter is not None else IdFilter()
-        self.start_s = start_s
-        self.end_s = end_s
-        self.sleep = sleep
-        self.progress = progress
-        self.stats = ReplayStats()
-        self.lateness = scheduler.lateness if scheduler is not None else Lateness()
-        self._clock = scheduler.clock if scheduler is not None else time.monotonic_ns
-
-    def play(self, frames: Iterator[LogFrame]) -> None:
-        """One pass over ``frames``; a read error propagates after the frames before it."""
-        source = _Source(frames)
-        sched = self.scheduler
-        if sched is not None:
-            sched.reset()  # each pass starts at once
-        stats, keep = self.stats, self.id_filter
-        t0: float | None = None
-        while True:
-            frame = source.next()
-            if frame is None:
-                break
-            if t0 is None:
-                t0 = frame.t_s
-            rel = frame.t_s - t0
-            if self.end_s is not None and rel > self.end_s:
-                break
-            if self.start_s > 0 and rel < self.start_s:  # frames before the first: sent
-                stats.skipped_window += 1
-                continue
-            msg = frame.msg
-            if msg.is_error_frame:
-                stats.error_frames += 1
-                continue
-            if not keep(msg.arbitration_id):
-                stats.skipped_filter += 1
-                continue
-            name = self.route(frame)
-            if name is None:
-                stats.skipped_channel += 1
-                continue
-            bus = self.buses[name]
-            if sched is not None:
-                t = frame.t_s if frame.t_mono_ns is None else frame.t_mono_ns / 1e9
-                deadline = sched.wait(t, source.fill_one)
-                at = self._send(bus, msg, name)
-                sched.sent(deadline, at)
-            else:
-                self._send(bus, msg, name)
-            stats.sent += 1
-            if self.progress is not None:
-                self.progress.update(stats.sent, t0, rel)
-        stats.loops += 1
-
-    def _send(self, bus: can.BusABC, msg: can.Message, name: str) -> int:
-        """Send ``msg``, retrying on back-pressure; returns the clock at the successful try."""
-        clock = self._clock
-        pause = RETRY_SLEEP_S[0]
-        failing_since: int | None = None
-        while True:
-            at = clock()
-            try:
-                bus.send(msg)
-                return at
-            except can.CanError as exc:
-                self.stats.retries += 1
-                code = getattr(exc, "error_code", None)
-                if code is not None and code not in BACKPRESSURE_ERRNOS:
-                    if failing_since is None:
-                        failing_since = at
-                    elif at - failing_since > FATAL_AFTER_S * 1e9:
-                        raise SendError(
-                            f"sending to bus {name} failed for {FATAL_AFTER_S:g} s: {exc}"
-                        ) from None
-                self.sleep(pause)
-                pause = min(pause * 2, RETRY_SLEEP_S[1])
-
-
-def _last_time(path: Path) -> float | None:
-    """The log time of the last frame, read cheaply (candump tail, MCAP summary), or ``None``."""
-    suffix = path.suffix.lower()
-    with contextlib.suppress(Exception):
-        if suffix == ".log":
-            with open(path, "rb") as f:
-                f.seek(max(0, f.seek(0, os.SEEK_END) - 4096))
-                lines = f.read().splitlines()
-            for line in reversed(lines):
-                head = line.split(b")", 1)[0]
-                if line.startswith(b"(") and b")" in line:
-                    return float(head[1:])
-        elif suffix == ".mcap":
-            from mcap.reader import make_reader
-
-            with open(path, "rb") as f:
-                summary = make_reader(f).get_summary()
-            if summary is not None and summary.statistics is not None:
-                return float(summary.statistics.message_end_time) / 1e9
-    return None
 
 
 def _positive(name: str, value: float) -> float:
@@ -377,21 +175,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--tolerant", action="store_true", help="skip damaged parts of the log instead of stopping"
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress line")
-
-
-class _FatalError(Exception):
-    """A one-line error with exit status 1."""
+    unmatched.add_strict_argument(parser, "a channel mapping")
 
 
 def _open_buses(args: argparse.Namespace, channels: Sequence[str]) -> dict[str, can.BusABC]:
+    """One bus per channel; :class:`BusOpenError` (exit status BUS_UNAVAILABLE) after
+    closing those already open."""
     buses: dict[str, can.BusABC] = {}
     try:
         for ch in channels:
             buses[ch] = open_bus(args, channel=ch)
-    except BusOpenError as exc:
+    except BusOpenError:
         for bus in buses.values():
             bus.shutdown()
-        raise _FatalError(str(exc)) from None
+        raise
     return buses
 
 
@@ -418,14 +215,12 @@ def run(args: argparse.Namespace) -> int:
     mapping = parse_channel_map([*args.mapping, *args.map])
     channel = str(bus_settings(args).get("channel"))
     targets = sorted(set(mapping.values())) if mapping else [channel]
-    try:
-        buses = _open_buses(args, targets)
-    except _FatalError as exc:
-        print(f"tiremu replay: error: {exc}", file=sys.stderr)
-        return 1
+    buses = _open_buses(args, targets)
+    channels: Counter[str | None] = Counter()  # frames routed, by log channel
     if mapping:
 
         def route(frame: LogFrame) -> str | None:
+            channels[frame.channel] += 1
             return mapping.get(str(frame.channel)) if frame.channel is not None else None
 
     else:
@@ -436,7 +231,7 @@ def run(args: argparse.Namespace) -> int:
 
     show = not args.no_progress and sys.stderr.isatty()
     progress = _Progress(
-        sys.stderr if show else None, _last_time(path) if show else None, "replay", args.end
+        sys.stderr if show else None, last_log_time(path) if show else None, "replay", args.end
     )
     scheduler = (
         None if args.ignore_timestamps else DeadlineScheduler(speed=speed, max_gap_s=max_gap)
@@ -450,19 +245,24 @@ def run(args: argparse.Namespace) -> int:
         end_s=args.end,
         progress=progress,
     )
-    status, error = 0, None
+    status, error, no_match = OK, None, None
     began = time.monotonic()
     try:
         n = 0
         while n < loops:
             replayer.play(read_log(path, tolerant=args.tolerant))
             n += 1
+            if n == 1 and mapping:  # after the whole log, once
+                unused = unmatched.unmatched_mappings(mapping, channels)
+                line = f"{path}: no frame on the channel of mapping(s) {', '.join(unused)}"
+                line += f"; the log's channels: {unmatched.channel_list(channels)}"
+                no_match = unmatched.report("replay", [line] if unused else [], args.strict)
     except (LogError, OSError) as exc:
-        status, error = 1, str(exc).splitlines()[0] if str(exc) else repr(exc)
+        status, error = FAILED, str(exc).splitlines()[0] if str(exc) else repr(exc)
     except SendError as exc:
-        status, error = 1, str(exc)
+        status, error = FAILED, str(exc)
     except KeyboardInterrupt:
-        status = 130
+        status = INTERRUPTED
     finally:
         progress.close()
         for bus in buses.values():
@@ -471,7 +271,7 @@ def run(args: argparse.Namespace) -> int:
     _report(replayer, targets, time.monotonic() - began)
     if error is not None:
         print(f"tiremu replay: error: {error}", file=sys.stderr)
-    return status
+    return no_match if status == OK and no_match is not None else status
 
 
 def _report(replayer: Replayer, targets: Sequence[str], elapsed: float) -> None:

@@ -11,8 +11,9 @@ the wheel's inputs that carry fx ... mz), or from the DBC's ``WFT_F_<wheel>`` an
 reference DBC). The offsets are in the transducer's axes after the axis map, which is what
 the calibration file's offsets are (docs/input-chain.md, step 2).
 
-``--from`` and ``--to`` are seconds from the log's first frame. The math and the refusals
-are in :mod:`estimator.tare`; every problem is one UsageError line.
+``--from`` and ``--to`` are seconds from the log's first frame. The samples come from
+:mod:`replay.tare_log`, the math and the refusals from :mod:`estimator.tare`; every problem
+is one UsageError line.
 """
 
 from __future__ import annotations
@@ -20,21 +21,19 @@ from __future__ import annotations
 import argparse
 import sys
 import tomllib
-from collections.abc import Iterator, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
-from tiremu.cli import UsageError
+from dbc import dbc_path
+from replay.io import LogError
+from replay.tare_log import collect, config_inputs, reference_inputs, stretch_frames
+from tiremu.exit_codes import OK, UsageError
 from tiremu.outputs import add_force_argument, check_output
 
 if TYPE_CHECKING:
-    from cantools.database.can import Database, Message
-
-    from daemon.config import InputConfig
+    from estimator.calibration import WheelCalibration
     from estimator.tare import Tare
-
-READ_PAST_S = 5.0  # stop reading this long past the stretch (logs are in time order)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -47,7 +46,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     src = parser.add_mutually_exclusive_group()
     src.add_argument("--config", help="service config: decode by the wheel's role mapping")
     src.add_argument(
-        "--dbc", nargs="+", help="DBC files with WFT_F_<wheel>, WFT_M_<wheel> (default: reference)"
+        "--dbc",
+        nargs="+",
+        type=dbc_path,
+        help="DBC files with WFT_F_<wheel>, WFT_M_<wheel> (default and 'reference': tiremu's own)",
     )
     parser.add_argument(
         "--channels",
@@ -75,121 +77,6 @@ def _channels(text: str | None) -> tuple[str, ...]:
     return names
 
 
-def _reference_inputs(wheel: str, dbc: Sequence[str] | None) -> list[tuple[InputConfig, Message]]:
-    """The WFT_F_/WFT_M_ frames of ``wheel`` from the DBC files, as service inputs (ISO)."""
-    from daemon.config import InputConfig
-    from dbc import reference_dbc_path
-    from dbc.load import DbcError, load_dbc_files
-    from estimator.axes import AxisMap
-
-    try:
-        db = load_dbc_files([Path(p) for p in dbc] if dbc else [reference_dbc_path()])
-    except DbcError as err:
-        raise UsageError(str(err)) from None
-    out = []
-    for kind, roles in (("F", ("fx", "fy", "fz")), ("M", ("mx", "my", "mz"))):
-        name = f"WFT_{kind}_{wheel}"
-        try:
-            msg = db.get_message_by_name(name)
-        except KeyError:
-            raise UsageError(f"{name} is not in the DBC files (use --config to map)") from None
-        signals = {r: r.capitalize() for r in roles}
-        missing = [s for s in signals.values() if s not in [x.name for x in msg.signals]]
-        if missing:
-            raise UsageError(f"{name} has no signal(s) {', '.join(missing)}")
-        cfg = InputConfig(
-            name=name.lower(),
-            bus="log",
-            message=name,
-            frame_id=msg.frame_id,
-            extended=msg.is_extended_frame,
-            length=msg.length,
-            fd=bool(getattr(msg, "is_fd", False)),
-            signals=signals,
-            rate_hz=1.0,
-            timeout_s=1.0,
-            axes=AxisMap.named("iso"),
-            required=True,
-        )
-        out.append((cfg, msg))
-    return out
-
-
-def _config_inputs(path: str, wheel: str) -> list[tuple[InputConfig, Message]]:
-    """The inputs of ``wheel`` in a service config that carry transducer channels."""
-    from daemon.config import load_config, load_databases
-    from daemon.schema import ConfigError
-    from estimator.chain import CHANNELS
-
-    try:
-        cfg = load_config(Path(path), check_permissions=False)
-        dbs: dict[str, Database] = load_databases(cfg.buses)
-    except ConfigError as err:
-        raise UsageError(str(err)) from None
-    wc = next((w for w in cfg.wheels if w.position == wheel), None)
-    if wc is None:
-        configured = ", ".join(w.position for w in cfg.wheels)
-        raise UsageError(f"{path}: wheel {wheel} is not configured (it has {configured})")
-    inputs = [i for i in wc.inputs if set(i.signals) & set(CHANNELS)]
-    return [(i, dbs[i.bus].get_message_by_name(i.message)) for i in inputs]
-
-
-def _frames(args: argparse.Namespace) -> Iterator[tuple[float, Any]]:
-    """(seconds from the first frame, message) of the log inside the stretch."""
-    from replay.logs import LogError, read_log
-
-    t0: float | None = None
-    try:
-        for frame in read_log(args.log, tolerant=args.tolerant):
-            if t0 is None:
-                t0 = frame.t_s
-            t = frame.t_s - t0
-            if t > args.t_to + READ_PAST_S:
-                return
-            if args.log_channel is not None and frame.channel != args.log_channel:
-                continue
-            if args.t_from <= t <= args.t_to:
-                yield t, frame.msg
-    except LogError as err:
-        raise UsageError(str(err)) from None
-    except (OSError, ValueError) as err:
-        raise UsageError(f"{args.log}: {err}") from None
-
-
-def collect(
-    args: argparse.Namespace, inputs: list[tuple[InputConfig, Message]]
-) -> tuple[dict[str, list[float]], str]:
-    """Decoded channel samples of the stretch, and what was dropped (for the messages)."""
-    from daemon.inputs import InputDecoder, Reject, Sample, Screen
-    from estimator.chain import CHANNELS
-
-    decoders = {(c.frame_id, c.extended): InputDecoder(c, m) for c, m in inputs}
-    screen = Screen({(c.frame_id, c.extended): c for c, _ in inputs}, bus_fd=True)
-    values: dict[str, list[float]] = {q: [] for q in CHANNELS}
-    invalid = 0
-    for _t, msg in _frames(args):
-        if msg.is_error_frame:
-            continue
-        cfg = screen.admit(msg)
-        if cfg is None:
-            continue
-        dec = decoders[(cfg.frame_id, cfg.extended)]
-        status, out = dec.decode(msg.data)
-        if status is Sample.INVALID:
-            invalid += 1
-            continue
-        for role, v in zip(dec.roles, out, strict=True):
-            if role in values:
-                values[role].append(v)
-    dropped = [f"{invalid} invalid samples"] if invalid else []
-    dropped += [
-        f"{n} frames of wrong {r.value.replace('_', ' ')}"
-        for r, n in screen.rejected.items()
-        if n and r is not Reject.UNKNOWN_ID
-    ]
-    return values, ", ".join(dropped) or "nothing"
-
-
 def _notes(result: Tare, base_name: str | None) -> dict[str, str]:
     from estimator.tare import OFFSET_KEYS
 
@@ -207,7 +94,8 @@ def _notes(result: Tare, base_name: str | None) -> dict[str, str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from estimator.calibration import WHEELS, Calibration, load_calibration, parse_calibration
+    from dbc import WHEELS
+    from estimator.calibration import Calibration, load_calibration, parse_calibration
     from estimator.tare import (
         TareLimits,
         TareRefusedError,
@@ -238,11 +126,20 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(str(err)) from None
     if not Path(args.log).is_file():
         raise UsageError(f"{args.log}: no such file")
-    if args.config:
-        inputs = _config_inputs(args.config, wheel)
-    else:
-        inputs = _reference_inputs(wheel, args.dbc)
-    values, dropped = collect(args, inputs)
+    try:
+        if args.config:
+            inputs = config_inputs(Path(args.config), wheel)
+        else:
+            inputs = reference_inputs(wheel, [Path(p) for p in args.dbc] if args.dbc else None)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    samples = stretch_frames(args.log, args.t_from, args.t_to, args.log_channel, args.tolerant)
+    try:
+        values, dropped = collect(samples, inputs)
+    except LogError as err:
+        raise UsageError(str(err)) from None
+    except (OSError, ValueError) as err:
+        raise UsageError(f"{args.log}: {err}") from None
     stretch = f"{args.log} [{args.t_from:g}, {args.t_to:g}] s"
     missing = [q for q in (*channels, "fz") if not values[q]]
     if missing:
@@ -263,7 +160,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"{stretch}: {err}") from None
     wheels = dict(base.wheels) if base else {}
     wheels[wheel] = wc
-    ordered = {w: wheels[w] for w in WHEELS if w in wheels}
+    ordered: dict[str, WheelCalibration] = {w: wheels[w] for w in WHEELS if w in wheels}
     source = f"base {args.base}" if args.base else "neutral defaults (camber, lever, mounting, r_l)"
     description = base.description if base else ""
     cal = Calibration(ordered, description=description or f"{wheel} tared from {args.log}")
@@ -294,4 +191,4 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     print(f"wrote {args.output}")
-    return 0
+    return OK

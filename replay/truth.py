@@ -8,7 +8,6 @@ lambda (adhesion fraction), Fz [N], a [m] (the simulator's own contact half-leng
 from __future__ import annotations
 
 import csv
-import json
 from pathlib import Path
 from typing import Any
 
@@ -86,12 +85,6 @@ def read_csv(path: Path) -> Truth:
             for c, v in zip([c for c in COLUMNS if c != "wheel"], values, strict=True):
                 cols[c].append(v)
     return {w: {c: np.asarray(v) for c, v in cols.items()} for w, cols in rows.items()}
-
-
-def record_json(wheel: str, ch: dict[str, FloatArray], i: int) -> bytes:
-    return json.dumps(
-        {"wheel": wheel, **{c: float(ch[c][i]) for c in COLUMNS[2:]}}, separators=(",", ":")
-    ).encode()
 
 
 def at(truth: Truth, wheel: str, t_s: FloatArray) -> dict[str, FloatArray] | None:

@@ -17,7 +17,7 @@ import numpy as np
 
 from sim.errors import ConvergenceError, ParameterError
 from sim.presets import Preset, load_preset, parse_wear, preset_names
-from tiremu.cli import UsageError
+from tiremu.exit_codes import OK, UsageError
 from tiremu.outputs import add_force_argument, check_output
 
 
@@ -128,7 +128,7 @@ def _sweep(args: argparse.Namespace) -> int:
     columns = {k: np.concatenate([t[k] for t in tables]) for k in tables[0]}
     fmt = args.format or ("parquet" if str(args.output).endswith(".parquet") else "csv")
     _write_table(columns, args.output, fmt)
-    return 0
+    return OK
 
 
 def _write_table(columns: dict[str, np.ndarray], output: str, fmt: str) -> None:
@@ -211,7 +211,7 @@ def _assess(args: argparse.Namespace) -> int:
     (out / "report.md").write_text(report_markdown(data, figures) + "\n")
     failed = [c["name"] for c in data["checks"] if not c["pass"]]
     print(f"{out}: {len(data['checks'])} checks, {len(failed)} failed {' '.join(failed)}".rstrip())
-    return 0
+    return OK
 
 
 def _envelope(args: argparse.Namespace) -> int:
@@ -250,4 +250,4 @@ def _envelope(args: argparse.Namespace) -> int:
         f"{out}: {len(data['checks'])} checks in {data['runtime_s']:.0f} s, {len(failed)} failed"
         + (": " + "; ".join(failed) if failed else "")
     )
-    return 0
+    return OK

@@ -39,11 +39,14 @@ FloatArray = NDArray[np.float64]
 DEG = np.pi / 180.0
 
 # name -> overrides of the shipped config (sim.envelope_run); "open": no absolute Fx gate,
-# to find the largest |Fx|/Fz the corrected estimate serves (check E3)
+# to find the largest |Fx|/Fz the corrected estimate serves (check E3); "x_max 0.18": a
+# tighter conditioning gate, compared on the pure-slip grid (the paper preset's model error
+# grows towards small excitation, docs/envelope.md)
 CONFIGS: dict[str, dict[str, Any]] = {
     "new": {},
     "old": OLD_BEHAVIOUR,
     "open": {"gates.fx_max": 1.0},
+    "x_max 0.18": {"gates.x_max": 0.18},
 }
 
 
@@ -52,7 +55,21 @@ class Grid:
     """What the envelope covers (docs/envelope.md, "The grid")."""
 
     mus: tuple[float, ...] = (0.2, 0.3, 0.5, 0.8, 1.0, 1.2)
-    fx_ratios: tuple[float, ...] = (-0.15, -0.1, -0.05, 0.0, 0.05, 0.1, 0.15)
+    # steps of 0.02 up to beyond the shipped fx_max (0.04), so that check E3 sees VALID
+    # driven ticks on both sides of the gate, then the coarse levels the gates exclude
+    fx_ratios: tuple[float, ...] = (
+        -0.15,
+        -0.1,
+        -0.06,
+        -0.04,
+        -0.02,
+        0.0,
+        0.02,
+        0.04,
+        0.06,
+        0.1,
+        0.15,
+    )
     loads: tuple[float, ...] = (2500.0, 4000.0, 6000.0)
     presets: tuple[str, ...] = ("faithful", "paper")
     noise_levels: tuple[float, ...] = (0.5, 1.0, 2.0)
@@ -64,7 +81,9 @@ class Grid:
         ("2.8 bar", 20.0, 2.8, "new"),
         ("worn", 20.0, 2.4, "worn"),
     )
-    low_mu: tuple[float, ...] = (0.2, 0.3)  # transducer, contact-length and lever errors
+    # transducer, contact-length and lever errors: the issue's mu <= 0.3, and 0.5 to find
+    # the lowest mu served under them (check R1)
+    low_mu: tuple[float, ...] = (0.2, 0.3, 0.5)
     ramp_s: float = 1.5  # s, slip ramp of a grid drive
     hold_s: float = 21.0  # s per band of the calibration drives: >= 200 samples (E4)
     sine_hz: tuple[float, ...] = (0.5, 1.0, 2.0)
@@ -76,6 +95,7 @@ class Grid:
     calib_s: tuple[float, ...] = (0.35, 0.6)  # slip fractions of the excitation bands (E4)
     noise_types: tuple[str, ...] = NOISE_TYPES
     sine_offsets: bool = True  # the slalom also with Mz0 +2 Nm and Fy0 -100 N (check E5)
+    compare_x_max: bool = True  # the pure-slip grid also under "x_max 0.18" (CONFIGS)
 
 
 def full_grid() -> Grid:
@@ -87,7 +107,7 @@ def quick_grid() -> Grid:
     the brush model's calibration at noise x1 with short holds, one sign and one sine drive."""
     return Grid(
         mus=(0.3, 1.0),
-        fx_ratios=(0.0, 0.05),
+        fx_ratios=(0.0, 0.04),
         loads=(4000.0,),
         presets=("faithful",),
         noise_levels=(1.0,),
@@ -102,6 +122,7 @@ def quick_grid() -> Grid:
         calib_s=(0.5,),
         noise_types=("white",),
         sine_offsets=False,
+        compare_x_max=False,
     )
 
 
@@ -119,6 +140,8 @@ class Job:
     offsets: Offsets = NO_OFFSETS
     frames: Any = None  # pre-encoded frames (scenario drives, no truth), else from segments
     kind: str = "white"  # noise type (sim.sensors.NOISE_TYPES)
+    # the wear the service is configured for ([wheels.FR.contact] wear); "": the tyre's own
+    configured_wear: str = ""
 
 
 @dataclass(frozen=True)
@@ -151,14 +174,19 @@ def _delay_s() -> float:
     return StreamingLowPass(cfg.filter_cutoff_hz, 500.0, cfg.filter_order).group_delay_s
 
 
-LEVER_FX = 0.03  # Fx/Fz of the lever-error drives: within fx_max and fx_rel at mu = 0.2
+# Fx/Fz of the lever-error drives: the shipped fx_max, the largest drive force the service
+# serves, where a lever error d costs most (d Fx in Mz); within fx_rel at mu = 0.2
+LEVER_FX = float(shipped_config().gates.fx_max)
 WARM_UP_S = 1.2  # s straight ahead before a drive's first point: the online noise
 # estimate's first second (docs/mu-std.md), after which mu_std is known
 
 
 def execute(job: Job) -> list[Run]:
-    """Run one drive through the core; one Run per point, with the truth at each tick."""
-    cfg, _ = configured(CONFIGS[job.config])
+    """Run one drive through the core; one Run per point, with the truth at each tick.
+    The service is configured for the tyre's wear, as for any tyre it measures, unless the
+    job says otherwise (``configured_wear``)."""
+    wear = job.configured_wear or job.points[0].wear
+    cfg, _ = configured(CONFIGS[job.config] | {"wheels.*.contact.wear": wear})
     if job.frames is not None:
         ticks = run_core(job.frames, cfg)
         nan = np.full(ticks.t.size, np.nan)
@@ -256,11 +284,25 @@ def build_jobs(g: Grid) -> list[Job]:
         config: str = "new",
         offsets: Offsets = NO_OFFSETS,
         kind: str = "white",
+        configured_wear: str = "",
     ) -> None:
         seed = 0 if noise == 0 else len(jobs) + 1
         pts = tuple(c.point for c in cs)
-        job = Job(family, tuple(labels), pts, tuple(segs), noise, config, seed, offsets, None, kind)
-        jobs.append(job)
+        jobs.append(
+            Job(
+                family,
+                tuple(labels),
+                pts,
+                tuple(segs),
+                noise,
+                config,
+                seed,
+                offsets,
+                None,
+                kind,
+                configured_wear,
+            )
+        )
 
     def sweep(
         family: str,
@@ -281,6 +323,7 @@ def build_jobs(g: Grid) -> list[Job]:
                 if r == 0.0:
                     levels = g.noise_levels if p == "faithful" else (1.0,)
                     runs = [(0.0, "new"), *((lvl, "new") for lvl in levels), (1.0, "old")]
+                    runs += [(1.0, "x_max 0.18")] if g.compare_x_max else []
                 else:
                     runs = [(1.0, "new"), (0.0, "open")]
                     runs += [(1.0, "old")] if p in g.old_presets else []
@@ -290,6 +333,10 @@ def build_jobs(g: Grid) -> list[Job]:
             cs = [curves[Point(p, mu, 0.0, 4000.0, pressure, wear, speed)] for mu in g.mus]
             labels = [f"{p} mu={mu:g} {name}" for mu in g.mus]
             sweep("variant", labels, cs, [(0.0, "new"), (1.0, "new")])
+            if wear != "new":  # the same tyre, the service left configured for a new one
+                segs = ramps(cs, g.ramp_s, lead)
+                labels = [f"{lb} (configured new)" for lb in labels]
+                add("wear_unconfigured", labels, cs, segs, 1.0, configured_wear="new")
     errors = (
         []
         if not g.low_mu
@@ -300,9 +347,9 @@ def build_jobs(g: Grid) -> list[Job]:
             ("Fy0 -50 N", 0.0, 1.0, Offsets(fy0=-50.0)),
             ("a +2 %", 0.0, 1.02, Offsets()),
             ("a -2 %", 0.0, 0.98, Offsets()),
-            ("d +5 mm", 0.05, 1.0, Offsets(lever=0.005)),
-            ("d -5 mm", 0.05, 1.0, Offsets(lever=-0.005)),
-            ("Fx/Fz=+0.05 reference", 0.05, 1.0, Offsets()),
+            ("d +5 mm", LEVER_FX, 1.0, Offsets(lever=0.005)),
+            ("d -5 mm", LEVER_FX, 1.0, Offsets(lever=-0.005)),
+            (f"Fx/Fz=+{LEVER_FX:g} reference", LEVER_FX, 1.0, Offsets()),
         ]
     )
     for name, r, scale, off in errors:
@@ -375,17 +422,33 @@ def _step_jobs(curves: dict[Point, Curves], add: Callable[..., None]) -> None:
     add("step", ["1.0 -> 0.5 -> 1.0"], [hi], segs, 1.0)
 
 
+CAMBER_DEG = (2.0, -2.0)  # static camber of the false-alarm skid pads (check E5)
+
+
 def scenario_jobs() -> list[Job]:
-    """The existing scenarios (the demo's skid pad, the wet patch) for the false-alarm test."""
+    """The existing scenarios (the demo's skid pad, the wet patch) for the false-alarm test,
+    and the skid pad on a wheel with +-2 deg camber that the service is not told of (the
+    transducer tilts with the wheel: Fy reads sin(camber) Fz, sim.faults)."""
     from sim import scenarios
+    from sim.faults import SensorFaults, six_channel_sensors
 
     cfg = scenarios.ScenarioConfig(instrumented=("FR",))
+    drives = [
+        ("demo skid pad", scenarios.skid_pad(cfg, accel=0.7)),
+        ("friction change", scenarios.friction_change(cfg)),
+    ]
+    for camber in CAMBER_DEG:
+        cambered = scenarios.ScenarioConfig(
+            instrumented=("FR",),
+            sensors=six_channel_sensors(),
+            faults={"FR": SensorFaults(camber_deg=camber)},
+        )
+        drives.append(
+            (f"skid pad, camber {camber:+g} deg", scenarios.skid_pad(cambered, accel=0.7))
+        )
     return [
         Job("scenario", (name,), (Point("faithful", 1.0),), (), 1.0, "new", frames=encode(result))
-        for name, result in (
-            ("demo skid pad", scenarios.skid_pad(cfg, accel=0.7)),
-            ("friction change", scenarios.friction_change(cfg)),
-        )
+        for name, result in drives
     ]
 
 

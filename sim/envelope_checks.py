@@ -18,7 +18,7 @@ from dbc.quality import Gate
 from sim.assessment import Check
 from sim.envelope import CONFIGS, STEP_T, Grid, Run, finite, p99
 from sim.envelope_drives import Offsets
-from sim.envelope_run import configured
+from sim.envelope_run import configured, reference
 from sim.sensors import NOISE_TYPES
 
 LAM_BAND = (0.3, 0.75)  # the simulator's lambda band of check E1
@@ -66,7 +66,7 @@ def point_rows(runs: Sequence[Run]) -> list[dict[str, Any]]:
     """One row per grid or variant run: coverage and error statistics."""
     rows = []
     for r in runs:
-        if r.family not in ("grid", "variant", "low_mu"):
+        if r.family not in ("grid", "variant", "low_mu", "wear_unconfigured"):
             continue
         p = r.point
         cov, cov_e, removed, n = band_coverage(r, _alpha_min(r.config))
@@ -106,6 +106,22 @@ def _row(rows: list[dict[str, Any]], **want: Any) -> list[dict[str, Any]]:
 def _worst(values: list[tuple[float, str]]) -> tuple[float, str]:
     ok = [v for v in values if math.isfinite(v[0])]
     return max(ok) if ok else (math.nan, "none")
+
+
+def compare_config(rows: list[dict[str, Any]], config: str) -> dict[str, Any]:
+    """E1's lowest coverage and E2's worst p99 ratio (grid, Fx = 0, noise x1) under
+    ``config`` next to the shipped defaults, per preset."""
+    out: dict[str, Any] = {}
+    for preset in ("faithful", "paper"):
+        for cfg in ("new", config):
+            sel = _row(rows, family="grid", preset=preset, config=cfg, noise=1.0, fx_fz=0.0)
+            worst = _worst([(r["p99_abs_err"] / r["bound"], r["label"]) for r in sel])
+            cov = min(((r["coverage_eligible"], r["label"]) for r in sel), default=(math.nan, ""))
+            out[f"{preset} {cfg}"] = {
+                "worst_p99_over_bound": list(worst),
+                "lowest_coverage": list(cov),
+            }
+    return out
 
 
 def check_e1(rows: list[dict[str, Any]]) -> tuple[Check, dict[str, Any]]:
@@ -266,16 +282,16 @@ def check_e4(runs: Sequence[Run]) -> tuple[Check, dict[str, Any]]:
             if idx.size:
                 idx = idx[:: max(round(INDEPENDENT_S / (t[1] - t[0])), 1)]
             d = r.ticks.mu[idx] - c.ticks.mu[idx]
-            z = d / r.ticks.mu_std[idx]
             n = int(idx.size)
-            s1 = float(np.mean(np.abs(z) <= 1.0)) if n else math.nan
-            s2 = float(np.mean(np.abs(z) <= 2.0)) if n else math.nan
+            s1 = within(d, r.ticks.mu_std[idx], 1.0)
+            s2 = within(d, r.ticks.mu_std[idx], 2.0)
             table[f"{r.label} {r.kind} x{r.noise:g} s={s:g}"] = {
                 "n": n,
                 "within_1_sigma": s1,
                 "within_2_sigma": s2,
                 "median_mu_std": float(np.median(r.ticks.mu_std[idx])) if n else math.nan,
                 "rms_noise_err": float(np.sqrt(np.mean(d**2))) if n else math.nan,
+                "in_goal": _in_goal(s1, s2),
             }
             shares1.append(s1)
             shares2.append(s2)
@@ -301,11 +317,22 @@ def check_e4(runs: Sequence[Run]) -> tuple[Check, dict[str, Any]]:
     )
     note = f"not run: {', '.join(missing)}; " if missing else ""
     models = sorted({r.label for r in calib})
+    # outside the goal, and whether the true sigma lies below what the frame can carry
+    # (median sent mu_std <= 2 steps: the round-up alone inflates it by up to one step)
+    step = mu_std_step()
+    outside = [
+        f"{k} ({v['within_1_sigma']:.2f}/{v['within_2_sigma']:.2f}"
+        + (", at resolution" if v["median_mu_std"] <= 2 * step + 1e-9 else "")
+        + ")"
+        for k, v in table.items()
+        if not v["in_goal"]
+    ]
     chk = Check(
         "E4 calibration",
         f"{note}within 2 mu_std {stats[0]:.3f}-{stats[1]:.3f}, within 1 mu_std "
         f"{stats[2]:.3f}-{stats[3]:.3f}, at least {int(stats[4])} independent samples per "
-        f"band ({', '.join(models)}; {len(table)} band x level x type cases)",
+        f"band ({', '.join(models)}; {len(table)} band x level x type cases); "
+        f"{len(outside)} outside the goal (within 1/2 mu_std): {'; '.join(outside) or 'none'}",
         stats,
         "per band, model, noise level (x0.5, x1, x2) and noise type (white, AR(1) 5 Hz, "
         "Fy-Mz correlated 0.5, DBC-quantised): 90-99 % of noise-induced errors within "
@@ -313,6 +340,28 @@ def check_e4(runs: Sequence[Run]) -> tuple[Check, dict[str, Any]]:
         ok,
     )
     return chk, table
+
+
+def _in_goal(s1: float, s2: float) -> bool:
+    return 0.55 <= s1 <= 0.80 and 0.90 <= s2 <= 0.99
+
+
+def mu_std_step() -> float:
+    """The estimate frame's mu_std step (reference DBC)."""
+    return float(reference().get_message_by_name("EST_FR").get_signal_by_name("MuStd").scale)
+
+
+def within(d: np.ndarray, std: np.ndarray, k: float) -> float:
+    """Share of |d| within k std, a tie counted half (NaN for no samples).
+
+    The decoded d is a multiple of mu's step (0.001) and k std of mu_std's (0.002), so
+    |d| = k std exactly is frequent; a tie is where the continuous error lies within half a
+    step of the limit, as likely inside as outside it (docs/mu-std.md section 7)."""
+    if not d.size:
+        return math.nan
+    gap = np.abs(d) - k * std
+    tie = np.abs(gap) <= 1e-9
+    return float(np.mean((gap < 0) & ~tie) + 0.5 * np.mean(tie))
 
 
 def _band_windows(r: Run) -> list[tuple[float, tuple[float, float]]]:
@@ -351,7 +400,8 @@ def check_e5(runs: Sequence[Run]) -> tuple[list[Check], dict[str, Any]]:
         "sine": "sine steers (with Mz0 +2 Nm and Fy0 -100 N where run)",
         "step": "friction steps",
         "calib": "calibration holds",
-        "scenario": "the demo's skid pad and the wet patch",
+        "wear_unconfigured": "the worn tyre with the service configured for a new one",
+        "scenario": "the demo's skid pad, the wet patch and the skid pad at camber +-2 deg",
     }
     ran = ", ".join(v for k, v in kinds.items() if any(r.family == k for r in checked))
     return [
@@ -366,8 +416,7 @@ def check_e5(runs: Sequence[Run]) -> tuple[list[Check], dict[str, Any]]:
         ),
         Check(
             "E5 plausibility (no false alarm)",
-            f"gate 9 on {len(alarms)} of {len(checked)} correct-sign runs ({ran}; camber +-2 deg "
-            "is not simulated here)",
+            f"gate 9 on {len(alarms)} of {len(checked)} correct-sign runs ({ran})",
             float(len(alarms)),
             "gate 9 never reported on a correct-sign drive",
             not alarms,
@@ -442,15 +491,23 @@ def low_mu(rows: list[dict[str, Any]]) -> tuple[Check, dict[str, Any]]:
         rs = [r for r in sel if r["mu"] == mu]
         if all(r["valid_ticks"] > 0 and r["p99_abs_err"] <= r["bound"] for r in rs):
             served.append(mu)
+    mus = sorted({r["mu"] for r in sel})
+    # the lowest mu from which every tested mu is served
+    lowest = next((m for m in mus if all(x in served for x in mus if x >= m)), math.nan)
     worst = _worst([(r["p99_abs_err"] / r["bound"], r["label"]) for r in sel if r["valid_ticks"]])
     empty = [r["label"] for r in sel if not r["valid_ticks"]]
-    info = {r["label"]: [r["p99_abs_err"], r["valid_ticks"]] for r in sel}
+    info = {
+        "lowest_mu_served": lowest,
+        "cases": {r["label"]: [r["p99_abs_err"], r["bound"], r["valid_ticks"]] for r in sel},
+    }
     return Check(
         "R1 low mu under sensor errors",
         f"worst p99 |err| / E2 bound {worst[0]:.3f} ({worst[1]}); {len(empty)} cases without "
-        f"a VALID tick; mu served under every error: {served or 'none'}",
-        [worst[0], float(len(empty))],
-        "p99 within E2's bound for Mz0 +-1 Nm, Fy0 +-50 N, a +-2 %, d +-5 mm at mu <= 0.3",
+        f"a VALID tick; mu served under every error: {served or 'none'} (of {mus}); lowest mu "
+        f"served {lowest:g}",
+        [worst[0], float(len(empty)), lowest],
+        "p99 within E2's bound for Mz0 +-1 Nm, Fy0 +-50 N, a +-2 %, d +-5 mm at Fx/Fz = fx_max, "
+        "at each mu tested (the issue's mu <= 0.3, and 0.5)",
         bool(sel) and len(served) == len({r["mu"] for r in sel}),
         "faithful",
     ), info
@@ -486,11 +543,16 @@ def summary(runs: Sequence[Run], quick: bool) -> dict[str, Any]:
             "configs": configs,
             "coverage": coverage,
             "combined_slip": combined,
+            "x_max_0.18": compare_config(rows, "x_max 0.18"),
             "calibration": calibration,
             "plausibility": plausibility,
             "tracking": tracking,
             "transient_sine_steer": transient(runs),
             "low_mu_errors": robustness,
+            "wear_unconfigured": {
+                r["label"]: {"p99_abs_err": r["p99_abs_err"], "bound": r["bound"]}
+                for r in _row(rows, family="wear_unconfigured")
+            },
             "points": rows,
         }
     )

@@ -41,7 +41,7 @@ def _heat(
     im = ax.imshow(
         np.ma.masked_invalid(z), origin="lower", aspect="auto", vmin=0.0, vmax=vmax, cmap=colours
     )
-    ax.set_xticks(range(len(xs)), [f"{x:+g}" for x in xs], fontsize=7)
+    ax.set_xticks(range(len(xs)), [f"{x:+g}" for x in xs], fontsize=7, rotation=90)
     ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys], fontsize=7)
     for (i, j), v in np.ndenumerate(z):
         text = "-" if not math.isfinite(v) else f"{v:.2f}"

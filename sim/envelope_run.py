@@ -47,7 +47,8 @@ OLD_BEHAVIOUR: dict[str, Any] = {
 
 
 @lru_cache(maxsize=1)
-def _reference() -> Database:
+def reference() -> Database:
+    """The reference DBC, loaded once."""
     return load_reference()
 
 
@@ -116,7 +117,7 @@ class Ticks:
 
 def encode(result: ScenarioResult) -> list[can.Message]:
     """The scenario's sensor frames in time order (reference DBC)."""
-    t, ids, payloads = merge(scenario_blocks(result, _reference()))
+    t, ids, payloads = merge(scenario_blocks(result, reference()))
     return [
         can.Message(timestamp=float(ti), arbitration_id=int(i), data=p, is_extended_id=False)
         for ti, i, p in zip(t, ids, payloads, strict=True)
@@ -176,7 +177,7 @@ def _value(message: Message, raw: dict[str, int], name: str, has_value: bool) ->
 
 def _decode(sent: list[tuple[int, int, bytes]], wheel: str) -> Ticks:
     """The estimate frames of ``wheel`` (one per tick) and the gate of each status page 1."""
-    db = _reference()
+    db = reference()
     est = db.get_message_by_name(f"EST_{wheel}")
     status = db.get_message_by_name("STATUS")
     rows: list[tuple[float, float, float, float, int]] = []

@@ -46,7 +46,6 @@ from sim.response import ResponseTable, build_table
 from sim.sensors import SensorSpec, SensorStream, default_sensors, sample
 
 FloatArray = NDArray[np.float64]
-WHEELS = ("FL", "FR", "RL", "RR")
 G = 9.81
 
 

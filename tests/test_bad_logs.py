@@ -19,11 +19,11 @@ from daemon.config import DEFAULT_CONFIG, load_config
 from replay import offline
 from replay.decode import Decoder
 from replay.feed import FeedOptions, simulate
-from replay.log_checks import MAX_LINE_BYTES
-from replay.logs import FrameArray, LogError, LogFrame, read_log, write_log
+from replay.io import FrameArray, LogError, LogFrame, read_log, write_log
+from replay.io.checks import MAX_LINE_BYTES
 from replay.offline import output_period_ticks, replay_log
-from replay.record_cli import CandumpWriter
-from replay.replay_cli import Replayer
+from replay.record import CandumpWriter
+from replay.replayer import Replayer
 from tiremu.cli import main
 
 logging.getLogger("can").setLevel(logging.ERROR)

@@ -3,7 +3,6 @@ the acceptance of docs/campaign.md, read back with pyarrow.dataset, pandas and D
 
 from __future__ import annotations
 
-import logging
 import shutil
 from collections.abc import Iterator
 from pathlib import Path
@@ -13,33 +12,23 @@ import pandas as pd
 import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 import pytest
-from distributed import Client, LocalCluster
 
 from daemon.config import DEFAULT_CONFIG
 from dbc import reference_dbc_path
-from replay import dataset
+from replay import batch, dataset
+from replay.estimate_table import COLUMNS
 from tiremu.cli import main
 
 pytestmark = pytest.mark.slow
 
 SCENARIOS = {"a": ("skid_pad", "sine_steer"), "b": ("friction_change", "dry_wet_icy")}
-ESTIMATE_COLUMNS = ["t_s", "wheel", "mu", "quality", "mu_std", "age", "slip_angle", "lower_bound"]
+ESTIMATE_COLUMNS = list(COLUMNS)  # tiremu estimate's columns
 
 
 @pytest.fixture(scope="module")
 def scheduler() -> Iterator[str]:
-    with (
-        LocalCluster(
-            n_workers=2,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address=None,
-            silence_logs=logging.ERROR,
-        ) as cluster,
-        Client(cluster),
-    ):
-        yield cluster.scheduler_address
+    with batch.dask_client(None, 2, None) as client:
+        yield client.scheduler.address
 
 
 @pytest.fixture(scope="module")

@@ -20,7 +20,7 @@ from daemon.schema import ConfigError
 from replay import dataset
 from replay.batch import LogJob, plan, run_segment
 from replay.estimate_table import arrow_table, estimate_columns
-from replay.logs import read_log, write_log
+from replay.io import read_log, write_log
 from replay.manifest import DEFAULT_MANIFEST, VehicleEntry, load_manifest
 from replay.offline import finish, replay_log, replay_segment
 from tiremu import __version__

@@ -115,13 +115,13 @@ FULL = _cal(
 @pytest.mark.parametrize("wheel", WHEELS)
 @pytest.mark.parametrize("convention", ["iso", "sae", "iso-mirrored"])
 def test_whole_chain_against_independent_geometry(wheel, convention):
-    axes = AxisMap.named(convention)
-    chain = InputChain.from_calibration(FULL, wheel, axes=axes)
+    axes = AxisMap.named(convention)  # applied at decode time, before the chain
+    chain = InputChain.from_calibration(FULL, wheel)
     expected = _reference_sensor(wheel, FULL, CONTACT, axes)
-    sensor = chain.to_sensor(CONTACT)
+    sensor = axes.inverse().apply(chain.to_sensor(CONTACT))
     for q in CHANNELS:
         assert float(sensor[q]) == pytest.approx(float(expected[q]), abs=1e-9)
-    back = chain.to_contact(expected)
+    back = chain.to_contact(axes.apply(expected))
     for q in CHANNELS:
         assert float(back[q]) == pytest.approx(CONTACT[q], abs=1e-9)
 
@@ -155,13 +155,13 @@ def test_round_trip_is_exact(wheel, roll, pitch, yaw, camber, outboard, fz, othe
         radius=radius,
         camber_deg=camber,
     )
-    chain = InputChain.from_calibration(wc, wheel, axes=AxisMap.named("sae"))
+    chain = InputChain.from_calibration(wc, wheel)
     fx, fy, mx, my, mz = others
     contact = {"fx": fx, "fy": fy, "fz": fz, "mx": mx, "my": my, "mz": mz}
     back = chain.to_contact(chain.to_sensor(contact))
     for q in CHANNELS:
         assert abs(float(back[q]) - contact[q]) <= 1e-9
-    sensor = {"fx": fx, "fy": fy, "fz": -fz, "mx": mx, "my": my, "mz": mz}
+    sensor = {"fx": fx, "fy": fy, "fz": fz, "mx": mx, "my": my, "mz": mz}
     again = chain.to_sensor(chain.to_contact(sensor))
     for q in CHANNELS:
         assert abs(float(again[q]) - sensor[q]) <= 1e-9
@@ -186,12 +186,6 @@ def test_vectorised_over_samples_with_a_camber_signal():
 
 
 # --- each step against a hand calculation --------------------------------------------
-
-
-def test_axis_map_step():
-    chain = InputChain.from_calibration(_cal(), "FR", axes=AxisMap.named("sae"))
-    out = chain.to_contact({**CONTACT, "fy": 2000.0, "mz": -20.0, "fz": -4000.0})
-    assert float(out["fy"]) == -2000.0 and float(out["mz"]) == pytest.approx(20.0)
 
 
 def test_offsets_step():
@@ -297,7 +291,7 @@ def test_camber_signal_overrides_the_static_value():
 
 
 def test_all_steps_off_is_the_identity():
-    chain = InputChain.from_calibration(FULL, "FR", axes=AxisMap.named("sae"))
+    chain = InputChain.from_calibration(FULL, "FR")
     off = replace(chain, steps=ChainSteps.none())
     out = off.to_contact(CONTACT)
     assert {q: float(out[q]) for q in CHANNELS} == CONTACT

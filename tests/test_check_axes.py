@@ -10,7 +10,7 @@ import pytest
 from daemon.config import WheelConfig, load_config
 from estimator.axes import AxisMap
 from replay.check_axes import Flip, flip
-from replay.logs import write_log
+from replay.io import write_log
 from tests.plausibility_drives import flip_stream, messages, ramp, simulate, write_config
 from tiremu.cli import main
 

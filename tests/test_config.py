@@ -85,12 +85,18 @@ def test_an_identical_copy_of_a_dbc_is_accepted(tmp_path, capsys):
 
 
 def test_one_loader_for_every_command():
-    """decode, record and tare load DBC files through dbc.load, not cantools directly."""
+    """Every module of the packages loads DBC files through dbc.load, not cantools directly."""
     root = Path(__file__).resolve().parents[1]
-    for module in ("replay/decode.py", "replay/decode_cli.py", "replay/record_cli.py",
-                   "replay/tare_cli.py", "daemon/config.py", "dbc/__init__.py"):  # fmt: skip
-        text = (root / module).read_text()
-        assert not re.search(r"add_dbc_file|database\.load_file", text), module
+    modules = [
+        p
+        for package in ("daemon", "dbc", "estimator", "replay", "sim", "tiremu")
+        for p in sorted((root / package).rglob("*.py"))
+        if p != root / "dbc" / "load.py"
+    ]
+    assert len(modules) > 50
+    for module in modules:
+        text = module.read_text()
+        assert not re.search(r"add_dbc_file|database\.load_file|load_string", text), module
 
 
 # -- derived quantities: what run computes, check-config computes ------------------------

@@ -195,7 +195,7 @@ def test_estimate_of_a_truncated_log_keeps_what_came_before(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert "drive.log" in err and "line 2001" in err
     rows = _read_csv(out)
-    assert 0 < float(rows[-1]["t_s"]) < 3.0
+    assert 0 < float(rows[-1]["t_s"]) - float(rows[0]["t_s"]) < 3.0
 
 
 def test_estimate_bad_input_is_one_line(tmp_path, capsys):
@@ -309,3 +309,190 @@ def test_measured_curves_fold_both_slip_signs():
     assert list(m.alpha_deg) == [1.0, 1.0]
     assert list(m.fy_fz) == [0.25, 0.25] and list(m.mz) == [20.0, 20.0]
     assert m.pressure_bar == 2.3
+
+
+GOLDEN = ROOT / "tests" / "data" / "golden" / "golden.mcap"
+
+
+def test_estimate_and_decode_of_a_recording_share_one_time_axis(tmp_path, capsys):
+    """Each re-estimated tick (wall time) meets the EST_FR frame the service sent at that
+    tick in the decoded recording, a send latency later, with the same mu (null where the
+    frame said NOT_AVAILABLE); t_mono_ns is the tick's monotonic time."""
+    pq = pytest.importorskip("pyarrow.parquet")
+    est, dec = tmp_path / "est.parquet", tmp_path / "dec.parquet"
+    assert main(["estimate", str(GOLDEN), "-o", str(est)]) == 0
+    assert main(["decode", str(GOLDEN), "--dbc", "reference", "-o", str(dec), "--include-tx",
+                 "--signals", "EST_FR.Mu$", "--tolerant"]) == 0  # fmt: skip
+    e = pq.read_table(est).to_pydict()
+    d = pq.read_table(dec).to_pydict()
+    ticks = {
+        int(r.data["t_mono_ns"]): r.log_time
+        for r in read_records(GOLDEN)
+        if r.topic == "/tiremu/tick"
+    }
+    assert [ticks[t] / 1e9 for t in e["t_mono_ns"]] == pytest.approx(e["t_s"], abs=1e-6)
+    assert min(e["t_s"]) > 1.7e9  # wall-clock time, not seconds since boot
+    t_sent = np.array(d["t"])
+    assert len(t_sent) == len(e["t_s"])
+    latency = t_sent - np.array(e["t_s"])  # the service sends each tick's frame after it
+    assert latency.min() >= 0 and np.median(latency) < 0.005 and latency.max() < 0.2
+    mono_latency = np.array(d["t_mono_ns"]) - np.array(e["t_mono_ns"])  # both clocks agree
+    assert mono_latency.min() >= 0 and np.abs(mono_latency / 1e9 - latency).max() < 0.005
+    assert [v is None for v in d["value"]] == [v is None for v in e["mu"]]
+    sent = [(a, b) for a, b in zip(d["value"], e["mu"], strict=True) if a is not None]
+    assert sent and all(abs(a - b) <= 0.0005 for a, b in sent)  # the frame's 0.001 steps
+    assert None in e["mu"] and e["codes"][e["mu"].index(None)].startswith("mu=NOT_AVAILABLE")
+
+
+def test_estimate_outputs_write_no_reserved_code_as_a_number(tmp_path):
+    import json
+
+    from mcap.reader import make_reader
+
+    csv_out, mcap_out = tmp_path / "est.csv", tmp_path / "est.mcap"
+    assert main(["estimate", str(GOLDEN), "-o", str(csv_out)]) == 0
+    assert main(["estimate", str(GOLDEN), "-o", str(mcap_out)]) == 0
+    rows = _read_csv(csv_out)
+    na = [r for r in rows if "mu=NOT_AVAILABLE" in r["codes"]]
+    assert na and all(r["mu"] == "" for r in na)
+    assert all(float(r["mu"]) <= 2.0 for r in rows if r["mu"])
+    with open(mcap_out, "rb") as f:
+        records = [(m.log_time, json.loads(m.data)) for _, _, m in make_reader(f).iter_messages()]
+    assert [d["mu"] for _, d in records] == [float(r["mu"]) if r["mu"] else None for r in rows]
+    assert all(d["codes"]["mu"] == "NOT_AVAILABLE" for _, d in records if d["mu"] is None)
+    assert [t for t, _ in records] == [round(float(r["t_s"]) * 1e9) for r in rows]
+    assert [d["t_mono_ns"] for _, d in records] == [int(r["t_mono_ns"]) for r in rows]
+
+
+def test_feed_writes_wall_clock_times_from_start(tmp_path, capsys):
+    log = tmp_path / "d.log"
+    assert main(["feed", "-o", str(log), "--duration", "0.5", "--start",
+                 "2026-05-04T10:00:00Z"]) == 0  # fmt: skip
+    start = 1777888800.0  # 2026-05-04T10:00:00Z
+    first = float(log.read_text().split()[0].strip("()"))
+    assert first == pytest.approx(start + float(simulate(FeedOptions(duration=0.5)).t[0]))
+    truth = _read_csv(tmp_path / "d.truth.csv")
+    assert start <= float(truth[0]["t_s"]) < start + 0.5
+    now = tmp_path / "now.log"
+    before = __import__("time").time()
+    assert main(["feed", "-o", str(now), "--duration", "0.2"]) == 0
+    assert abs(float(now.read_text().split()[0].strip("()")) - before) < 60
+    capsys.readouterr()
+    rel = tmp_path / "rel.log"
+    assert main(["feed", "-o", str(rel), "--duration", "0.2", "--start", "0"]) == 0
+    assert main(["decode", str(rel), "--dbc", "reference", "-o", str(tmp_path / "r.csv")]) == 0
+    notes = [ln for ln in capsys.readouterr().err.splitlines() if "relative" in ln]
+    assert len(notes) == 1 and "rel.log" in notes[0]
+    with pytest.raises(SystemExit) as exit_:
+        main(["feed", "-o", str(tmp_path / "x.log"), "--start", "soon"])
+    assert exit_.value.code == 2 and "--start: 'soon': expected" in capsys.readouterr().err
+
+
+def test_feed_onto_a_full_disk_leaves_no_truncated_log(tmp_path):
+    """A file-size limit (RLIMIT_FSIZE, SIGXFSZ ignored) makes writing fail part way:
+    one error line, exit status 1, and neither the log nor a temporary file is left."""
+    script = (
+        "import resource, signal, sys\n"
+        "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
+        "resource.setrlimit(resource.RLIMIT_FSIZE, (20000, 20000))\n"
+        "from tiremu.cli import main\n"
+        "sys.exit(main(sys.argv[1:]))\n"
+    )
+    for name in ("d.log", "d.blf"):
+        log = tmp_path / name
+        r = subprocess.run(
+            [sys.executable, "-c", script, "feed", "-o", str(log), "--duration", "1"],
+            capture_output=True, text=True, cwd=ROOT, timeout=120,
+        )  # fmt: skip
+        assert r.returncode == 1, r.stderr
+        last = r.stderr.strip().splitlines()
+        assert last[-1].startswith(f"tiremu feed: error: {log}: cannot write: "), last
+        assert "Traceback" not in r.stderr
+        assert sorted(p.name for p in tmp_path.iterdir()) == [], list(tmp_path.iterdir())
+
+
+def test_estimate_gate_column_is_the_status_frames_first_failing_gate(tmp_path):
+    """Each page-1 status frame the service sent (sent.log) names the first failing gate
+    of the tick whose estimate frame it follows: the estimate table's ``gate`` there."""
+    out = tmp_path / "est.csv"
+    assert main(["estimate", str(GOLDEN), "-o", str(out)]) == 0
+    gates = [r["gate"] for r in _read_csv(out)]
+    status = load_reference().get_message_by_name("STATUS")
+    tick, checked = -1, 0
+    for line in (GOLDEN.parent / "sent.log").read_text().split():
+        ident, data = line.split("#")
+        if int(ident, 16) == 0x301:  # EST_FR: a tick
+            tick += 1
+        elif int(ident, 16) == status.frame_id:
+            decoded = status.decode(bytes.fromhex(data))
+            if decoded["Page"] == 1:
+                assert gates[tick] == str(decoded["FirstFailingGate_FR"]), tick
+                checked += 1
+    assert tick + 1 == len(gates) and checked > 10
+    assert {"NONE", "TRANSIENT"} <= set(gates)
+
+
+def _stderr_at_a_tty(argv: list[str], cwd: Path) -> tuple[int, str]:
+    """Run ``tiremu ARGV`` with stderr on a pseudo-terminal; its exit status and stderr."""
+    import os
+    import pty
+    import re
+
+    master, slave = pty.openpty()
+    env = {**os.environ, "TERM": "xterm", "COLUMNS": "160"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tiremu", *argv], stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL, stderr=slave, env=env, cwd=cwd,
+    )  # fmt: skip
+    os.close(slave)
+    out = b""
+    while True:
+        try:
+            chunk = os.read(master, 65536)
+        except OSError:  # the child closed the terminal
+            break
+        if not chunk:
+            break
+        out += chunk
+    os.close(master)
+    rc = proc.wait(timeout=120)
+    return rc, re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", out.decode(errors="replace"))
+
+
+@pytest.mark.slow
+def test_progress_at_a_terminal_only_and_quiet_silences_it(tmp_path):
+    """feed -o, decode and estimate draw their phases at a terminal and still end with
+    their summary; --quiet and a pipe leave only the summary lines."""
+    rc, err = _stderr_at_a_tty(["feed", "-o", "d.log", "--duration", "1"], tmp_path)
+    assert rc == 0 and "writing" in err and "frames" in err and "tiremu feed: wrote" in err
+    decode = ["decode", "d.log", "--dbc", "reference", "-o", "d.parquet"]
+    rc, err = _stderr_at_a_tty(decode, tmp_path)
+    assert rc == 0 and "reading, decoding" in err and "bytes" in err and "ETA" in err
+    assert "tiremu decode: d.parquet:" in err
+    rc, err = _stderr_at_a_tty(["estimate", "d.log", "-o", "e.csv"], tmp_path)
+    assert rc == 0 and "estimating" in err and "tiremu estimate:" in err
+    rc, err = _stderr_at_a_tty([*decode, "--force", "--quiet"], tmp_path)
+    assert rc == 0 and "reading" not in err and "ETA" not in err and "tiremu decode:" in err
+    piped = subprocess.run(
+        [sys.executable, "-m", "tiremu", *decode, "--force"], cwd=tmp_path, capture_output=True,
+        text=True, timeout=120,
+    )  # fmt: skip
+    assert piped.returncode == 0 and "\x1b" not in piped.stderr and "ETA" not in piped.stderr
+    assert len(piped.stderr.strip().splitlines()) == 1
+
+
+def test_decode_reads_stdin_and_writes_csv_to_stdout(tmp_path):
+    """Like ``cantools decode``: a candump log on stdin, the long table on stdout, the
+    summary on stderr; a damaged stdin is one error line naming <stdin>."""
+    log = tmp_path / "d.log"
+    assert main(["feed", "-o", str(log), "--duration", "0.3", "--quiet"]) == 0
+    args = [sys.executable, "-m", "tiremu", "decode", "-", "--dbc", "reference", "-o", "-"]
+    r = subprocess.run(args, input=log.read_bytes(), capture_output=True, timeout=120, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    ref = tmp_path / "ref.csv"
+    assert main(["decode", str(log), "--dbc", "reference", "-o", str(ref)]) == 0
+    assert r.stdout == ref.read_bytes()
+    bad = log.read_bytes()[:500] + b"\n(garbage\n"
+    r = subprocess.run(args, input=bad, capture_output=True, timeout=120, cwd=ROOT)
+    last = r.stderr.decode().strip().splitlines()[-1]
+    assert r.returncode == 1 and last.startswith("tiremu decode: error: <stdin>: ")

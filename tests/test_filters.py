@@ -7,10 +7,10 @@ from hypothesis import strategies as st
 from scipy import signal
 
 from estimator.filters import (
+    FilterGroup,
     StreamingLowPass,
     butterworth_sos,
     group_delay_at_dc,
-    zero_phase_low_pass,
 )
 
 FS = 500.0
@@ -64,13 +64,6 @@ def test_group_delay_is_the_lag_of_a_slow_ramp():
     assert t[-1] - y[-1] == pytest.approx(f.group_delay_s, rel=1e-6)
 
 
-def test_zero_phase_has_no_lag():
-    t = np.arange(2000) / FS
-    x = np.sin(2 * np.pi * 1.0 * t)
-    y = zero_phase_low_pass(x, 10.0, FS)
-    assert np.max(np.abs(y[200:-200] - x[200:-200])) < 1e-3
-
-
 def test_bad_settings_are_rejected():
     with pytest.raises(ValueError, match="cutoff"):
         StreamingLowPass(300.0, FS)
@@ -82,3 +75,29 @@ def test_several_signals_in_one_call_equal_separate_filters():
     y = np.concatenate([joint.process(x[:50]), joint.process(x[50:])])
     for k in range(3):
         np.testing.assert_allclose(y[:, k], StreamingLowPass(15.0, FS).process(x[:, k]), rtol=1e-14)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.lists(st.integers(0, 7), min_size=3, max_size=3), min_size=1, max_size=40))
+def test_a_group_filters_each_member_as_it_would_alone(counts):
+    """Members of one FilterGroup (one sosfilt call per block length) give, bit for bit,
+    what a filter of their own gives, whatever the others' block lengths and restarts."""
+    rng = np.random.default_rng(len(counts))
+    group = FilterGroup(10.0, FS)
+    widths = (3, 1, 4)
+    members = [group.add(w) for w in widths]
+    alone = [StreamingLowPass(10.0, FS) for _ in widths]
+    for tick, row in enumerate(counts):
+        blocks = {}
+        for k, n in enumerate(row):
+            if tick % 5 == 4 and k == tick % 3:
+                group.reset(members[k])
+                alone[k].reset()
+            if n:
+                blocks[members[k]] = rng.normal(size=(n, widths[k])) * 100.0 + 4000.0
+        if not blocks:
+            continue
+        out = group.process(blocks)
+        for k, m in enumerate(members):
+            if m in blocks:
+                np.testing.assert_array_equal(out[m], alone[k].process(blocks[m]))

@@ -20,18 +20,18 @@ from daemon.config import load_config
 from daemon.notify import Notifier
 from daemon.recording import Recorder
 from daemon.service import Service
+from dbc import WHEELS
 from dbc.quality import Quality
 from replay.foxglove_live import FoxgloveLive, parse_address
-from replay.logs import read_log
+from replay.io import read_log
 from replay.mcap_reader import metadata, read_records
-from replay.monitor_cli import reference_monitor
+from replay.monitor import reference_monitor
 from replay.schedule import DeadlineScheduler
 from tests.brush_frames import Point
 from tests.daemon_configs import write_config
 from tests.test_daemon_service import LOOSE, Feeder
 
 LAYOUT = Path(__file__).parent.parent / "docs" / "foxglove-layout.json"
-WHEELS = ("FL", "FR", "RL", "RR")
 MU = 0.9
 N_ESTIMATES = 10
 
@@ -78,9 +78,9 @@ def recording(tmp_path_factory):
     return config, segment
 
 
-def test_the_recording_has_schema_version_2_and_plottable_estimates(recording):
+def test_the_recording_has_schema_version_3_and_plottable_estimates(recording):
     _, segment = recording
-    assert metadata(segment)["tiremu"]["schema_version"] == str(fmt.SCHEMA_VERSION) == "2"
+    assert metadata(segment)["tiremu"]["schema_version"] == str(fmt.SCHEMA_VERSION) == "3"
     estimates = [r.data for r in read_records(segment) if r.topic.startswith("/tiremu/est")]
     assert estimates
     for e in estimates:

@@ -1,4 +1,4 @@
-"""replay.logs: every format read back, damage reported with its position, tolerant mode."""
+"""replay.io: every format read back, damage reported with its position, tolerant mode."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import hypothesis  # noqa: F401 - early: asammdf's failing destructor breaks a l
 import numpy as np
 import pytest
 
-from replay.logs import (
+from replay.io import (
     SUPPORTED,
     FrameArray,
     LogError,
@@ -46,6 +46,7 @@ def _frames(n: int = 600, seed: int = 3, kinds: str = "dxefr") -> list[can.Messa
         elif kind == "f":
             size = int(rng.choice([8, 12, 16, 32, 64]))
             m = can.Message(timestamp=ts, arbitration_id=0x200, is_extended_id=False, is_fd=True,
+                            bitrate_switch=(i // 3) % 2 == 1, error_state_indicator=i % 4 == 0,
                             data=bytes(rng.integers(0, 256, size, dtype=np.uint8)))  # fmt: skip
         else:
             m = can.Message(timestamp=ts, arbitration_id=int(rng.integers(0x800)),
@@ -66,8 +67,13 @@ def _same(a: can.Message, b: can.Message, fd: bool = True) -> bool:
         and a.is_extended_id == b.is_extended_id
         and a.is_remote_frame == b.is_remote_frame
         and (a.is_remote_frame or bytes(a.data) == bytes(b.data))
-        and (not fd or a.is_fd == b.is_fd)
+        and (not fd or _fd_flags(a) == _fd_flags(b))
     )
+
+
+def _fd_flags(m: can.Message) -> tuple[bool, bool, bool]:
+    """FD, and BRS and ESI of an FD frame."""
+    return m.is_fd, m.is_fd and m.bitrate_switch, m.is_fd and m.error_state_indicator
 
 
 @pytest.mark.parametrize("ext", list(KINDS))
@@ -117,6 +123,58 @@ def test_own_parsers_match_python_can(tmp_path: Path, ext: str) -> None:
         assert _same(r, g.msg)
         if not r.is_error_frame:
             assert r.dlc == g.msg.dlc or r.is_remote_frame
+
+
+FD_LOG = (
+    "(1700000000.000100) can0 123##0" + "11" * 8 + "\n"  # FD without flags
+    "(1700000000.000200) can0 123##1" + "22" * 12 + "\n"  # BRS
+    "(1700000000.000300) can1 18FF1234##2" + "33" * 16 + "\n"  # ESI, extended
+    "(1700000000.000400) can0 456##3" + "44" * 64 + "\n"  # BRS and ESI
+    "(1700000000.000500) can0 456##7" + "55" * 5 + "\n"  # FDF bit (4) too
+    "(1700000000.000600) can0 456##5AA\n"  # BRS and FDF
+    "(1700000000.000700) can0 101#0102\n"  # classic
+)
+
+
+def _flags_and_payload(m: can.Message) -> tuple[object, ...]:
+    return (m.arbitration_id, m.is_extended_id, *_fd_flags(m), bytes(m.data))
+
+
+def test_can_fd_flags_of_a_candump_log_match_python_can(tmp_path: Path) -> None:
+    path = tmp_path / "fd.log"
+    path.write_text(FD_LOG)
+    ref = [_flags_and_payload(m) for m in can.LogReader(str(path))]
+    assert [r[3:5] for r in ref] == [(False, False), (True, False), (False, True),
+                                     (True, True), (True, True), (True, False),
+                                     (False, False)]  # fmt: skip
+    assert [_flags_and_payload(f.msg) for f in read_log(path)] == ref
+    arr = read_log_array(path)
+    assert [(bool(b), bool(e)) for b, e in zip(arr.brs, arr.esi, strict=True)] == [
+        r[3:5] for r in ref
+    ]
+    for ext in (".log", ".blf", ".asc", ".mcap"):  # written and read back: still there
+        copy = tmp_path / f"copy{ext}"
+        write_log(copy, (f.msg for f in read_log(path)))
+        assert [_flags_and_payload(f.msg) for f in read_log(copy)] == ref, ext
+
+
+def test_replay_of_a_can_fd_candump_log_sends_brs_and_esi(tmp_path: Path) -> None:
+    from replay.replayer import Replayer
+
+    path = tmp_path / "fd.log"
+    path.write_text(FD_LOG)
+    channel = f"test-logs-fd-{id(path)}"
+    tx = can.Bus(interface="virtual", channel=channel, fd=True, receive_own_messages=False)
+    rx = can.Bus(interface="virtual", channel=channel, fd=True)
+    try:
+        Replayer({"out": tx}, lambda frame: "out", scheduler=None).play(read_log(path))
+        got = []
+        while (m := rx.recv(timeout=0.5)) is not None:
+            got.append(_flags_and_payload(m))
+    finally:
+        tx.shutdown()
+        rx.shutdown()
+    assert got == [_flags_and_payload(m) for m in can.LogReader(str(path))]
 
 
 def test_candump_variants(tmp_path: Path) -> None:
@@ -253,9 +311,8 @@ def test_unknown_extension_lists_supported(tmp_path: Path) -> None:
 
 
 def test_mf4_without_asammdf_is_one_line_naming_the_extra(tmp_path: Path) -> None:
-    """The MF4 path that `make test` exercises: asammdf is in no test extra, since with it
-    `import can` imports asammdf and pandas and the service starts slower
-    (docs/fuzzing.md); test_mf4 runs where the `mf4` extra is installed."""
+    """The MF4 path without asammdf (a venv without the `mf4` or test extras); where
+    asammdf is installed, as under `make test`, test_mf4 reads MF4 files instead."""
     if importlib.util.find_spec("asammdf") is not None:
         pytest.skip("asammdf is installed: test_mf4 reads MF4 files")
     path = tmp_path / "x.mf4"
@@ -293,7 +350,7 @@ def test_frame_array_concat_merges_channels() -> None:
 
 
 def read_frames_array(spec: list[tuple[str, int]]) -> FrameArray:
-    from replay.logs import LogFrame
+    from replay.io import LogFrame
 
     frames = [
         LogFrame(float(i), ch, can.Message(arbitration_id=ident, channel=ch, data=b"\1"))
@@ -335,21 +392,21 @@ def _bulk_lines(n: int, seed: int) -> list[bytes]:
 def test_fixed_layout_path_equals_the_general_parser(
     seed: int, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from replay import logs
-    from replay.logs import _parse_candump, _parse_general
+    from replay.io import candump
+    from replay.io.candump import _parse_candump, _parse_general
 
     lines = _bulk_lines(5000, seed)
     data = b"\n".join(lines) + b"\n"
     rows = []
-    fixed = logs._parse_fixed
+    fixed = candump._parse_fixed
     monkeypatch.setattr(
-        logs, "_parse_fixed", lambda r, n, lay: rows.append(len(r)) or fixed(r, n, lay)
+        candump, "_parse_fixed", lambda r, n, lay: rows.append(len(r)) or fixed(r, n, lay)
     )
     fast = _parse_candump(data, 10)
     assert sum(rows) > 3500  # most lines went through the fixed-layout path
     slow = _parse_general(np.frombuffer(data, np.uint8), 11 + np.arange(len(lines)))
     assert len(fast.frames) > 4000 and slow.bad.size > 100
-    for name in ("t", "id", "extended", "dlc", "data", "error", "remote", "fd"):
+    for name in ("t", "id", "extended", "dlc", "data", "error", "remote", "fd", "brs", "esi"):
         assert np.array_equal(getattr(fast.frames, name), getattr(slow.frames, name)), name
     names_fast = np.array(fast.frames.channels)[fast.frames.channel]
     names_slow = np.array(slow.frames.channels)[slow.frames.channel]

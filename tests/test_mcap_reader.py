@@ -15,12 +15,12 @@ from mcap.writer import CompressionType, Writer
 
 from daemon import mcap_format as fmt
 from daemon.recording import Recorder
+from replay.io.mcap import read_frames
 from replay.mcap_reader import (
     Record,
     RecordingError,
     attachments,
     metadata,
-    read_frames,
     read_records,
     recover,
 )
@@ -237,6 +237,19 @@ def test_converted_log_without_monotonic_times(tmp_path: Path) -> None:
     assert [f.t_mono_ns for f in frames] == [None, None]
     assert frames[0].msg.arbitration_id == 0x123 and bytes(frames[0].msg.data) == b"\xab\xcd"
     assert frames[0].msg.timestamp == pytest.approx(5.0)
+
+
+def test_can_fd_flags_are_optional_fields(tmp_path: Path) -> None:
+    """brs/esi: absent (older recordings, classic frames) reads as false; set, as set."""
+    fd = {**FRAME, "fd": True}
+    path = tmp_path / "fd.mcap"
+    _write_plain(path, [(1, fd), (2, {**fd, "brs": True}), (3, {**fd, "esi": True})])
+    flags = [(f.msg.bitrate_switch, f.msg.error_state_indicator) for f in read_frames(path)]
+    assert flags == [(False, False), (True, False), (False, True)]
+    bad = tmp_path / "badflag.mcap"
+    _write_plain(bad, [(1, {**fd, "brs": "yes"})])
+    with pytest.raises(RecordingError, match=r"record 1 on /can/log: .*'brs' must be bool"):
+        list(read_frames(bad))
 
 
 def test_bad_inputs_give_one_clear_error(tmp_path: Path) -> None:

@@ -23,8 +23,8 @@ from daemon.notify import Notifier
 from daemon.service import Service
 from dbc.e2e import protect
 from dbc.quality import BusState, Gate, Quality, RecordingState, ServiceState
-from replay.monitor import sparkline
-from replay.monitor_cli import plain_line, reference_monitor
+from replay.monitor import reference_monitor, sparkline
+from replay.monitor_cli import plain_line
 from tests.brush_frames import Point, wheel_frames
 from tests.daemon_configs import write_config
 from tiremu.cli import main

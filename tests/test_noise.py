@@ -16,7 +16,7 @@ from scipy import signal
 
 from daemon.config import DEFAULT_CONFIG, NOISE_FLOOR, load_config
 from daemon.frames import EstimateFields, estimate_payload
-from dbc import load_reference
+from dbc import WHEELS, load_reference
 from dbc.quality import Quality
 from estimator import EstimatorConfig, SensorNoise, brush_forces, estimate
 from estimator.filters import StreamingLowPass
@@ -235,7 +235,6 @@ def test_shipped_floor_is_below_a_good_transducer_after_the_filter():
 # ---- the goal through the service's core, on decoded frames (docs/mu-std.md section 7) ----
 
 DB = load_reference()
-WHEELS = ("FL", "FR", "RL", "RR")
 WHEEL_TYPES = dict(zip(WHEELS, NOISE_TYPES, strict=True))  # one noise type per wheel
 BANDS = {"lambda 0.6-0.75": (2.5, 3.0), "lambda 0.3-0.55": (4.5, 5.0)}  # slip angles [deg]
 SEGMENT_S, SETTLE_S, SPACING = 12.0, 1.0, 10  # ticks 0.1 s apart: beyond the correlation time

@@ -12,7 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from tiremu.cli import UsageError, main
+from tiremu.cli import main
+from tiremu.exit_codes import UsageError
 from tiremu.outputs import check_output
 
 ROOT = Path(__file__).resolve().parents[1]

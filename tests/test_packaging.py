@@ -65,3 +65,73 @@ def test_wheel_installs_and_runs_outside_the_repository(tmp_path):
     out = _run([str(py), "-c", code], cwd=tmp_path).split()
     assert out[:3] == ["True", "True", "True"]
     assert not out[3].startswith(str(ROOT))
+
+
+def _closure(extras: set[str]) -> set[str]:
+    """The distributions ``tiremu[extras]`` needs, transitively (installed metadata)."""
+    from importlib.metadata import PackageNotFoundError, requires
+
+    from packaging.requirements import Requirement
+    from packaging.utils import canonicalize_name
+
+    todo, seen = [("tiremu", frozenset(extras))], set()
+    while todo:
+        name, wanted = todo.pop()
+        seen.add(canonicalize_name(name))
+        try:
+            reqs = requires(name) or []
+        except PackageNotFoundError:
+            continue
+        for text in reqs:
+            req = Requirement(text)
+            ok = req.marker is None or any(
+                req.marker.evaluate({"extra": e}) for e in (wanted or {""})
+            )
+            if ok and canonicalize_name(req.name) not in seen:
+                todo.append((req.name, frozenset(req.extras)))
+    return seen
+
+
+_BLOCKING_DEMO = """
+import importlib.abc, sys
+blocked = set(sys.argv[1].split(","))
+
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in blocked:
+            raise ModuleNotFoundError(f"No module named {name!r} (not in tiremu[plot])", name=name)
+        return None
+
+sys.meta_path.insert(0, Block())
+from tiremu.cli import main
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+@pytest.mark.slow
+def test_the_demo_needs_only_the_runtime_and_the_plot_extra(tmp_path):
+    """`make demo` installs tiremu[plot] only: the demo runs with every other installed
+    distribution made unimportable (python-can's optional formats then stay off, as there)."""
+    from importlib.metadata import packages_distributions
+
+    from packaging.utils import canonicalize_name
+
+    allowed = _closure({"plot"}) | {"tiremu"}
+    blocked = {
+        module
+        for module, dists in packages_distributions().items()
+        if module not in sys.stdlib_module_names
+        and not any(canonicalize_name(d) in allowed for d in dists)
+    }
+    assert {"pytest", "pyarrow", "rich"} <= blocked and "matplotlib" not in blocked
+    short = ["--set=t_dry=1", "--set=t_wet=1", "--set=t_icy=1", "--set=t_ramp=0.5"]
+    argv = ["demo", "-o", str(tmp_path), "--speed", "4", *short]
+    r = subprocess.run(
+        [sys.executable, "-c", _BLOCKING_DEMO, ",".join(sorted(blocked)), *argv],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=ROOT,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "summary FR" in r.stdout and (tmp_path / "demo.png").is_file()

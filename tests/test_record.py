@@ -21,8 +21,10 @@ import cantools
 import pytest
 
 from replay import record_cli
-from replay.logs import read_log
-from replay.mcap_reader import read_frames, read_records
+from replay.io import read_log
+from replay.io.candump import candump_line
+from replay.io.mcap import read_frames
+from replay.mcap_reader import read_records
 
 ROOT = Path(__file__).resolve().parents[1]
 DBC = ROOT / "dbc" / "tiremu.dbc"
@@ -96,7 +98,7 @@ def test_candump_lines_round_trip(tmp_path: Path) -> None:
             data=bytes(range(16)),
         ),
     ]
-    lines = [record_cli.candump_line(m, 1_700_000_000_123_456_789, "can0") for m in msgs]
+    lines = [candump_line(m, 1_700_000_000_123_456_789, "can0") for m in msgs]
     assert lines[0] == "(1700000000.123456) can0 012#0102\n"
     assert lines[2].endswith(" 321#R4\n") and lines[3].split()[2].startswith("20000040#")
     assert lines[4].split()[2].startswith("456##1000102")
@@ -203,11 +205,12 @@ def test_record_to_mcap_with_time_rotation_and_decoded_topics(tmp_path: Path) ->
     assert summary is not None
     schemas = {s.name: json.loads(s.data) for s in summary.schemas.values()}
     props = schemas["tiremu.decoded.SLIP_FL"]["properties"]
-    assert set(props) == {"bus", "t_mono_ns", *(s.name for s in slip.signals)}
+    signals = {s.name for s in slip.signals}
+    assert set(props) == {"bus", "t_mono_ns", "codes", "labels", *signals}
 
 
 def test_record_refuses_bad_output(tmp_path: Path) -> None:
-    from tiremu.cli import UsageError
+    from tiremu.exit_codes import UsageError
 
     (tmp_path / "taken.mcap").write_bytes(b"")
     cases = [
@@ -337,3 +340,22 @@ def test_duration_stops_with_a_finished_file(tmp_path: Path) -> None:
         _args("-i", "virtual", "-c", _channel(), "-o", str(out), "--duration", "0.3")
     )
     assert status == 0 and out.exists() and list(read_frames(out)) == []
+
+
+def test_decoded_signals_with_a_reserved_code_are_null_with_the_code() -> None:
+    from replay.decoded import DbcDecoder
+
+    db = cantools.database.load_file(str(DBC))
+    wft = db.get_message_by_name("WFT_F_FL")
+    raw = {s.name: 0 for s in wft.signals}
+    raw.update(Fx=(1 << 16) - 1, Fy=(1 << 18) - 2, Fz=1000)  # NOT_AVAILABLE, ERROR, a value
+    data = wft.encode(raw, scaling=False, strict=False)
+    msg = can.Message(arbitration_id=wft.frame_id, data=data, is_extended_id=False)
+    decoded = DbcDecoder([DBC]).decode(msg)
+    assert decoded is not None
+    topic, values, codes = decoded
+    assert topic == "/decoded/WFT_F_FL"
+    assert values["Fx"] is None and values["Fy"] is None
+    assert codes == {"Fx": "NOT_AVAILABLE", "Fy": "ERROR"}
+    fz = wft.get_signal_by_name("Fz")
+    assert values["Fz"] == pytest.approx(1000 * fz.scale + fz.offset)

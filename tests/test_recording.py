@@ -22,8 +22,9 @@ from mcap.reader import make_reader
 import tiremu
 from daemon import mcap_format as fmt
 from daemon.recording import Recorder, SegmentFile
-from dbc.quality import Quality
-from replay.mcap_reader import attachments, metadata, read_frames, read_records, recover
+from dbc.quality import Quality, RecordingState
+from replay.io.mcap import read_frames
+from replay.mcap_reader import attachments, metadata, read_records, recover
 
 
 def _msg(i: int, **kw: Any) -> can.Message:
@@ -59,8 +60,8 @@ def test_round_trip_of_every_record_kind(tmp_path: Path) -> None:
     rec = Recorder(
         tmp_path / "rec", attachments=files, tire_state={"size": "205/55R16", "wear": 0.2}
     )
-    assert rec.state == "off"
-    assert rec.start() == "on"
+    assert rec.state is RecordingState.OFF
+    assert rec.start() is RecordingState.ON
     expected: list[tuple[str, int, dict[str, Any]]] = []
     frames = [
         _msg(1),
@@ -113,7 +114,7 @@ def test_round_trip_of_every_record_kind(tmp_path: Path) -> None:
         )
     )
     rec.close()
-    assert rec.state == "off"
+    assert rec.state is RecordingState.OFF
     assert rec.dropped == 0
     assert rec.written == len(expected)
     [path] = rec.segments
@@ -215,7 +216,7 @@ def test_full_queue_drops_and_counts_instead_of_blocking(
     assert durations[n // 2] < 20_000  # median: microseconds
     assert rec.dropped >= n - 8 - 5  # the writer took a handful at most
     assert rec.new_drops() == rec.dropped and rec.new_drops() == 0  # for the drop event
-    assert rec.state == "on"
+    assert rec.state is RecordingState.ON
     time.sleep(0.5)  # the writer works off its queue of 8
     rec.frame("can0", _msg(n), n, n)
     t_close = time.monotonic()
@@ -289,20 +290,20 @@ def test_disk_full_stops_the_recording_without_raising(
 
     monkeypatch.setattr(SegmentFile, "write", write)
     rec = Recorder(tmp_path, chunk_size=4096)
-    assert rec.start() == "on"
+    assert rec.start() is RecordingState.ON
     for i in range(20000):
         rec.frame("can0", _msg(i, data=os.urandom(8)), i, i)  # never raises
         if i % 1000 == 0:
             time.sleep(0.01)
-    _wait_until(lambda: rec.state != "on")
-    assert rec.state == "stopped_disk_full"
+    _wait_until(lambda: rec.state is not RecordingState.ON)
+    assert rec.state is RecordingState.STOPPED_DISK_FULL
     assert rec.error is not None and ".mcap.part" in rec.error and "No space" in rec.error
     before = rec.dropped
     rec.frame("can0", _msg(0), 1, 1)
     rec.tick(1, 1, 0)
     assert rec.dropped == before + 2
     rec.close()  # no exception, nothing renamed
-    assert rec.state == "stopped_disk_full"
+    assert rec.state is RecordingState.STOPPED_DISK_FULL
     assert rec.segments == []
     [part] = tmp_path.iterdir()
     assert part.name.endswith(".mcap.part")
@@ -318,7 +319,7 @@ def test_other_write_errors_and_a_bad_directory_give_stopped_error(
     not_a_dir = tmp_path / "file"
     not_a_dir.write_text("")
     rec = Recorder(not_a_dir)
-    assert rec.start() == "stopped_error"
+    assert rec.start() is RecordingState.STOPPED_ERROR
     rec.frame("can0", _msg(0), 1, 1)
     assert rec.dropped == 1
     rec.close()
@@ -328,7 +329,7 @@ def test_other_write_errors_and_a_bad_directory_give_stopped_error(
 
     monkeypatch.setattr(SegmentFile, "write", broken)
     rec = Recorder(tmp_path / "rec")
-    assert rec.start() == "stopped_error"
+    assert rec.start() is RecordingState.STOPPED_ERROR
     assert rec.error is not None and "Input/output error" in rec.error
     rec.close()
 
@@ -343,7 +344,7 @@ def test_bad_records_are_dropped_not_raised(tmp_path: Path) -> None:
     rec.frame("can0", _msg(1), 2, 2)
     rec.close()
     assert rec.dropped == 5  # the event and its /tiremu/log record
-    assert rec.state == "off"
+    assert rec.state is RecordingState.OFF
     assert [r.data["t_mono_ns"] for r in read_records(rec.segments[0])] == [2]
 
 
@@ -531,3 +532,25 @@ def test_recover_command_reports_what_was_lost(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     lost = int(r.stderr.split("at least ")[1].split()[0].replace(",", ""))
     assert lost > 0 and "damaged bytes skipped in 1 places" in r.stderr
+
+
+@pytest.mark.parametrize(
+    ("name", "state"),
+    [
+        ("ON", RecordingState.ON),
+        ("STOPPED_DISK_FULL", RecordingState.STOPPED_DISK_FULL),
+        ("stopped_disk_full", RecordingState.STOPPED_DISK_FULL),  # in any case
+        ("off", RecordingState.OFF),
+        ("paused", RecordingState.STOPPED_ERROR),  # a state it does not know: not recording
+    ],
+)
+def test_a_recording_state_event_reads_back_as_the_status_frame_state(
+    name: str, state: RecordingState
+) -> None:
+    assert fmt.recording_state(name) is state
+
+
+def test_the_event_schema_names_every_kind_the_service_records() -> None:
+    kinds = json.loads(fmt.schema_bytes(fmt.EVENT_SCHEMA_NAME))["properties"]["kind"]["enum"]
+    assert set(fmt.BUS_EVENTS.values()) <= set(kinds)
+    assert {"start", "send_failed", "recording_drops", "recording_state"} <= set(kinds)

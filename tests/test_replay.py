@@ -16,10 +16,11 @@ import can
 import pytest
 
 from replay import record_cli, replay_cli
-from replay.logs import LogFrame, read_log, write_log
-from replay.replay_cli import IdFilter, Replayer, SendError, parse_channel_map, parse_ids
+from replay.io import LogFrame, read_log, write_log
+from replay.replay_cli import parse_channel_map, parse_ids
+from replay.replayer import IdFilter, ReadAhead, Replayer, SendError
 from replay.schedule import DeadlineScheduler, Lateness
-from tiremu.cli import UsageError
+from tiremu.exit_codes import UsageError
 
 _names = itertools.count()
 
@@ -499,7 +500,7 @@ def test_read_ahead_keeps_frames_before_a_read_error() -> None:
         yield from (LogFrame(i * 0.01, "vcan0", m) for i, m in enumerate(_frames(3)))
         raise OSError("disk gone")
 
-    source = replay_cli._Source(frames())
+    source = ReadAhead(frames())
     while source.fill_one():
         pass
     assert [source.next() is not None for _ in range(3)] == [True, True, True]

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from estimator.filters import StreamingLowPass
-from estimator.settling import SettlingTest
+from estimator.settling import SettlingGroup
 
 RATE = 500.0
 TICK = 5  # samples per 10 ms tick
@@ -15,18 +17,19 @@ TICK = 5  # samples per 10 ms tick
 def run(signal: np.ndarray) -> np.ndarray:
     """Settled-or-not per tick for a 1-signal input filtered as the daemon filters it."""
     lp = StreamingLowPass(10.0, RATE, 2)
-    test = SettlingTest(1, RATE, lp.group_delay_s)
+    test = SettlingGroup(RATE, lp.group_delay_s)
+    member = test.add([0.0])
     out = []
     for start in range(0, signal.size, TICK):
         block = signal[start : start + TICK, None]
         y = lp.process(block)
-        out.append(bool(test.update(block, y[-1])[0]))
+        out.append(bool(test.update({member: (block, y[-1])})[member][0]))
     return np.asarray(out)
 
 
 def test_the_window_is_centred_on_the_filter_delay():
     lp = StreamingLowPass(10.0, RATE, 2)
-    test = SettlingTest(1, RATE, lp.group_delay_s)
+    test = SettlingGroup(RATE, lp.group_delay_s)
     assert (test.window - 1) / 2 / RATE == pytest.approx(lp.group_delay_s, abs=1 / RATE)
 
 
@@ -55,11 +58,45 @@ def test_a_step_is_a_transient_until_the_filter_settles(noise):
 
 def test_a_steady_start_is_settled_and_a_restart_forgets_the_past():
     lp = StreamingLowPass(10.0, RATE, 2)
-    test = SettlingTest(1, RATE, lp.group_delay_s)
+    test = SettlingGroup(RATE, lp.group_delay_s)
+    m = test.add([0.0])
     block = np.full((TICK, 1), 3.0)
-    assert test.update(block, lp.process(block)[-1])[0]  # like the filter: steady at once
+    assert test.update({m: (block, lp.process(block)[-1])})[m][0]  # steady at once
     step = np.full((TICK, 1), 9.0)
-    assert not test.update(step, lp.process(step)[-1])[0]
-    test.reset()
+    assert not test.update({m: (step, lp.process(step)[-1])})[m][0]
+    test.reset(m)
     lp.reset()
-    assert test.update(step, lp.process(step)[-1])[0]  # a new start at the new value
+    assert test.update({m: (step, lp.process(step)[-1])})[m][0]  # a new start at the new value
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 2), st.integers(1, 8)), min_size=1, max_size=120))
+def test_a_member_does_not_depend_on_the_other_members(schedule):
+    """Members updated together in one group give what each gives alone: per member the
+    same samples, whoever else is updated, restarted or idle at that tick."""
+    rng = np.random.default_rng(len(schedule))
+    lp = StreamingLowPass(10.0, RATE, 2)
+    joint = SettlingGroup(RATE, lp.group_delay_s)
+    alone = [SettlingGroup(RATE, lp.group_delay_s) for _ in range(3)]
+    widths = (3, 3, 4)
+    floors = [np.full(w, 0.01 * (k + 1)) for k, w in enumerate(widths)]
+    members = [joint.add(f) for f in floors]
+    singles = [a.add(f) for a, f in zip(alone, floors, strict=True)]
+    level = np.array([20.0, -300.0, 4000.0, 1.0])
+    for tick, (who, n) in enumerate(schedule):
+        blocks = {}
+        for k in range(3):
+            if k == who and tick % 7 == 3:  # a restart of one member
+                joint.reset(members[k])
+                alone[k].reset(singles[k])
+            if (k + tick) % 4 == 0:
+                continue  # idle this tick
+            raw = level[: widths[k]] + rng.normal(size=(n if k == who else 5, widths[k]))
+            blocks[k] = (raw, raw[-1] + 0.5 * rng.normal(size=widths[k]))
+        if not blocks:
+            continue
+        together = joint.update({members[k]: b for k, b in blocks.items()})
+        for k, b in blocks.items():
+            np.testing.assert_array_equal(
+                together[members[k]], alone[k].update({singles[k]: b})[singles[k]]
+            )

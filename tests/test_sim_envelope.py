@@ -12,8 +12,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from sim.envelope import STEP_T, Run
-from sim.envelope_checks import check_e4, check_e6
+from sim.envelope import STEP_T, WARM_UP_S, Job, Run, execute
+from sim.envelope_checks import check_e4, check_e6, e2_bound, low_mu, within
 from sim.envelope_drives import Offsets, Point, Segment, drive_truth, ramps, sampled, solve_points
 from sim.envelope_run import Ticks
 from sim.sensors import NOISE_TYPES
@@ -64,11 +64,32 @@ def test_the_old_2_deg_gate_misses_the_low_mu_band(report):
 
 
 def test_uncorrected_drive_force_error_is_measured(report):
-    # Fx at the carcass offset Fy/KCL: about 0.1 in mu at mu = 1, |Fx|/Fz = 0.05 uncorrected
+    # Fx at the carcass offset Fy/KCL: about 0.1 in mu at mu = 1, |Fx|/Fz = 0.04 uncorrected
     _, data = report
-    (old,) = _points(data, family="grid", config="old", noise=1.0, fx_fz=0.05, mu=1.0)
+    (old,) = _points(data, family="grid", config="old", noise=1.0, fx_fz=0.04, mu=1.0)
     assert old["p99_abs_err"] > 0.05
-    assert data["combined_slip"]["uncorrected_p99_abs_err"]["0.05"] == old["p99_abs_err"]
+    assert data["combined_slip"]["uncorrected_p99_abs_err"]["0.04"] == old["p99_abs_err"]
+
+
+def test_drive_force_at_the_shipped_fx_max_is_served(report):
+    # the grid's level 0.04 equals the shipped gate: E3 judges VALID driven ticks
+    _, data = report
+    (new,) = _points(data, family="grid", config="new", noise=1.0, fx_fz=0.04, mu=1.0)
+    assert new["valid_ticks"] > 20 and new["p99_abs_err"] <= new["bound"]
+
+
+def test_the_service_is_configured_for_the_tyres_wear():
+    # the worn tyre's contact is 11 % shorter than the new one's (Table 1): configured for
+    # a new tyre, the estimate near the conditioning limit is far off; configured worn, it
+    # is recovered as the new tyre is (within 0.005, see the noise-free test above)
+    pt = Point("faithful", 1.0, 0.0, 4000.0, wear="worn")
+    (c,) = solve_points([pt])
+    segs = tuple(ramps([c], 1.5, WARM_UP_S))
+    errs = {}
+    for wear in ("", "new"):
+        (r,) = execute(Job("variant", ("worn",), (pt,), segs, 0.0, "new", configured_wear=wear))
+        errs[wear] = float(np.max(np.abs(r.err[r.ticks.valid])))
+    assert errs[""] <= 0.005 < e2_bound("faithful", 1.0) < errs["new"]
 
 
 def test_drive_force_points_hold_their_fx_and_sensor_errors_are_applied():
@@ -128,6 +149,35 @@ def test_calibration_shares_of_gaussian_errors_are_the_normal_ones():
     assert not chk.passed and "not run: white x0.5" in chk.finding
     every = [replace(noisy, kind=k, noise=lvl) for k in NOISE_TYPES for lvl in (0.5, 1.0, 2.0)]
     assert check_e4([*every, clean])[0].passed
+
+
+def test_a_tie_counts_half_within():
+    # decoded errors are multiples of 0.001 and k mu_std of 0.002: an error exactly at the
+    # limit is as likely inside as outside it
+    d = np.array([0.0, 0.001, -0.002, 0.003])
+    std = np.full(4, 0.002)
+    assert within(d, std, 1.0) == pytest.approx((1 + 1 + 0.5 + 0) / 4)
+    assert within(d, std, 2.0) == 1.0
+    assert math.isnan(within(d[:0], std[:0], 1.0))
+
+
+def test_low_mu_names_the_lowest_mu_served():
+    def row(mu: float, err: float) -> dict[str, Any]:
+        b = e2_bound("faithful", mu)
+        return {
+            "family": "low_mu",
+            "mu": mu,
+            "label": f"mu={mu:g}",
+            "valid_ticks": 50,
+            "p99_abs_err": err * b,
+            "bound": b,
+        }
+
+    # mu 0.3 fails, 0.2 passes: 0.2 is not the lowest served, since 0.3 above it is not
+    chk, info = low_mu([row(0.2, 0.5), row(0.3, 1.5), row(0.5, 0.9)])
+    assert info["lowest_mu_served"] == 0.5 and not chk.passed
+    chk, info = low_mu([row(0.2, 0.5), row(0.3, 0.8)])
+    assert info["lowest_mu_served"] == 0.2 and chk.passed
 
 
 def test_tracking_check_times_the_first_close_estimate():

@@ -17,7 +17,7 @@ from estimator.tare import (
     calibration_toml,
     tare,
 )
-from replay.logs import write_log
+from replay.io import write_log
 from tiremu.cli import main
 
 TRUE = {"fx": 12.0, "fy": -35.0, "fz": 80.0, "mx": 2.5, "my": -1.5, "mz": 0.8}

@@ -15,7 +15,7 @@ import argparse
 import numpy as np
 
 from estimator import EstimatorConfig, Status, brush_forces, estimate, sliding_limit_angle
-from tiremu.cli import UsageError
+from tiremu.exit_codes import OK, UsageError
 
 FZ_N = 4000.0
 A_M = 0.0555
@@ -77,4 +77,4 @@ def print_table(args: argparse.Namespace) -> int:
         "(x_pa -> 1/3, kappa_x large): the same sensor noise spreads it widely, so the gates "
         "hold it back; in full sliding mu = |Fy|/Fz is reported as a lower bound."
     )
-    return 0
+    return OK

@@ -14,10 +14,7 @@ from collections.abc import Sequence
 from typing import NamedTuple
 
 from tiremu import __version__
-
-
-class UsageError(Exception):
-    """Bad input from the user: printed as one line, exit status 2."""
+from tiremu.exit_codes import INTERRUPTED, OK, USAGE, CommandError
 
 
 class Subcommand(NamedTuple):
@@ -78,6 +75,15 @@ SUBCOMMANDS: tuple[Subcommand, ...] = (
 
 
 def _build_parser(argv: Sequence[str]) -> tuple[argparse.ArgumentParser, Subcommand | None]:
+    """The top-level parser with the arguments of the subcommand ``argv`` names."""
+    parser, chosen, _ = _parsers(argv)
+    return parser, chosen
+
+
+def _parsers(
+    argv: Sequence[str],
+) -> tuple[argparse.ArgumentParser, Subcommand | None, argparse.ArgumentParser | None]:
+    """The top-level parser, the subcommand ``argv`` names and that subcommand's parser."""
     parser = argparse.ArgumentParser(
         prog="tiremu",
         description="Tire-road friction potential (mu) from wheel forces, moments and slip.",
@@ -85,31 +91,56 @@ def _build_parser(argv: Sequence[str]) -> tuple[argparse.ArgumentParser, Subcomm
     parser.add_argument("--version", action="version", version=f"tiremu {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     chosen = next((c for c in SUBCOMMANDS if c.name in argv[:1]), None)
+    chosen_parser = None
     for command in SUBCOMMANDS:
         p = sub.add_parser(command.name, help=command.help, description=command.help)
         if command is chosen:
             getattr(importlib.import_module(command.module), command.add_arguments)(p)
-    return parser, chosen
+            chosen_parser = p
+    return parser, chosen, chosen_parser
+
+
+def parse(argv: Sequence[str]) -> tuple[argparse.Namespace, Subcommand | None]:
+    """Parse ``argv`` (``None``: no subcommand given). A subcommand's positionals (a log,
+    ``LOGCH=BUS`` mappings) and its options may come in any order, unless it has
+    subcommands of its own (``sim``)."""
+    parser, chosen, sub = _parsers(argv)
+    if chosen is None or sub is None:
+        return parser.parse_args(argv), None
+    rest = list(argv[1:])
+    args = sub.parse_intermixed_args(rest) if _intermixable(sub) else sub.parse_args(rest)
+    args.command = chosen.name
+    return args, chosen
+
+
+def _intermixable(parser: argparse.ArgumentParser) -> bool:
+    """Whether argparse can parse ``parser``'s arguments intermixed: no nested
+    subcommands, no REMAINDER, no exclusive group holding a positional."""
+    if any(a.nargs in (argparse.PARSER, argparse.REMAINDER) for a in parser._actions):
+        return False
+    return all(
+        all(a.option_strings for a in g._group_actions) for g in parser._mutually_exclusive_groups
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``tiremu`` console script."""
+    """Entry point of the ``tiremu`` console script; returns the exit status
+    (tiremu.exit_codes)."""
     args_list = list(sys.argv[1:] if argv is None else argv)
-    parser, chosen = _build_parser(args_list)
-    args = parser.parse_args(args_list)
+    args, chosen = parse(args_list)
     if chosen is None:
-        parser.print_help()
-        return 2
+        _build_parser(args_list)[0].print_help()
+        return USAGE
     run = getattr(importlib.import_module(chosen.module), chosen.run)
     try:
         return int(run(args))
-    except UsageError as err:
+    except CommandError as err:  # UsageError, a bus that cannot be opened, ...
         print(f"tiremu {chosen.name}: error: {err}", file=sys.stderr)
-        return 2
+        return err.code
     except BrokenPipeError:
-        return 0
+        return OK
     except KeyboardInterrupt:
-        return 130
+        return INTERRUPTED
 
 
 if __name__ == "__main__":

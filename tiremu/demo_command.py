@@ -8,7 +8,8 @@ frames like any receiver would (E2E checked), prints one line per simulated seco
 the surface and the true and estimated mu, then the error per surface, and leaves
 ``demo.mcap`` (the service's recording, for Foxglove) and ``demo.png``. With
 ``--interface socketcan --channel vcan0`` the feeder runs as its own process on a real
-bus, in real time.
+bus, in real time. The bus options (replay.bus_options) apply to the feeder and the
+reader; the service takes the interface, channel, bit rate and FD setting from them.
 """
 
 from __future__ import annotations
@@ -27,10 +28,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from replay.bus_options import add_bus_arguments, bus_settings
-from tiremu.cli import UsageError
+from replay.bus_options import add_bus_arguments, bus_settings, open_bus
+from tiremu.exit_codes import OK, UsageError
 
 if TYPE_CHECKING:
+    import can
+
     from daemon.config import ServiceConfig
     from replay.feed import Drive
     from sim.scenarios import Surface
@@ -107,7 +110,13 @@ def run(args: argparse.Namespace) -> int:
     except ConfigError as err:
         raise UsageError(str(err)) from None
     buses = {
-        n: dataclasses.replace(b, interface=args.interface, channel=channel)
+        n: dataclasses.replace(
+            b,
+            interface=args.interface,
+            channel=channel,
+            bitrate=bus.get("bitrate") or b.bitrate,
+            fd=bool(bus.get("fd")) or b.fd,
+        )
         for n, b in config.buses.items()
     }
     config = dataclasses.replace(config, buses=buses)
@@ -136,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
             segments[0].replace(mcap_path)
     note = timing_note(missed, ticks, _timeouts(seen, drive))
     _summary(seen, drive, out_dir / "demo.png", mcap_path, config.gates.alpha_min_deg, note)
-    return 0
+    return OK
 
 
 class ScaledClock:
@@ -159,8 +168,6 @@ def _run(
     tmp: Path,
     args: argparse.Namespace,
 ) -> tuple[Seen, int, int]:
-    import can
-
     from daemon.notify import Notifier
     from daemon.recording import Recorder
     from daemon.service import Service
@@ -175,6 +182,7 @@ def _run(
     db = load_reference()
     est_ids = {w.estimate_id: w for w in config.wheels}
     receivers = {fid: E2EReceiver(w.data_id) for fid, w in est_ids.items()}
+    listener = open_bus(args, channel=channel)  # BusOpenError: exit status BUS_UNAVAILABLE
     recorder = Recorder(
         tmp,
         prefix="demo",
@@ -184,7 +192,6 @@ def _run(
     recorder.start()
     clock = ScaledClock(speed)
     service = Service(config, clock=clock, speed=speed, notifier=Notifier(None), recorder=recorder)
-    listener = can.Bus(interface=args.interface, channel=channel)
     run_s = float(drive.t[-1]) + 0.5
     service_thread = threading.Thread(
         target=service.run, kwargs={"duration_s": run_s + 1.0}, daemon=True
@@ -195,7 +202,7 @@ def _run(
     if virtual:
         feeder = threading.Thread(
             target=_feed,
-            args=(args.interface, channel, drive, speed, anchor, DeadlineScheduler),
+            args=(open_bus(args, channel=channel), drive, speed, anchor, DeadlineScheduler),
             daemon=True,
         )
         feeder.start()
@@ -207,10 +214,7 @@ def _run(
                 "-m",
                 "tiremu",
                 "feed",
-                "--interface",
-                args.interface,
-                "--channel",
-                channel,
+                *_bus_argv(args, channel),
                 "--seed",
                 str(args.seed),
                 "--wheels",
@@ -278,17 +282,29 @@ def timing_note(missed: int, ticks: int, timeouts: int) -> str:
     )
 
 
+def _bus_argv(args: argparse.Namespace, channel: str) -> list[str]:
+    """The bus options of ``args`` (but not its filters) for ``tiremu feed``."""
+    s = bus_settings(args)
+    argv = ["--interface", str(s["interface"]), "--channel", channel]
+    if s.get("bitrate"):
+        argv += ["--bitrate", str(s["bitrate"])]
+    if s.get("fd"):
+        argv.append("--fd")
+    if s.get("data_bitrate"):
+        argv += ["--data-bitrate", str(s["data_bitrate"])]
+    extra = getattr(args, "bus_kwargs", None) or {}
+    if extra:
+        argv += ["--bus-kwargs", *(f"{k}={v}" for k, v in extra.items())]
+    return argv
+
+
 def _feed(
-    interface: str,
-    channel: str,
+    bus: can.BusABC,
     drive: Drive,
     speed: float,
     anchor: dict[str, int],
     scheduler_cls: Any,
 ) -> None:
-    import can
-
-    bus = can.Bus(interface=interface, channel=channel)
     sched = scheduler_cls(speed=speed, max_gap_s=None)
     for msg in drive.messages():
         deadline = sched.wait(msg.timestamp)

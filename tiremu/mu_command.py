@@ -17,7 +17,7 @@ from estimator import Estimate, EstimatorConfig, estimate
 from estimator.axes import AxisMap
 from estimator.corrected import estimate_skewed
 from estimator.status import Status
-from tiremu.cli import UsageError
+from tiremu.exit_codes import OK, UsageError
 from tiremu.outputs import add_force_argument, check_output
 
 INPUT_COLUMNS = ("Fy", "Fz", "Mz", "a")
@@ -88,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
     result = _estimate(fy, fz, mz, np.array([args.a]), np.array([args.epsilon]), config)
     for name, value in zip(OUTPUT_COLUMNS, _row_fields(result, 0), strict=True):
         print(f"{name:8s} {value if value else 'nan'}")
-    return 0
+    return OK
 
 
 def _to_internal(
@@ -182,7 +182,7 @@ def _run_csv(path: Path, output: Path | None, axes: AxisMap, config: EstimatorCo
     width = len(names)
     if output is None:
         _write_rows(sys.stdout, header, rows, width, result)
-        return 0
+        return OK
     part = output.with_name(output.name + ".part")
     try:
         with part.open("w", newline="") as f:
@@ -193,7 +193,7 @@ def _run_csv(path: Path, output: Path | None, axes: AxisMap, config: EstimatorCo
     counts = np.bincount(result.status, minlength=len(Status))
     summary = ", ".join(f"{counts[s]} {s.word}" for s in Status if counts[s])
     print(f"tiremu mu: {len(rows)} rows -> {output} ({summary or 'no rows'})", file=sys.stderr)
-    return 0
+    return OK
 
 
 def _write_rows(

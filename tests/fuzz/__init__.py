@@ -65,7 +65,7 @@ def tools(fmt: str) -> tuple[str, ...]:
 def valid_log(directory: Path, fmt: str) -> Path:
     """A valid log of a short simulated drive (all wheel inputs) in format ``fmt``."""
     from replay.feed import FeedOptions, simulate
-    from replay.logs import write_log
+    from replay.io import write_log
 
     msgs = simulate(FeedOptions(seed=0, duration=0.3)).messages(channel="can0")
     path = directory / f"valid{fmt}"
@@ -220,7 +220,7 @@ def _mcap_items(path: Path, item: Callable[[str, int, bytes], Any]) -> list[Any]
 
 def _frames(path: Path) -> list[tuple[Any, ...]]:
     """The frames tiremu's reader gives up to any damage (the parent's view)."""
-    from replay.logs import LogError, read_log
+    from replay.io import LogError, read_log
 
     got: list[tuple[Any, ...]] = []
     with contextlib.suppress(LogError):

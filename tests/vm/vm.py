@@ -10,6 +10,10 @@ Standard library only (runs before anything heavy is imported). Subcommands:
     the project's virtual environment is used as it is. The exit status and a junit XML
     (``build/socketcan-junit.xml``) come back through the shared file system. Where neither
     is possible, it prints ONE line saying why and exits 0.
+``systemd [PYTEST ARGS]``  (``make test-systemd``)
+    Boots systemd as PID 1 in the VM, with two kvaser_pci CAN controllers (can0, can1),
+    and runs tests/vm/test_systemd_guest.py there: the service installed as
+    systemd/README.md says, then checked under systemd. Skipped (one line) without the VM.
 ``shell [CMD]``  (``make vm-shell CMD="..."``; without arguments, ``$CMD``)
     Runs a shell command in the VM (cwd: the project), with vcan0 up; exits with its status.
 ``fetch``
@@ -46,6 +50,8 @@ HERE = Path(__file__).resolve().parent
 CACHE = Path(os.environ.get("TIREMU_VM_CACHE", "/var/cache/tiremu-vm"))
 BUILD = ROOT / "build"
 JUNIT = BUILD / "socketcan-junit.xml"
+SYSTEMD_JUNIT = BUILD / "systemd-junit.xml"
+GUEST_OUT = "/tiremu-out"  # the out dir inside the systemd VM (tests/vm/init_systemd)
 QEMU = "qemu-system-x86_64"
 TIMEOUT_S = float(os.environ.get("TIREMU_VM_TIMEOUT", "1500"))
 # insmod order (each needs the ones before it; docs/socketcan-vm.md)
@@ -66,7 +72,11 @@ MODULES = [
     "can-dev",
     "vcan",
 ]
+# the systemd VM's extras (tests/vm/init_systemd): overlayfs and the kvaser_pci controllers
+SYSTEMD_MODULES = ["overlay", "sja1000", "kvaser_pci"]
 LOUD = "=" * 8
+# systemd in the VM: no boot status noise on the console, the journal not echoed there
+SYSTEMD_CMDLINE = "systemd.show_status=error systemd.journald.forward_to_console=0"
 
 
 def say(text: str) -> None:
@@ -92,9 +102,9 @@ def find_kernel(cache: Path = CACHE) -> Kernel | None:
         found = {}
         for path in tree.rglob("*.ko"):
             name = path.name.removesuffix(".ko")
-            if name in MODULES:
+            if name in MODULES or name in SYSTEMD_MODULES:
                 found[name] = path
-        if set(found) == set(MODULES):
+        if set(found) == set(MODULES) | set(SYSTEMD_MODULES):
             return Kernel(Path(vmlinuz), found, version)
     return None
 
@@ -129,6 +139,41 @@ def fetch(cache: Path = CACHE) -> int:
     return 0 if find_kernel(cache) is not None else 1
 
 
+def _systemd_version() -> str | None:
+    out = subprocess.run(
+        ["dpkg-query", "-W", "-f", "${Version}", "systemd"], capture_output=True, text=True
+    )
+    return out.stdout.strip() or None if out.returncode == 0 else None
+
+
+def find_udev(cache: Path = CACHE) -> Path | None:
+    """The unpacked udev package of the host's systemd version (the systemd VM needs udevd:
+    systemd-networkd waits for it to announce each link), or None."""
+    version = _systemd_version()
+    tree = cache / f"udev-{version}"
+    return tree if version and (tree / "bin" / "udevadm").is_file() else None
+
+
+def fetch_udev(cache: Path = CACHE) -> int:
+    """apt-get download + dpkg -x of udev at the version of the host's systemd."""
+    version = _systemd_version()
+    if version is None:
+        say("no systemd package on this host: no systemd VM")
+        return 1
+    if find_udev(cache) is not None:
+        say(f"udev {version} already in {cache}")
+        return 0
+    cache.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=cache) as tmp:
+        subprocess.run(["apt-get", "download", "-q", f"udev={version}"], cwd=tmp, check=True)
+        (deb,) = glob.glob(os.path.join(tmp, "*.deb"))
+        unpack = Path(tmp) / "unpacked"
+        subprocess.run(["dpkg", "-x", deb, str(unpack)], check=True)
+        unpack.rename(cache / f"udev-{version}")
+    say(f"udev {version} unpacked into {cache}")
+    return 0
+
+
 def _is_static_elf(path: Path) -> bool:
     """True for an ELF executable without a program interpreter (statically linked)."""
     data = path.read_bytes()
@@ -145,9 +190,16 @@ def _is_static_elf(path: Path) -> bool:
 
 
 def build_initrd(kernel: Kernel, busybox: Path) -> Path:
-    """A newc cpio: static busybox as the shell, tests/vm/init, the modules (cached)."""
+    """A newc cpio: static busybox as the shell, the two inits, the modules (cached).
+
+    ``/init`` (tests/vm/init) runs a shell script; ``/init_systemd`` (kernel command line
+    ``rdinit=/init_systemd``) boots systemd.
+    """
     init = (HERE / "init").read_bytes()
-    key = hashlib.sha256(init + busybox.read_bytes() + str(kernel.vmlinuz).encode()).hexdigest()
+    init_systemd = (HERE / "init_systemd").read_bytes()
+    key = hashlib.sha256(
+        init + init_systemd + busybox.read_bytes() + str(kernel.vmlinuz).encode()
+    ).hexdigest()
     cached = CACHE / f"initrd-{kernel.version}-{key[:12]}.cpio"
     if cached.is_file():
         return cached
@@ -156,8 +208,9 @@ def build_initrd(kernel: Kernel, busybox: Path) -> Path:
         (stage / "bin").mkdir()
         (stage / "modules").mkdir()
         shutil.copy(busybox, stage / "bin" / "busybox")
-        (stage / "init").write_bytes(init)
-        (stage / "init").chmod(0o755)
+        for name, text in (("init", init), ("init_systemd", init_systemd)):
+            (stage / name).write_bytes(text)
+            (stage / name).chmod(0o755)
         for name, path in kernel.modules.items():
             shutil.copy(path, stage / "modules" / f"{name}.ko")
         files = subprocess.run(["find", "."], cwd=stage, capture_output=True, check=True).stdout
@@ -219,8 +272,20 @@ def vm_missing() -> list[str]:
 
 
 # -- running the VM ---------------------------------------------------------------------
-def run_vm(script: str, timeout_s: float = TIMEOUT_S, out: Path | None = None) -> tuple[int, Path]:
-    """Boot the VM, run ``script`` (sh) in it; return its exit status and the out dir."""
+def run_vm(
+    script: str,
+    timeout_s: float = TIMEOUT_S,
+    out: Path | None = None,
+    systemd: bool = False,
+    cmdline: str = "",
+) -> tuple[int, Path]:
+    """Boot the VM, run ``script`` (sh) in it; return its exit status and the out dir.
+
+    ``systemd``: boot systemd as PID 1 (tests/vm/init_systemd) on an overlay of the host's
+    root (read only) with two kvaser_pci CAN controllers on one virtual bus; ``script``
+    then runs as a unit and the out dir is shared read-write as /tiremu-out. ``cmdline``:
+    more of the kernel command line.
+    """
     kernel = find_kernel()
     if kernel is None:
         raise SystemExit(f"tiremu-vm: no kernel under {CACHE}; run: python3 tests/vm/vm.py fetch")
@@ -228,9 +293,22 @@ def run_vm(script: str, timeout_s: float = TIMEOUT_S, out: Path | None = None) -
     BUILD.mkdir(exist_ok=True)
     out = out or Path(tempfile.mkdtemp(prefix="vm-", dir=BUILD))
     (out / "cmd.sh").write_text(script)
-    append = (
+    kernel_args = (
         f"console=ttyS0 quiet loglevel=3 panic=-1 tiremu.guest={HERE / 'guest.sh'} tiremu.out={out}"
-    )
+        f" {cmdline}"
+    ).strip()
+    root_fs = "local,id=r,path=/,security_model=none,multidevs=remap"
+    extra: list[str] = []
+    if systemd:
+        kernel_args += f" rdinit=/init_systemd {SYSTEMD_CMDLINE}"
+        root_fs += ",readonly=on"
+        extra = [
+            "-fsdev", f"local,id=o,path={out},security_model=none",
+            "-device", "virtio-9p-pci,fsdev=o,mount_tag=tiremuout",
+            "-object", "can-bus,id=cb0",
+            "-device", "kvaser_pci,canbus=cb0",
+            "-device", "kvaser_pci,canbus=cb0",
+        ]  # fmt: skip
     cmd = [
         QEMU,
         "-accel", "tcg,thread=multi",
@@ -244,9 +322,10 @@ def run_vm(script: str, timeout_s: float = TIMEOUT_S, out: Path | None = None) -
         "-nic", "none",
         "-kernel", str(kernel.vmlinuz),
         "-initrd", str(initrd),
-        "-fsdev", "local,id=r,path=/,security_model=none,multidevs=remap",
+        "-fsdev", root_fs,
         "-device", "virtio-9p-pci,fsdev=r,mount_tag=hostroot",
-        "-append", append,
+        *extra,
+        "-append", kernel_args,
     ]  # fmt: skip
     t0 = time.monotonic()
     proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE)
@@ -343,6 +422,63 @@ def suite(pytest_args: list[str]) -> int:
     return status
 
 
+def systemd(pytest_args: list[str]) -> int:
+    """tests/vm/test_systemd_guest.py in a VM that boots systemd (``make test-systemd``).
+
+    The wheel of the checkout is built here (the guest has no network); the guest installs
+    it as systemd/README.md says. ``TIREMU_UNIT_BREAK`` passes through (a deliberately
+    broken unit must make the test fail: see the test's docstring).
+    """
+    missing = vm_missing()
+    udev = find_udev()
+    if udev is None:
+        missing.append(f"udev of the host's systemd under {CACHE} (python3 tests/vm/vm.py fetch)")
+    if missing:
+        print(f"{LOUD} SYSTEMD VM TEST SKIPPED: missing {'; '.join(missing)} {LOUD}", flush=True)
+        return 0
+    t0 = time.monotonic()
+    BUILD.mkdir(exist_ok=True)
+    out = Path(tempfile.mkdtemp(prefix="vm-systemd-", dir=BUILD))
+    subprocess.run(
+        [_venv_python(), "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation",
+         "-w", str(out), str(ROOT)],
+        check=True,
+    )  # fmt: skip
+    junit = out / "junit.xml"
+    args = " ".join(
+        shlex.quote(a)
+        for a in [
+            "-s",
+            "-p",
+            "no:cacheprovider",
+            "tests/vm/test_systemd_guest.py",
+            f"--junitxml={GUEST_OUT}/junit.xml",
+            *pytest_args,
+        ]
+    )
+    breaks = os.environ.get("TIREMU_UNIT_BREAK", "")
+    script = (
+        f"cd {shlex.quote(str(ROOT))} || exit 1\n"
+        f"export TIREMU_SYSTEMD_VM=1 TIREMU_UNIT_BREAK={shlex.quote(breaks)} "
+        "PYTHONUNBUFFERED=1 HOME=/root LANG=C.UTF-8\n"
+        f"{shlex.quote(_venv_python())} -m pytest {args}\n"
+        f"echo $? > {GUEST_OUT}/status\n"
+        "sync\n"
+        "systemctl --no-block poweroff\n"
+    )
+    say("booting systemd in a QEMU/TCG VM for tests/vm/test_systemd_guest.py")
+    # under TCG on a busy host one run took more than 25 min (the suite's default timeout)
+    timeout_s = float(os.environ.get("TIREMU_VM_TIMEOUT", "3600"))
+    status, out = run_vm(
+        script, timeout_s=timeout_s, out=out, systemd=True, cmdline=f"tiremu.udev={udev}"
+    )
+    if junit.is_file():
+        shutil.copy(junit, SYSTEMD_JUNIT)
+    say(f"systemd VM test: {junit_summary(junit)}; {time.monotonic() - t0:.0f} s wall")
+    shutil.rmtree(out, ignore_errors=True)
+    return status
+
+
 def shell(command: str) -> int:
     if vm_missing():
         say(f"cannot start the VM: missing {'; '.join(vm_missing())}")
@@ -373,11 +509,13 @@ def main(argv: list[str]) -> int:
     cmd, rest = argv[0], argv[1:]
     if cmd == "suite":
         return suite(rest)
+    if cmd == "systemd":
+        return systemd(rest)
     if cmd == "shell":
         default = "uname -a; ip -details link show vcan0"
         return shell(" ".join(rest) or os.environ.get("CMD") or default)
     if cmd == "fetch":
-        return fetch()
+        return fetch() or fetch_udev()
     if cmd == "check":
         return check()
     print(f"unknown subcommand {cmd!r}\n{__doc__}", file=sys.stderr)

@@ -1,6 +1,6 @@
 """What a log reader may emit: frame validity and the explicit limits of every reader.
 
-Every reader of :mod:`replay.logs` checks each frame before it yields it; a frame that
+Every reader of :mod:`replay.io` checks each frame before it yields it; a frame that
 fails is damage (the reader stops there, or skips it when tolerant), never output. A
 valid frame has:
 
@@ -20,8 +20,11 @@ from __future__ import annotations
 import math
 from typing import Final
 
+import can
 import numpy as np
 from numpy.typing import NDArray
+
+from replay.io.frames import FrameArray
 
 __all__ = [
     "FD_LENGTHS",
@@ -32,6 +35,7 @@ __all__ = [
     "RateLimit",
     "bad_rows",
     "frame_problem",
+    "message_problem",
 ]
 
 MAX_LINE_BYTES: Final = 65536  # a text log line, newline included
@@ -71,24 +75,24 @@ def frame_problem(
     return None
 
 
-def bad_rows(
-    t: NDArray[np.float64],
-    ident: NDArray[np.uint32],
-    extended: NDArray[np.bool_],
-    error: NDArray[np.bool_],
-    remote: NDArray[np.bool_],
-    fd: NDArray[np.bool_],
-    length: NDArray[np.uint8],
-) -> NDArray[np.bool_]:
-    """Which rows of frame columns are not valid (:func:`frame_problem` vectorised).
+def message_problem(msg: can.Message) -> str | None:
+    """Why a python-can message may not be emitted (:func:`frame_problem`), or ``None``."""
+    n = 0 if msg.data is None else len(msg.data)
+    return frame_problem(
+        float(msg.timestamp), msg.arbitration_id, msg.is_extended_id, msg.is_error_frame,
+        msg.is_remote_frame, msg.is_fd, msg.dlc, n,
+    )  # fmt: skip
 
-    ``length`` is the payload length (a remote frame's: its DLC).
-    """
+
+def bad_rows(frames: FrameArray) -> NDArray[np.bool_]:
+    """Which frames are not valid (:func:`frame_problem` vectorised; the payload length
+    is ``dlc``, a remote frame's its DLC)."""
+    remote, fd = frames.remote, frames.fd
     with np.errstate(invalid="ignore"):
-        bad = ~((t >= 0.0) & (t <= MAX_TIMESTAMP_S))  # NaN fails both
-    limit = np.where(extended | error, 0x1FFFFFFF, 0x7FF)
-    bad |= ident.astype(np.int64) > limit
-    n = length.astype(np.intp)
+        bad = ~((frames.t >= 0.0) & (frames.t <= MAX_TIMESTAMP_S))  # NaN fails both
+    limit = np.where(frames.extended | frames.error, 0x1FFFFFFF, 0x7FF)
+    bad |= frames.id.astype(np.int64) > limit
+    n = frames.dlc.astype(np.intp)
     bad |= remote & (fd | (n > 8))
     bad |= ~remote & fd & ~_FD_OK[np.minimum(n, 64)]
     bad |= ~remote & ~fd & (n > 8)

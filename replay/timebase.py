@@ -1,0 +1,70 @@
+"""The time base of outputs for people (docs/can-interface.md section 1, "People see wall
+time"): wall-clock time, with the monotonic time alongside as ``t_mono_ns``.
+
+A tiremu recording holds both clocks for its records: :class:`WallClock` maps its
+monotonic instants to wall time through the (t_mono_ns, log_time) pairs of its ticks and
+events. Any other log has one clock: its timestamps are both the wall time and (for
+offline estimation) the monotonic time base. Timestamps before 2000 are relative (seconds
+from some start, not the epoch).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import Any, Final
+
+import numpy as np
+from numpy.typing import NDArray
+
+EPOCH_MIN_S: Final = 946_684_800.0  # 2000-01-01: earlier log times are relative
+
+
+def is_relative(t_s: float) -> bool:
+    """Whether a log timestamp is relative (before 2000), not wall-clock time."""
+    return t_s < EPOCH_MIN_S
+
+
+def relative_note(command: str, log: object, t_s: float) -> str:
+    """The one-line note for a log whose timestamps are relative."""
+    return (
+        f"tiremu {command}: note: {log}: the timestamps are relative (the first is "
+        f"{t_s:.6f} s), not wall-clock time: the output's times are the log's"
+    )
+
+
+class WallClock:
+    """Monotonic -> wall time of a recording, from (t_mono_ns, wall ns) pairs (at most one
+    per instant: the last given).
+
+    An instant takes the offset (wall - monotonic) of the latest pair at or before it (the
+    first pair's before all of them), in integer nanoseconds, so a pair's own instant maps
+    exactly to its wall time and a wall-clock step takes effect where it was recorded.
+    """
+
+    def __init__(self, pairs: Iterable[tuple[int, int]]) -> None:
+        ordered = sorted(dict(pairs).items())
+        self._mono = np.array([m for m, _ in ordered], np.int64)
+        self._offset = np.array([w - m for m, w in ordered], np.int64)
+
+    @classmethod
+    def from_records(cls, records: Iterable[Any]) -> WallClock:
+        """The pairs of a recording's ticks (``replay.mcap_reader.Record``), the instants
+        of the estimates; of its events if it has no tick."""
+        from daemon import mcap_format as fmt
+
+        pairs: dict[str, list[tuple[int, int]]] = {fmt.TICK_TOPIC: [], fmt.EVENTS_TOPIC: []}
+        for r in records:
+            if r.topic in pairs and "t_mono_ns" in r.data:
+                pairs[r.topic].append((int(r.data["t_mono_ns"]), int(r.log_time)))
+        return cls(pairs[fmt.TICK_TOPIC] or pairs[fmt.EVENTS_TOPIC])
+
+    def __bool__(self) -> bool:
+        return bool(self._mono.size)
+
+    def wall_ns(self, mono_ns: NDArray[np.int64]) -> NDArray[np.int64]:
+        """Wall time [ns since the epoch] of monotonic instants; unchanged without pairs."""
+        mono = np.asarray(mono_ns, np.int64)
+        if not self._mono.size:
+            return mono.copy()
+        k = np.clip(np.searchsorted(self._mono, mono, side="right") - 1, 0, None)
+        return mono + self._offset[k]

@@ -1,0 +1,464 @@
+"""The service as deployed: systemd as PID 1, systemd/README.md followed as a script.
+
+Runs only inside the VM that ``tests/vm/vm.py systemd`` (``make test-systemd``) boots:
+systemd 252 as PID 1 on an overlay of the host's root, two kvaser_pci controllers (can0,
+can1: the sja1000 driver, a 10-frame transmit queue) on one virtual CAN bus, as root.
+The tests run in file order and share the installed service:
+
+1. the README's shell blocks of sections 1-5, each line a command, with the substitutions
+   of :data:`SUBSTITUTE` (the guest has no network; the test's users and config);
+2. networkd brings can0 up at the configured bit rate;
+3. ``systemctl start`` returns once READY=1 came; EST frames with valid E2E on can1 while
+   a feeder sends the inputs on can1; the main PID stays (watchdog pings arrive);
+4. nothing listens on a port; ``systemd-analyze security`` (online) <= 1.5;
+5. warnings reach the journal at priority warning (``journalctl -p warning``);
+6. watchdog: ``kill -STOP`` of the main PID, systemd kills and restarts it within
+   WatchdogSec + RestartSec (+ the measured time the killed process took to exit), the
+   E2E counter restarts at 0, the journal says why;
+7. ``systemctl stop`` within the stop timeout leaves a finished MCAP in the
+   StateDirectory, readable by a member of tiremu-operators, not by another user;
+   nothing else written by the service outside it;
+8. a broken config leaves the unit failed with one journal line naming the key; a
+   restart after a config change takes the new config.
+
+``TIREMU_UNIT_BREAK`` breaks the installation on purpose (the test must then fail):
+``af_can`` removes AF_CAN from RestrictAddressFamilies=, ``watchdog`` keeps the installed
+service from sending WATCHDOG=1.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import re
+import signal
+import statistics
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from tests.socketcan import harness as h
+
+pytestmark = [
+    pytest.mark.socketcan,
+    pytest.mark.skipif(
+        os.environ.get("TIREMU_SYSTEMD_VM") != "1",
+        reason="runs in the systemd VM only (make test-systemd)",
+    ),
+]
+
+ROOT = Path(__file__).resolve().parents[2]
+README = ROOT / "systemd" / "README.md"
+OUT = Path("/tiremu-out")  # shared with the host (tests/vm/init_systemd)
+UPPER = Path("/tiremu-upper/upper")  # everything the guest wrote to its root
+WORK = Path("/root/systemd-test")
+VENV_SITE = Path("/opt/tiremu/lib/python3.11/site-packages")
+STATE = Path("/var/lib/tiremu")
+UNIT = "tiremu.service"
+BITRATE = 500000
+IN = "can1"  # the feeder and the capture; the service is on can0
+EST_FILTER = "300:7F0,310:7FF"
+BREAK = os.environ.get("TIREMU_UNIT_BREAK", "")
+CHECKED: list[str] = []
+STATE_OF: dict[str, Any] = {}
+
+
+def checked(text: str) -> None:
+    CHECKED.append(text)
+    print(f"[systemd] checked: {text}", flush=True)
+
+
+def sh(cmd: str, check: bool = True, timeout: float = 600) -> subprocess.CompletedProcess[str]:
+    proc = subprocess.run(
+        cmd, shell=True, capture_output=True, text=True, timeout=timeout, cwd=ROOT
+    )
+    if check and proc.returncode != 0:
+        raise AssertionError(f"`{cmd}` exited {proc.returncode}:\n{proc.stdout}{proc.stderr}")
+    return proc
+
+
+def prop(name: str) -> str:
+    return sh(f"systemctl show -p {name} --value {UNIT}").stdout.strip()
+
+
+_SPAN = {"us": 1e-6, "ms": 1e-3, "s": 1.0, "min": 60.0, "h": 3600.0}
+
+
+def span_s(name: str) -> float:
+    """A time span property (``systemctl show`` prints e.g. ``5s``, ``1min 30s``) in s."""
+    text = prop(name)
+    parts = re.findall(r"(\d+(?:\.\d+)?)(us|ms|s|min|h)\b", text)
+    assert parts, f"{name}={text!r}"
+    return sum(float(n) * _SPAN[unit] for n, unit in parts)
+
+
+def journal(*args: str) -> list[dict[str, Any]]:
+    out = sh("journalctl --no-pager -o json " + " ".join(args)).stdout
+    return [json.loads(line) for line in out.splitlines() if line.strip()]
+
+
+def lines(entries: list[dict[str, Any]]) -> list[str]:
+    return [str(e.get("MESSAGE", "")) for e in entries]
+
+
+def mono_s(entry: dict[str, Any]) -> float:
+    return int(entry["__MONOTONIC_TIMESTAMP"]) / 1e6
+
+
+def wait(cond: Callable[[], Any], timeout: float, what: str) -> Any:
+    return h.wait_for(cond, timeout, what, step=0.2)
+
+
+# -- 1. the README as a script ----------------------------------------------------------
+def readme_commands() -> list[str]:
+    """Every command line of the ```sh blocks of the README's sections 1 to 5."""
+    cmds = []
+    for section in re.split(r"^## ", README.read_text(), flags=re.M):
+        number = re.match(r"(\d+)\. ", section)
+        if number is None or int(number.group(1)) > 5:
+            continue
+        for block in re.findall(r"```sh\n(.*?)```", section, flags=re.S):
+            for line in block.splitlines():
+                cmd = line.split(" #")[0].strip()
+                if cmd and not cmd.startswith("#"):
+                    cmds.append(cmd)
+    return cmds
+
+
+def bind_dependencies() -> str:
+    """The wheel's dependencies, from the project's venv (the guest has no network).
+
+    Copying them (numpy, scipy...: 170 MB over 9p) took 3.5 min under TCG: a read-only bind
+    mount of the venv's site-packages on /opt/tiremu/deps and a .pth naming it instead
+    (a plain path line: the .pth files in there, e.g. the editable install, stay inert).
+    """
+    from importlib import metadata
+
+    site = Path(metadata.distribution("numpy").locate_file(""))
+    deps = Path("/opt/tiremu/deps")
+    return (
+        f"mkdir -p {deps} && mount --bind -o ro {site} {deps} && "
+        f"echo {deps} > {VENV_SITE}/tiremu-deps.pth"
+    )
+
+
+def make_config(tick_ms: float = h.TICK_MS) -> Path:
+    path = WORK / f"tiremu-{tick_ms:g}.toml"
+    path.write_text(h.service_config(channel="can0", tick_ms=tick_ms, recording_dir=STATE))
+    return path
+
+
+def substitutions() -> dict[str, list[str | Callable[[], str]]]:
+    """README line -> what runs instead (everything else runs as written, cwd: the checkout)."""
+    (wheel,) = OUT.glob("tiremu-*.whl")
+    breaks: list[str | Callable[[], str]] = []
+    if "af_can" in BREAK:
+        breaks.append(
+            "sed -i 's/^RestrictAddressFamilies=AF_CAN /RestrictAddressFamilies=/' "
+            "/etc/systemd/system/tiremu.service"
+        )
+    unit_install = "install -m 0644 systemd/tiremu.service /etc/systemd/system/"
+    # the one change to the unit: start-up under TCG on a busy host took longer than the
+    # default 90 s start timeout (the host's exec -> READY is under 3 s)
+    dropin = Path("/etc/systemd/system/tiremu.service.d/vm-start-timeout.conf")
+    slow_start = f"install -D /dev/stdin {dropin} <<EOF\n[Service]\nTimeoutStartSec=900\nEOF"
+    pip = "/opt/tiremu/bin/pip install /path/to/tiremu"
+    return {
+        # ensurepip alone took 5 min under TCG on a busy host: the venv without pip, and
+        # the wheel installed by the project's pip into it (--python)
+        "python3 -m venv /opt/tiremu": ["python3 -m venv --without-pip /opt/tiremu"],
+        pip: [
+            f"{sys.executable} -m pip --python /opt/tiremu/bin/python install -q --no-index "
+            f"--no-deps {wheel}",
+            bind_dependencies,
+            *(
+                [f"sed -i 's/self._send(\"WATCHDOG=1\")/True/' {VENV_SITE}/daemon/notify.py"]
+                if "watchdog" in BREAK
+                else []
+            ),
+        ],
+        "usermod -aG tiremu-operators alice": [
+            "useradd -M -s /usr/sbin/nologin alice",
+            "useradd -M -s /usr/sbin/nologin bob",
+            "usermod -aG tiremu-operators alice",
+        ],
+        "install -m 0644 -o root -g root tiremu.toml /etc/tiremu/tiremu.toml": [
+            f"install -m 0644 -o root -g root {make_config()} /etc/tiremu/tiremu.toml"
+        ],
+        "install -m 0644 systemd/80-can0.network /etc/systemd/network/": [
+            "install -m 0644 systemd/80-can0.network /etc/systemd/network/",
+            f"sed -i 's/^BitRate=.*/BitRate={BITRATE}/' /etc/systemd/network/80-can0.network",
+        ],
+        unit_install: [unit_install, slow_start, *breaks],
+        "journalctl -u tiremu -f": [],  # follows forever
+    }
+
+
+def test_readme_installs_and_starts_the_service() -> None:
+    WORK.mkdir(parents=True, exist_ok=True)
+    subst = substitutions()
+    cmds = readme_commands()
+    missing = [k for k in subst if k not in cmds]
+    assert not missing, f"the README no longer has {missing}: update SUBSTITUTE"
+    for line in cmds:
+        for step in subst.get(line, [line]):
+            cmd = step() if callable(step) else step
+            t0 = time.monotonic()
+            proc = sh(cmd)
+            print(f"[systemd] $ {cmd}  ({time.monotonic() - t0:.1f} s)", flush=True)
+            if proc.stdout.strip() and line.startswith(("ip ", "systemctl status")):
+                print(proc.stdout.rstrip(), flush=True)
+    checked(f"systemd/README.md sections 1-5 ran as a script ({len(cmds)} commands)")
+
+
+# -- 2. the bus -------------------------------------------------------------------------
+def test_networkd_brings_can0_up_at_the_bit_rate() -> None:
+    def up() -> str:
+        out = sh("ip -details link show can0").stdout
+        return out if ",UP" in out and f"bitrate {BITRATE} " in out else ""
+
+    out = wait(up, 120, f"can0 UP at {BITRATE} bit/s (systemd-networkd)")
+    assert "restart-ms 100" in out
+    assert re.search(r"can (<[^>]*> )?state ERROR-ACTIVE", out), out
+    # can1, where the feeder and the capture are: by hand, as the README says for machines
+    # without networkd
+    sh(f"ip link set {IN} type can bitrate {BITRATE} restart-ms 100 && ip link set {IN} up")
+    checked(f"networkd: can0 UP, bitrate {BITRATE}, restart-ms 100, ERROR-ACTIVE")
+
+
+# -- 3. READY, frames, watchdog pings ---------------------------------------------------
+@pytest.fixture(scope="module")
+def feeder() -> Iterator[h.Feeder]:
+    from tests.brush_frames import Point
+
+    f = h.Feeder(Point(4.0, 0.9), name=IN)
+    f.start()
+    yield f
+    f.stop()
+
+
+def start_service() -> float:
+    """``systemctl start`` (returns at READY=1); exec -> READY from systemd's timestamps."""
+    sh(f"systemctl start {UNIT}", timeout=600)
+    exec_us = int(prop("ExecMainStartTimestampMonotonic"))
+    ready_us = int(prop("ActiveEnterTimestampMonotonic"))
+    return (ready_us - exec_us) / 1e6
+
+
+def est_frames(seconds: float, n_min: int = 20) -> list[h.Frame]:
+    with h.Candump(WORK / "est.log", EST_FILTER, name=IN) as cap:
+        wait(lambda: len(h.of_id(cap.frames(), h.EST_FR)) >= n_min, 300, f"{n_min} EST frames")
+        time.sleep(seconds)
+        return cap.stop()
+
+
+def check_e2e(frames: list[h.Frame], data_id: int) -> None:
+    states = h.e2e_statuses(frames, data_id)
+    bad = [(i, s) for i, s in enumerate(states[1:], 1) if s != "OK"]
+    assert states and states[0] == "INITIAL" and not bad, f"E2E {bad[:5]}"
+    cs = h.counters(frames)
+    assert all((b - a) % 15 == 1 for a, b in itertools.pairwise(cs)), cs[:30]
+
+
+@pytest.fixture(autouse=True)
+def _journal_after() -> Iterator[None]:
+    """After each test, the service's last journal lines (what happened inside)."""
+    yield
+    tail = sh(f"journalctl --no-pager -u {UNIT} -b -n 25 -o short-monotonic", check=False)
+    print(f"\n[systemd] the journal of {UNIT}, last lines:\n{tail.stdout}", flush=True)
+
+
+def test_ready_and_estimates_with_valid_e2e(feeder: h.Feeder) -> None:
+    ready_s = start_service()
+    STATE_OF["ready_s"] = [ready_s]
+    pid = int(prop("MainPID"))
+    assert prop("ActiveState") == "active" and pid > 0
+    frames = est_frames(3.0)
+    est = h.of_id(frames, h.EST_FR)
+    check_e2e(est, h.EST_FR)
+    check_e2e(h.of_id(frames, h.STATUS), h.STATUS)
+    STATE_OF["tick_ms"] = statistics.median(h.intervals_ms(est))
+    qualities = sorted({h.quality(f) for f in est})
+    # the watchdog: pinged, the same process after more than WatchdogSec + RestartSec
+    watchdog_s = span_s("WatchdogUSec")
+    restart_s = span_s("RestartUSec")
+    time.sleep(max(0.0, watchdog_s + restart_s + 1 - 3.0))
+    assert int(prop("MainPID")) == pid and prop("NRestarts") == "0", "restarted while fed"
+    assert prop("ActiveState") == "active"
+    STATE_OF.update(pid=pid, watchdog_s=watchdog_s, restart_s=restart_s)
+    checked(
+        f"systemctl start returned at READY=1, exec -> READY {ready_s:.1f} s; {len(est)} EST "
+        f"frames on {IN}, E2E OK, counters +1, tick {STATE_OF['tick_ms']:.0f} ms, quality "
+        f"{qualities}; same PID after {watchdog_s + restart_s + 1:.0f} s (watchdog pinged); "
+        f"status {prop('StatusText')!r}"
+    )
+
+
+# -- 4. the sandbox ---------------------------------------------------------------------
+def test_sandbox_no_port_and_security_score(feeder: h.Feeder) -> None:
+    pid = int(prop("MainPID"))
+    sockets = sh("ss -H -a -p -A inet,packet,netlink,unix").stdout
+    mine = [line for line in sockets.splitlines() if f"pid={pid}," in line]
+    inet = ("tcp", "udp", "raw", "sctp", "mptcp")
+    listening = [line for line in mine if "LISTEN" in line or line.split()[0] in inet]
+    assert not listening, listening
+    out = sh(f"systemd-analyze security --no-pager {UNIT}", check=False).stdout
+    m = re.search(r"Overall exposure level for \S+: (\d+\.\d+)", out)
+    assert m is not None, out[-2000:]
+    score = float(m.group(1))
+    assert score <= 1.5, out
+    checked(
+        f"no listening socket, no IP socket (ss: {len(mine)} sockets of the service, none "
+        f"inet); online systemd-analyze security: {score}"
+    )
+
+
+# -- 5. journald levels -----------------------------------------------------------------
+def test_warnings_reach_the_journal_at_priority_warning(feeder: h.Feeder) -> None:
+    since = time.monotonic()
+    sh("ip link set can0 down")
+    time.sleep(2.0)
+    sh("ip link set can0 up")
+
+    def warned() -> list[dict[str, Any]]:
+        return [
+            e
+            for e in journal(f"-u {UNIT}", "-p warning", "-b")
+            if mono_s(e) >= since and "WARNING tiremu." in str(e.get("MESSAGE"))
+        ]
+
+    entries = wait(warned, 120, "a WARNING line of the service in journalctl -p warning")
+    assert {e["PRIORITY"] for e in entries} == {"4"}
+    shown = sh(f"journalctl --no-pager -u {UNIT} -p warning -b -o cat").stdout
+    assert "INFO tiremu." not in shown, "info lines at priority warning"
+    info = sh(f"journalctl --no-pager -u {UNIT} -b -o cat").stdout
+    assert "INFO tiremu." in info
+    assert not re.search(r"^<\d>", shown + info, flags=re.M), "prefix not parsed by journald"
+    est_frames(1.0, n_min=5)  # and it is back
+    checked(
+        f"can0 down/up: journalctl -u tiremu -p warning shows {len(entries)} WARNING lines "
+        f"(PRIORITY=4), no INFO lines; e.g. {str(entries[0]['MESSAGE'])[:90]!r}"
+    )
+
+
+# -- 6. the watchdog --------------------------------------------------------------------
+def test_watchdog_kills_a_hung_service_and_restarts_it(feeder: h.Feeder) -> None:
+    pid = int(prop("MainPID"))
+    with h.Candump(WORK / "restart.log", EST_FILTER, name=IN) as cap:
+        time.sleep(1.0)
+        t_stop, t_stop_wall = time.monotonic(), time.time()
+        os.kill(pid, signal.SIGSTOP)
+        wait(lambda: int(prop("MainPID")) not in (0, pid), 120, "a new main PID")
+        wait(lambda: prop("ActiveState") == "active", 600, "READY=1 of the new process")
+        exec_s = int(prop("ExecMainStartTimestampMonotonic")) / 1e6
+        ready_s = int(prop("ActiveEnterTimestampMonotonic")) / 1e6 - exec_s
+        STATE_OF["ready_s"].append(ready_s)
+        wait(lambda: [f for f in h.of_id(cap.frames(), h.EST_FR) if f.t > t_stop_wall], 300,
+             "EST frames of the new process")  # fmt: skip
+        time.sleep(2.0)
+        frames = cap.stop()
+    entries = [e for e in journal(f"-u {UNIT}", "-b") if mono_s(e) >= t_stop]
+    said = lines(entries)
+    timeout = [e for e in entries if "Watchdog timeout" in str(e.get("MESSAGE"))]
+    assert timeout, f"no 'Watchdog timeout' in the journal: {said}"
+    exited = [e for e in entries if "Main process exited" in str(e.get("MESSAGE"))]
+    assert exited and "ABRT" in str(exited[0]["MESSAGE"]), said
+    to_kill = mono_s(timeout[0]) - t_stop
+    to_exit = mono_s(exited[0]) - mono_s(timeout[0])
+    to_exec = exec_s - t_stop
+    limit = STATE_OF["watchdog_s"] + STATE_OF["restart_s"]
+    assert to_kill <= STATE_OF["watchdog_s"] + 0.5, f"killed {to_kill:.2f} s after the STOP"
+    assert to_exec <= limit + to_exit + 0.5, (to_kill, to_exit, to_exec)
+    new = [f for f in h.of_id(frames, h.EST_FR) if f.t > t_stop_wall]
+    assert h.counters(new)[0] == 0, h.counters(new)[:10]
+    check_e2e(new, h.EST_FR)
+    checked(
+        f"kill -STOP: 'Watchdog timeout' {to_kill:.1f} s later, process gone (SIGABRT) "
+        f"{to_exit:.1f} s after that, new exec {to_exec:.1f} s after the STOP (limit "
+        f"WatchdogSec+RestartSec = {limit:.0f} s + the exit); new READY after {ready_s:.1f} s; "
+        f"E2E counter restarted at 0; journal: {timeout[0]['MESSAGE']!r}"
+    )
+
+
+# -- 7. stop and the recording ----------------------------------------------------------
+def can_read(user: str, path: Path) -> bool:
+    return sh(f"runuser -u {user} -- head -c 1 {path}", check=False).returncode == 0
+
+
+def test_stop_leaves_a_finished_recording_for_operators(feeder: h.Feeder) -> None:
+    from mcap.reader import make_reader
+
+    timeout_s = span_s("TimeoutStopUSec")
+    t0 = time.monotonic()
+    sh(f"systemctl stop {UNIT}", timeout=timeout_s + 60)
+    took = time.monotonic() - t0
+    assert took <= timeout_s and prop("ActiveState") == "inactive"
+    assert prop("Result") == "success", prop("Result")
+    files = sorted(STATE.rglob("*.mcap"), key=lambda p: p.stat().st_mtime)
+    assert files, f"no recording in {STATE}"
+    last = files[-1]
+    with open(last, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary is not None and summary.statistics is not None
+    assert summary.statistics.message_count > 0
+    st, dst = last.stat(), STATE.stat()
+    assert (oct(st.st_mode & 0o777), oct(dst.st_mode & 0o777)) == ("0o640", "0o750")
+    assert can_read("alice", last), "a member of tiremu-operators cannot read it"
+    assert not can_read("bob", last), "another user can read it"
+    # the service wrote nothing to the root file system but its StateDirectory
+    owned = sh(f"find {UPPER} -user tiremu").stdout.split()
+    outside = [p for p in owned if not p.startswith(f"{UPPER}{STATE}")]
+    assert not outside, outside
+    assert not sh("find /tmp /var/tmp -name '*.mcap'").stdout.split()
+    checked(
+        f"systemctl stop in {took:.1f} s (limit {timeout_s:.0f} s), Result=success; "
+        f"{last.name}: finished MCAP, {summary.statistics.message_count} messages, 0640 in a "
+        f"0750 StateDirectory; readable by alice (tiremu-operators), not by bob; nothing "
+        f"written outside {STATE} ({len(owned)} files of user tiremu)"
+    )
+
+
+# -- 8. configs -------------------------------------------------------------------------
+def test_broken_config_fails_the_unit_and_a_changed_config_is_taken(feeder: h.Feeder) -> None:
+    good = make_config().read_text()
+    bad = good.replace(f"tick_ms = {h.TICK_MS}", 'tick_ms = "fast"')
+    assert bad != good
+    Path("/etc/tiremu/tiremu.toml").write_text(bad)
+    restarts = int(prop("NRestarts"))
+    assert sh(f"systemctl start {UNIT}", check=False).returncode != 0
+    wait(lambda: prop("ActiveState") == "failed", 120, "the unit failed")
+    assert prop("ExecMainStatus") == "2" and int(prop("NRestarts")) == restarts
+    pid = prop("ExecMainPID")
+    said = [s for s in lines(journal(f"_PID={pid}")) if s.strip()]
+    assert len(said) == 1 and "service.tick_ms" in said[0], said
+    # a changed config, taken at the next start
+    Path("/etc/tiremu/tiremu.toml").write_text(make_config(2 * h.TICK_MS).read_text())
+    sh(f"systemctl reset-failed {UNIT}")
+    try:
+        STATE_OF["ready_s"].append(start_service())
+        tick = statistics.median(h.intervals_ms(h.of_id(est_frames(3.0), h.EST_FR)))
+    finally:
+        sh(f"systemctl stop {UNIT}")
+    assert 1.6 < tick / STATE_OF["tick_ms"] < 2.4, (tick, STATE_OF["tick_ms"])
+    checked(
+        f"broken config: unit failed, exit 2, no restart, one journal line: {said[0]!r}; "
+        f"tick_ms {h.TICK_MS:g} -> {2 * h.TICK_MS:g} after a restart: EST every "
+        f"{tick:.0f} ms (was {STATE_OF['tick_ms']:.0f})"
+    )
+
+
+def test_summary() -> None:
+    """What was checked (the lines above), and the start-up times measured."""
+    print("[systemd] ===== what the systemd VM test checked =====")
+    for line in CHECKED:
+        print(f"[systemd] - {line}")
+    ready = ", ".join(f"{s:.1f}" for s in STATE_OF.get("ready_s", []))
+    print(f"[systemd] exec -> READY=1 under TCG: {ready} s", flush=True)
+    assert len(CHECKED) == 8, "a check above failed"
+    sys.stdout.flush()
