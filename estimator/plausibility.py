@@ -8,7 +8,8 @@ state with a detection time. Pure: every time is an argument (ns), the state is 
 Invariants: the state leaves CLEAR only on a contradicting tick; it is confirmed after
 contradicting ticks worth the detection time with no consistent one in between, and it
 clears after consistent ticks worth the detection time with no contradicting one in
-between. Each evaluable tick is worth the time since the previous tick, at most one tick
+between (a suspicion, not yet confirmed, also clears on ticks whose signs agree near
+sliding). Each evaluable tick is worth the time since the previous tick, at most one tick
 period (a stall is not evidence); ticks that are not evaluable neither advance nor reset
 anything, so a stopped car never clears it.
 """
@@ -35,6 +36,9 @@ class Finding(Enum):
 
     NOT_EVALUABLE = "not evaluable"
     CONSISTENT = "consistent"
+    # 0 < x_pa < 0.1: the signs agree, but a flipped Mz with a slightly negative true trail
+    # would too; clears a suspicion, never a confirmation (docs/plausibility.md, step 4)
+    AGREES_NEAR_SLIDING = "agrees near sliding"
     FY = "Fy"  # a single flip of Fy explains it
     MZ = "Mz"
     ALPHA = "slip angle"
@@ -105,7 +109,9 @@ def judge(x: TickInputs, config: PlausibilityConfig) -> Finding:
         return Finding.MZ  # full sliding at a slip angle no tyre slides at
     if x_pa >= -X_CONTRADICTION:
         return Finding.CONSISTENT
-    return Finding.NOT_EVALUABLE  # |x_pa| < 0.1: either sign of Mz would fit
+    if x_pa > 0:
+        return Finding.AGREES_NEAR_SLIDING
+    return Finding.NOT_EVALUABLE  # -0.1 < x_pa <= 0: a flipped Mz near sliding looks so
 
 
 class Confirmation(NamedTuple):
@@ -139,7 +145,9 @@ class Plausibility:
             if self.state is State.CLEAR:
                 self.state = State.SUSPECTED
                 self.suspected_since_ns = t_ns - dt
-        elif finding is Finding.CONSISTENT:
+        elif finding is Finding.CONSISTENT or (
+            finding is Finding.AGREES_NEAR_SLIDING and self.state is not State.CONFIRMED
+        ):
             self._against_ns = 0
             self._for_ns += dt
         detection_ns = round(self.config.detection_time_s * NS)

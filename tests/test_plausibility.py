@@ -120,12 +120,13 @@ def test_x_pa_thresholds_and_implausible_sliding() -> None:
         return judge(TickInputs(0.0, -2000.0, 4000.0, 100.0 * x_pa, alpha_deg, 0.05, 0.1), CFG)
 
     assert at(-0.1, 3.0) is Finding.MZ
-    assert at(-0.09, 3.0) is Finding.NOT_EVALUABLE  # either sign of Mz would fit
-    assert at(0.09, 3.0) is Finding.NOT_EVALUABLE
+    assert at(-0.09, 3.0) is Finding.NOT_EVALUABLE  # a flipped Mz near sliding looks so
+    assert at(0.09, 3.0) is Finding.AGREES_NEAR_SLIDING
+    assert at(0.0, 3.0) is Finding.NOT_EVALUABLE  # Mz below its floor
     # sliding (x_pa <= 0) needs tan|alpha| >= 1.5 |Fy| / C_max = 0.01875: 1.074 deg
     assert at(-0.05, 1.0) is Finding.MZ
     assert at(-0.05, 1.1) is Finding.NOT_EVALUABLE
-    assert at(0.05, 1.0) is Finding.NOT_EVALUABLE  # not sliding: nothing to say
+    assert at(0.05, 1.0) is Finding.AGREES_NEAR_SLIDING  # not sliding: the signs agree
     stiff = PlausibilityConfig(c_max=2 * C_MAX_REFERENCE)
     sliding = TickInputs(0.0, -2000.0, 4000.0, -5.0, 0.6, 0.05, 0.1)
     assert judge(sliding, CFG) is Finding.MZ
@@ -205,6 +206,22 @@ def test_a_suspicion_clears_the_same_way_and_names_the_majority_culprit() -> Non
     out = _feed(p, [Finding.FY] * 20 + [Finding.MZ] * 10 + [Finding.FY] * 20, 60 * TICK)
     confirmations = [c for _, c in out if c is not None]
     assert len(confirmations) == 1 and confirmations[0].culprit is Finding.FY
+
+
+def test_signs_that_agree_near_sliding_clear_a_suspicion_but_not_a_confirmation() -> None:
+    p = Plausibility(CFG, TICK)
+    _feed(p, [Finding.MZ] * 3 + [Finding.NOT_EVALUABLE] * 20)  # a glitch, then a transient
+    _feed(p, [Finding.AGREES_NEAR_SLIDING] * 49, 23 * TICK)
+    assert p.state is State.SUSPECTED
+    p.update(73 * TICK, Finding.AGREES_NEAR_SLIDING)
+    assert p.state is State.CLEAR and p.suspected_since_ns is None
+    q = Plausibility(CFG, TICK)
+    _feed(q, [Finding.MZ] * 50)
+    assert q.state is State.CONFIRMED
+    _feed(q, [Finding.CONSISTENT] * 30 + [Finding.AGREES_NEAR_SLIDING] * 100, 50 * TICK)
+    assert q.state is State.CONFIRMED  # neither counts nor resets the clearing
+    _feed(q, [Finding.CONSISTENT] * 20, 180 * TICK)
+    assert q.state is State.CLEAR
 
 
 def test_the_config_is_checked() -> None:
@@ -336,6 +353,42 @@ def test_a_stop_does_not_clear_it(tmp_path: Path) -> None:
     assert not [t for t in run.times(quality=FRESH) if t < 5.5]
     assert {g for t, g in run.status_gates if confirmed[0] < t < 5.5} == {"PLAUSIBILITY"}
     assert 5.5 <= run.times(quality=["VALID"])[0] < 5.6
+
+
+def test_a_glitch_at_moderate_slip_clears_and_the_wheel_estimates_again(tmp_path: Path) -> None:
+    """Mz samples of -200 Nm for 20 ms (as random bytes in WFT_M_FR decode) on a steady drive
+    at half the sliding angle, where x_pa = 0.077 < 0.1: the glitch's contradiction is
+    never confirmed, and the suspicion clears on the steady ticks whose signs agree."""
+    import can
+
+    point = Point(alpha_deg=4.0, mu=0.9)
+    fy, mz = point.forces()
+    assert 0 < -mz / (A_NEW_24 * fy) < 0.1
+    glitch = frame("WFT_M_FR", Mx=0.0, My=0.0, Mz=-200.0)
+    frames: list[can.Message] = []
+    for t in range(2 * MS, 4000 * MS, 2 * MS):
+        for m in _brush_frames(point, t, None):
+            assert isinstance(m, can.Message)
+            if 1000 * MS < t <= 1020 * MS and m.arbitration_id == glitch.arbitration_id:
+                m = can.Message(
+                    arbitration_id=glitch.arbitration_id, data=glitch.data, is_extended_id=False
+                )
+            m.timestamp = t / 1e9
+            frames.append(m)
+    run = drive(write_config(tmp_path), frames)
+    assert run.times(quality=["VALID"])[0] < 1.0
+    suspected = run.times(state=[State.SUSPECTED])
+    assert 1.0 < suspected[0] < 1.1 and run.times(finding=CONTRADICTIONS)[-1] < 1.2
+    assert not run.times(state=[State.CONFIRMED])
+    assert not [t for t in run.times(quality=FRESH) if suspected[0] <= t <= suspected[-1]]
+    last_against = run.times(finding=CONTRADICTIONS)[-1]
+    agrees = [t for t in run.times(finding=[Finding.AGREES_NEAR_SLIDING]) if t > last_against]
+    cleared = next(t for t in run.times(state=[State.CLEAR]) if t > suspected[0])
+    assert cleared == pytest.approx(agrees[0] + 0.49, abs=1e-9)
+    assert cleared < 1.8  # within the detection time of the transient's end
+    valid = run.times(quality=["VALID"])
+    assert min(t for t in valid if t > 1.0) == cleared
+    assert set(valid) >= {t / 1e9 for t in run.t_ns if t / 1e9 >= cleared}
 
 
 # -- the core on simulated drives (TreadSim, sensor noise) ------------------------------
