@@ -35,6 +35,7 @@ sys.path.insert(0, str(ROOT))
 from bench.baseline import per_frame_decoder  # noqa: E402
 from bench.report import machine_line, update_section  # noqa: E402
 from dbc import load_reference, reference_dbc_path  # noqa: E402
+from dbc.quality import reserved_codes  # noqa: E402
 from replay import mixedlog  # noqa: E402
 from replay.decode import Decoder  # noqa: E402
 from replay.decode_cli import decode_file  # noqa: E402
@@ -93,15 +94,26 @@ def check_agreement(path: Path, dbcs: list[Path], rows: list[Any], n: int) -> in
     dbs = [cantools.database.load_file(str(p)) for p in dbcs]
     frames = read_log_array(path).take(slice(0, n))
     result = Decoder(dbs).decode(frames)
-    ours: dict[tuple[float, str], dict[str, float]] = {}
+    ours: dict[tuple[float, str], dict[str, float | None]] = {}
     for tab in result.tables:
         for i in range(len(tab)):
-            ours[(float(tab.t[i]), tab.name)] = {k: float(c[i]) for k, c in tab.columns.items()}
+            ours[(float(tab.t[i]), tab.name)] = {
+                k: None if k in tab.null and tab.null[k][i] else float(c[i])
+                for k, c in tab.columns.items()
+            }
+    signals = {(m.name, sg.name): sg for db in dbs for m in db.messages for sg in m.signals}
     compared = 0
     for t, name, values in rows:
         mine = ours[(t, name)]
         for k, v in values.items():
-            assert mine[k] == float(v) or (mine[k] != mine[k] and v != v), (name, k, mine[k], v)
+            got = mine[k]
+            if got is None:  # a reserved raw code (dbc.quality): null here, a number there
+                sg = signals[(name, k)]
+                codes = reserved_codes(sg.length)
+                raw = round((float(v) - sg.offset) / sg.scale)
+                assert raw in (codes.not_available, codes.error), (name, k, v)
+            else:
+                assert got == float(v) or (got != got and v != v), (name, k, got, v)
             compared += 1
     return compared
 
