@@ -348,6 +348,15 @@ def _json(obj: Mapping[str, Any]) -> bytes:
     return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
 
 
+def frame_fields(bus: str, msg: can.Message, t_mono_ns: int | None) -> tuple[Any, ...]:
+    """The :func:`frame_json` arguments of a python-can message (the CAN FD flags too)."""
+    return (
+        bus, msg.arbitration_id, msg.is_extended_id, msg.is_fd, msg.is_remote_frame,
+        msg.is_error_frame, msg.dlc, bytes(msg.data or b""), t_mono_ns, msg.bitrate_switch,
+        msg.error_state_indicator,
+    )  # fmt: skip
+
+
 def frame_json(
     bus: str,
     arbitration_id: int,

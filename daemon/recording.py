@@ -304,19 +304,7 @@ class Recorder:
                 self._reject(f"frame: {exc}")
                 return
         try:
-            args = (
-                bus,
-                msg.arbitration_id,
-                msg.is_extended_id,
-                msg.is_fd,
-                msg.is_remote_frame,
-                msg.is_error_frame,
-                msg.dlc,
-                bytes(msg.data or b""),
-                t_mono_ns,
-                msg.bitrate_switch,
-                msg.error_state_indicator,
-            )
+            args = fmt.frame_fields(bus, msg, t_mono_ns)
         except Exception as exc:
             self._reject(f"frame: not a python-can message: {exc!r}")
             return

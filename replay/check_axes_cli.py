@@ -14,7 +14,6 @@ import sys
 import tempfile
 from pathlib import Path
 
-from daemon.config import DEFAULT_CONFIG
 from replay.check_axes import (
     MIN_VALID_S,
     ROLES,
@@ -23,6 +22,7 @@ from replay.check_axes import (
     check_axes,
     log_replayer,
 )
+from replay.estimate_table import add_log_arguments, log_config
 from replay.io import LogError
 from replay.mcap_reader import RecordingError
 from tiremu.exit_codes import FAILED, OK, UsageError
@@ -37,19 +37,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "reads (.log .asc .blf .trc .csv .mf4 .mcap). Exit status 0: consistent, 1: a "
         "contradiction, 2: a usage or config error."
     )
-    parser.add_argument("log", type=Path, help="the log or recording")
-    parser.add_argument(
-        "--config",
-        type=Path,
-        help="service config (default: the recording's attached config, "
-        f"else the shipped example {DEFAULT_CONFIG.name})",
-    )
+    add_log_arguments(parser)
     parser.add_argument("--tolerant", action="store_true", help="skip damaged parts of the log")
 
 
 def run(args: argparse.Namespace) -> int:
     from daemon.schema import ConfigError
-    from replay.estimate_table import log_config
 
     log: Path = args.log
     if not log.is_file():

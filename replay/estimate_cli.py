@@ -12,12 +12,13 @@ from typing import Any
 
 import numpy as np
 
-from daemon.config import DEFAULT_CONFIG, ServiceConfig
+from daemon.config import ServiceConfig
 from daemon.schema import ConfigError
 from replay import truth as truth_io
 from replay.accuracy import band_errors
 from replay.estimate_table import (
     COLUMNS,
+    add_log_arguments,
     arrow_table,
     estimate_columns,
     is_recording,
@@ -40,13 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "recording dropped nothing. Any other log (.log .asc .blf .trc .csv .mf4 .mcap) uses "
         "its timestamps as the time base."
     )
-    parser.add_argument("log", type=Path, help="the log or recording")
-    parser.add_argument(
-        "--config",
-        type=Path,
-        help="service config (default: the recording's attached config, "
-        f"else the shipped example {DEFAULT_CONFIG.name})",
-    )
+    add_log_arguments(parser)
     parser.add_argument(
         "-o",
         "--output",

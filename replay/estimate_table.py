@@ -13,6 +13,7 @@ and docs/excitation.md list them), why a tick is not VALID.
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 from typing import Any, Final
 
@@ -89,6 +90,17 @@ def is_recording(log: Path) -> bool:
     except RecordingError:
         return False
     return False
+
+
+def add_log_arguments(parser: argparse.ArgumentParser) -> None:
+    """LOG and ``--config``, as :func:`log_config` reads them."""
+    parser.add_argument("log", type=Path, help="the log or recording")
+    parser.add_argument(
+        "--config",
+        type=Path,
+        help="service config (default: the recording's attached config, "
+        f"else the shipped example {DEFAULT_CONFIG.name})",
+    )
 
 
 def log_config(path: Path | None, log: Path, tmp: Path) -> ServiceConfig:

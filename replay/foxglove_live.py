@@ -149,17 +149,7 @@ class FoxgloveLive:
         t_ns = round(t * 1e9)
         tx = kind in ("estimate", "status")
         topic = fmt.can_topic(self._bus, tx=tx)
-        raw = fmt.frame_json(
-            self._bus,
-            msg.arbitration_id,
-            msg.is_extended_id,
-            msg.is_fd,
-            msg.is_remote_frame,
-            msg.is_error_frame,
-            msg.dlc,
-            bytes(msg.data),
-            t_ns,
-        )
+        raw = fmt.frame_json(*fmt.frame_fields(self._bus, msg, t_ns))
         name = fmt.CAN_FRAME_SCHEMA_NAME
         self._log(topic, name, fmt.schema_bytes(name), raw)
         if kind == "estimate" and self._monitor.last_estimate is not None:

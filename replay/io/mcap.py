@@ -112,11 +112,7 @@ def write(path: str | os.PathLike[str], frames: Iterable[can.Message], channel: 
         for m in frames:
             bus = channel if m.channel is None else str(m.channel)
             t_ns = round((m.timestamp or 0.0) * 1e9)
-            data = fmt.frame_json(
-                bus, m.arbitration_id, m.is_extended_id, m.is_fd, m.is_remote_frame,
-                m.is_error_frame, m.dlc, bytes(m.data), None, m.bitrate_switch,
-                m.error_state_indicator,
-            )  # fmt: skip
+            data = fmt.frame_json(*fmt.frame_fields(bus, m, None))
             w.message(fmt.can_topic(bus), log_time=t_ns, data=data, sequence=n)
             n += 1
         w.finish()
