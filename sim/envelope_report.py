@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from sim.report import _fmt
+from sim.report import check_table, fmt
 
 
 def report_markdown(summary: dict[str, Any], figures: Sequence[tuple[str, str]]) -> str:
@@ -18,14 +18,8 @@ def report_markdown(summary: dict[str, Any], figures: Sequence[tuple[str, str]])
         "every point is a drive through the service's core (docs/envelope.md).",
         f"Checks E1-E6 all pass: **{summary['all_pass']}**.",
         "",
-        "| check | finding | measured | bound | pass |",
-        "|---|---|---|---|---|",
+        *check_table(summary["checks"], [("check", "name"), ("finding", "finding")]),
     ]
-    for c in summary["checks"]:
-        verdict = "yes" if c["pass"] else "**no**"
-        lines.append(
-            f"| {c['name']} | {c['finding']} | {_fmt(c['measured'])} | {c['bound']} | {verdict} |"
-        )
     lines += [
         "",
         "## Configurations",
@@ -41,24 +35,24 @@ def report_markdown(summary: dict[str, Any], figures: Sequence[tuple[str, str]])
         "",
         "## Combined slip (faithful)",
         "",
-        f"fx_max from the envelope: **{_fmt(cs['fx_max'])}**.",
+        f"fx_max from the envelope: **{fmt(cs['fx_max'])}**.",
         "",
         "| abs Fx/Fz | corrected: worst noise-free err / E2 bound "
         "| uncorrected (old): p99 abs err |",
         "|---|---|---|",
     ]
     for lvl, v in cs["corrected_worst_err_over_bound"].items():
-        lines.append(f"| {lvl} | {_fmt(v)} | {_fmt(cs['uncorrected_p99_abs_err'].get(lvl))} |")
+        lines.append(f"| {lvl} | {fmt(v)} | {fmt(cs['uncorrected_p99_abs_err'].get(lvl))} |")
     lines += ["", "## Tracking (E6) and transient sine steer", ""]
     for k, v in summary["tracking"].items():
         lines.append(
-            f"- {k}: first close VALID after {_fmt(v['first_close_valid_s'])} s, "
+            f"- {k}: first close VALID after {fmt(v['first_close_valid_s'])} s, "
             f"{v['stray_valid_ticks']} stray VALID ticks"
         )
     for k, v in summary["transient_sine_steer"].items():
         lines.append(
             f"- sine {k}: {v['valid_ticks']} VALID ticks, p99 abs err "
-            f"{_fmt(v['p99_abs_err'])}, rms {_fmt(v['rms_err'])}"
+            f"{fmt(v['p99_abs_err'])}, rms {fmt(v['rms_err'])}"
         )
     lines += ["", "## Figures", ""]
     for file, caption in figures:

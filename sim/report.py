@@ -6,10 +6,23 @@ from collections.abc import Sequence
 from typing import Any
 
 
-def _fmt(value: Any) -> str:
+def fmt(value: Any) -> str:
+    """A measured value as the reports print it (floats to 4 significant digits)."""
     if isinstance(value, list):
-        return ", ".join(_fmt(v) for v in value)
+        return ", ".join(fmt(v) for v in value)
     return f"{value:.4g}" if isinstance(value, float) else str(value)
+
+
+def check_table(checks: Sequence[dict[str, Any]], columns: Sequence[tuple[str, str]]) -> list[str]:
+    """A summary's ``checks`` as Markdown table lines: the ``(header, key)`` text columns,
+    then measured, bound and pass (the ``sim assess`` and ``sim envelope`` layout)."""
+    head = [h for h, _ in columns] + ["measured", "bound", "pass"]
+    lines = [f"| {' | '.join(head)} |", "|" + "---|" * len(head)]
+    for c in checks:
+        cells = [str(c[k]) for _, k in columns]
+        cells += [fmt(c["measured"]), str(c["bound"]), "yes" if c["pass"] else "**no**"]
+        lines.append(f"| {' | '.join(cells)} |")
+    return lines
 
 
 def report_markdown(summary: dict[str, Any], figures: Sequence[tuple[str, str]]) -> str:
@@ -22,15 +35,10 @@ def report_markdown(summary: dict[str, Any], figures: Sequence[tuple[str, str]])
         "",
         "## Checks (docs/model.md 3.1, 3.2)",
         "",
-        "| check | preset | finding | measured | bound | pass |",
-        "|---|---|---|---|---|---|",
+        *check_table(
+            summary["checks"], [("check", "name"), ("preset", "preset"), ("finding", "finding")]
+        ),
     ]
-    for c in summary["checks"]:
-        verdict = "yes" if c["pass"] else "**no**"
-        lines.append(
-            f"| {c['name']} | {c['preset']} | {c['finding']} | {_fmt(c['measured'])} "
-            f"| {c['bound']} | {verdict} |"
-        )
     lines += [
         "",
         "## Cases",
