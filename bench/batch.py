@@ -28,12 +28,12 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.report import machine_line, update_section
-from daemon.config import DEFAULT_CONFIG, load_config
-from replay import batch
-from replay.estimate_table import arrow_table, estimate_columns
-from replay.io import read_log
-from replay.manifest import DEFAULT_MANIFEST
-from replay.offline import replay_log
+from tiremu.daemon.config import DEFAULT_CONFIG, load_config
+from tiremu.replay import batch
+from tiremu.replay.estimate_table import arrow_table, estimate_columns
+from tiremu.replay.io import read_log
+from tiremu.replay.manifest import DEFAULT_MANIFEST
+from tiremu.replay.offline import replay_log
 
 SCENARIOS = ("skid_pad", "sine_steer")
 

@@ -17,15 +17,15 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from sim.combined import (
+from tiremu.sim.combined import (
     CombinedTable,
     combined_table,
     fx_induced,
     fx_max,
     worst_by_level,
 )
-from sim.presets import load_preset
-from sim.ring import RingCarcass
+from tiremu.sim.presets import load_preset
+from tiremu.sim.ring import RingCarcass
 
 
 def _worst_abs(t: CombinedTable, err: np.ndarray, valid: np.ndarray, level: float) -> float:

@@ -37,13 +37,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.report import machine_line, update_section
-from daemon.config import load_config, load_databases
-from daemon.core import Core
-from daemon.notify import Notifier
-from daemon.service import Service
-from dbc import WHEELS
 from tests.brush_frames import Point, wheel_frames
 from tests.daemon_configs import write_config
+from tiremu.daemon.config import load_config, load_databases
+from tiremu.daemon.core import Core
+from tiremu.daemon.notify import Notifier
+from tiremu.daemon.service import Service
+from tiremu.dbc import WHEELS
 
 MS = 1_000_000
 
@@ -90,9 +90,9 @@ import json, statistics, sys, tempfile, time
 from pathlib import Path
 sys.path.insert(0, ".")
 import numpy as np
-from daemon.config import load_config, load_databases
-from daemon.core import Core
-from dbc import WHEELS
+from tiremu.daemon.config import load_config, load_databases
+from tiremu.daemon.core import Core
+from tiremu.dbc import WHEELS
 from tests.brush_frames import Point, wheel_frames
 from tests.daemon_configs import write_config
 MS = 1_000_000

@@ -34,12 +34,12 @@ sys.path.insert(0, str(ROOT))
 
 from bench.baseline import per_frame_decoder  # noqa: E402
 from bench.report import machine_line, update_section  # noqa: E402
-from dbc import load_reference, reference_dbc_path  # noqa: E402
-from dbc.quality import reserved_codes  # noqa: E402
-from replay import mixedlog  # noqa: E402
-from replay.decode import Decoder  # noqa: E402
-from replay.decode_cli import decode_file  # noqa: E402
-from replay.io import read_log_array, write_log  # noqa: E402
+from tiremu.dbc import load_reference, reference_dbc_path  # noqa: E402
+from tiremu.dbc.quality import reserved_codes  # noqa: E402
+from tiremu.replay import mixedlog  # noqa: E402
+from tiremu.replay.decode import Decoder  # noqa: E402
+from tiremu.replay.decode_cli import decode_file  # noqa: E402
+from tiremu.replay.io import read_log_array, write_log  # noqa: E402
 
 CACHE = ROOT / "bench" / ".cache"
 MIXED_DBC = ROOT / "tests" / "data" / "mixed.dbc"

@@ -90,9 +90,9 @@ def make_inputs(n: int, sub: int, tiny: int) -> dict[str, dict[str, Any]]:
     import cantools
 
     sys.path.insert(0, str(ROOT))
-    from dbc import load_reference, reference_dbc_path
-    from replay import mixedlog
-    from replay.io import write_log
+    from tiremu.dbc import load_reference, reference_dbc_path
+    from tiremu.replay import mixedlog
+    from tiremu.replay.io import write_log
 
     CACHE.mkdir(parents=True, exist_ok=True)
     (CACHE / ".gitignore").write_text("*\n")

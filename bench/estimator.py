@@ -19,7 +19,7 @@ from scipy.optimize import brentq
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.report import machine_line, update_section
-from estimator import adhesion_from_trail, brush_forces, estimate
+from tiremu.estimator import adhesion_from_trail, brush_forces, estimate
 
 FZ, A, C_P = 4000.0, 0.0555, 1.2174e7
 

@@ -38,9 +38,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.report import machine_line, update_section
-from replay.io import read_log, write_log
-from replay.replayer import Replayer
-from replay.schedule import DeadlineScheduler, set_timer_slack
+from tiremu.replay.io import read_log, write_log
+from tiremu.replay.replayer import Replayer
+from tiremu.replay.schedule import DeadlineScheduler, set_timer_slack
 
 
 class TimedBus(can.BusABC):

@@ -23,11 +23,11 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.report import machine_line, update_section  # noqa: E402
-from sim.assessment import PRESSURES, WEARS, fig10_alpha  # noqa: E402
-from sim.model import solve  # noqa: E402
-from sim.presets import load_preset  # noqa: E402
-from sim.reference import solve_point  # noqa: E402
-from sim.sweep import cases_of, run_sweep  # noqa: E402
+from tiremu.sim.assessment import PRESSURES, WEARS, fig10_alpha  # noqa: E402
+from tiremu.sim.model import solve  # noqa: E402
+from tiremu.sim.presets import load_preset  # noqa: E402
+from tiremu.sim.reference import solve_point  # noqa: E402
+from tiremu.sim.sweep import cases_of, run_sweep  # noqa: E402
 
 GOAL_S = 0.5
 

@@ -7,9 +7,9 @@ import logging
 import sys
 from pathlib import Path
 
-from daemon.config import DEFAULT_CONFIG, ServiceConfig, describe, load_config
-from daemon.journal import configure_logging
-from daemon.schema import ConfigError
+from tiremu.daemon.config import DEFAULT_CONFIG, ServiceConfig, describe, load_config
+from tiremu.daemon.journal import configure_logging
+from tiremu.daemon.schema import ConfigError
 from tiremu.exit_codes import OK, UsageError
 
 
@@ -65,7 +65,7 @@ def run_service(args: argparse.Namespace) -> int:
     except ConfigError as err:
         raise UsageError(str(err)) from None
     config = _override(config, args)
-    from daemon.runner import build_service
+    from tiremu.daemon.runner import build_service
 
     try:
         service = build_service(config, record_dir=args.record)

@@ -16,15 +16,15 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from daemon.schema import ConfigError, Table
-from dbc import WHEELS
-from estimator.axes import CONVENTIONS, AxisMap
-from estimator.calibration import Calibration, load_calibration
-from estimator.combined_slip import KCL_OFFSET, KCL_SLOPE
-from estimator.conditioning import SensorNoise
-from estimator.contact import contact_half_length
-from estimator.contact_load import LAWS, ContactLoadModel
-from estimator.plausibility import C_MAX_REFERENCE, PlausibilityConfig
+from tiremu.daemon.schema import ConfigError, Table
+from tiremu.dbc import WHEELS
+from tiremu.estimator.axes import CONVENTIONS, AxisMap
+from tiremu.estimator.calibration import Calibration, load_calibration
+from tiremu.estimator.combined_slip import KCL_OFFSET, KCL_SLOPE
+from tiremu.estimator.conditioning import SensorNoise
+from tiremu.estimator.contact import contact_half_length
+from tiremu.estimator.contact_load import LAWS, ContactLoadModel
+from tiremu.estimator.plausibility import C_MAX_REFERENCE, PlausibilityConfig
 
 if TYPE_CHECKING:
     from cantools.database.can import Database, Message
@@ -369,8 +369,8 @@ def _check_output_ids(
     """A frame the service sends may have an ID of the output bus's DBC only if the DBC
     defines it as that frame (an estimate frame, or the status frame): the same layout as
     the reference DBC's."""
-    from dbc import EST_FRAME_IDS, STATUS_FRAME_ID, reference_dbc_path
-    from dbc.load import frame_layout
+    from tiremu.dbc import EST_FRAME_IDS, STATUS_FRAME_ID, reference_dbc_path
+    from tiremu.dbc.load import frame_layout
 
     reference = _database((reference_dbc_path(),))
     db = _database(bus.dbc_files)
@@ -417,7 +417,7 @@ _RCVBUF_MAX = 2**30  # SO_RCVBUF is a C int, and the kernel doubles it
 
 
 def _buses(table: Table, files: _Files) -> dict[str, BusConfig]:
-    from dbc import REFERENCE, reference_dbc_path
+    from tiremu.dbc import REFERENCE, reference_dbc_path
 
     buses = {}
     for name in table.names():
@@ -474,7 +474,7 @@ def _buses(table: Table, files: _Files) -> dict[str, BusConfig]:
 def load_databases(buses: dict[str, BusConfig]) -> dict[str, Database]:
     """One cantools database per bus, with all of its DBC files (dbc.load: strict, with
     the conflict checks)."""
-    from dbc.load import DbcError, load_dbc_files
+    from tiremu.dbc.load import DbcError, load_dbc_files
 
     out = {}
     for name, bus in buses.items():
@@ -490,7 +490,7 @@ _DB_CACHE: dict[tuple[Path, ...], Any] = {}
 
 def _database(files: tuple[Path, ...]) -> Database:
     """The database of ``files`` (dbc.load), loaded once per process."""
-    from dbc.load import DbcError, load_dbc_files
+    from tiremu.dbc.load import DbcError, load_dbc_files
 
     if files not in _DB_CACHE:
         try:
@@ -513,7 +513,7 @@ def _message(db: Database, name_or_id: str | int, t: Table) -> Message:
 def _wheel(
     t: Table, position: str, buses: dict[str, BusConfig], low_pass: tuple[float, int]
 ) -> WheelConfig:
-    from dbc import EST_DATA_IDS, EST_FRAME_IDS
+    from tiremu.dbc import EST_DATA_IDS, EST_FRAME_IDS
 
     estimate_id = _frame_id(t, "estimate_id", EST_FRAME_IDS[position])
     data_id = t.get("data_id", int, EST_DATA_IDS[position])
@@ -660,7 +660,7 @@ MAX_GROUP_DELAY_S = 1.0  # the estimate is aligned on the filters' delay (docs/i
 
 def _check_low_pass(t: Table, low_pass: tuple[float, int], rate: float) -> None:
     """The input's Butterworth low-pass, designed as the service will (estimator.filters)."""
-    from estimator.filters import StreamingLowPass
+    from tiremu.estimator.filters import StreamingLowPass
 
     cutoff, order = low_pass
     if cutoff >= rate / 2:

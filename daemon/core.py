@@ -19,10 +19,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, TypeVar
 
-from daemon.config import InputConfig, ServiceConfig
-from daemon.frames import EstimateFields, StatusFields, encode_estimate, encode_status
-from daemon.inputs import Frame, InputDecoder, Reject, Screen, bus_state_from_error_frame
-from daemon.wheel import (
+from tiremu import __version__
+from tiremu.daemon.config import InputConfig, ServiceConfig
+from tiremu.daemon.frames import EstimateFields, StatusFields, encode_estimate, encode_status
+from tiremu.daemon.inputs import Frame, InputDecoder, Reject, Screen, bus_state_from_error_frame
+from tiremu.daemon.wheel import (
     NS,
     EstimateAt,
     InputState,
@@ -31,10 +32,9 @@ from daemon.wheel import (
     WheelProcessor,
     estimate_wheels,
 )
-from dbc import WHEELS
-from dbc.e2e import COUNTER_MAX
-from dbc.quality import BusState, Gate, Quality, RecordingState, ServiceState
-from tiremu import __version__
+from tiremu.dbc import WHEELS
+from tiremu.dbc.e2e import COUNTER_MAX
+from tiremu.dbc.quality import BusState, Gate, Quality, RecordingState, ServiceState
 
 if TYPE_CHECKING:
     from cantools.database.can import Database

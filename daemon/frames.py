@@ -9,8 +9,8 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 
-from dbc.e2e import E2EMode, protect
-from dbc.quality import BusState, Gate, Quality, RecordingState, ServiceState, reserved_codes
+from tiremu.dbc.e2e import E2EMode, protect
+from tiremu.dbc.quality import BusState, Gate, Quality, RecordingState, ServiceState, reserved_codes
 
 
 class Code(Enum):

@@ -17,24 +17,35 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import TYPE_CHECKING, Protocol, cast
 
-from daemon.config import InputConfig
-from dbc.quality import BusState, reserved_codes
-from estimator.axes import QUANTITIES
+from tiremu.daemon.config import InputConfig
+from tiremu.dbc.quality import BusState, reserved_codes
+from tiremu.estimator.axes import QUANTITIES
 
 if TYPE_CHECKING:
     from cantools.database.can import Message
 
 
 class Frame(Protocol):
-    """What the core needs of a received frame (python-can's Message has all of it)."""
+    """What the core needs of a received frame (python-can's Message has all of it).
 
-    arbitration_id: int
-    is_extended_id: bool
-    is_error_frame: bool
-    is_remote_frame: bool
-    is_fd: bool
-    dlc: int
-    data: bytes | bytearray
+    The members are read-only properties: the core never writes a frame, and a read-only
+    `data` lets a `bytearray` (python-can) and `bytes` (log readers) both satisfy it.
+    """
+
+    @property
+    def arbitration_id(self) -> int: ...
+    @property
+    def is_extended_id(self) -> bool: ...
+    @property
+    def is_error_frame(self) -> bool: ...
+    @property
+    def is_remote_frame(self) -> bool: ...
+    @property
+    def is_fd(self) -> bool: ...
+    @property
+    def dlc(self) -> int: ...
+    @property
+    def data(self) -> bytes | bytearray: ...
 
 
 class Reject(Enum):

@@ -40,9 +40,9 @@ from typing import Any, Final, Literal, get_args
 import can
 
 import tiremu
-from daemon.frames import Code, EstimateFields
-from dbc import WHEELS
-from dbc.quality import Quality, RecordingState
+from tiremu.daemon.frames import Code, EstimateFields
+from tiremu.dbc import WHEELS
+from tiremu.dbc.quality import Quality, RecordingState
 
 SCHEMA_VERSION: Final = 3
 FORMAT_VERSION: Final = f"tiremu-mcap/{SCHEMA_VERSION}"

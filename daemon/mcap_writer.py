@@ -25,7 +25,7 @@ from typing import IO, Any, Final, Literal
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 import tiremu
-from daemon import mcap_format as fmt
+from tiremu.daemon import mcap_format as fmt
 
 __all__ = ["AttachmentFile", "Compression", "McapWriter"]
 

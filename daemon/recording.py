@@ -49,9 +49,9 @@ from typing import IO, Any, Final, cast
 
 import can
 
-from daemon import mcap_format as fmt
-from daemon.mcap_writer import COMPRESSION, AttachmentFile, Compression, McapWriter
-from dbc.quality import RecordingState
+from tiremu.daemon import mcap_format as fmt
+from tiremu.daemon.mcap_writer import COMPRESSION, AttachmentFile, Compression, McapWriter
+from tiremu.dbc.quality import RecordingState
 
 __all__ = ["Namer", "Recorder", "SegmentFile", "create_file"]
 

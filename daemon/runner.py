@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from daemon.config import ServiceConfig
-from daemon.service import Service
+from tiremu.daemon.config import ServiceConfig
+from tiremu.daemon.service import Service
 
 
 def build_service(config: ServiceConfig, record_dir: Path | None = None) -> Service:
@@ -13,7 +13,7 @@ def build_service(config: ServiceConfig, record_dir: Path | None = None) -> Serv
     recorder = None
     directory = record_dir or (config.recording.directory if config.recording.enabled else None)
     if directory is not None:
-        from daemon.recording import Recorder
+        from tiremu.daemon.recording import Recorder
 
         dbc_files = sorted({p for bus in config.buses.values() for p in bus.dbc_files})
         calibration = [config.calibration_file] if config.calibration_file else []

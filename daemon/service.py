@@ -23,14 +23,14 @@ from typing import Any, Protocol
 
 import can
 
-from daemon import mcap_format as fmt
-from daemon.config import ServiceConfig, load_databases
-from daemon.core import Core, OutFrame
-from daemon.notify import Notifier
-from daemon.ratelimit import RateLimitedLog
-from daemon.supervisor import BusEvent, BusFactory, BusSupervisor, open_python_can_bus
-from dbc.quality import RecordingState
 from tiremu import __version__
+from tiremu.daemon import mcap_format as fmt
+from tiremu.daemon.config import ServiceConfig, load_databases
+from tiremu.daemon.core import Core, OutFrame
+from tiremu.daemon.notify import Notifier
+from tiremu.daemon.ratelimit import RateLimitedLog
+from tiremu.daemon.supervisor import BusEvent, BusFactory, BusSupervisor, open_python_can_bus
+from tiremu.dbc.quality import RecordingState
 
 log = logging.getLogger("tiremu.service")
 STATUS_LINE_S = 1.0

@@ -20,8 +20,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from daemon.config import BusConfig
-from daemon.ratelimit import RateLimitedLog
+from tiremu.daemon.config import BusConfig
+from tiremu.daemon.ratelimit import RateLimitedLog
 
 log = logging.getLogger("tiremu.bus")
 

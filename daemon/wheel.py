@@ -15,20 +15,20 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from daemon.config import NOISE_PRIOR, GateConfig, InputConfig, ServiceConfig, WheelConfig
-from daemon.frames import Code, EstimateFields
-from daemon.inputs import InputDecoder, Sample
-from dbc.quality import Gate, Quality
-from estimator import EstimatorConfig, SensorNoise, Status, estimate
-from estimator.chain import InputChain
-from estimator.combined_slip import carcass_lateral_stiffness, pure_slip_moment
-from estimator.conditioning import NoisePerSample
-from estimator.contact import Wear, contact_half_length
-from estimator.contact_load import half_length_at_load
-from estimator.filters import FilterGroup
-from estimator.noise import NoiseEstimator, lags_for
-from estimator.plausibility import Finding, Plausibility, State, TickInputs, judge, message
-from estimator.settling import SettlingGroup
+from tiremu.daemon.config import NOISE_PRIOR, GateConfig, InputConfig, ServiceConfig, WheelConfig
+from tiremu.daemon.frames import Code, EstimateFields
+from tiremu.daemon.inputs import InputDecoder, Sample
+from tiremu.dbc.quality import Gate, Quality
+from tiremu.estimator import EstimatorConfig, SensorNoise, Status, estimate
+from tiremu.estimator.chain import InputChain
+from tiremu.estimator.combined_slip import carcass_lateral_stiffness, pure_slip_moment
+from tiremu.estimator.conditioning import NoisePerSample
+from tiremu.estimator.contact import Wear, contact_half_length
+from tiremu.estimator.contact_load import half_length_at_load
+from tiremu.estimator.filters import FilterGroup
+from tiremu.estimator.noise import NoiseEstimator, lags_for
+from tiremu.estimator.plausibility import Finding, Plausibility, State, TickInputs, judge, message
+from tiremu.estimator.settling import SettlingGroup
 
 NS = 1_000_000_000
 log = logging.getLogger("tiremu.core")

@@ -65,6 +65,6 @@ def dbc_path(name: str) -> Path:
 def load_reference() -> Database:
     """Load the reference DBC through the one loader (dbc.load: strict, overlapping or
     oversized signals fail)."""
-    from dbc.load import load_dbc_files
+    from tiremu.dbc.load import load_dbc_files
 
     return load_dbc_files([reference_dbc_path()])

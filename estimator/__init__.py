@@ -7,11 +7,11 @@ corrected, filters, noise, settling, residual) are imported by name, so importin
 estimator stays cheap (no scipy).
 """
 
-from estimator.brush import BrushForces, brush_forces, brush_theta, sliding_limit_angle
-from estimator.closed_form import adhesion_from_trail, cubic_residual, trail_from_adhesion
-from estimator.conditioning import SensorNoise, dmu_dx_over_mu, kappa_x
-from estimator.estimate import Estimate, EstimatorConfig, estimate
-from estimator.status import STATUS_WORDS, Status
+from tiremu.estimator.brush import BrushForces, brush_forces, brush_theta, sliding_limit_angle
+from tiremu.estimator.closed_form import adhesion_from_trail, cubic_residual, trail_from_adhesion
+from tiremu.estimator.conditioning import SensorNoise, dmu_dx_over_mu, kappa_x
+from tiremu.estimator.estimate import Estimate, EstimatorConfig, estimate
+from tiremu.estimator.status import STATUS_WORDS, Status
 
 __all__ = [
     "STATUS_WORDS",

@@ -50,8 +50,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from dbc import WHEELS
-from estimator.contact_load import CONTACT_LIMITS, LAWS, ContactLoadModel
+from tiremu.dbc import WHEELS
+from tiremu.estimator.contact_load import CONTACT_LIMITS, LAWS, ContactLoadModel
 
 FloatArray = NDArray[np.float64]
 

@@ -46,7 +46,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from estimator.calibration import Calibration, LoadedRadius, WheelCalibration, side_sign
+from tiremu.estimator.calibration import Calibration, LoadedRadius, WheelCalibration, side_sign
 
 FloatArray = NDArray[np.float64]
 Vec = tuple[FloatArray, FloatArray, FloatArray]

@@ -53,7 +53,7 @@ from typing import Literal, get_args
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from estimator.contact import Wear, contact_half_length
+from tiremu.estimator.contact import Wear, contact_half_length
 
 FloatArray = NDArray[np.float64]
 Law = Literal["de-hoogh", "chord", "power", "fixed"]

@@ -19,11 +19,11 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from estimator.brush import BrushForces
-from estimator.closed_form import adhesion_from_trail
-from estimator.conditioning import kappa_x, mu_std_from_derivative
-from estimator.estimate import Estimate, EstimatorConfig, _as_flat
-from estimator.status import Status
+from tiremu.estimator.brush import BrushForces
+from tiremu.estimator.closed_form import adhesion_from_trail
+from tiremu.estimator.conditioning import kappa_x, mu_std_from_derivative
+from tiremu.estimator.estimate import Estimate, EstimatorConfig, _as_flat
+from tiremu.estimator.status import Status
 
 FloatArray = NDArray[np.float64]
 

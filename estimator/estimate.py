@@ -19,8 +19,8 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from estimator.closed_form import BLOCK, cubic_root_into
-from estimator.conditioning import Noise, NoisePerSample, SensorNoise, mu_std_from_derivative
+from tiremu.estimator.closed_form import BLOCK, cubic_root_into
+from tiremu.estimator.conditioning import Noise, NoisePerSample, SensorNoise, mu_std_from_derivative
 
 FloatArray = NDArray[np.float64]
 TrailForm = Literal["sign-aware", "magnitude"]

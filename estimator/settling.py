@@ -35,7 +35,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from estimator.noise import MAD_TO_SIGMA
+from tiremu.estimator.noise import MAD_TO_SIGMA
 
 FloatArray = NDArray[np.float64]
 

@@ -33,15 +33,15 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 from numpy.typing import ArrayLike
 
-from estimator.calibration import (
+from tiremu.estimator.calibration import (
     Calibration,
     LoadedRadius,
     MountingAngles,
     Offsets,
     WheelCalibration,
 )
-from estimator.chain import CHANNELS, FORCES
-from estimator.contact_load import ContactLoadModel
+from tiremu.estimator.chain import CHANNELS, FORCES
+from tiremu.estimator.contact_load import ContactLoadModel
 
 OFFSET_KEYS: dict[str, str] = {
     "fx": "fx_n", "fy": "fy_n", "fz": "fz_n", "mx": "mx_nm", "my": "my_nm", "mz": "mz_nm",

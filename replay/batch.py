@@ -28,13 +28,13 @@ from typing import Any, Final, Literal
 
 import numpy as np
 
-from daemon.config import ServiceConfig
-from replay import dataset
-from replay.estimate_table import arrow_table, estimate_columns, is_recording, log_config
-from replay.io import SUPPORTED
-from replay.manifest import Manifest, VehicleEntry
-from replay.offline import NS, Checkpoint, OfflineResult, finish, replay_segment
-from replay.timebase import EPOCH_MIN_S, WallClock
+from tiremu.daemon.config import ServiceConfig
+from tiremu.replay import dataset
+from tiremu.replay.estimate_table import arrow_table, estimate_columns, is_recording, log_config
+from tiremu.replay.io import SUPPORTED
+from tiremu.replay.manifest import Manifest, VehicleEntry
+from tiremu.replay.offline import NS, Checkpoint, OfflineResult, finish, replay_segment
+from tiremu.replay.timebase import EPOCH_MIN_S, WallClock
 
 DEFAULT_SEGMENT_FRAMES: Final = 500_000  # a few minutes of a 4-wheel drive
 TRUTH_SUFFIX: Final = ".truth.csv"
@@ -150,9 +150,9 @@ def _entry_config(entry: VehicleEntry) -> ServiceConfig:
 def run_segment(job: LogJob, index: int, previous: SegmentOutcome | None) -> SegmentOutcome:
     """Run segment ``index`` of a log (0: also decide whether the log is done already) and
     write its part; damage or a bad config is a ``failed`` outcome with the reason."""
-    from daemon.schema import ConfigError
-    from replay.io import LogError
-    from replay.mcap_reader import RecordingError
+    from tiremu.daemon.schema import ConfigError
+    from tiremu.replay.io import LogError
+    from tiremu.replay.mcap_reader import RecordingError
 
     start = time.perf_counter()
     try:
@@ -184,7 +184,7 @@ def _first_outcome(job: LogJob, config: ServiceConfig) -> SegmentOutcome:
 
 
 def _log_segment(job: LogJob, index: int, previous: SegmentOutcome | None) -> SegmentOutcome:
-    from replay.io import read_log
+    from tiremu.replay.io import read_log
 
     config = _entry_config(job.entry)
     if previous is None:
@@ -221,9 +221,9 @@ def _log_segment(job: LogJob, index: int, previous: SegmentOutcome | None) -> Se
 
 def _recording(job: LogJob) -> SegmentOutcome:
     """A tiremu recording in one task, exactly as ``tiremu estimate`` replays it."""
-    from daemon import mcap_format as fmt
-    from replay.mcap_reader import read_records
-    from replay.offline import replay_recording
+    from tiremu.daemon import mcap_format as fmt
+    from tiremu.replay.mcap_reader import read_records
+    from tiremu.replay.offline import replay_recording
 
     with tempfile.TemporaryDirectory() as tmp:
         attached = None if job.entry.config else log_config(None, job.path, Path(tmp))
@@ -269,10 +269,10 @@ def _write_estimates(
 
 def _decode(job: LogJob) -> SegmentOutcome:
     """The log decoded with the entry's DBC files (``tiremu decode``'s long table)."""
-    from dbc.load import load_dbc_files
-    from replay.decode import Decoder
-    from replay.decode_cli import decode_file
-    from replay.io import read_log
+    from tiremu.dbc.load import load_dbc_files
+    from tiremu.replay.decode import Decoder
+    from tiremu.replay.decode_cli import decode_file
+    from tiremu.replay.io import read_log
 
     config = _entry_config(job.entry)
     out = _first_outcome(job, config)

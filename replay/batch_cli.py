@@ -70,7 +70,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from replay.campaign_report import write_report
+    from tiremu.replay.campaign_report import write_report
 
     if args.report_only is not None:
         if args.inputs or args.output:
@@ -84,11 +84,11 @@ def run(args: argparse.Namespace) -> int:
     if args.workers < 1 or (args.segment_frames is not None and args.segment_frames < 1):
         raise UsageError("--workers and --segment-frames must be at least 1")
     try:
-        from replay import batch
-        from replay.manifest import DEFAULT_MANIFEST, load_manifest
+        from tiremu.replay import batch
+        from tiremu.replay.manifest import DEFAULT_MANIFEST, load_manifest
     except ImportError as err:
         raise UsageError(f"tiremu batch needs Dask: pip install 'tiremu[batch]' ({err})") from None
-    from daemon.schema import ConfigError
+    from tiremu.daemon.schema import ConfigError
 
     root: Path = args.output
     if root.exists() and not root.is_dir():
@@ -128,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
 @contextlib.contextmanager
 def _client(args: argparse.Namespace) -> Iterator[Any]:
     """The Dask client of ``--scheduler`` (a bad one is a UsageError), else a local one."""
-    from replay.batch import SchedulerError, dask_client
+    from tiremu.replay.batch import SchedulerError, dask_client
 
     try:
         with dask_client(args.scheduler, args.workers, _dashboard(args)) as client:

@@ -17,9 +17,9 @@ from typing import Any, Final
 
 import numpy as np
 
-from dbc.quality import Quality
-from replay import dataset
-from replay import truth as truth_io
+from tiremu.dbc.quality import Quality
+from tiremu.replay import dataset
+from tiremu.replay import truth as truth_io
 
 QUANTILES: Final = (0.05, 0.5, 0.95)
 SURFACE_STEP: Final = 0.1

@@ -17,10 +17,10 @@ from dataclasses import dataclass, replace
 from enum import Enum
 from pathlib import Path
 
-from daemon.config import ServiceConfig, WheelConfig
-from estimator.axes import AxisMap
-from estimator.plausibility import Finding
-from replay.offline import OfflineResult
+from tiremu.daemon.config import ServiceConfig, WheelConfig
+from tiremu.estimator.axes import AxisMap
+from tiremu.estimator.plausibility import Finding
+from tiremu.replay.offline import OfflineResult
 
 ROLES = ("fy", "mz", "alpha")  # the signs the rule can tell apart
 MIN_VALID_S = 0.5  # VALID estimates needed to call a wheel consistent
@@ -161,11 +161,11 @@ def log_replayer(
     ended the reading early (``None``: read whole). A log that gives nothing before its
     error raises that :class:`~replay.mcap_reader.RecordingError` or
     :class:`~replay.io.LogError`."""
-    from replay.estimate_table import is_recording
-    from replay.offline import replay_log, replay_recording
+    from tiremu.replay.estimate_table import is_recording
+    from tiremu.replay.offline import replay_log, replay_recording
 
     if is_recording(log):
-        from replay.mcap_reader import RecordingError, read_records
+        from tiremu.replay.mcap_reader import RecordingError, read_records
 
         records = []
         try:
@@ -176,7 +176,7 @@ def log_replayer(
                 raise
             return (lambda config: replay_recording(records, config)), str(err)
         return (lambda config: replay_recording(records, config)), None
-    from replay.io import LogError, read_log
+    from tiremu.replay.io import LogError, read_log
 
     frames = []
     error = None

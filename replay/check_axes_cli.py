@@ -14,7 +14,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from replay.check_axes import (
+from tiremu.exit_codes import FAILED, OK, UsageError
+from tiremu.replay.check_axes import (
     MIN_VALID_S,
     ROLES,
     Verdict,
@@ -22,10 +23,9 @@ from replay.check_axes import (
     check_axes,
     log_replayer,
 )
-from replay.estimate_table import add_log_arguments, log_config
-from replay.io import LogError
-from replay.mcap_reader import RecordingError
-from tiremu.exit_codes import FAILED, OK, UsageError
+from tiremu.replay.estimate_table import add_log_arguments, log_config
+from tiremu.replay.io import LogError
+from tiremu.replay.mcap_reader import RecordingError
 
 NAMES = {"fy": "Fy", "mz": "Mz", "alpha": "slip angle"}
 
@@ -42,7 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from daemon.schema import ConfigError
+    from tiremu.daemon.schema import ConfigError
 
     log: Path = args.log
     if not log.is_file():

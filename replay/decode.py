@@ -35,8 +35,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dbc.quality import reserved_codes
-from replay.io import FrameArray
+from tiremu.dbc.quality import reserved_codes
+from tiremu.replay.io import FrameArray
 
 __all__ = [
     "DecodeResult",

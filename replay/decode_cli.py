@@ -52,11 +52,14 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from dbc import dbc_path
-from dbc.load import load_dbc_files
-from replay.decode import Decoder, DecodeResult
-from replay.decode_sinks import SINKS, STDIO, CsvSink
-from replay.decode_tables import (
+from tiremu import unmatched
+from tiremu.dbc import dbc_path
+from tiremu.dbc.load import load_dbc_files
+from tiremu.exit_codes import FAILED, OK, UsageError
+from tiremu.outputs import add_force_argument, check_output
+from tiremu.replay.decode import Decoder, DecodeResult
+from tiremu.replay.decode_sinks import SINKS, STDIO, CsvSink
+from tiremu.replay.decode_tables import (
     LAYOUTS,
     PerMessageSink,
     Provenance,
@@ -64,12 +67,9 @@ from replay.decode_tables import (
     WideSink,
     parse_raster,
 )
-from replay.io import SUPPORTED, LogError, ReadStats, iter_log_arrays
-from replay.progress import Progress, add_quiet_argument
-from replay.timebase import is_relative, relative_note
-from tiremu import unmatched
-from tiremu.exit_codes import FAILED, OK, UsageError
-from tiremu.outputs import add_force_argument, check_output
+from tiremu.replay.io import SUPPORTED, LogError, ReadStats, iter_log_arrays
+from tiremu.replay.progress import Progress, add_quiet_argument
+from tiremu.replay.timebase import is_relative, relative_note
 
 OUTPUTS = (".csv", ".parquet", ".mcap")
 COMPRESSIONS = ("snappy", "lz4", "zstd", "gzip", "none")

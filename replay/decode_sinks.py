@@ -12,10 +12,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from daemon import mcap_format as fmt
-from replay.decode import Decoder, DecodeResult, MessageTable
-from replay.decode_tables import SinkOptions, long_signals_metadata
+from tiremu.daemon import mcap_format as fmt
 from tiremu.exit_codes import UsageError
+from tiremu.replay.decode import Decoder, DecodeResult, MessageTable
+from tiremu.replay.decode_tables import SinkOptions, long_signals_metadata
 
 STDIO = Path("-")  # LOG: a candump log on standard input; -o: CSV on standard output
 
@@ -284,7 +284,7 @@ class _McapSink(_Sink):
 
     def __init__(self, path: Path, decoder: Decoder, options: SinkOptions) -> None:
         super().__init__(path, decoder, options)
-        from daemon.mcap_writer import McapWriter
+        from tiremu.daemon.mcap_writer import McapWriter
 
         self.file = open(path, "wb")  # noqa: SIM115 - closed in close()
         self.writer = McapWriter(self.file, header=fmt.header_metadata())

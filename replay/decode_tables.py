@@ -31,7 +31,7 @@ from typing import Any, Final
 import numpy as np
 from numpy.typing import NDArray
 
-from replay.decode import Decoder, DecodeResult, MessageTable, SignalSpec
+from tiremu.replay.decode import Decoder, DecodeResult, MessageTable, SignalSpec
 
 LAYOUTS: Final = ("long", "per-message", "wide")
 _UNITS: Final = {"s": 1_000_000_000, "ms": 1_000_000, "us": 1_000, "ns": 1}
@@ -64,7 +64,7 @@ class Provenance:
         self._thread.start()
 
     def _hash(self) -> None:
-        from replay.dataset import file_sha256
+        from tiremu.replay.dataset import file_sha256
 
         self._hashes = [file_sha256(p) for p in self._paths]
 

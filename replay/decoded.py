@@ -14,9 +14,9 @@ from typing import Any
 
 import can
 
-from daemon import mcap_format as fmt
-from dbc.load import DbcError, load_dbc_files
-from replay.decode import SignalSpec
+from tiremu.daemon import mcap_format as fmt
+from tiremu.dbc.load import DbcError, load_dbc_files
+from tiremu.replay.decode import SignalSpec
 
 __all__ = ["DbcDecoder"]
 

@@ -12,11 +12,14 @@ from typing import Any
 
 import numpy as np
 
-from daemon.config import ServiceConfig
-from daemon.schema import ConfigError
-from replay import truth as truth_io
-from replay.accuracy import band_errors
-from replay.estimate_table import (
+from tiremu import unmatched
+from tiremu.daemon.config import ServiceConfig
+from tiremu.daemon.schema import ConfigError
+from tiremu.exit_codes import FAILED, OK, UsageError
+from tiremu.outputs import add_force_argument, check_output
+from tiremu.replay import truth as truth_io
+from tiremu.replay.accuracy import band_errors
+from tiremu.replay.estimate_table import (
     COLUMNS,
     add_log_arguments,
     arrow_table,
@@ -24,12 +27,9 @@ from replay.estimate_table import (
     is_recording,
     log_config,
 )
-from replay.offline import OfflineResult, replay_log, replay_recording
-from replay.progress import Progress, add_quiet_argument
-from replay.timebase import WallClock, is_relative, relative_note
-from tiremu import unmatched
-from tiremu.exit_codes import FAILED, OK, UsageError
-from tiremu.outputs import add_force_argument, check_output
+from tiremu.replay.offline import OfflineResult, replay_log, replay_recording
+from tiremu.replay.progress import Progress, add_quiet_argument
+from tiremu.replay.timebase import WallClock, is_relative, relative_note
 
 FRESH = ("VALID", "FULL_SLIDING")
 
@@ -157,7 +157,7 @@ def _run_core(
     the lines to print after the progress display."""
     config = _config(config_path, log, tmp)
     if is_recording(log):
-        from replay.mcap_reader import RecordingError, read_records
+        from tiremu.replay.mcap_reader import RecordingError, read_records
 
         records = []
         error = None
@@ -171,7 +171,7 @@ def _run_core(
         progress.phase("estimating", total=len(records), unit="records")
         result = replay_recording(progress.count(records, len(records)), config)
         return result, config, WallClock.from_records(records), error
-    from replay.io import LogError, read_log
+    from tiremu.replay.io import LogError, read_log
 
     frames: list[tuple[float, str | None, Any]] = []
     error = None
@@ -204,7 +204,7 @@ def _truth_from_records(records: list[Any]) -> truth_io.Truth:
 
 
 def _truth_from_mcap(log: Path) -> truth_io.Truth:
-    from replay.mcap_reader import RecordingError, read_records
+    from tiremu.replay.mcap_reader import RecordingError, read_records
 
     try:
         return _truth_from_records(list(read_records(log, tolerant=True)))
@@ -236,8 +236,8 @@ def _write(path: Path, columns: dict[str, dict[str, np.ndarray]]) -> None:
 
 
 def _write_mcap(path: Path, columns: dict[str, dict[str, np.ndarray]]) -> None:
-    from daemon import mcap_format as fmt
-    from daemon.mcap_writer import McapWriter
+    from tiremu.daemon import mcap_format as fmt
+    from tiremu.daemon.mcap_writer import McapWriter
 
     with path.open("wb") as f:
         writer = McapWriter(f, header=fmt.header_metadata())
@@ -310,7 +310,7 @@ def _plot(
     title: str,
     alpha_min_deg: float,
 ) -> None:
-    from replay.estimate_plot import plot_estimates
+    from tiremu.replay.estimate_plot import plot_estimates
 
     wheels = {}
     for wheel, cols in columns.items():
@@ -331,8 +331,8 @@ def _plot(
 
 
 def _compare(args: argparse.Namespace, result: OfflineResult, config: ServiceConfig) -> None:
-    from replay.model_compare import measured_curves, plot_comparison
-    from sim.errors import ParameterError
+    from tiremu.replay.model_compare import measured_curves, plot_comparison
+    from tiremu.sim.errors import ParameterError
 
     base = args.plot or args.output
     for wheel in config.wheels:

@@ -19,10 +19,10 @@ from typing import Any, Final
 
 import numpy as np
 
-from daemon.config import DEFAULT_CONFIG, ServiceConfig, load_config
-from daemon.mcap_format import VALUE_FIELDS
-from replay.offline import NS, OfflineResult
-from replay.timebase import WallClock
+from tiremu.daemon.config import DEFAULT_CONFIG, ServiceConfig, load_config
+from tiremu.daemon.mcap_format import VALUE_FIELDS
+from tiremu.replay.offline import NS, OfflineResult
+from tiremu.replay.timebase import WallClock
 
 COLUMNS: Final = (
     "t_s", "t_mono_ns", "wheel", "mu", "quality", "mu_std", "age", "slip_angle",
@@ -78,8 +78,8 @@ def is_recording(log: Path) -> bool:
     """Whether ``log`` is a tiremu recording (an MCAP file with a start event early on)."""
     if log.suffix != ".mcap":
         return False
-    from daemon import mcap_format as fmt
-    from replay.mcap_reader import RecordingError, read_records
+    from tiremu.daemon import mcap_format as fmt
+    from tiremu.replay.mcap_reader import RecordingError, read_records
 
     try:
         for i, rec in enumerate(read_records(log, tolerant=True)):
@@ -109,7 +109,7 @@ def log_config(path: Path | None, log: Path, tmp: Path) -> ServiceConfig:
     if path is not None:
         return load_config(path)
     if log.suffix == ".mcap":
-        from replay.mcap_reader import attachments
+        from tiremu.replay.mcap_reader import attachments
 
         files = attachments(log, tolerant=True)
         tomls = [a for a in files if a.name.endswith(".toml")]

@@ -13,11 +13,11 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
-from replay import truth as truth_io
-from replay.vehicle_frames import merge, scenario_blocks, truth_rows
+from tiremu.replay import truth as truth_io
+from tiremu.replay.vehicle_frames import merge, scenario_blocks, truth_rows
 
 if TYPE_CHECKING:
-    from sim.scenarios import Scenario, Setup
+    from tiremu.sim.scenarios import Scenario, Setup
 
 
 @dataclass(frozen=True)
@@ -65,9 +65,9 @@ def simulate(options: FeedOptions) -> Drive:
     """Run the scenario (sim/) and encode its sensor streams (reference DBC).
 
     ValueError (also sim's ParameterError) for an unknown scenario or a bad setting."""
-    from dbc import load_reference
-    from sim import scenarios
-    from sim.sensors import default_sensors
+    from tiremu.dbc import load_reference
+    from tiremu.sim import scenarios
+    from tiremu.sim.sensors import default_sensors
 
     drive, setup = scenarios.scenario(options.scenario, options.settings)
     sensors = tuple(

@@ -12,15 +12,15 @@ import threading
 import time
 from pathlib import Path
 
-from replay import truth as truth_io
-from replay.bus_options import add_bus_arguments, open_bus
-from replay.feed import Drive, FeedOptions, simulate
-from replay.progress import Progress, add_quiet_argument
-from sim.errors import ConvergenceError
-from sim.presets import load_preset
-from sim.scenarios import SCENARIOS, Setup, params, scenario
 from tiremu.exit_codes import OK, CommandError, UsageError
 from tiremu.outputs import add_force_argument, check_output
+from tiremu.replay import truth as truth_io
+from tiremu.replay.bus_options import add_bus_arguments, open_bus
+from tiremu.replay.feed import Drive, FeedOptions, simulate
+from tiremu.replay.progress import Progress, add_quiet_argument
+from tiremu.sim.errors import ConvergenceError
+from tiremu.sim.presets import load_preset
+from tiremu.sim.scenarios import SCENARIOS, Setup, params, scenario
 
 LOG_FORMATS = (".log", ".asc", ".blf", ".mcap")
 BIAS_CHANNELS = ("fx", "fy", "fz", "mz")
@@ -223,7 +223,7 @@ def _to_log(path: Path, drive: Drive, start_s: float, progress: Progress) -> int
     """The drive into a log and its truth beside it, its times from ``start_s`` (wall
     clock). Each file is written under a temporary name and renamed when complete, so a
     full disk leaves no truncated log: one error line, exit status FAILED."""
-    from replay.io import write_log
+    from tiremu.replay.io import write_log
 
     truth = truth_io.sibling_csv(path)
     shifted = {w: {**ch, "t_s": ch["t_s"] + start_s} for w, ch in drive.truth.items()}
@@ -253,7 +253,7 @@ def _partial(path: Path) -> Path:
 def _to_bus(args: argparse.Namespace, speed: float, drive: Drive) -> int:
     import can
 
-    from replay.schedule import DeadlineScheduler
+    from tiremu.replay.schedule import DeadlineScheduler
 
     bus = open_bus(args)  # BusOpenError: exit status BUS_UNAVAILABLE
     stop = False

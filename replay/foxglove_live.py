@@ -18,14 +18,14 @@ from typing import TYPE_CHECKING, Any, Final
 
 import foxglove
 
-from daemon import mcap_format as fmt
-from replay.decoded import DbcDecoder
+from tiremu.daemon import mcap_format as fmt
+from tiremu.replay.decoded import DbcDecoder
 
 if TYPE_CHECKING:
     import can
 
-    from daemon.config import ServiceConfig
-    from replay.monitor import Monitor, Snapshot
+    from tiremu.daemon.config import ServiceConfig
+    from tiremu.replay.monitor import Monitor, Snapshot
 
 DEFAULT_HOST: Final = "127.0.0.1"
 STATUS_TOPIC: Final = "/tiremu/status"

@@ -19,9 +19,9 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from daemon.config import DEFAULT_CONFIG, ServiceConfig, load_config
-from daemon.schema import ConfigError
-from estimator.calibration import load_calibration
+from tiremu.daemon.config import DEFAULT_CONFIG, ServiceConfig, load_config
+from tiremu.daemon.schema import ConfigError
+from tiremu.estimator.calibration import load_calibration
 
 DEFAULT_VEHICLE = "default"
 _KEYS = ("vehicle", "logs", "config", "calibration", "dbc")

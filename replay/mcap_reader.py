@@ -42,8 +42,8 @@ from mcap.records import (
 )
 from mcap.stream_reader import breakup_chunk
 
-from daemon import mcap_format as fmt
-from daemon.mcap_writer import McapWriter
+from tiremu.daemon import mcap_format as fmt
+from tiremu.daemon.mcap_writer import McapWriter
 
 __all__ = [
     "AttachmentRecord",

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from replay.io import FrameArray
+from tiremu.replay.io import FrameArray
 
 __all__ = ["UNKNOWN_IDS", "mixed", "regular"]
 

@@ -61,8 +61,8 @@ def model_curves(
     preset: str, pressure: float, wear: str | float, alpha_deg: FloatArray, fz: float
 ) -> tuple[FloatArray, FloatArray]:
     """TreadSim's f = Fy/Fz and m = -Mz (Pacejka) over |alpha| at the load ``fz``."""
-    from sim.presets import load_preset
-    from sim.sweep import cases_of, run_sweep
+    from tiremu.sim.presets import load_preset
+    from tiremu.sim.sweep import cases_of, run_sweep
 
     sweep = run_sweep(
         load_preset(preset),

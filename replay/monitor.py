@@ -14,14 +14,14 @@ from collections import Counter, deque
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Final
 
-from dbc.e2e import E2EReceiver, E2EStatus
-from dbc.quality import BusState, Gate, Quality, RecordingState, ServiceState
+from tiremu.dbc.e2e import E2EReceiver, E2EStatus
+from tiremu.dbc.quality import BusState, Gate, Quality, RecordingState, ServiceState
 
 if TYPE_CHECKING:
     import can
     from cantools.database.can import Message
 
-    from daemon.config import InputConfig, ServiceConfig
+    from tiremu.daemon.config import InputConfig, ServiceConfig
 
 SPARK: Final = "▁▂▃▄▅▆▇█"
 ESTIMATE_FIELDS: Final = {
@@ -330,7 +330,7 @@ class Monitor:
 
 def reference_monitor(config: ServiceConfig) -> Monitor:
     """A monitor decoding tiremu's frames with the reference DBC's layouts."""
-    from dbc import load_reference
+    from tiremu.dbc import load_reference
 
     db = load_reference()
     return Monitor(config, db.get_message_by_name("EST_FL"), db.get_message_by_name("STATUS"))

@@ -16,14 +16,14 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from replay.bus_options import add_bus_arguments, open_bus
 from tiremu.exit_codes import FAILED, OK, UsageError
+from tiremu.replay.bus_options import add_bus_arguments, open_bus
 
 if TYPE_CHECKING:
     import can
 
-    from daemon.config import ServiceConfig
-    from replay.monitor import Monitor, Snapshot
+    from tiremu.daemon.config import ServiceConfig
+    from tiremu.replay.monitor import Monitor, Snapshot
 
 Source = Iterator[tuple[float, "can.Message | None"]]  # (monitor time [s], frame or a pause)
 
@@ -61,9 +61,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from daemon.config import DEFAULT_CONFIG, load_config
-    from daemon.schema import ConfigError
-    from replay.monitor import reference_monitor
+    from tiremu.daemon.config import DEFAULT_CONFIG, load_config
+    from tiremu.daemon.schema import ConfigError
+    from tiremu.replay.monitor import reference_monitor
 
     if not args.interval > 0 or not args.speed > 0:
         raise UsageError("--interval and --speed must be > 0")
@@ -112,8 +112,8 @@ def _bus_source(bus: can.BusABC, poll_s: float) -> Source:
 
 
 def _log_source(path: Path, speed: float) -> Source:
-    from replay.io import read_log
-    from replay.schedule import DeadlineScheduler
+    from tiremu.replay.io import read_log
+    from tiremu.replay.schedule import DeadlineScheduler
 
     sched = DeadlineScheduler(speed=speed, max_gap_s=None)
     t0: float | None = None
@@ -131,7 +131,7 @@ def _loop(
     plain: bool,
     publish: Any,
 ) -> int:
-    from replay.io import LogError
+    from tiremu.replay.io import LogError
 
     show, close = (_print_plain, None) if plain else _rich_view(monitor)
     start: float | None = None
@@ -226,7 +226,7 @@ def _rich_view(monitor: Monitor) -> tuple[Callable[[Snapshot, float], None], Cal
     from rich.live import Live
     from rich.table import Table
 
-    from replay.monitor import sparkline
+    from tiremu.replay.monitor import sparkline
 
     live = Live(auto_refresh=False, screen=False)
     live.start()
@@ -280,7 +280,7 @@ def _rich_view(monitor: Monitor) -> tuple[Callable[[Snapshot, float], None], Cal
 
 
 def _foxglove(args: argparse.Namespace, config: ServiceConfig, monitor: Monitor) -> Any:
-    from replay.foxglove_live import FoxgloveLive, parse_address
+    from tiremu.replay.foxglove_live import FoxgloveLive, parse_address
 
     try:
         host, port = parse_address(args.foxglove)

@@ -27,12 +27,12 @@ from typing import Any, cast
 
 import can
 
-from daemon import mcap_format as fmt
-from daemon.config import ServiceConfig, load_databases
-from daemon.core import SEND_FAULT_S, Core, OutFrame
-from daemon.inputs import Frame
-from dbc.e2e import COUNTER_MAX
-from replay.mcap_reader import Record
+from tiremu.daemon import mcap_format as fmt
+from tiremu.daemon.config import ServiceConfig, load_databases
+from tiremu.daemon.core import SEND_FAULT_S, Core, OutFrame
+from tiremu.daemon.inputs import Frame
+from tiremu.dbc.e2e import COUNTER_MAX
+from tiremu.replay.mcap_reader import Record
 
 NS = 1_000_000_000
 

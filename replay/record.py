@@ -17,10 +17,10 @@ from typing import IO, Final
 
 import can
 
-from daemon.recording import Recorder, create_file
-from dbc.quality import RecordingState
-from replay.decoded import DbcDecoder
-from replay.io.candump import candump_line
+from tiremu.daemon.recording import Recorder, create_file
+from tiremu.dbc.quality import RecordingState
+from tiremu.replay.decoded import DbcDecoder
+from tiremu.replay.io.candump import candump_line
 
 __all__ = ["FLUSH_S", "CandumpWriter", "RecordSink", "segment_path"]
 

@@ -34,14 +34,20 @@ from typing import Final
 
 import can
 
-from daemon import mcap_format as fmt
-from dbc import dbc_path
-from dbc.load import DbcError
-from replay.bus_options import BusOpenError, add_bus_arguments, bus_settings, describe, open_bus
-from replay.mcap_reader import RecordingError, recover
-from replay.record import RecordSink, segment_path
+from tiremu.daemon import mcap_format as fmt
+from tiremu.dbc import dbc_path
+from tiremu.dbc.load import DbcError
 from tiremu.exit_codes import FAILED, OK, UsageError
 from tiremu.outputs import add_force_argument, check_output
+from tiremu.replay.bus_options import (
+    BusOpenError,
+    add_bus_arguments,
+    bus_settings,
+    describe,
+    open_bus,
+)
+from tiremu.replay.mcap_reader import RecordingError, recover
+from tiremu.replay.record import RecordSink, segment_path
 
 __all__ = ["add_arguments", "add_recover_arguments", "record", "run", "run_recover"]
 

@@ -27,12 +27,12 @@ from typing import TextIO
 
 import can
 
-from replay.bus_options import BusOpenError, add_bus_arguments, bus_settings, open_bus
-from replay.io import SUPPORTED, LogError, LogFrame, read_log
-from replay.replayer import IdFilter, Replayer, SendError, last_log_time
-from replay.schedule import DeadlineScheduler
 from tiremu import unmatched
 from tiremu.exit_codes import FAILED, INTERRUPTED, OK, UsageError
+from tiremu.replay.bus_options import BusOpenError, add_bus_arguments, bus_settings, open_bus
+from tiremu.replay.io import SUPPORTED, LogError, LogFrame, read_log
+from tiremu.replay.replayer import IdFilter, Replayer, SendError, last_log_time
+from tiremu.replay.schedule import DeadlineScheduler
 
 __all__ = ["add_arguments", "parse_channel_map", "parse_ids", "run"]
 

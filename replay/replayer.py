@@ -22,8 +22,8 @@ from typing import Protocol
 
 import can
 
-from replay.io import LogError, LogFrame
-from replay.schedule import DeadlineScheduler, Lateness
+from tiremu.replay.io import LogError, LogFrame
+from tiremu.replay.schedule import DeadlineScheduler, Lateness
 
 __all__ = [
     "IdFilter",

@@ -25,15 +25,15 @@ from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from dbc import dbc_path
-from replay.io import LogError
-from replay.tare_log import collect, config_inputs, reference_inputs, stretch_frames
+from tiremu.dbc import dbc_path
 from tiremu.exit_codes import OK, UsageError
 from tiremu.outputs import add_force_argument, check_output
+from tiremu.replay.io import LogError
+from tiremu.replay.tare_log import collect, config_inputs, reference_inputs, stretch_frames
 
 if TYPE_CHECKING:
-    from estimator.calibration import WheelCalibration
-    from estimator.tare import Tare
+    from tiremu.estimator.calibration import WheelCalibration
+    from tiremu.estimator.tare import Tare
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -66,7 +66,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _channels(text: str | None) -> tuple[str, ...]:
-    from estimator.chain import CHANNELS
+    from tiremu.estimator.chain import CHANNELS
 
     if text is None:
         return CHANNELS
@@ -78,7 +78,7 @@ def _channels(text: str | None) -> tuple[str, ...]:
 
 
 def _notes(result: Tare, base_name: str | None) -> dict[str, str]:
-    from estimator.tare import OFFSET_KEYS
+    from tiremu.estimator.tare import OFFSET_KEYS
 
     notes = {}
     for q, key in OFFSET_KEYS.items():
@@ -94,9 +94,9 @@ def _notes(result: Tare, base_name: str | None) -> dict[str, str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from dbc import WHEELS
-    from estimator.calibration import Calibration, load_calibration, parse_calibration
-    from estimator.tare import (
+    from tiremu.dbc import WHEELS
+    from tiremu.estimator.calibration import Calibration, load_calibration, parse_calibration
+    from tiremu.estimator.tare import (
         TareLimits,
         TareRefusedError,
         calibration_toml,

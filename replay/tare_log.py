@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from cantools.database.can import Database, Message
 
-    from daemon.config import InputConfig
+    from tiremu.daemon.config import InputConfig
 
 __all__ = ["collect", "config_inputs", "reference_inputs", "stretch_frames"]
 
@@ -25,10 +25,10 @@ def reference_inputs(wheel: str, dbc: Sequence[Path] | None) -> list[tuple[Input
     """The WFT_F_/WFT_M_ frames of ``wheel`` from the DBC files (default: the reference
     DBC), as service inputs (ISO axes); ``ValueError`` (a :class:`dbc.load.DbcError` for a
     bad file) naming what is missing."""
-    from daemon.config import InputConfig
-    from dbc import reference_dbc_path
-    from dbc.load import load_dbc_files
-    from estimator.axes import AxisMap
+    from tiremu.daemon.config import InputConfig
+    from tiremu.dbc import reference_dbc_path
+    from tiremu.dbc.load import load_dbc_files
+    from tiremu.estimator.axes import AxisMap
 
     db = load_dbc_files(list(dbc) if dbc else [reference_dbc_path()])
     out = []
@@ -63,8 +63,8 @@ def reference_inputs(wheel: str, dbc: Sequence[Path] | None) -> list[tuple[Input
 def config_inputs(path: Path, wheel: str) -> list[tuple[InputConfig, Message]]:
     """The inputs of ``wheel`` in a service config that carry transducer channels;
     ``ValueError`` (a :class:`daemon.schema.ConfigError` for a bad config) else."""
-    from daemon.config import load_config, load_databases
-    from estimator.chain import CHANNELS
+    from tiremu.daemon.config import load_config, load_databases
+    from tiremu.estimator.chain import CHANNELS
 
     cfg = load_config(path, check_permissions=False)
     dbs: dict[str, Database] = load_databases(cfg.buses)
@@ -81,7 +81,7 @@ def stretch_frames(
 ) -> Iterator[tuple[float, Any]]:
     """(seconds from the first frame, message) of the log inside ``[t_from, t_to]``, of
     log channel ``channel`` (``None``: all); the log's read errors propagate."""
-    from replay.io import read_log
+    from tiremu.replay.io import read_log
 
     t0: float | None = None
     for frame in read_log(log, tolerant=tolerant):
@@ -101,8 +101,8 @@ def collect(
 ) -> tuple[dict[str, list[float]], str]:
     """Decoded channel samples of ``frames`` (:func:`stretch_frames`), and what was
     dropped (for the messages)."""
-    from daemon.inputs import InputDecoder, Reject, Sample, Screen
-    from estimator.chain import CHANNELS
+    from tiremu.daemon.inputs import InputDecoder, Reject, Sample, Screen
+    from tiremu.estimator.chain import CHANNELS
 
     decoders = {(c.frame_id, c.extended): InputDecoder(c, m) for c, m in inputs}
     screen = Screen({(c.frame_id, c.extended): c for c, _ in inputs}, bus_fd=True)

@@ -50,7 +50,7 @@ class WallClock:
     def from_records(cls, records: Iterable[Any]) -> WallClock:
         """The pairs of a recording's ticks (``replay.mcap_reader.Record``), the instants
         of the estimates; of its events if it has no tick."""
-        from daemon import mcap_format as fmt
+        from tiremu.daemon import mcap_format as fmt
 
         pairs: dict[str, list[tuple[int, int]]] = {fmt.TICK_TOPIC: [], fmt.EVENTS_TOPIC: []}
         for r in records:

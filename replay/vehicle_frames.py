@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 if TYPE_CHECKING:
     from cantools.database.can import Database, Message
 
-    from sim.scenarios import ScenarioResult
+    from tiremu.sim.scenarios import ScenarioResult
 
 FloatArray = NDArray[np.float64]
 

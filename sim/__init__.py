@@ -6,12 +6,12 @@ files. Sign convention: TreadSim's (docs/model.md 0), alpha > 0 gives Fy > 0 and
 outputs are ISO 8855.
 """
 
-from sim.errors import ConvergenceError, ParameterError
-from sim.model import NodeState, SteadyState, solve
-from sim.options import ModelOptions, TireParams
-from sim.presets import Preset, load_preset, preset_names
-from sim.pressure import PressureShape
-from sim.sweep import Case, Sweep, cases_of, run_sweep
+from tiremu.sim.errors import ConvergenceError, ParameterError
+from tiremu.sim.model import NodeState, SteadyState, solve
+from tiremu.sim.options import ModelOptions, TireParams
+from tiremu.sim.presets import Preset, load_preset, preset_names
+from tiremu.sim.pressure import PressureShape
+from tiremu.sim.sweep import Case, Sweep, cases_of, run_sweep
 
 __all__ = [
     "Case",

@@ -20,15 +20,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from estimator import EstimatorConfig, brush_forces, estimate
-from estimator.contact import contact_half_length
-from estimator.corrected import estimate_skewed
-from sim.derived import Characteristics, characteristics, load_moments
-from sim.model import solve
-from sim.options import TireParams
-from sim.presets import Preset, load_preset
-from sim.pressure import PressureShape
-from sim.sweep import Case, Sweep, cases_of, run_sweep
+from tiremu.estimator import EstimatorConfig, brush_forces, estimate
+from tiremu.estimator.contact import contact_half_length
+from tiremu.estimator.corrected import estimate_skewed
+from tiremu.sim.derived import Characteristics, characteristics, load_moments
+from tiremu.sim.model import solve
+from tiremu.sim.options import TireParams
+from tiremu.sim.presets import Preset, load_preset
+from tiremu.sim.pressure import PressureShape
+from tiremu.sim.sweep import Case, Sweep, cases_of, run_sweep
 
 FloatArray = NDArray[np.float64]
 PRESSURES = (2.0, 2.4, 2.8)

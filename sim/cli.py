@@ -15,10 +15,10 @@ from typing import Any
 
 import numpy as np
 
-from sim.errors import ConvergenceError, ParameterError
-from sim.presets import Preset, load_preset, parse_wear, preset_names
 from tiremu.exit_codes import OK, UsageError
 from tiremu.outputs import add_force_argument, check_output
+from tiremu.sim.errors import ConvergenceError, ParameterError
+from tiremu.sim.presets import Preset, load_preset, parse_wear, preset_names
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -103,8 +103,8 @@ def _check_inputs(args: argparse.Namespace) -> None:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from sim.sweep import cases_of, run_sweep
-    from sim.table import sweep_columns
+    from tiremu.sim.sweep import cases_of, run_sweep
+    from tiremu.sim.table import sweep_columns
 
     _check_inputs(args)
     if args.output != "-":
@@ -171,12 +171,12 @@ def _output_dir(path: str) -> Path:
 
 
 def _sensitivity(args: argparse.Namespace) -> int:
-    from sim.sensitivity import run_sensitivity, summary
+    from tiremu.sim.sensitivity import run_sensitivity, summary
 
     out = _output_dir(args.output)
     report = run_sensitivity()
     if not args.no_figures:
-        from sim.sensitivity_figures import figures
+        from tiremu.sim.sensitivity_figures import figures
 
         for file, _caption, fig in figures(report):
             fig.savefig(out / file, dpi=110)
@@ -192,15 +192,15 @@ def _sensitivity(args: argparse.Namespace) -> int:
 
 
 def _assess(args: argparse.Namespace) -> int:
-    from sim.assessment import assess, summary
-    from sim.report import report_markdown
+    from tiremu.sim.assessment import assess, summary
+    from tiremu.sim.report import report_markdown
 
     preset = load_preset(args.preset)
     out = _output_dir(args.output)
     result = assess(preset)
     figures: list[tuple[str, str]] = []
     if not args.no_figures:
-        from sim.figures import FIGURES
+        from tiremu.sim.figures import FIGURES
 
         for file, caption, make in FIGURES:
             fig = make(result.evaluation)
@@ -217,9 +217,9 @@ def _assess(args: argparse.Namespace) -> int:
 def _envelope(args: argparse.Namespace) -> int:
     import time
 
-    from sim.envelope import build_jobs, full_grid, quick_grid, run_jobs, scenario_jobs
-    from sim.envelope_checks import summary
-    from sim.envelope_report import report_markdown
+    from tiremu.sim.envelope import build_jobs, full_grid, quick_grid, run_jobs, scenario_jobs
+    from tiremu.sim.envelope_checks import summary
+    from tiremu.sim.envelope_report import report_markdown
 
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers must be >= 1, got {args.workers}")
@@ -238,7 +238,7 @@ def _envelope(args: argparse.Namespace) -> int:
     data["runtime_s"] = round(time.monotonic() - start, 1)
     figures: list[tuple[str, str]] = []
     if not args.no_figures:
-        from sim.envelope_figures import figures as make_figures
+        from tiremu.sim.envelope_figures import figures as make_figures
 
         for file, caption, fig in make_figures(runs, data):
             fig.savefig(out / file, dpi=110)

@@ -19,13 +19,13 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from estimator.brush import sliding_limit_angle
-from estimator.combined_slip import pure_slip_moment
-from estimator.estimate import EstimatorConfig, estimate
-from estimator.status import Status
-from sim.model import SteadyState, solve
-from sim.options import ModelOptions, TireParams
-from sim.presets import Preset
+from tiremu.estimator.brush import sliding_limit_angle
+from tiremu.estimator.combined_slip import pure_slip_moment
+from tiremu.estimator.estimate import EstimatorConfig, estimate
+from tiremu.estimator.status import Status
+from tiremu.sim.model import SteadyState, solve
+from tiremu.sim.options import ModelOptions, TireParams
+from tiremu.sim.presets import Preset
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]

@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import integrate
 
-from sim.pressure import PressureShape
+from tiremu.sim.pressure import PressureShape
 
 FloatArray = NDArray[np.float64]
 

@@ -20,8 +20,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from estimator.filters import StreamingLowPass
-from sim.envelope_drives import (
+from tiremu.estimator.filters import StreamingLowPass
+from tiremu.sim.envelope_drives import (
     NO_OFFSETS,
     Curves,
     Offsets,
@@ -32,8 +32,15 @@ from sim.envelope_drives import (
     sampled,
     solve_points,
 )
-from sim.envelope_run import OLD_BEHAVIOUR, Ticks, configured, encode, run_core, shipped_config
-from sim.sensors import NOISE_TYPES
+from tiremu.sim.envelope_run import (
+    OLD_BEHAVIOUR,
+    Ticks,
+    configured,
+    encode,
+    run_core,
+    shipped_config,
+)
+from tiremu.sim.sensors import NOISE_TYPES
 
 FloatArray = NDArray[np.float64]
 DEG = np.pi / 180.0
@@ -429,8 +436,8 @@ def scenario_jobs() -> list[Job]:
     """The existing scenarios (the demo's skid pad, the wet patch) for the false-alarm test,
     and the skid pad on a wheel with +-2 deg camber that the service is not told of (the
     transducer tilts with the wheel: Fy reads sin(camber) Fz, sim.faults)."""
-    from sim import scenarios
-    from sim.faults import SensorFaults, six_channel_sensors
+    from tiremu.sim import scenarios
+    from tiremu.sim.faults import SensorFaults, six_channel_sensors
 
     cfg = scenarios.ScenarioConfig(instrumented=("FR",))
     drives = [

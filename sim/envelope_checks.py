@@ -14,12 +14,12 @@ from typing import Any
 
 import numpy as np
 
-from dbc.quality import Gate
-from sim.assessment import Check
-from sim.envelope import CONFIGS, STEP_T, Grid, Run, finite, p99
-from sim.envelope_drives import Offsets
-from sim.envelope_run import configured, reference
-from sim.sensors import NOISE_TYPES
+from tiremu.dbc.quality import Gate
+from tiremu.sim.assessment import Check
+from tiremu.sim.envelope import CONFIGS, STEP_T, Grid, Run, finite, p99
+from tiremu.sim.envelope_drives import Offsets
+from tiremu.sim.envelope_run import configured, reference
+from tiremu.sim.sensors import NOISE_TYPES
 
 LAM_BAND = (0.3, 0.75)  # the simulator's lambda band of check E1
 FX_REL_DEFAULT = 0.3  # the relative Fx gate's default where the config has none

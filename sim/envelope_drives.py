@@ -25,11 +25,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from estimator import brush_forces, sliding_limit_angle
-from sim.model import solve
-from sim.presets import load_preset
-from sim.scenarios import ScenarioResult
-from sim.sensors import SensorSpec, SensorStream, noisy_sensors, sample
+from tiremu.estimator import brush_forces, sliding_limit_angle
+from tiremu.sim.model import solve
+from tiremu.sim.presets import load_preset
+from tiremu.sim.scenarios import ScenarioResult
+from tiremu.sim.sensors import SensorSpec, SensorStream, noisy_sensors, sample
 
 FloatArray = NDArray[np.float64]
 DEG = np.pi / 180.0

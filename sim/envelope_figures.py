@@ -13,8 +13,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from sim.envelope import STEP_T, Run
-from sim.envelope_drives import Offsets
+from tiremu.sim.envelope import STEP_T, Run
+from tiremu.sim.envelope_drives import Offsets
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from sim.report import check_table, fmt
+from tiremu.sim.report import check_table, fmt
 
 
 def report_markdown(summary: dict[str, Any], figures: Sequence[tuple[str, str]]) -> str:

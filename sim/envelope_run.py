@@ -20,18 +20,18 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
-from daemon.config import DEFAULT_CONFIG, ServiceConfig, load_config, load_databases
-from daemon.core import Core
-from daemon.wheel import NS
-from dbc import load_reference
-from dbc.quality import Quality
-from replay.vehicle_frames import merge, scenario_blocks
+from tiremu.daemon.config import DEFAULT_CONFIG, ServiceConfig, load_config, load_databases
+from tiremu.daemon.core import Core
+from tiremu.daemon.wheel import NS
+from tiremu.dbc import load_reference
+from tiremu.dbc.quality import Quality
+from tiremu.replay.vehicle_frames import merge, scenario_blocks
 
 if TYPE_CHECKING:
     from cantools.database.can import Database, Message
 
-    from daemon.inputs import Frame
-    from sim.scenarios import ScenarioResult
+    from tiremu.daemon.inputs import Frame
+    from tiremu.sim.scenarios import ScenarioResult
 
 FloatArray = NDArray[np.float64]
 FRESH = (int(Quality.VALID), int(Quality.FULL_SLIDING))

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.errors import ParameterError
+from tiremu.sim.errors import ParameterError
 
 
 @dataclass(frozen=True)

@@ -38,14 +38,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from estimator.calibration import LoadedRadius, MountingAngles, Offsets, WheelCalibration
-from estimator.chain import CHANNELS, InputChain
-from estimator.contact_load import ContactLoadModel
-from sim.errors import ParameterError
-from sim.sensors import SensorSpec, default_sensors
+from tiremu.estimator.calibration import LoadedRadius, MountingAngles, Offsets, WheelCalibration
+from tiremu.estimator.chain import CHANNELS, InputChain
+from tiremu.estimator.contact_load import ContactLoadModel
+from tiremu.sim.errors import ParameterError
+from tiremu.sim.sensors import SensorSpec, default_sensors
 
 if TYPE_CHECKING:
-    from sim.scenarios import ScenarioResult
+    from tiremu.sim.scenarios import ScenarioResult
 
 FloatArray = NDArray[np.float64]
 TRANSDUCER = "transducer"  # the SensorSpec name whose stream carries the faulty readings

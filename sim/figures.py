@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from sim.assessment import DEG, PRESSURES, WEARS, Evaluation
+from tiremu.sim.assessment import DEG, PRESSURES, WEARS, Evaluation
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure

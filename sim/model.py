@@ -27,10 +27,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from sim.errors import ConvergenceError, ParameterError
-from sim.options import ModelOptions, TireParams
-from sim.ring import RingBelt
-from sim.tread import Belt, Patch, Record, node_coordinates, tread_pass
+from tiremu.sim.errors import ConvergenceError, ParameterError
+from tiremu.sim.options import ModelOptions, TireParams
+from tiremu.sim.ring import RingBelt
+from tiremu.sim.tread import Belt, Patch, Record, node_coordinates, tread_pass
 
 FloatArray = NDArray[np.float64]
 

@@ -14,9 +14,9 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from sim.errors import ParameterError
-from sim.pressure import PressureShape
-from sim.ring import RingCarcass
+from tiremu.sim.errors import ParameterError
+from tiremu.sim.pressure import PressureShape
+from tiremu.sim.ring import RingCarcass
 
 FloatArray = NDArray[np.float64]
 LoadShare = Literal["length", "equal"]

@@ -15,11 +15,11 @@ from typing import Any
 
 import numpy as np
 
-from sim.errors import ParameterError
-from sim.extensions import CarcassLaw, ContactTable, SkewLaw, TreadLaw
-from sim.options import ModelOptions, TireParams
-from sim.pressure import PressureShape
-from sim.vertical import VerticalLaw
+from tiremu.sim.errors import ParameterError
+from tiremu.sim.extensions import CarcassLaw, ContactTable, SkewLaw, TreadLaw
+from tiremu.sim.options import ModelOptions, TireParams
+from tiremu.sim.pressure import PressureShape
+from tiremu.sim.vertical import VerticalLaw
 
 WEAR_NAMES = {"new": 0.0, "worn": 1.0}
 
@@ -109,7 +109,7 @@ class Preset:
 
 def preset_names() -> list[str]:
     """Names of the presets shipped in sim/presets/."""
-    files = resources.files("sim") / "presets"
+    files = resources.files("tiremu.sim") / "presets"
     return sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".toml"))
 
 
@@ -124,7 +124,7 @@ def load_preset(name_or_path: str | Path) -> Preset:
         name = str(name_or_path)
         if name not in preset_names():
             raise ParameterError(f"unknown preset {name!r}; known: {', '.join(preset_names())}")
-        text = (resources.files("sim") / "presets" / f"{name}.toml").read_text()
+        text = (resources.files("tiremu.sim") / "presets" / f"{name}.toml").read_text()
     try:
         return preset_from_dict(tomllib.loads(text))
     except (KeyError, TypeError, tomllib.TOMLDecodeError) as err:

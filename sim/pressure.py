@@ -20,7 +20,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from sim.errors import ParameterError
+from tiremu.sim.errors import ParameterError
 
 FloatArray = NDArray[np.float64]
 ShapeName = Literal["parabolic", "skewed", "dehoogh"]

@@ -10,8 +10,8 @@ import math
 
 import numpy as np
 
-from sim.errors import ConvergenceError
-from sim.options import ModelOptions, TireParams
+from tiremu.sim.errors import ConvergenceError
+from tiremu.sim.options import ModelOptions, TireParams
 
 
 def solve_point(

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.model import solve
-from sim.presets import Preset
+from tiremu.sim.model import solve
+from tiremu.sim.presets import Preset
 
 FloatArray = NDArray[np.float64]
 DEG = np.pi / 180.0

@@ -25,7 +25,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.errors import ParameterError
+from tiremu.sim.errors import ParameterError
 
 FloatArray = NDArray[np.float64]
 

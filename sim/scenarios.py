@@ -34,16 +34,16 @@ from typing import Any, ClassVar, TypeVar, get_type_hints
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.faults import (
+from tiremu.sim.faults import (
     TRANSDUCER,
     SensorFaults,
     check_sensors,
     contact_loads,
     transducer_values,
 )
-from sim.presets import Preset, load_preset, parse_wear
-from sim.response import ResponseTable, build_table
-from sim.sensors import SensorSpec, SensorStream, default_sensors, sample
+from tiremu.sim.presets import Preset, load_preset, parse_wear
+from tiremu.sim.response import ResponseTable, build_table
+from tiremu.sim.sensors import SensorSpec, SensorStream, default_sensors, sample
 
 FloatArray = NDArray[np.float64]
 G = 9.81

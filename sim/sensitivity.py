@@ -57,16 +57,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from estimator import EstimatorConfig, Status, estimate
-from estimator.calibration import MountingAngles, Offsets
-from estimator.chain import ChainSteps, InputChain
-from estimator.contact_load import ContactLoadModel, contact_half_length_at_load
-from estimator.residual import ResidualOffsets
-from sim.assessment import Check, mu_actual
-from sim.faults import SensorFaults, six_channel_sensors, transducer_values
-from sim.model import solve
-from sim.presets import load_preset
-from sim.scenarios import ScenarioConfig, ScenarioResult, skid_pad
+from tiremu.estimator import EstimatorConfig, Status, estimate
+from tiremu.estimator.calibration import MountingAngles, Offsets
+from tiremu.estimator.chain import ChainSteps, InputChain
+from tiremu.estimator.contact_load import ContactLoadModel, contact_half_length_at_load
+from tiremu.estimator.residual import ResidualOffsets
+from tiremu.sim.assessment import Check, mu_actual
+from tiremu.sim.faults import SensorFaults, six_channel_sensors, transducer_values
+from tiremu.sim.model import solve
+from tiremu.sim.presets import load_preset
+from tiremu.sim.scenarios import ScenarioConfig, ScenarioResult, skid_pad
 
 FloatArray = NDArray[np.float64]
 DEG = np.pi / 180.0

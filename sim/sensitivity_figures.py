@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from sim.sensitivity import TOL_2, CombinedWheel, Curve, SensitivityReport, Study
+from tiremu.sim.sensitivity import TOL_2, CombinedWheel, Curve, SensitivityReport, Study
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes

@@ -9,9 +9,9 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from sim.model import SteadyState, solve
-from sim.options import ModelOptions, TireParams
-from sim.presets import Preset, parse_wear
+from tiremu.sim.model import SteadyState, solve
+from tiremu.sim.options import ModelOptions, TireParams
+from tiremu.sim.presets import Preset, parse_wear
 
 FloatArray = NDArray[np.float64]
 

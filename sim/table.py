@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.sweep import Sweep
+from tiremu.sim.sweep import Sweep
 
 COLUMNS: tuple[tuple[str, str], ...] = (
     ("fx_N", "fx"),

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.options import ModelOptions
+from tiremu.sim.options import ModelOptions
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from sim.errors import ParameterError
+from tiremu.sim.errors import ParameterError
 
 FloatArray = NDArray[np.float64]
 

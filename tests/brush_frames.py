@@ -8,8 +8,8 @@ from dataclasses import dataclass
 import can
 import numpy as np
 
-from dbc import load_reference
-from estimator import brush_forces
+from tiremu.dbc import load_reference
+from tiremu.estimator import brush_forces
 
 DB = load_reference()
 C_P = 1.2174e7  # N/m^2 (C_Falpha = 75 kN/rad at a = 55.5 mm)

@@ -34,11 +34,11 @@ from pathlib import Path
 
 import can
 
-from daemon.config import load_config
-from daemon.runner import build_service
-from dbc.quality import Quality
 from tests.brush_frames import DB, Point, wheel_frames
 from tests.daemon_configs import config_text
+from tiremu.daemon.config import load_config
+from tiremu.daemon.runner import build_service
+from tiremu.dbc.quality import Quality
 
 CAN_ERR_FLAG = 0x20000000
 CAN_ERR_BUSOFF = 0x40
@@ -102,8 +102,8 @@ class Drive(threading.Thread):
 
 
 def make(out: Path) -> None:
-    from replay.mcap_reader import read_records
-    from replay.offline import replay_recording
+    from tiremu.replay.mcap_reader import read_records
+    from tiremu.replay.offline import replay_recording
 
     out.mkdir(parents=True, exist_ok=True)
     for old in out.glob("*.mcap"):

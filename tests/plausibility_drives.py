@@ -16,14 +16,14 @@ from typing import Any
 import can
 import numpy as np
 
-from daemon.config import load_config, load_databases
-from daemon.core import Core
-from daemon.wheel import WheelProcessor
-from dbc import load_reference
-from estimator.plausibility import Finding, State
-from replay.vehicle_frames import merge, scenario_blocks
-from sim.scenarios import DriveProfile, ScenarioConfig, ScenarioResult, run_scenario
 from tests.daemon_configs import config_text
+from tiremu.daemon.config import load_config, load_databases
+from tiremu.daemon.core import Core
+from tiremu.daemon.wheel import WheelProcessor
+from tiremu.dbc import load_reference
+from tiremu.estimator.plausibility import Finding, State
+from tiremu.replay.vehicle_frames import merge, scenario_blocks
+from tiremu.sim.scenarios import DriveProfile, ScenarioConfig, ScenarioResult, run_scenario
 
 DB = load_reference()
 TICK_NS = 10_000_000

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from estimator.axes import CONVENTIONS, QUANTITIES, AxisMap
+from tiremu.estimator.axes import CONVENTIONS, QUANTITIES, AxisMap
 
 
 def _state():

@@ -15,16 +15,16 @@ import can
 import numpy as np
 import pytest
 
-from daemon.config import DEFAULT_CONFIG, load_config
-from replay import offline
-from replay.decode import Decoder
-from replay.feed import FeedOptions, simulate
-from replay.io import FrameArray, LogError, LogFrame, read_log, write_log
-from replay.io.checks import MAX_LINE_BYTES
-from replay.offline import output_period_ticks, replay_log
-from replay.record import CandumpWriter
-from replay.replayer import Replayer
 from tiremu.cli import main
+from tiremu.daemon.config import DEFAULT_CONFIG, load_config
+from tiremu.replay import offline
+from tiremu.replay.decode import Decoder
+from tiremu.replay.feed import FeedOptions, simulate
+from tiremu.replay.io import FrameArray, LogError, LogFrame, read_log, write_log
+from tiremu.replay.io.checks import MAX_LINE_BYTES
+from tiremu.replay.offline import output_period_ticks, replay_log
+from tiremu.replay.record import CandumpWriter
+from tiremu.replay.replayer import Replayer
 
 logging.getLogger("can").setLevel(logging.ERROR)
 FRAME = " 0.002000 1  101   Rx   d 8 00 80 00 80 7B 0A 02 00\n"
@@ -122,14 +122,14 @@ def test_a_standard_id_above_0x7ff_is_damage_in_every_format(
 def test_the_decoder_counts_an_out_of_range_standard_id_as_unknown() -> None:
     m = can.Message(arbitration_id=0x3A4F, is_extended_id=False, data=bytes(8), check=False)
     frames = FrameArray.from_messages([LogFrame(0.0, None, m)])
-    from dbc import load_reference
+    from tiremu.dbc import load_reference
 
     result = Decoder([load_reference()]).decode(frames)
     assert result.unknown == {(0x3A4F, False): 1} and result.decoded == 0
 
 
 def test_a_can_fd_frame_is_not_decoded_with_a_classic_message() -> None:
-    from dbc import load_reference
+    from tiremu.dbc import load_reference
 
     db = load_reference()
     message = next(m for m in db.messages if not m.is_fd and m.length == 8)

@@ -13,11 +13,11 @@ import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 import pytest
 
-from daemon.config import DEFAULT_CONFIG
-from dbc import reference_dbc_path
-from replay import batch, dataset
-from replay.estimate_table import COLUMNS
 from tiremu.cli import main
+from tiremu.daemon.config import DEFAULT_CONFIG
+from tiremu.dbc import reference_dbc_path
+from tiremu.replay import batch, dataset
+from tiremu.replay.estimate_table import COLUMNS
 
 pytestmark = pytest.mark.slow
 

@@ -15,16 +15,16 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from daemon.config import DEFAULT_CONFIG, load_config
-from daemon.schema import ConfigError
-from replay import dataset
-from replay.batch import LogJob, plan, run_segment
-from replay.estimate_table import arrow_table, estimate_columns
-from replay.io import read_log, write_log
-from replay.manifest import DEFAULT_MANIFEST, VehicleEntry, load_manifest
-from replay.offline import finish, replay_log, replay_segment
 from tiremu import __version__
 from tiremu.cli import main
+from tiremu.daemon.config import DEFAULT_CONFIG, load_config
+from tiremu.daemon.schema import ConfigError
+from tiremu.replay import dataset
+from tiremu.replay.batch import LogJob, plan, run_segment
+from tiremu.replay.estimate_table import arrow_table, estimate_columns
+from tiremu.replay.io import read_log, write_log
+from tiremu.replay.manifest import DEFAULT_MANIFEST, VehicleEntry, load_manifest
+from tiremu.replay.offline import finish, replay_log, replay_segment
 
 
 @pytest.fixture(scope="module")

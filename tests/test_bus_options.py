@@ -6,8 +6,8 @@ import can
 import can.util
 import pytest
 
-from replay.bus_options import GROUP_TITLE, BusOpenError, bus_settings, open_bus
 from tiremu.cli import _build_parser
+from tiremu.replay.bus_options import GROUP_TITLE, BusOpenError, bus_settings, open_bus
 
 # command, the arguments it needs besides the bus, its default interface and channel
 COMMANDS = (

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from estimator.calibration import (
+from tiremu.estimator.calibration import (
     LoadedRadius,
     MountingAngles,
     Offsets,

@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from estimator.axes import AxisMap
-from estimator.calibration import (
+from tiremu.estimator.axes import AxisMap
+from tiremu.estimator.calibration import (
     WHEELS,
     Calibration,
     LoadedRadius,
@@ -17,7 +17,7 @@ from estimator.calibration import (
     Offsets,
     WheelCalibration,
 )
-from estimator.chain import (
+from tiremu.estimator.chain import (
     CHANNELS,
     ChainSteps,
     InputChain,

@@ -7,12 +7,12 @@ from pathlib import Path
 
 import pytest
 
-from daemon.config import WheelConfig, load_config
-from estimator.axes import AxisMap
-from replay.check_axes import Flip, flip
-from replay.io import write_log
 from tests.plausibility_drives import flip_stream, messages, ramp, simulate, write_config
 from tiremu.cli import main
+from tiremu.daemon.config import WheelConfig, load_config
+from tiremu.estimator.axes import AxisMap
+from tiremu.replay.check_axes import Flip, flip
+from tiremu.replay.io import write_log
 
 
 def _log(tmp_path: Path, channel: str | None, ay: float = 7.0) -> Path:

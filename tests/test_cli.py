@@ -8,13 +8,13 @@ from pathlib import Path
 
 import pytest
 
-from dbc import reference_dbc_path
-from estimator import brush_forces
-from replay.bus_options import bus_settings
 from tiremu import __version__, exit_codes, unmatched
 from tiremu.cli import SUBCOMMANDS, _build_parser, main, parse
+from tiremu.dbc import reference_dbc_path
 from tiremu.demo_command import _bus_argv
+from tiremu.estimator import brush_forces
 from tiremu.exit_codes import BUS_UNAVAILABLE, FAILED, NO_MATCH, OK, USAGE
+from tiremu.replay.bus_options import bus_settings
 
 
 def _tiremu(*args: str) -> subprocess.CompletedProcess[str]:
@@ -115,7 +115,7 @@ def test_mu_csv(tmp_path):
 
 
 def test_mu_csv_with_epsilon_uses_the_corrected_estimator(tmp_path):
-    from estimator.corrected import skewed_brush_forces
+    from tiremu.estimator.corrected import skewed_brush_forces
 
     f = skewed_brush_forces([0.05], 0.9, 4000.0, 0.0555, 1.2174e7, 0.2)
     src = tmp_path / "in.csv"
@@ -315,8 +315,8 @@ def test_record_retries_a_lost_bus_that_cannot_be_reopened_yet(tmp_path, monkeyp
     on stderr, not the end of the recording (and not a traceback)."""
     import can
 
-    from replay import record_cli
-    from replay.bus_options import BusOpenError
+    from tiremu.replay import record_cli
+    from tiremu.replay.bus_options import BusOpenError
 
     class Lost(can.BusABC):
         def __init__(self) -> None:

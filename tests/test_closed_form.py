@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from estimator.closed_form import adhesion_from_trail, cubic_residual, trail_from_adhesion
+from tiremu.estimator.closed_form import adhesion_from_trail, cubic_residual, trail_from_adhesion
 
 X_GRID = np.concatenate([np.geomspace(1e-6, 0.1, 300), np.linspace(0.1, 1 / 3 - 1e-9, 300)])
 

@@ -11,10 +11,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from estimator import EstimatorConfig, estimate
-from estimator.combined_slip import carcass_lateral_stiffness, pure_slip_moment
-from estimator.status import Status
-from sim.combined import (
+from tiremu.estimator import EstimatorConfig, estimate
+from tiremu.estimator.combined_slip import carcass_lateral_stiffness, pure_slip_moment
+from tiremu.estimator.status import Status
+from tiremu.sim.combined import (
     CombinedGrid,
     combined_table,
     error_bound,
@@ -23,11 +23,11 @@ from sim.combined import (
     solve_at_fx_ratio,
     worst_by_level,
 )
-from sim.errors import ParameterError
-from sim.model import SteadyState, solve
-from sim.options import TireParams
-from sim.presets import load_preset
-from sim.ring import (
+from tiremu.sim.errors import ParameterError
+from tiremu.sim.model import SteadyState, solve
+from tiremu.sim.options import TireParams
+from tiremu.sim.presets import load_preset
+from tiremu.sim.ring import (
     RingBelt,
     RingCarcass,
     patch_compliance,

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from estimator import EstimatorConfig, SensorNoise, brush_forces, estimate
-from estimator.closed_form import adhesion_from_trail, trail_from_adhesion
-from estimator.conditioning import dmu_dx_over_mu, kappa_x
+from tiremu.estimator import EstimatorConfig, SensorNoise, brush_forces, estimate
+from tiremu.estimator.closed_form import adhesion_from_trail, trail_from_adhesion
+from tiremu.estimator.conditioning import dmu_dx_over_mu, kappa_x
 
 FZ, A, C_P = 4000.0, 0.0555, 1.2174e7
 

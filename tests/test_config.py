@@ -8,12 +8,12 @@ from pathlib import Path
 
 import pytest
 
-from daemon.config import load_config, load_databases
-from daemon.core import Core
-from daemon.schema import ConfigError
-from dbc import reference_dbc_path
 from tests.daemon_configs import config_text, write_config
 from tiremu.cli import main
+from tiremu.daemon.config import load_config, load_databases
+from tiremu.daemon.core import Core
+from tiremu.daemon.schema import ConfigError
+from tiremu.dbc import reference_dbc_path
 
 REFERENCE = reference_dbc_path().read_text(encoding="cp1252")
 
@@ -227,7 +227,7 @@ def test_an_attached_config_may_name_an_attached_dbc_and_the_reference(tmp_path)
 
 
 def test_the_shipped_config_starts_the_core_and_ticks():
-    from daemon.config import DEFAULT_CONFIG
+    from tiremu.daemon.config import DEFAULT_CONFIG
 
     cfg = load_config(DEFAULT_CONFIG)
     core = Core(cfg, load_databases(cfg.buses), 0)
@@ -239,8 +239,8 @@ def test_the_shipped_config_starts_the_core_and_ticks():
 
 def _recording(tmp_path: Path, config: Path, dbcs: list[Path] | None = None) -> Path:
     """A small tiremu recording on bus ``meas`` with ``config`` (and ``dbcs``) attached."""
-    from daemon.recording import Recorder
     from tests.brush_frames import Point, wheel_frames
+    from tiremu.daemon.recording import Recorder
 
     rec = Recorder(tmp_path / "rec", attachments=[config, *(dbcs or [])])
     rec.start()

@@ -20,12 +20,12 @@ import can
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from daemon.config import DEFAULT_CONFIG, describe, load_config, load_databases
-from daemon.core import Core
-from daemon.notify import Notifier
-from daemon.schema import ConfigError
-from daemon.service import Service
 from tests.daemon_configs import config_text
+from tiremu.daemon.config import DEFAULT_CONFIG, describe, load_config, load_databases
+from tiremu.daemon.core import Core
+from tiremu.daemon.notify import Notifier
+from tiremu.daemon.schema import ConfigError
+from tiremu.daemon.service import Service
 
 BASES = (DEFAULT_CONFIG.read_text(), config_text(wheels=("FR", "RL")))
 NS = 1_000_000_000

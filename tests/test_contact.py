@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from estimator.contact import contact_half_length, contact_half_width
+from tiremu.estimator.contact import contact_half_length, contact_half_width
 
 
 @pytest.mark.parametrize(

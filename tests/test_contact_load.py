@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from estimator import EstimatorConfig, SensorNoise, brush_forces, estimate
-from estimator.contact import contact_half_length
-from estimator.contact_load import (
+from tiremu.estimator import EstimatorConfig, SensorNoise, brush_forces, estimate
+from tiremu.estimator.contact import contact_half_length
+from tiremu.estimator.contact_load import (
     LAWS,
     ContactLoadModel,
     contact_half_length_at_load,

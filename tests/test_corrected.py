@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from estimator import Status, brush_forces, estimate
-from estimator.corrected import estimate_skewed, force_and_trail, skewed_brush_forces
+from tiremu.estimator import Status, brush_forces, estimate
+from tiremu.estimator.corrected import estimate_skewed, force_and_trail, skewed_brush_forces
 
 FZ, A, C_P = 4000.0, 0.0555, 1.2174e7
 ALPHA = np.deg2rad(np.arange(0.25, 10.01, 0.05))

@@ -10,15 +10,15 @@ import can
 import numpy as np
 import pytest
 
-from daemon.config import load_config, load_databases
-from daemon.core import Core
-from estimator import brush_forces
-from estimator.calibration import parse_calibration
-from estimator.chain import InputChain
-from estimator.combined_slip import carcass_lateral_stiffness
-from estimator.contact_load import contact_half_length_at_load
 from tests.brush_frames import C_P, decode_estimate, message
 from tests.daemon_configs import config_text
+from tiremu.daemon.config import load_config, load_databases
+from tiremu.daemon.core import Core
+from tiremu.estimator import brush_forces
+from tiremu.estimator.calibration import parse_calibration
+from tiremu.estimator.chain import InputChain
+from tiremu.estimator.combined_slip import carcass_lateral_stiffness
+from tiremu.estimator.contact_load import contact_half_length_at_load
 
 CALIBRATION = """
 covers = ["FR"]
@@ -96,7 +96,7 @@ def test_without_the_chain_the_same_frames_are_wrong(tmp_path):
 
 
 def test_bad_calibration_is_one_config_error(tmp_path):
-    from daemon.schema import ConfigError
+    from tiremu.daemon.schema import ConfigError
 
     (tmp_path / "cal.toml").write_text(CALIBRATION.replace("roll_deg = 0.4", "roll_deg = 7.0"))
     path = tmp_path / "tiremu.toml"

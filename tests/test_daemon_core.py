@@ -13,12 +13,12 @@ from collections.abc import Callable
 import can
 import pytest
 
-from daemon.config import load_config, load_databases
-from daemon.core import Core, OutFrame
-from dbc.e2e import E2EReceiver, E2EStatus
-from dbc.quality import Quality
 from tests.brush_frames import Point, decode_estimate, message, wheel_frames
 from tests.daemon_configs import write_config
+from tiremu.daemon.config import load_config, load_databases
+from tiremu.daemon.core import Core, OutFrame
+from tiremu.dbc.e2e import E2EReceiver, E2EStatus
+from tiremu.dbc.quality import Quality
 
 MS = 1_000_000
 TICK = 10 * MS
@@ -246,12 +246,12 @@ def test_same_events_give_byte_identical_output(make_core):
 def test_processing_error_gives_error_state_and_recovers(make_core, monkeypatch):
     d = Drive(make_core())
     d.run(300 * MS, {"FR": Point(4.0, 0.9)})
-    import daemon.wheel
+    import tiremu.daemon.wheel
 
     def boom(*a, **k):
         raise RuntimeError("injected")
 
-    monkeypatch.setattr(daemon.wheel, "estimate", boom)
+    monkeypatch.setattr(tiremu.daemon.wheel, "estimate", boom)
     d.run(d.t + TICK, {"FR": Point(4.0, 0.9)})
     last = d.estimates()[-1][1]
     assert last["Quality"] == "ERROR"
@@ -411,7 +411,9 @@ def test_a_frame_the_decoder_cannot_handle_is_counted_not_fatal(make_core, monke
 
     monkeypatch.setattr(state.decoder, "decode", broken)
     d.run(d.t + 20 * MS, {"FR": Point(4.0, 0.9)})
-    assert d.core.rejected[__import__("daemon.inputs").inputs.Reject.UNDECODABLE] >= 10
+    assert (
+        d.core.rejected[__import__("tiremu.daemon.inputs").daemon.inputs.Reject.UNDECODABLE] >= 10
+    )
 
 
 def test_float_signals_are_decoded_exactly(tmp_path):
@@ -425,8 +427,8 @@ def test_float_signals_are_decoded_exactly(tmp_path):
         ' SG_ Fz : 0|32@1- (1,0) [-1e5|1e5] "N" Vector__XXX\n'
         "SIG_VALTYPE_ 513 Fx : 1;\nSIG_VALTYPE_ 513 Fy : 1;\nSIG_VALTYPE_ 514 Fz : 1;\n"
     )
-    from daemon.config import load_config
-    from daemon.inputs import InputDecoder, Sample
+    from tiremu.daemon.config import load_config
+    from tiremu.daemon.inputs import InputDecoder, Sample
 
     (tmp_path / "t.toml").write_text(
         '[buses.meas]\ninterface = "virtual"\ndbc = ["reference", "float.dbc"]\n'
@@ -458,8 +460,8 @@ def test_float_signals_are_decoded_exactly(tmp_path):
     ],
 )
 def test_config_rejects_what_would_fail_at_run_time(tmp_path, extra, message):
-    from daemon.config import load_config
-    from daemon.schema import ConfigError
+    from tiremu.daemon.config import load_config
+    from tiremu.daemon.schema import ConfigError
 
     path = write_config(tmp_path, extra=extra)
     with pytest.raises(ConfigError, match=message):
@@ -467,9 +469,9 @@ def test_config_rejects_what_would_fail_at_run_time(tmp_path, extra, message):
 
 
 def test_config_rejects_two_inputs_on_one_frame(tmp_path):
-    from daemon.config import load_config
-    from daemon.schema import ConfigError
     from tests.daemon_configs import config_text
+    from tiremu.daemon.config import load_config
+    from tiremu.daemon.schema import ConfigError
 
     text = (
         config_text() + '[wheels.FR.inputs.again]\nmessage = "PRES_FR"\n'

@@ -16,13 +16,13 @@ from collections import Counter
 import can
 import pytest
 
-from daemon.config import load_config
-from daemon.core import Core
-from daemon.notify import Notifier
-from daemon.service import Service
-from dbc.e2e import E2EReceiver, E2EStatus
 from tests.brush_frames import Point, decode_estimate, wheel_frames
 from tests.daemon_configs import write_config
+from tiremu.daemon.config import load_config
+from tiremu.daemon.core import Core
+from tiremu.daemon.notify import Notifier
+from tiremu.daemon.service import Service
+from tiremu.dbc.e2e import E2EReceiver, E2EStatus
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ALLOWED = {0x300, 0x301, 0x310}
@@ -287,7 +287,7 @@ def test_check_config_prints_the_mapping(tmp_path):
 
 @pytest.mark.slow
 def test_run_subprocess_stops_on_sigterm_and_leaves_a_finished_recording(tmp_path):
-    from replay.mcap_reader import read_records
+    from tiremu.replay.mcap_reader import read_records
 
     cfg = write_config(tmp_path, channel="idle")
     proc = subprocess.Popen(

@@ -13,9 +13,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-import dbc
-from dbc.e2e import check, protect
-from dbc.quality import (
+from tiremu import dbc
+from tiremu.dbc.e2e import check, protect
+from tiremu.dbc.quality import (
     BusState,
     Gate,
     Quality,

@@ -17,11 +17,11 @@ from cantools.database.errors import DecodeError
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dbc import load_reference, reference_dbc_path
-from replay.decode import Decoder
-from replay.io import FrameArray, LogFrame, read_log_array, write_log
-from replay.mixedlog import UNKNOWN_IDS, mixed, regular
 from tiremu.cli import main
+from tiremu.dbc import load_reference, reference_dbc_path
+from tiremu.replay.decode import Decoder
+from tiremu.replay.io import FrameArray, LogFrame, read_log_array, write_log
+from tiremu.replay.mixedlog import UNKNOWN_IDS, mixed, regular
 
 logging.getLogger("can").setLevel(logging.ERROR)
 MIXED_DBC = Path(__file__).parent / "data" / "mixed.dbc"
@@ -536,7 +536,7 @@ def test_wide_layout_is_the_as_of_value_on_the_raster_across_batches(
     """The wide table equals a plain as-of lookup in the long table, also when the log
     comes in several batches; a reserved code is null until the next value."""
     pq = pytest.importorskip("pyarrow.parquet")
-    from replay.decode_tables import SinkOptions, WideSink
+    from tiremu.replay.decode_tables import SinkOptions, WideSink
 
     msgs: list[Any] = []
     frames = _fz_pressure_frames(msgs, dbs)

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim.scenarios import Surface
 from tiremu.demo_command import timing_note
 from tiremu.demo_summary import SETTLE_S, TRUTH_STEP_S, surface_stats
+from tiremu.sim.scenarios import Surface
 
 SURFACES = (
     Surface("dry", 1.0, 7.8, 0.0, 2.0),

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from dbc.e2e import COUNTER_MAX, E2EMode, E2EReceiver, E2EStatus, check, crc8, protect
+from tiremu.dbc.e2e import COUNTER_MAX, E2EMode, E2EReceiver, E2EStatus, check, crc8, protect
 
 NIBBLE, BOTH = E2EMode.NIBBLE, E2EMode.BOTH_BYTES
 

@@ -6,8 +6,8 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from estimator import EstimatorConfig, Status, brush_forces, estimate, sliding_limit_angle
-from estimator.axes import CONVENTIONS, AxisMap
+from tiremu.estimator import EstimatorConfig, Status, brush_forces, estimate, sliding_limit_angle
+from tiremu.estimator.axes import CONVENTIONS, AxisMap
 
 FZ, A = 4000.0, 0.0555
 C_P = 1.2174e7  # N/m^2: C_Falpha = 75 kN/rad (docs/model.md 1.5)

@@ -6,17 +6,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from estimator.calibration import LoadedRadius, MountingAngles, Offsets
-from sim.errors import ParameterError
-from sim.faults import (
+from tiremu.estimator.calibration import LoadedRadius, MountingAngles, Offsets
+from tiremu.sim.errors import ParameterError
+from tiremu.sim.faults import (
     SensorFaults,
     contact_loads,
     sensor_values,
     six_channel_sensors,
     transducer_values,
 )
-from sim.scenarios import ScenarioConfig, skid_pad
-from sim.sensors import SensorSpec
+from tiremu.sim.scenarios import ScenarioConfig, skid_pad
+from tiremu.sim.sensors import SensorSpec
 
 TRUTH = {
     "fx": np.array([0.0, 300.0, -500.0]),

@@ -13,18 +13,18 @@ import can
 import numpy as np
 import pytest
 
-from daemon.config import load_config
-from daemon.runner import build_service
-from dbc import load_reference
-from replay.feed import FeedOptions, simulate
-from replay.mcap_reader import read_records
-from replay.offline import replay_recording
-from replay.vehicle_frames import encode_many
-from sim.scenarios import SCENARIOS, DryWetIcy, Setup, params
 from tests.brush_frames import Point
 from tests.daemon_configs import write_config
 from tests.test_daemon_service import Feeder
 from tiremu.cli import main
+from tiremu.daemon.config import load_config
+from tiremu.daemon.runner import build_service
+from tiremu.dbc import load_reference
+from tiremu.replay.feed import FeedOptions, simulate
+from tiremu.replay.mcap_reader import read_records
+from tiremu.replay.offline import replay_recording
+from tiremu.replay.vehicle_frames import encode_many
+from tiremu.sim.scenarios import SCENARIOS, DryWetIcy, Setup, params
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -298,7 +298,7 @@ def test_compare_model_writes_the_fig_6_figure(tmp_path, capsys):
 
 
 def test_measured_curves_fold_both_slip_signs():
-    from replay.model_compare import measured_curves
+    from tiremu.replay.model_compare import measured_curves
 
     inputs = [
         (0, {"FR": {"fy": -1000.0, "fz": 4000.0, "mz": 20.0, "alpha": 1.0, "pressure": 2.3}}),

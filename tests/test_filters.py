@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import signal
 
-from estimator.filters import (
+from tiremu.estimator.filters import (
     FilterGroup,
     StreamingLowPass,
     butterworth_sos,

@@ -15,21 +15,21 @@ from typing import Any
 import pytest
 import websockets
 
-from daemon import mcap_format as fmt
-from daemon.config import load_config
-from daemon.notify import Notifier
-from daemon.recording import Recorder
-from daemon.service import Service
-from dbc import WHEELS
-from dbc.quality import Quality
-from replay.foxglove_live import FoxgloveLive, parse_address
-from replay.io import read_log
-from replay.mcap_reader import metadata, read_records
-from replay.monitor import reference_monitor
-from replay.schedule import DeadlineScheduler
 from tests.brush_frames import Point
 from tests.daemon_configs import write_config
 from tests.test_daemon_service import LOOSE, Feeder
+from tiremu.daemon import mcap_format as fmt
+from tiremu.daemon.config import load_config
+from tiremu.daemon.notify import Notifier
+from tiremu.daemon.recording import Recorder
+from tiremu.daemon.service import Service
+from tiremu.dbc import WHEELS
+from tiremu.dbc.quality import Quality
+from tiremu.replay.foxglove_live import FoxgloveLive, parse_address
+from tiremu.replay.io import read_log
+from tiremu.replay.mcap_reader import metadata, read_records
+from tiremu.replay.monitor import reference_monitor
+from tiremu.replay.schedule import DeadlineScheduler
 
 LAYOUT = Path(__file__).parent.parent / "docs" / "foxglove-layout.json"
 MU = 0.9

@@ -12,10 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from daemon.config import load_config
-from replay.mcap_reader import attachments, read_records
-from replay.offline import replay_recording
 from tiremu.cli import main
+from tiremu.daemon.config import load_config
+from tiremu.replay.mcap_reader import attachments, read_records
+from tiremu.replay.offline import replay_recording
 
 GOLDEN = Path(__file__).parent / "data" / "golden"
 RECORDING = GOLDEN / "golden.mcap"

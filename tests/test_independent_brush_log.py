@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
-from dbc import load_reference
 from tiremu.cli import main
+from tiremu.dbc import load_reference
 
 DB = load_reference()
 FZ = 4000.0  # N

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import pytest
 
-from daemon.config import InputConfig
-from daemon.inputs import InputDecoder, Sample
-from dbc import load_reference
-from dbc.quality import reserved_codes
-from estimator.axes import AxisMap
+from tiremu.daemon.config import InputConfig
+from tiremu.daemon.inputs import InputDecoder, Sample
+from tiremu.dbc import load_reference
+from tiremu.dbc.quality import reserved_codes
+from tiremu.estimator.axes import AxisMap
 
 DB = load_reference()
 FORCES = DB.get_message_by_name("WFT_F_FR")

@@ -12,7 +12,7 @@ from typing import TextIO
 
 import pytest
 
-from daemon.journal import configure_logging, stream_is_journal, syslog_priority
+from tiremu.daemon.journal import configure_logging, stream_is_journal, syslog_priority
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -90,7 +90,7 @@ def test_uncaught_exception_reaches_the_journal_at_err(tmp_path: Path) -> None:
     path = tmp_path / "stderr.log"
     code = (
         "import os, sys\n"
-        "from daemon.journal import configure_logging\n"
+        "from tiremu.daemon.journal import configure_logging\n"
         "st = os.fstat(2)\n"
         "configure_logging(20, env={'JOURNAL_STREAM': f'{st.st_dev}:{st.st_ino}'})\n"
         "raise RuntimeError('crash')\n"

@@ -12,7 +12,7 @@ import hypothesis  # noqa: F401 - early: asammdf's failing destructor breaks a l
 import numpy as np
 import pytest
 
-from replay.io import (
+from tiremu.replay.io import (
     SUPPORTED,
     FrameArray,
     LogError,
@@ -159,7 +159,7 @@ def test_can_fd_flags_of_a_candump_log_match_python_can(tmp_path: Path) -> None:
 
 
 def test_replay_of_a_can_fd_candump_log_sends_brs_and_esi(tmp_path: Path) -> None:
-    from replay.replayer import Replayer
+    from tiremu.replay.replayer import Replayer
 
     path = tmp_path / "fd.log"
     path.write_text(FD_LOG)
@@ -350,7 +350,7 @@ def test_frame_array_concat_merges_channels() -> None:
 
 
 def read_frames_array(spec: list[tuple[str, int]]) -> FrameArray:
-    from replay.io import LogFrame
+    from tiremu.replay.io import LogFrame
 
     frames = [
         LogFrame(float(i), ch, can.Message(arbitration_id=ident, channel=ch, data=b"\1"))
@@ -392,8 +392,8 @@ def _bulk_lines(n: int, seed: int) -> list[bytes]:
 def test_fixed_layout_path_equals_the_general_parser(
     seed: int, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from replay.io import candump
-    from replay.io.candump import _parse_candump, _parse_general
+    from tiremu.replay.io import candump
+    from tiremu.replay.io.candump import _parse_candump, _parse_general
 
     lines = _bulk_lines(5000, seed)
     data = b"\n".join(lines) + b"\n"

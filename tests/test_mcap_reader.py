@@ -13,10 +13,10 @@ import pytest
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from daemon import mcap_format as fmt
-from daemon.recording import Recorder
-from replay.io.mcap import read_frames
-from replay.mcap_reader import (
+from tiremu.daemon import mcap_format as fmt
+from tiremu.daemon.recording import Recorder
+from tiremu.replay.io.mcap import read_frames
+from tiremu.replay.mcap_reader import (
     Record,
     RecordingError,
     attachments,
@@ -285,8 +285,8 @@ def test_32_bit_sequence_numbers_are_unwrapped(tmp_path: Path) -> None:
 
 
 def test_recover_a_part_file_into_its_final_name_keeps_the_source(tmp_path):
-    from daemon.recording import Recorder
-    from replay.mcap_reader import recover
+    from tiremu.daemon.recording import Recorder
+    from tiremu.replay.mcap_reader import recover
 
     rec = Recorder(tmp_path, prefix="r")
     rec.start()

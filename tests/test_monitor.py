@@ -11,23 +11,23 @@ import uuid
 import can
 import pytest
 
-from daemon.config import load_config
-from daemon.frames import (
+from tests.brush_frames import Point, wheel_frames
+from tests.daemon_configs import write_config
+from tiremu.cli import main
+from tiremu.daemon.config import load_config
+from tiremu.daemon.frames import (
     Code,
     EstimateFields,
     StatusFields,
     encode_estimate,
     encode_status,
 )
-from daemon.notify import Notifier
-from daemon.service import Service
-from dbc.e2e import protect
-from dbc.quality import BusState, Gate, Quality, RecordingState, ServiceState
-from replay.monitor import reference_monitor, sparkline
-from replay.monitor_cli import plain_line
-from tests.brush_frames import Point, wheel_frames
-from tests.daemon_configs import write_config
-from tiremu.cli import main
+from tiremu.daemon.notify import Notifier
+from tiremu.daemon.service import Service
+from tiremu.dbc.e2e import protect
+from tiremu.dbc.quality import BusState, Gate, Quality, RecordingState, ServiceState
+from tiremu.replay.monitor import reference_monitor, sparkline
+from tiremu.replay.monitor_cli import plain_line
 
 
 def _est(mu: float | Code, quality: Quality, counter: int, data_id: int = 0x301) -> can.Message:

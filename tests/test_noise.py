@@ -14,18 +14,18 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from daemon.config import DEFAULT_CONFIG, NOISE_FLOOR, load_config
-from daemon.frames import EstimateFields, estimate_payload
-from dbc import WHEELS, load_reference
-from dbc.quality import Quality
-from estimator import EstimatorConfig, SensorNoise, brush_forces, estimate
-from estimator.filters import StreamingLowPass
-from estimator.noise import NoiseEstimator, lags_for, robust_covariance
-from replay.offline import replay_log
-from replay.vehicle_frames import merge, scenario_blocks
-from sim.presets import load_preset
-from sim.response import build_table
-from sim.sensors import (
+from tiremu.daemon.config import DEFAULT_CONFIG, NOISE_FLOOR, load_config
+from tiremu.daemon.frames import EstimateFields, estimate_payload
+from tiremu.dbc import WHEELS, load_reference
+from tiremu.dbc.quality import Quality
+from tiremu.estimator import EstimatorConfig, SensorNoise, brush_forces, estimate
+from tiremu.estimator.filters import StreamingLowPass
+from tiremu.estimator.noise import NoiseEstimator, lags_for, robust_covariance
+from tiremu.replay.offline import replay_log
+from tiremu.replay.vehicle_frames import merge, scenario_blocks
+from tiremu.sim.presets import load_preset
+from tiremu.sim.response import build_table
+from tiremu.sim.sensors import (
     NOISE_TYPES,
     TRANSDUCER,
     NoiseModel,

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from daemon.notify import Notifier
+from tiremu.daemon.notify import Notifier
 
 SEC = 1_000_000_000
 

@@ -58,7 +58,7 @@ def test_wheel_installs_and_runs_outside_the_repository(tmp_path):
     )
     assert "valid" in out
     code = (
-        "import dbc, estimator; p = dbc.reference_dbc_path(); "
+        "from tiremu import dbc, estimator; p = dbc.reference_dbc_path(); "
         "print(p.is_file(), str(p).startswith(str(__import__('sys').prefix)), "
         "len(dbc.load_reference().messages) > 0, estimator.__file__)"
     )
@@ -135,3 +135,25 @@ def test_the_demo_needs_only_the_runtime_and_the_plot_extra(tmp_path):
     )
     assert r.returncode == 0, r.stderr
     assert "summary FR" in r.stdout and (tmp_path / "demo.png").is_file()
+
+
+@pytest.mark.slow
+def test_installs_beside_python_daemon(tmp_path):
+    """One import namespace, ``tiremu``: installed beside python-daemon (whose package is
+    ``daemon``), neither overwrites the other, in either order."""
+    wheels = tmp_path / "wheels"
+    _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
+          "-w", str(wheels), str(ROOT)], cwd=tmp_path)  # fmt: skip
+    wheel = next(wheels.glob("tiremu-*.whl"))
+    check = (
+        "import daemon, tiremu.daemon.config as c; "
+        "print(hasattr(daemon, 'DaemonContext'), c.__name__)"
+    )
+    for order in ([str(wheel), "python-daemon"], ["python-daemon", str(wheel)]):
+        env_dir = tmp_path / f"env-{order[0] == 'python-daemon'}"
+        venv.create(env_dir, with_pip=True, system_site_packages=True)
+        py = str(env_dir / "bin" / "python")
+        for item in order:
+            _run([py, "-m", "pip", "install", "-q", item], cwd=tmp_path)
+        out = _run([py, "-c", check], cwd=tmp_path).split()
+        assert out == ["True", "tiremu.daemon.config"], order

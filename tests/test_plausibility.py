@@ -16,22 +16,6 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from daemon.config import load_config
-from daemon.schema import ConfigError
-from estimator import brush_forces, sliding_limit_angle
-from estimator.calibration import LoadedRadius, Offsets
-from estimator.plausibility import (
-    C_MAX_REFERENCE,
-    Confirmation,
-    Finding,
-    Plausibility,
-    PlausibilityConfig,
-    State,
-    TickInputs,
-    judge,
-    message,
-)
-from sim.faults import SensorFaults, six_channel_sensors
 from tests.brush_frames import A_NEW_24, C_P, Point
 from tests.brush_frames import message as frame
 from tests.plausibility_drives import (
@@ -44,6 +28,22 @@ from tests.plausibility_drives import (
     skid_pad,
     write_config,
 )
+from tiremu.daemon.config import load_config
+from tiremu.daemon.schema import ConfigError
+from tiremu.estimator import brush_forces, sliding_limit_angle
+from tiremu.estimator.calibration import LoadedRadius, Offsets
+from tiremu.estimator.plausibility import (
+    C_MAX_REFERENCE,
+    Confirmation,
+    Finding,
+    Plausibility,
+    PlausibilityConfig,
+    State,
+    TickInputs,
+    judge,
+    message,
+)
+from tiremu.sim.faults import SensorFaults, six_channel_sensors
 
 CFG = PlausibilityConfig()
 MS = 1_000_000
@@ -487,8 +487,8 @@ def test_no_false_alarm_on_the_skid_pad(tmp_path: Path, mu: float) -> None:
 
 def test_the_reference_c_max_covers_the_presets() -> None:
     """C_max bounds the cornering stiffness of both presets (brush check: 75 kN/rad)."""
-    from sim.presets import load_preset
-    from sim.response import build_table
+    from tiremu.sim.presets import load_preset
+    from tiremu.sim.response import build_table
 
     alpha = np.radians([0.0, 0.1])
     for name in ("faithful", "paper"):

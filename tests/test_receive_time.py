@@ -17,15 +17,15 @@ from pathlib import Path
 import can
 import pytest
 
-from daemon.config import BusConfig, ConfigError, load_config
-from daemon.core import OutFrame
-from daemon.frames import Code, EstimateFields
-from daemon.notify import Notifier
-from daemon.service import Service
-from daemon.supervisor import BusEvent, BusSupervisor, receive_instant
-from dbc.quality import Quality
 from tests.brush_frames import Point, wheel_frames
 from tests.daemon_configs import write_config
+from tiremu.daemon.config import BusConfig, ConfigError, load_config
+from tiremu.daemon.core import OutFrame
+from tiremu.daemon.frames import Code, EstimateFields
+from tiremu.daemon.notify import Notifier
+from tiremu.daemon.service import Service
+from tiremu.daemon.supervisor import BusEvent, BusSupervisor, receive_instant
+from tiremu.dbc.quality import Quality
 
 NS = 1_000_000_000
 EPOCH_NS = 1_700_000_000 * NS  # the wall clock reads monotonic + this (+ any step)

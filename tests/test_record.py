@@ -20,11 +20,11 @@ import can
 import cantools
 import pytest
 
-from replay import record_cli
-from replay.io import read_log
-from replay.io.candump import candump_line
-from replay.io.mcap import read_frames
-from replay.mcap_reader import read_records
+from tiremu.replay import record_cli
+from tiremu.replay.io import read_log
+from tiremu.replay.io.candump import candump_line
+from tiremu.replay.io.mcap import read_frames
+from tiremu.replay.mcap_reader import read_records
 
 ROOT = Path(__file__).resolve().parents[1]
 DBC = ROOT / "dbc" / "tiremu.dbc"
@@ -195,7 +195,7 @@ def test_record_to_mcap_with_time_rotation_and_decoded_topics(tmp_path: Path) ->
     seqs = [r.sequence for s in segments for r in read_records(s)]
     assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
     # the schema and the DBC travel with every segment
-    from replay.mcap_reader import attachments
+    from tiremu.replay.mcap_reader import attachments
 
     assert [a.name for a in attachments(segments[-1])] == ["tiremu.dbc"]
     from mcap.reader import make_reader
@@ -231,7 +231,7 @@ _CHILD = textwrap.dedent(
     """
     import argparse, sys, threading, time
     import can
-    from replay import record_cli
+    from tiremu.replay import record_cli
 
     out, channel = sys.argv[1], sys.argv[2]
     p = argparse.ArgumentParser()
@@ -343,7 +343,7 @@ def test_duration_stops_with_a_finished_file(tmp_path: Path) -> None:
 
 
 def test_decoded_signals_with_a_reserved_code_are_null_with_the_code() -> None:
-    from replay.decoded import DbcDecoder
+    from tiremu.replay.decoded import DbcDecoder
 
     db = cantools.database.load_file(str(DBC))
     wft = db.get_message_by_name("WFT_F_FL")

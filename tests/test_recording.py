@@ -20,11 +20,11 @@ import pytest
 from mcap.reader import make_reader
 
 import tiremu
-from daemon import mcap_format as fmt
-from daemon.recording import Recorder, SegmentFile
-from dbc.quality import Quality, RecordingState
-from replay.io.mcap import read_frames
-from replay.mcap_reader import attachments, metadata, read_records, recover
+from tiremu.daemon import mcap_format as fmt
+from tiremu.daemon.recording import Recorder, SegmentFile
+from tiremu.dbc.quality import Quality, RecordingState
+from tiremu.replay.io.mcap import read_frames
+from tiremu.replay.mcap_reader import attachments, metadata, read_records, recover
 
 
 def _msg(i: int, **kw: Any) -> can.Message:
@@ -360,7 +360,7 @@ def test_records_after_close_are_ignored(tmp_path: Path) -> None:
 
 KILLED_WRITER = r"""
 import sys, time, can
-from daemon.recording import Recorder
+from tiremu.daemon.recording import Recorder
 rec = Recorder(sys.argv[1], flush_interval=0.5, chunk_size=1 << 20)  # 3 s fit in one chunk
 rec.start()
 time.sleep(float(sys.argv[2]))  # the phase of the recording against the flushes

@@ -15,12 +15,12 @@ from typing import Any
 import can
 import pytest
 
-from replay import record_cli, replay_cli
-from replay.io import LogFrame, read_log, write_log
-from replay.replay_cli import parse_channel_map, parse_ids
-from replay.replayer import IdFilter, ReadAhead, Replayer, SendError
-from replay.schedule import DeadlineScheduler, Lateness
 from tiremu.exit_codes import UsageError
+from tiremu.replay import record_cli, replay_cli
+from tiremu.replay.io import LogFrame, read_log, write_log
+from tiremu.replay.replay_cli import parse_channel_map, parse_ids
+from tiremu.replay.replayer import IdFilter, ReadAhead, Replayer, SendError
+from tiremu.replay.schedule import DeadlineScheduler, Lateness
 
 _names = itertools.count()
 
@@ -452,7 +452,7 @@ def test_a_truncated_log_replays_what_came_before_then_fails(
 def test_a_truncated_mcap_replays_the_complete_chunks(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from daemon.recording import Recorder
+    from tiremu.daemon.recording import Recorder
 
     src = tmp_path / "rec"
     frames = _frames(3000)

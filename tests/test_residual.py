@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from estimator import brush_forces, estimate
-from estimator.residual import (
+from tiremu.estimator import brush_forces, estimate
+from tiremu.estimator.residual import (
     ResidualConfig,
     ResidualOffsetEstimator,
     ResidualOffsets,

@@ -13,15 +13,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from estimator import EstimatorConfig, Status, estimate
-from estimator.chain import ChainSteps, InputChain
-from estimator.contact_load import ContactLoadModel, contact_half_length_at_load
-from sim.assessment import mu_actual
-from sim.faults import sensor_values
-from sim.model import solve
-from sim.presets import load_preset
-from sim.scenarios import ScenarioConfig, ScenarioResult
-from sim.sensitivity import (
+from tiremu.cli import main
+from tiremu.estimator import EstimatorConfig, Status, estimate
+from tiremu.estimator.chain import ChainSteps, InputChain
+from tiremu.estimator.contact_load import ContactLoadModel, contact_half_length_at_load
+from tiremu.sim.assessment import mu_actual
+from tiremu.sim.faults import sensor_values
+from tiremu.sim.model import solve
+from tiremu.sim.presets import load_preset
+from tiremu.sim.scenarios import ScenarioConfig, ScenarioResult
+from tiremu.sim.sensitivity import (
     TOL_2,
     TOL_3,
     SensitivityReport,
@@ -29,7 +30,6 @@ from sim.sensitivity import (
     matched_contact_law,
     run_sensitivity,
 )
-from tiremu.cli import main
 
 DEG = np.pi / 180.0
 ACCEPTED = (int(Status.VALID), int(Status.FULL_SLIDING))

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from estimator.filters import StreamingLowPass
-from estimator.settling import SettlingGroup
+from tiremu.estimator.filters import StreamingLowPass
+from tiremu.estimator.settling import SettlingGroup
 
 RATE = 500.0
 TICK = 5  # samples per 10 ms tick

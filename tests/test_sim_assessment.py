@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from estimator import EstimatorConfig, estimate
-from estimator.contact import contact_half_length
-from sim.assessment import (
+from tiremu.estimator import EstimatorConfig, estimate
+from tiremu.estimator.contact import contact_half_length
+from tiremu.sim.assessment import (
     Assessment,
     Evaluation,
     assess,
@@ -17,9 +17,9 @@ from sim.assessment import (
     mu_actual,
     summary,
 )
-from sim.derived import characteristics
-from sim.presets import load_preset
-from sim.sweep import Sweep, cases_of, run_sweep
+from tiremu.sim.derived import characteristics
+from tiremu.sim.presets import load_preset
+from tiremu.sim.sweep import Sweep, cases_of, run_sweep
 
 DEG = np.pi / 180.0
 PRESSURES = (2.0, 2.4, 2.8)

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim.model import solve
-from sim.presets import load_preset
 from tiremu.cli import main
+from tiremu.sim.model import solve
+from tiremu.sim.presets import load_preset
 
 
 def test_sweep_csv_matches_the_model(tmp_path: Path) -> None:

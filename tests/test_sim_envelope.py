@@ -12,12 +12,20 @@ from typing import Any
 import numpy as np
 import pytest
 
-from sim.envelope import STEP_T, WARM_UP_S, Job, Run, execute
-from sim.envelope_checks import check_e4, check_e6, e2_bound, low_mu, within
-from sim.envelope_drives import Offsets, Point, Segment, drive_truth, ramps, sampled, solve_points
-from sim.envelope_run import Ticks
-from sim.sensors import NOISE_TYPES
 from tiremu.cli import main
+from tiremu.sim.envelope import STEP_T, WARM_UP_S, Job, Run, execute
+from tiremu.sim.envelope_checks import check_e4, check_e6, e2_bound, low_mu, within
+from tiremu.sim.envelope_drives import (
+    Offsets,
+    Point,
+    Segment,
+    drive_truth,
+    ramps,
+    sampled,
+    solve_points,
+)
+from tiremu.sim.envelope_run import Ticks
+from tiremu.sim.sensors import NOISE_TYPES
 
 EST = ("E1", "E2", "E3", "E4", "E5", "E6")
 

@@ -7,15 +7,15 @@ import numpy as np
 import pytest
 from scipy import integrate
 
-from estimator import EstimatorConfig, brush_forces, estimate
-from estimator.contact import contact_half_length, contact_half_width
-from sim.errors import ConvergenceError, ParameterError
-from sim.model import solve
-from sim.options import ModelOptions, TireParams
-from sim.presets import load_preset, preset_names
-from sim.pressure import PressureShape
-from sim.reference import solve_point
-from sim.sweep import cases_of, run_sweep
+from tiremu.estimator import EstimatorConfig, brush_forces, estimate
+from tiremu.estimator.contact import contact_half_length, contact_half_width
+from tiremu.sim.errors import ConvergenceError, ParameterError
+from tiremu.sim.model import solve
+from tiremu.sim.options import ModelOptions, TireParams
+from tiremu.sim.presets import load_preset, preset_names
+from tiremu.sim.pressure import PressureShape
+from tiremu.sim.reference import solve_point
+from tiremu.sim.sweep import cases_of, run_sweep
 
 DEG = np.pi / 180.0
 FAITHFUL = load_preset("faithful")

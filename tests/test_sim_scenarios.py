@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from estimator import estimate
-from sim.model import solve
-from sim.presets import load_preset
-from sim.scenarios import (
+from tiremu.estimator import estimate
+from tiremu.sim.model import solve
+from tiremu.sim.presets import load_preset
+from tiremu.sim.scenarios import (
     SCENARIOS,
     DryWetIcy,
     ScenarioConfig,

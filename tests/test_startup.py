@@ -16,9 +16,9 @@ def test_service_imports_no_mf4_stack() -> None:
     pytest.importorskip("asammdf")
     code = (
         "import sys\n"
-        "from daemon.cli import _import_can_without_mf4\n"
+        "from tiremu.daemon.cli import _import_can_without_mf4\n"
         "_import_can_without_mf4()\n"
-        "import daemon.runner, daemon.config, cantools.database\n"
+        "import tiremu.daemon.runner, tiremu.daemon.config, cantools.database\n"
         "print(sorted(m for m in ('asammdf', 'pandas') if m in sys.modules))\n"
         "import asammdf\n"
         "print('asammdf ok')\n"

@@ -234,8 +234,9 @@ except OSError as exc:
 
 # The daemon's stack.
 import numpy as np, scipy.signal as ss, can, cantools, mcap.writer
-import estimator, dbc, tiremu.cli
-from daemon.notify import Notifier
+import tiremu.cli
+from tiremu import dbc, estimator
+from tiremu.daemon.notify import Notifier
 sos = ss.butter(2, 0.05, output="sos")
 x = np.random.default_rng(0).normal(size=20000)
 y, _ = ss.sosfilt(sos, x, zi=ss.sosfilt_zi(sos) * x[0])

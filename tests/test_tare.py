@@ -9,16 +9,16 @@ import can
 import numpy as np
 import pytest
 
-from dbc import load_reference
-from estimator.calibration import LoadedRadius, load_calibration, parse_calibration
-from estimator.tare import (
+from tiremu.cli import main
+from tiremu.dbc import load_reference
+from tiremu.estimator.calibration import LoadedRadius, load_calibration, parse_calibration
+from tiremu.estimator.tare import (
     TareLimits,
     TareRefusedError,
     calibration_toml,
     tare,
 )
-from replay.io import write_log
-from tiremu.cli import main
+from tiremu.replay.io import write_log
 
 TRUE = {"fx": 12.0, "fy": -35.0, "fz": 80.0, "mx": 2.5, "my": -1.5, "mz": 0.8}
 NOISE = {"fx": 10.0, "fy": 10.0, "fz": 20.0, "mx": 0.5, "my": 0.5, "mz": 0.5}
@@ -172,8 +172,8 @@ def test_tare_math_refuses_spread_and_reports_standard_error() -> None:
 
 
 def test_calibration_toml_round_trips_through_the_loader() -> None:
-    from estimator.calibration import Calibration, MountingAngles, Offsets, WheelCalibration
-    from estimator.contact_load import ContactLoadModel
+    from tiremu.estimator.calibration import Calibration, MountingAngles, Offsets, WheelCalibration
+    from tiremu.estimator.contact_load import ContactLoadModel
 
     wc = WheelCalibration(
         offsets=Offsets(1.25, -3.0, 40.0, 0.1, -0.2, 0.3),

@@ -14,7 +14,7 @@ import argparse
 
 import numpy as np
 
-from estimator import EstimatorConfig, Status, brush_forces, estimate, sliding_limit_angle
+from tiremu.estimator import EstimatorConfig, Status, brush_forces, estimate, sliding_limit_angle
 from tiremu.exit_codes import OK, UsageError
 
 FZ_N = 4000.0

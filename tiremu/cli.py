@@ -30,46 +30,58 @@ class Subcommand(NamedTuple):
 SUBCOMMANDS: tuple[Subcommand, ...] = (
     Subcommand(
         "run",
-        "daemon.cli",
+        "tiremu.daemon.cli",
         "run the estimation service on the configured buses",
         "add_run_arguments",
         "run_service",
     ),
     Subcommand(
         "check-config",
-        "daemon.cli",
+        "tiremu.daemon.cli",
         "validate a service config and print the mapping",
         "add_check_arguments",
         "run_check",
     ),
     Subcommand("demo", "tiremu.demo_command", "virtual vehicle and service on a virtual bus"),
-    Subcommand("feed", "replay.feed_cli", "drive a bus (or a log) from a simulated scenario"),
-    Subcommand("estimate", "replay.estimate_cli", "offline estimation over a log, as the service"),
-    Subcommand("batch", "replay.batch_cli", "a campaign of logs on Dask into a Parquet dataset"),
-    Subcommand("replay", "replay.replay_cli", "replay a log onto a bus with its original timing"),
-    Subcommand("monitor", "replay.monitor_cli", "live view of mu, the status and the inputs"),
-    Subcommand("record", "replay.record_cli", "record a bus into MCAP or a candump log"),
+    Subcommand(
+        "feed", "tiremu.replay.feed_cli", "drive a bus (or a log) from a simulated scenario"
+    ),
+    Subcommand(
+        "estimate", "tiremu.replay.estimate_cli", "offline estimation over a log, as the service"
+    ),
+    Subcommand(
+        "batch", "tiremu.replay.batch_cli", "a campaign of logs on Dask into a Parquet dataset"
+    ),
+    Subcommand(
+        "replay", "tiremu.replay.replay_cli", "replay a log onto a bus with its original timing"
+    ),
+    Subcommand(
+        "monitor", "tiremu.replay.monitor_cli", "live view of mu, the status and the inputs"
+    ),
+    Subcommand("record", "tiremu.replay.record_cli", "record a bus into MCAP or a candump log"),
     Subcommand(
         "recover",
-        "replay.record_cli",
+        "tiremu.replay.record_cli",
         "rebuild a valid MCAP file from a damaged one",
         "add_recover_arguments",
         "run_recover",
     ),
     Subcommand(
-        "tare", "replay.tare_cli", "transducer offsets from a lifted-wheel stretch of a log"
+        "tare", "tiremu.replay.tare_cli", "transducer offsets from a lifted-wheel stretch of a log"
     ),
     Subcommand(
-        "decode", "replay.decode_cli", "decode a log to physical signals (CSV, Parquet, MCAP)"
+        "decode",
+        "tiremu.replay.decode_cli",
+        "decode a log to physical signals (CSV, Parquet, MCAP)",
     ),
     Subcommand(
         "check-axes",
-        "replay.check_axes_cli",
+        "tiremu.replay.check_axes_cli",
         "check the signs of a log's inputs (gate 9) and suggest axis overrides",
     ),
     Subcommand("mu", "tiremu.mu_command", "estimate mu from Fy, Fz, Mz and a (values or a CSV)"),
     Subcommand(
-        "sim", "sim.cli", "TreadSim tire model: sweeps, the paper's assessment, sensitivity"
+        "sim", "tiremu.sim.cli", "TreadSim tire model: sweeps, the paper's assessment, sensitivity"
     ),
 )
 

@@ -28,15 +28,15 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from replay.bus_options import add_bus_arguments, bus_settings, open_bus
 from tiremu.exit_codes import OK, UsageError
+from tiremu.replay.bus_options import add_bus_arguments, bus_settings, open_bus
 
 if TYPE_CHECKING:
     import can
 
-    from daemon.config import ServiceConfig
-    from replay.feed import Drive
-    from sim.scenarios import Surface
+    from tiremu.daemon.config import ServiceConfig
+    from tiremu.replay.feed import Drive
+    from tiremu.sim.scenarios import Surface
 
 Seen = dict[str, list[tuple[float, dict[str, Any]]]]  # wheel -> (drive time, decoded frame)
 
@@ -92,11 +92,11 @@ def run(args: argparse.Namespace) -> int:
         from tiremu.brush_table import print_table
 
         return print_table(args)
-    from daemon.config import DEFAULT_CONFIG, load_config
-    from daemon.schema import ConfigError
-    from replay.feed import FeedOptions, simulate
-    from replay.feed_cli import check_scenario, limit_note, parse_settings
-    from sim.errors import ConvergenceError
+    from tiremu.daemon.config import DEFAULT_CONFIG, load_config
+    from tiremu.daemon.schema import ConfigError
+    from tiremu.replay.feed import FeedOptions, simulate
+    from tiremu.replay.feed_cli import check_scenario, limit_note, parse_settings
+    from tiremu.sim.errors import ConvergenceError
 
     bus = bus_settings(args)
     args.interface, args.channel = bus["interface"], bus.get("channel")
@@ -168,12 +168,12 @@ def _run(
     tmp: Path,
     args: argparse.Namespace,
 ) -> tuple[Seen, int, int]:
-    from daemon.notify import Notifier
-    from daemon.recording import Recorder
-    from daemon.service import Service
-    from dbc import load_reference
-    from dbc.e2e import E2EReceiver, E2EStatus
-    from replay.schedule import DeadlineScheduler
+    from tiremu.daemon.notify import Notifier
+    from tiremu.daemon.recording import Recorder
+    from tiremu.daemon.service import Service
+    from tiremu.dbc import load_reference
+    from tiremu.dbc.e2e import E2EReceiver, E2EStatus
+    from tiremu.replay.schedule import DeadlineScheduler
 
     # four threads share one interpreter: switch often so that no tick waits long for it
     sys.setswitchinterval(0.0002)
@@ -326,7 +326,7 @@ def _timeouts(seen: Seen, drive: Drive) -> int:
 
 
 def _surfaces(drive: Drive, wheel: str) -> tuple[Surface, ...]:
-    from sim.scenarios import DryWetIcy
+    from tiremu.sim.scenarios import DryWetIcy
 
     if not isinstance(drive.scenario, DryWetIcy):
         raise TypeError(f"the demo drives {SCENARIO}, not {drive.scenario.name}")

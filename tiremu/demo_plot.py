@@ -10,8 +10,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from replay.estimate_plot import QUALITY_COLOURS
-from sim.scenarios import Surface
+from tiremu.replay.estimate_plot import QUALITY_COLOURS
+from tiremu.sim.scenarios import Surface
 
 SURFACE_COLOURS = {"dry": "#e9dcc3", "wet": "#cfe3f3", "icy": "#eef6fb"}
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.scenarios import ScenarioConfig, Surface
+from tiremu.sim.scenarios import ScenarioConfig, Surface
 
 TRUTH_STEP_S = 1.0 / ScenarioConfig().base_rate_hz
 SETTLE_S = 0.1  # s: the second-order 10 Hz Butterworth's step response has settled by then

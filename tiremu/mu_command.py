@@ -13,10 +13,10 @@ from typing import TextIO
 import numpy as np
 from numpy.typing import NDArray
 
-from estimator import Estimate, EstimatorConfig, estimate
-from estimator.axes import AxisMap
-from estimator.corrected import estimate_skewed
-from estimator.status import Status
+from tiremu.estimator import Estimate, EstimatorConfig, estimate
+from tiremu.estimator.axes import AxisMap
+from tiremu.estimator.corrected import estimate_skewed
+from tiremu.estimator.status import Status
 from tiremu.exit_codes import OK, UsageError
 from tiremu.outputs import add_force_argument, check_output
 

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Final
 from tiremu.exit_codes import NO_MATCH
 
 if TYPE_CHECKING:
-    from daemon.config import ServiceConfig
+    from tiremu.daemon.config import ServiceConfig
 
 SHOWN: Final = 5
 """How many of the log's most frequent IDs or channels a warning lists."""

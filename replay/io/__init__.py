@@ -24,7 +24,7 @@ of :mod:`replay.io.checks` (line length, BLF object size, frames per second of l
 time) bound memory and work; exceeding one is an error naming it (docs/fuzzing.md).
 """
 
-from replay.io.dispatch import (
+from tiremu.replay.io.dispatch import (
     SUPPORTED,
     WRITABLE,
     iter_log_arrays,
@@ -32,7 +32,7 @@ from replay.io.dispatch import (
     read_log_array,
     write_log,
 )
-from replay.io.frames import FrameArray, LogError, LogFrame, ReadStats
+from tiremu.replay.io.frames import FrameArray, LogError, LogFrame, ReadStats
 
 __all__ = [
     "SUPPORTED",

@@ -18,9 +18,9 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
-from replay.io.checks import MAX_BLF_OBJECT_BYTES, bad_rows, message_problem
-from replay.io.frames import FrameArray, LogError, ReadStats
-from replay.io.pycan import write_messages
+from tiremu.replay.io.checks import MAX_BLF_OBJECT_BYTES, bad_rows, message_problem
+from tiremu.replay.io.frames import FrameArray, LogError, ReadStats
+from tiremu.replay.io.pycan import write_messages
 
 __all__ = ["read_arrays", "write"]
 

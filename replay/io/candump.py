@@ -17,8 +17,8 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
-from replay.io.checks import MAX_LINE_BYTES
-from replay.io.frames import COLUMNS, FrameArray, LogError, ReadStats
+from tiremu.replay.io.checks import MAX_LINE_BYTES
+from tiremu.replay.io.frames import COLUMNS, FrameArray, LogError, ReadStats
 
 __all__ = ["CANFD_BRS", "CANFD_ESI", "CAN_ERR_FLAG", "candump_line", "read_arrays", "write"]
 

@@ -24,7 +24,7 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
-from replay.io.frames import FrameArray
+from tiremu.replay.io.frames import FrameArray
 
 __all__ = [
     "FD_LENGTHS",

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import can
 
-from replay.io.frames import LogFrame, ReadStats
-from replay.io.pycan import text_frames, write_messages
+from tiremu.replay.io.frames import LogFrame, ReadStats
+from tiremu.replay.io.pycan import text_frames, write_messages
 
 __all__ = ["read_log_frames", "write"]
 

@@ -16,9 +16,9 @@ from typing import Final
 
 import can
 
-from replay.io import asc, blf, candump, csv, mcap, mf4, trc
-from replay.io.checks import RateLimit
-from replay.io.frames import FrameArray, LogError, LogFrame, ReadStats
+from tiremu.replay.io import asc, blf, candump, csv, mcap, mf4, trc
+from tiremu.replay.io.checks import RateLimit
+from tiremu.replay.io.frames import FrameArray, LogError, LogFrame, ReadStats
 
 __all__ = [
     "SUPPORTED",

@@ -10,11 +10,11 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import can
 
-from replay.io.checks import message_problem
-from replay.io.frames import MAX_ERRORS, LogError, LogFrame, ReadStats
+from tiremu.replay.io.checks import message_problem
+from tiremu.replay.io.frames import MAX_ERRORS, LogError, LogFrame, ReadStats
 
 if TYPE_CHECKING:
-    from replay.mcap_reader import Record
+    from tiremu.replay.mcap_reader import Record
 
 __all__ = ["Frame", "read_frames", "read_log_frames", "write"]
 
@@ -33,7 +33,7 @@ class Frame(NamedTuple):
 def _frames(records: Iterable[Record], include_tx: bool) -> Iterator[tuple[Record, Frame | str]]:
     """Every record of a ``/can/<bus>`` topic (``/tx`` too if asked) with its checked frame,
     or why it holds no valid frame."""
-    from daemon import mcap_format as fmt
+    from tiremu.daemon import mcap_format as fmt
 
     for record in records:
         parsed = fmt.parse_can_topic(record.topic)
@@ -60,7 +60,7 @@ def read_frames(
 
     Damage raises :class:`~replay.mcap_reader.RecordingError`; ``tolerant`` skips it.
     """
-    from replay.mcap_reader import RecordingError, read_records
+    from tiremu.replay.mcap_reader import RecordingError, read_records
 
     for record, frame in _frames(read_records(path, tolerant=tolerant), include_tx):
         if isinstance(frame, str):
@@ -75,7 +75,7 @@ def read_log_frames(
 ) -> Iterator[LogFrame]:
     """:func:`read_frames` as a log reader: :class:`LogError` at ``record N`` (records of
     every topic counted), damage counted in ``stats``."""
-    from replay.mcap_reader import RecordingError, read_records
+    from tiremu.replay.mcap_reader import RecordingError, read_records
 
     reader = read_records(path, tolerant=tolerant)
     try:
@@ -103,8 +103,8 @@ def read_log_frames(
 def write(path: str | os.PathLike[str], frames: Iterable[can.Message], channel: str) -> int:
     """Write tiremu's raw-frame schema (topic ``/can/<channel>``, no monotonic times);
     returns the frame count. ``channel`` is used for frames without one."""
-    from daemon import mcap_format as fmt
-    from daemon.mcap_writer import McapWriter
+    from tiremu.daemon import mcap_format as fmt
+    from tiremu.daemon.mcap_writer import McapWriter
 
     n = 0
     with open(path, "wb") as f:

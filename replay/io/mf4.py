@@ -12,8 +12,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from replay.io.frames import LogError, LogFrame, ReadStats
-from replay.io.pycan import checked_frame
+from tiremu.replay.io.frames import LogError, LogFrame, ReadStats
+from tiremu.replay.io.pycan import checked_frame
 
 __all__ = ["read_log_frames"]
 

@@ -9,8 +9,8 @@ from typing import Any, Final, TextIO
 
 import can
 
-from replay.io.checks import MAX_LINE_BYTES, message_problem
-from replay.io.frames import LogError, LogFrame, ReadStats
+from tiremu.replay.io.checks import MAX_LINE_BYTES, message_problem
+from tiremu.replay.io.frames import LogError, LogFrame, ReadStats
 
 __all__ = ["checked_frame", "text_frames", "write_messages"]
 

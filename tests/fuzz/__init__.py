@@ -64,8 +64,8 @@ def tools(fmt: str) -> tuple[str, ...]:
 
 def valid_log(directory: Path, fmt: str) -> Path:
     """A valid log of a short simulated drive (all wheel inputs) in format ``fmt``."""
-    from replay.feed import FeedOptions, simulate
-    from replay.io import write_log
+    from tiremu.replay.feed import FeedOptions, simulate
+    from tiremu.replay.io import write_log
 
     msgs = simulate(FeedOptions(seed=0, duration=0.3)).messages(channel="can0")
     path = directory / f"valid{fmt}"
@@ -124,7 +124,7 @@ def _argv(tool: str, log: Path, out: Path) -> list[str]:
 
 
 def _config() -> str:
-    from daemon.config import DEFAULT_CONFIG
+    from tiremu.daemon.config import DEFAULT_CONFIG
 
     return str(DEFAULT_CONFIG)
 
@@ -220,7 +220,7 @@ def _mcap_items(path: Path, item: Callable[[str, int, bytes], Any]) -> list[Any]
 
 def _frames(path: Path) -> list[tuple[Any, ...]]:
     """The frames tiremu's reader gives up to any damage (the parent's view)."""
-    from replay.io import LogError, read_log
+    from tiremu.replay.io import LogError, read_log
 
     got: list[tuple[Any, ...]] = []
     with contextlib.suppress(LogError):
@@ -289,12 +289,12 @@ def _preload() -> None:
     import importlib
 
     for name in (
-        "replay.decode_cli",
-        "replay.estimate_cli",
-        "replay.replay_cli",
-        "replay.record_cli",
-        "replay.offline",
-        "daemon.core",
+        "tiremu.replay.decode_cli",
+        "tiremu.replay.estimate_cli",
+        "tiremu.replay.replay_cli",
+        "tiremu.replay.record_cli",
+        "tiremu.replay.offline",
+        "tiremu.daemon.core",
         "can.interfaces.virtual",
     ):
         importlib.import_module(name)  # fmt: skip

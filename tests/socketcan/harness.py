@@ -351,8 +351,8 @@ def filter_timing(config: Path) -> FilterTiming:
     """The slowest required filtered input of the config (as daemon.wheel filters them)."""
     import numpy as np
 
-    from daemon.config import load_config
-    from estimator.filters import StreamingLowPass
+    from tiremu.daemon.config import load_config
+    from tiremu.estimator.filters import StreamingLowPass
 
     cfg = load_config(config, check_permissions=False)
     delays, settles = [0.0], [0.0]
@@ -504,7 +504,7 @@ def cantools_decode(log: Path) -> list[tuple[float, int, dict[str, str]]]:
 
 
 def e2e_statuses(frames: Sequence[Frame], data_id: int) -> list[str]:
-    from dbc.e2e import E2EReceiver
+    from tiremu.dbc.e2e import E2EReceiver
 
     rx = E2EReceiver(data_id)
     return [rx.receive(f.data).name for f in frames]

@@ -48,7 +48,7 @@ def _tool(*args: str) -> list[str]:
 
 
 def _mcap_frames(path: Path, can_id: int) -> list[tuple[int, bytes]]:
-    from replay.io.mcap import read_frames
+    from tiremu.replay.io.mcap import read_frames
 
     return [
         (f.msg.arbitration_id, bytes(f.msg.data))
