@@ -63,7 +63,8 @@ def per_frame_and_tick(config_dir: Path, quick: bool) -> dict[str, float]:
     core = Core(cfg, load_databases(cfg.buses), 0)
     core.bus_opened(0, "meas")
     frames = _frames(0.5 if quick else 4.0, WHEELS)
-    frame_us, tick_us, tick_cpu_us = [], [], []
+    frame_us, tick_us, tick_cpu_us, cycle_cpu_us = [], [], [], []
+    frames_cpu_ns = 0  # CPU time of the frames since the last tick
     next_tick = 10 * MS
     for t_s, msg in frames:
         t = int(t_s * 1e9)
@@ -71,16 +72,22 @@ def per_frame_and_tick(config_dir: Path, quick: bool) -> dict[str, float]:
             c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
             core.tick(next_tick)
             tick_us.append((time.perf_counter_ns() - t0) / 1e3)
-            tick_cpu_us.append((time.thread_time_ns() - c0) / 1e3)
+            tick_cpu_ns = time.thread_time_ns() - c0
+            tick_cpu_us.append(tick_cpu_ns / 1e3)
+            cycle_cpu_us.append((tick_cpu_ns + frames_cpu_ns) / 1e3)
+            frames_cpu_ns = 0
             next_tick += 10 * MS
-        t0 = time.perf_counter_ns()
+        c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
         core.frame(t, "meas", msg)
         frame_us.append((time.perf_counter_ns() - t0) / 1e3)
+        frames_cpu_ns += time.thread_time_ns() - c0
     return {
         "frame_median_us": statistics.median(frame_us),
         "tick_median_us": statistics.median(tick_us[30:]),
         "tick_p99_us": float(np.percentile(tick_us[30:], 99)),
         "tick_cpu_median_us": statistics.median(tick_cpu_us[30:]),
+        # a tick's whole work: its frames (where they are screened and decoded) and the tick
+        "cycle_cpu_median_us": statistics.median(cycle_cpu_us[30:]),
         "frames_per_tick": len(frame_us) / max(len(tick_us), 1),
     }
 
@@ -119,6 +126,7 @@ def side_by_side(baseline: Path, quick: bool, rounds: int = 3) -> dict[str, list
             cost = json.loads(run.stdout.splitlines()[-1])
             out.setdefault(name, []).append(cost["tick_median_us"])
             out.setdefault(f"{name} cpu", []).append(cost["tick_cpu_median_us"])
+            out.setdefault(f"{name} cycle", []).append(cost["cycle_cpu_median_us"])
     return out
 
 
@@ -281,10 +289,13 @@ def core_only(baseline: Path | None, quick: bool) -> int:
         f"{os.getloadavg()[0]:.1f} at the end. The deterministic core alone (no bus, no "
         "threads), four instrumented wheels on the reference schedule, 10 ms tick.",
         "",
-        f"- Per input frame (screen + decode + buffer): median {cost['frame_median_us']:.1f} us.",
-        f"- Per tick (filters, transient test, noise estimate, input chain, estimator, gates, "
-        f"4 estimate frames + status): median {cost['tick_median_us']:.0f} us, p99 "
-        f"{cost['tick_p99_us']:.0f} us ({cost['frames_per_tick']:.0f} input frames per tick).",
+        f"- Per input frame (Core.frame: kept for the tick, which screens and decodes the "
+        f"tick's frames in one batch): median {cost['frame_median_us']:.1f} us.",
+        f"- Per tick (screening and decoding the tick's frames, filters, transient test, noise "
+        f"estimate, input chain, estimator, gates, 4 estimate frames + status): median "
+        f"{cost['tick_median_us']:.0f} us, p99 {cost['tick_p99_us']:.0f} us "
+        f"({cost['frames_per_tick']:.0f} input frames per tick); a tick's whole work (its "
+        f"frames and the tick, CPU time): median {cost['cycle_cpu_median_us']:.0f} us.",
     ]
     if compared is not None:
         lines.append(
@@ -293,7 +304,10 @@ def core_only(baseline: Path | None, quick: bool) -> int:
             f"{_us(compared['baseline'])}; baseline / this tree = {_ratio(compared):.1f}x. "
             f"CPU time per tick (the same ticks, robust to other load): this tree "
             f"{_us(compared['this tree cpu'])}; baseline {_us(compared['baseline cpu'])}; "
-            f"{_ratio(compared, ' cpu'):.1f}x."
+            f"{_ratio(compared, ' cpu'):.1f}x. A tick's whole work, its frames included (CPU "
+            f"time; the fair comparison when one tree decodes in Core.frame, the other in the "
+            f"tick): this tree {_us(compared['this tree cycle'])}; baseline "
+            f"{_us(compared['baseline cycle'])}; {_ratio(compared, ' cycle'):.1f}x."
         )
     text = "\n".join(lines)
     print(text)
@@ -341,11 +355,12 @@ def main() -> int:
         f"machine: {machine_line()}. Four instrumented wheels (reference schedule: 3 frames "
         "at 500 Hz, 1 at 250 Hz and 1 at 10 Hz per wheel), 10 ms tick.",
         "",
-        f"- Core, per input frame (screen + decode + buffer): median "
-        f"{cost['frame_median_us']:.1f} us.",
-        f"- Core, per tick (filters, input chain, estimator, gates, 4 estimate frames + status):"
-        f" median {cost['tick_median_us']:.0f} us, p99 {cost['tick_p99_us']:.0f} us "
-        f"({cost['frames_per_tick']:.0f} input frames per tick).",
+        f"- Core, per input frame (kept for the tick): median {cost['frame_median_us']:.1f} us.",
+        f"- Core, per tick (screening and decoding its frames, filters, input chain, "
+        f"estimator, gates, 4 estimate frames + status): median {cost['tick_median_us']:.0f} "
+        f"us, p99 {cost['tick_p99_us']:.0f} us ({cost['frames_per_tick']:.0f} input frames "
+        f"per tick); its frames and the tick, CPU time: median "
+        f"{cost['cycle_cpu_median_us']:.0f} us.",
         *(
             []
             if compared is None

@@ -73,6 +73,7 @@ def main() -> int:
     if importlib.util.find_spec("asammdf") is not None:
         variants.append(("the same with asammdf imported (python-can's MF4 path)", WITH_MF4))
     rows = []
+    load_start = os.getloadavg()[0]
     for name, cmd in variants:
         samples = []
         for _ in range(runs):
@@ -82,7 +83,7 @@ def main() -> int:
         worst = max(s[0] for s in samples)
         print(f"startup: {name}: median {wall:.2f} s wall (max {worst:.2f}), {cpu:.2f} s CPU")
         rows.append(f"| {name} | {runs} | {wall:.2f} | {worst:.2f} | {cpu:.2f} |")
-    load = os.getloadavg()[0]
+    load_end = os.getloadavg()[0]
     body = "\n".join(
         [
             "## Start-up: exec to READY=1 (`bench/startup.py`)",
@@ -97,8 +98,8 @@ def main() -> int:
             "|---|---|---|---|---|",
             *rows,
             "",
-            f"Load average while measured: {load:.1f} (a shared 2-core machine: the CPU "
-            "column is the steadier figure).",
+            f"Load average (1 min) {load_start:.1f} at the start, {load_end:.1f} at the end "
+            "(a shared 2-core machine: the CPU column is the steadier figure).",
         ]
     )
     if not args.quick:

@@ -7,10 +7,10 @@ import logging
 import sys
 from pathlib import Path
 
+from tiremu.common.exit_codes import OK, UsageError
 from tiremu.daemon.config import DEFAULT_CONFIG, ServiceConfig, describe, load_config
 from tiremu.daemon.journal import configure_logging
 from tiremu.daemon.schema import ConfigError
-from tiremu.exit_codes import OK, UsageError
 
 
 def add_check_arguments(parser: argparse.ArgumentParser) -> None:
@@ -25,12 +25,21 @@ def add_check_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run_check(args: argparse.Namespace) -> int:
-    """The validation ``run`` does (load_config resolves and checks everything it derives)."""
+    """The validation ``run`` does (load_config resolves and checks everything it derives),
+    and each SocketCAN bus's configured bit rate against its interface here, if it exists
+    (daemon.linkinfo): a mismatch is a usage error naming the key."""
+    from tiremu.daemon.linkinfo import bitrate_check
+
     try:
         config = load_config(args.config)
     except ConfigError as err:
         raise UsageError(str(err)) from None
     print(describe(config))
+    for bus in config.buses.values():
+        matches, said = bitrate_check(bus)
+        if not matches:
+            raise UsageError(f"{config.source}: {said}")
+        print(said)
     return OK
 
 

@@ -16,6 +16,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from tiremu.daemon.bus import RECEIVE_BUFFER_BYTES
+from tiremu.daemon.bus_keys import BusOption, read_options
 from tiremu.daemon.schema import ConfigError, Table
 from tiremu.dbc import WHEELS
 from tiremu.estimator.axes import CONVENTIONS, AxisMap
@@ -41,7 +43,11 @@ DEFAULT_CONFIG = Path(__file__).with_name("configs") / "tiremu.toml"
 
 @dataclass(frozen=True)
 class BusConfig:
-    """One python-can bus and the DBC files that describe its frames."""
+    """One python-can bus and the DBC files that describe its frames.
+
+    ``options`` are the interface-specific keys (daemon.bus_keys), passed to ``can.Bus``
+    as they are.
+    """
 
     name: str
     interface: str
@@ -49,7 +55,9 @@ class BusConfig:
     fd: bool
     dbc_files: tuple[Path, ...]
     bitrate: int | None
+    data_bitrate: int | None
     receive_buffer_bytes: int
+    options: dict[str, BusOption]
 
 
 @dataclass(frozen=True)
@@ -120,6 +128,7 @@ class RecordingConfig:
     max_bytes: int = 512 * 1024 * 1024
     max_seconds: float = 3600.0
     queue_size: int = 100_000
+    quota_bytes: int = 8 * 1024 * 2**20  # the directory's; oldest deleted (daemon.retention)
 
 
 NOISE_MODES = ("estimated", "fixed")
@@ -319,6 +328,14 @@ def _resolve(root: Table, path: Path, check_permissions: bool, attached: bool) -
             calibration = load_calibration(calibration_file, required=[w.position for w in wheels])
         except ValueError as err:
             raise ConfigError(str(err)) from None
+    dbc_files = {p for bus in buses.values() for p in bus.dbc_files}
+    attachments = [path, *sorted(dbc_files), *([calibration_file] if calibration_file else [])]
+    names = [p.name for p in attachments]
+    if len(set(names)) != len(names):  # a recording attaches them by name (run --record)
+        twice = sorted({str(p) for p in attachments if names.count(p.name) > 1})
+        raise root.error(
+            "buses", f"the config, DBC and calibration file names must differ: {twice}"
+        )
     root.finish()
     return ServiceConfig(
         source=path,
@@ -434,28 +451,37 @@ def _buses(table: Table, files: _Files) -> dict[str, BusConfig]:
             paths.append(
                 reference_dbc_path() if item == REFERENCE else files.resolve(t, "dbc", item)
             )
-        bitrate = t.get("bitrate", int, 0)
-        if bitrate and not 1_000 <= bitrate <= 10_000_000:
-            raise t.error("bitrate", f"{bitrate} is out of range (1000..10000000 bit/s, or 0)")
+        bitrate, data_bitrate = (_bit_rate(t, key) for key in ("bitrate", "data_bitrate"))
         interface = t.get("interface", str, "socketcan")
         channel = t.get("channel", str, "can0")
         for key, value in (("interface", interface), ("channel", channel)):
             if not value or not value.isprintable():
                 raise t.error(key, f"{value!r}: expected a non-empty printable name")
+        fd = t.get("fd", bool, False)
         buses[name] = BusConfig(
             name=name,
             interface=interface,
             channel=channel,
-            fd=t.get("fd", bool, False),
+            fd=fd,
             dbc_files=tuple(paths),
-            bitrate=bitrate or None,
+            bitrate=bitrate,
+            data_bitrate=data_bitrate,
             receive_buffer_bytes=int(
                 t.number(
                     "receive_buffer_bytes",
-                    4 * 1024 * 1024,
+                    RECEIVE_BUFFER_BYTES,
                     lambda v: 1024 <= v <= _RCVBUF_MAX,
                     f"1024..{_RCVBUF_MAX} bytes",
                 )
+            ),
+            options=read_options(
+                t,
+                interface,
+                channel,
+                fd=fd,
+                bitrate=bitrate,
+                data_bitrate=data_bitrate,
+                check_interface=not files.attached,
             ),
         )
         t.finish()
@@ -469,6 +495,14 @@ def _buses(table: Table, files: _Files) -> dict[str, BusConfig]:
         raise table.error("", f"{len(buses)} buses: the status frame carries the state of 4")
     table.finish()
     return buses
+
+
+def _bit_rate(t: Table, key: str) -> int | None:
+    """A bit rate in bit/s (0 or absent: none)."""
+    value = t.get(key, int, 0)
+    if value and not 1_000 <= value <= 10_000_000:
+        raise t.error(key, f"{value} is out of range (1000..10000000 bit/s, or 0)")
+    return value or None
 
 
 def load_databases(buses: dict[str, BusConfig]) -> dict[str, Database]:
@@ -754,7 +788,17 @@ def _recording(t: Table, base: Path) -> RecordingConfig:
         queue_size=int(
             t.number("queue_size", d.queue_size, lambda v: 1 <= v <= 10_000_000, "1..10^7")
         ),
+        quota_bytes=int(
+            t.number("quota_megabytes", d.quota_bytes / 2**20, lambda v: 2 <= v <= 2**30, "2..2^30")
+            * 2**20
+        ),
     )
+    if r.quota_bytes < 2 * r.max_bytes:
+        raise t.error(
+            "quota_megabytes",
+            f"{r.quota_bytes / 2**20:g}: at least twice max_megabytes "
+            f"({r.max_bytes / 2**20:g}), room for a finished segment and the one being written",
+        )
     t.finish()
     return r
 
@@ -769,7 +813,14 @@ def describe(config: ServiceConfig) -> str:
     for bus in config.buses.values():
         dbcs = ", ".join(p.name for p in bus.dbc_files)
         fd = " (FD)" if bus.fd else ""
-        lines.append(f"bus {bus.name}: {bus.interface} {bus.channel}{fd}; DBC {dbcs}")
+        keys = [f"bitrate {bus.bitrate}"] if bus.bitrate else []
+        keys += [f"data_bitrate {bus.data_bitrate}"] if bus.data_bitrate else []
+        keys += [
+            f"{k} {str(v).lower() if isinstance(v, bool) else repr(v)}"
+            for k, v in bus.options.items()
+        ]
+        shown = f", {', '.join(keys)}" if keys else ""
+        lines.append(f"bus {bus.name}: {bus.interface} {bus.channel}{fd}{shown}; DBC {dbcs}")
     for w in config.wheels:
         lines.append(
             f"wheel {w.position}: estimate {w.estimate_id:#05x} (Data ID {w.data_id:#05x}); "

@@ -8,21 +8,40 @@ Events: :meth:`Core.frame` (a received frame), :meth:`Core.bus_opened`,
 :meth:`Core.bus_closed`, :meth:`Core.send_result`, :meth:`Core.recording_state` and
 :meth:`Core.tick`, which returns the frames to send: one estimate frame per wheel every
 tick (docs/can-interface.md section 3) and the status frame every status cycle (section 4).
+
+Frames are processed in batches, in stages with array interfaces: screening and decoding
+(daemon.samples, daemon.inputs), the filters and transient tests of each rate
+(daemon.wheel.RateGroup), then the per-tick rule. The service's frames since the last
+event are one batch (:meth:`Core.frame` only keeps them); ``tiremu estimate`` hands a
+chunk of a log as one batch (:meth:`Core.batch`) and says, before each event, up to which
+of its rows the frames have arrived (:meth:`Core.receive`). Both call the same functions,
+and the output does not depend on the batch sizes (tests/test_engine_equivalence.py).
 """
 
 from __future__ import annotations
 
 import functools
 import logging
+from bisect import bisect_left
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, TypeVar
 
-from tiremu import __version__
-from tiremu.daemon.config import InputConfig, ServiceConfig
+import numpy as np
+
+from tiremu.common.version import __version__
+from tiremu.daemon.config import ServiceConfig
 from tiremu.daemon.frames import EstimateFields, StatusFields, encode_estimate, encode_status
-from tiremu.daemon.inputs import Frame, InputDecoder, Reject, Screen, bus_state_from_error_frame
+from tiremu.daemon.inputs import (
+    REJECTS,
+    Frame,
+    InputDecoder,
+    Reject,
+    Screen,
+    bus_state_from_error_frame,
+)
+from tiremu.daemon.samples import BusRows, FrameBatch, split
 from tiremu.daemon.wheel import (
     NS,
     EstimateAt,
@@ -99,26 +118,86 @@ class Core:
             b: Screen({k: s.config for k, s in states.items()}, config.buses[b].fd)
             for b, states in self._by_bus.items()
         }
+        self._bus_names = list(config.buses)
+        self._bus_index = {b: k for k, b in enumerate(self._bus_names)}
+        self._screens = [self.screens[b] for b in self._bus_names]
+        self._states = [[self._by_bus[b][k] for k in self.screens[b].keys] for b in self._bus_names]
+        self._decoders = [[s.decoder for s in states] for states in self._states]
+        self._buffer: list[tuple[int, int, Frame]] = []  # frames since the last tick (service)
+        self._batch: FrameBatch | None = None  # the batch being received
+        self._received = 0  # its rows received so far
+        self._rows: list[BusRows] = []
+        self._cursor: list[tuple[int, int]] = []  # per bus: error and rejected rows reached
 
     # -- events ---------------------------------------------------------------------------
     def frame(self, t_ns: int, bus: str, frame: Frame) -> None:
-        """A frame received on ``bus`` at monotonic time ``t_ns``."""
-        if frame.is_error_frame:
-            self.error_frames += 1
-            self.bus_state[bus] = bus_state_from_error_frame(frame, self.bus_state[bus])
+        """A frame received on ``bus`` at monotonic time ``t_ns`` (the service): kept until
+        the next event, then screened, decoded and counted with the others (:meth:`batch`)."""
+        k = self._bus_index.get(bus)
+        if k is not None:  # a bus the config does not have: nothing of it is used
+            self._buffer.append((t_ns, k, frame))
+
+    def batch(self, frames: FrameBatch) -> None:
+        """A batch of received frames (daemon.samples), for :meth:`receive`: the frames of
+        one tick or a chunk of a log. The last batch must have been received to its end."""
+        self._flush_buffer()
+        self._attach(frames)
+
+    def receive(self, row: int) -> None:
+        """The batch's frames before ``row`` have arrived (all, up to the next event, which
+        sees them as if they had come one by one: error frames in order, counts)."""
+        batch = self._batch
+        if batch is None or not self._received <= row <= len(batch):
+            raise ValueError(f"receive({row}): outside the batch")
+        for states in self._states:
+            for state in states:
+                state.receive(row)
+        for b, rows in enumerate(self._rows):
+            err, rej = self._cursor[b]
+            err_end = bisect_left(rows.error_rows, row, lo=err)
+            rej_end = bisect_left(rows.rejected_rows, row, lo=rej)
+            if err_end == err and rej_end == rej:
+                continue
+            name = self._bus_names[b]
+            for r in rows.error_rows[err:err_end]:
+                self.error_frames += 1
+                n = int(batch.length[r])
+                data = batch.data[r, :n].tobytes()
+                self.bus_state[name] = bus_state_from_error_frame(
+                    int(batch.id[r]), data, self.bus_state[name]
+                )
+            if rej_end > rej:
+                codes = np.bincount(rows.rejected_codes[rej:rej_end], minlength=len(REJECTS))
+                rejected = self.screens[name].rejected
+                for code, count in enumerate(codes.tolist()):
+                    if count:
+                        rejected[REJECTS[code]] += count
+            self._cursor[b] = (err_end, rej_end)
+        self._received = row
+
+    def _attach(self, frames: FrameBatch) -> None:
+        if self._batch is not None and self._received != len(self._batch):
+            raise ValueError("a batch before the last one was received to its end")
+        samples, self._rows = split(frames, self._screens, self._decoders)
+        for states, per_input in zip(self._states, samples, strict=True):
+            for state, got in zip(states, per_input, strict=True):
+                state.attach(got)
+        self._batch = frames
+        self._received = 0
+        self._cursor = [(0, 0)] * len(self._rows)
+
+    def _flush_buffer(self) -> None:
+        """The service's frames since the last event, as one batch, received."""
+        if not self._buffer:
             return
-        screen = self.screens.get(bus)
-        cfg: InputConfig | None = None if screen is None else screen.admit(frame)
-        if cfg is None or screen is None:
-            return
-        try:
-            self._by_bus[bus][(cfg.frame_id, cfg.extended)].add(t_ns, frame.data)
-        except Exception as err:  # a frame the DBC cannot decode (a missing mux page): drop
-            screen.rejected[Reject.UNDECODABLE] += 1
-            log.debug("bus %s: frame %#x not decodable: %s", bus, frame.arbitration_id, err)
+        frames = FrameBatch.of_frames(self._buffer)
+        self._buffer.clear()
+        self._attach(frames)
+        self.receive(len(frames))
 
     def bus_opened(self, t_ns: int, bus: str) -> None:
         """The bus was (re)created: its inputs' deadlines count from now."""
+        self._flush_buffer()
         self.bus_open[bus] = True
         self.bus_state[bus] = BusState.ERROR_ACTIVE
         for state in self._by_bus[bus].values():
@@ -126,6 +205,7 @@ class Core:
 
     def bus_closed(self, t_ns: int, bus: str) -> None:
         del t_ns
+        self._flush_buffer()
         self.bus_open[bus] = False
         self.bus_state[bus] = BusState.NOT_OPEN
 
@@ -144,6 +224,7 @@ class Core:
 
     @property
     def rejected(self) -> Counter[Reject]:
+        """Frames dropped before decoding, by reason (counted at the events)."""
         total: Counter[Reject] = Counter()
         for screen in self.screens.values():
             total.update(screen.rejected)
@@ -152,6 +233,7 @@ class Core:
     # -- the tick -------------------------------------------------------------------------
     def tick(self, t_ns: int, missed: int = 0) -> list[OutFrame]:
         """Process a tick at ``t_ns`` (``missed`` ticks were skipped before it)."""
+        self._flush_buffer()
         self.missed_ticks += missed
         send_fault = (
             self.last_send_failure_ns is not None

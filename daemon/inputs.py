@@ -6,7 +6,10 @@ updates the bus state instead), a remote frame, of the wrong ID type, CAN FD whe
 is expected (or the reverse), of the wrong length, or of an ID no input uses. Decoding uses
 raw values (no named choices): the two highest raw codes of an unsigned field are "not
 available" and "error" (section 2) and, like values outside the DBC range, make the sample
-invalid; invalid samples never enter the filters.
+invalid; invalid samples never enter the filters. Screening (:meth:`Screen.reasons`) and
+decoding (:meth:`InputDecoder.decode_array`) work on arrays of frames: the service calls
+them with the frames of one tick, ``tiremu estimate`` with chunks of a log
+(daemon.samples), so one rule serves both.
 """
 
 from __future__ import annotations
@@ -15,11 +18,17 @@ import math
 from collections import Counter
 from dataclasses import dataclass
 from enum import Enum
-from typing import TYPE_CHECKING, Protocol, cast
+from typing import TYPE_CHECKING, Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
 
 from tiremu.daemon.config import InputConfig
 from tiremu.dbc.quality import BusState, reserved_codes
+from tiremu.dbc.signals import SignalSpec
 from tiremu.estimator.axes import QUANTITIES
+
+FloatArray = NDArray[np.float64]
 
 if TYPE_CHECKING:
     from cantools.database.can import Message
@@ -56,7 +65,7 @@ class Reject(Enum):
     FD = "fd"
     LENGTH = "length"
     UNKNOWN_ID = "unknown_id"
-    UNDECODABLE = "undecodable"  # the DBC cannot decode it (e.g. a multiplexer page it lacks)
+    UNDECODABLE = "undecodable"  # the decoder failed on it (daemon.samples.split)
 
 
 # Linux SocketCAN error frames (linux/can/error.h): class bits in the ID, details in data[1].
@@ -68,15 +77,17 @@ CAN_ERR_CRTL_TX_PASSIVE = 0x20
 CAN_ERR_CRTL_ACTIVE = 0x40
 
 
-def bus_state_from_error_frame(frame: Frame, current: BusState) -> BusState:
-    """The bus state an error frame reports (bus-off, error passive, back to active)."""
-    error_class = frame.arbitration_id
+def bus_state_from_error_frame(
+    error_class: int, data: bytes | bytearray, current: BusState
+) -> BusState:
+    """The bus state an error frame (its ID: the error class, its payload) reports
+    (bus-off, error passive, back to active)."""
     if error_class & CAN_ERR_BUSOFF:
         return BusState.BUS_OFF
     if error_class & CAN_ERR_RESTARTED:
         return BusState.ERROR_ACTIVE
-    if error_class & CAN_ERR_CRTL and len(frame.data) > 1:
-        detail = frame.data[1]
+    if error_class & CAN_ERR_CRTL and len(data) > 1:
+        detail = data[1]
         if detail & (CAN_ERR_CRTL_RX_PASSIVE | CAN_ERR_CRTL_TX_PASSIVE):
             return BusState.ERROR_PASSIVE
         if detail & CAN_ERR_CRTL_ACTIVE:
@@ -87,12 +98,37 @@ def bus_state_from_error_frame(frame: Frame, current: BusState) -> BusState:
 @dataclass(frozen=True)
 class _SignalSpec:
     role: str
-    signal: str
-    reserved: tuple[int, ...] | None  # (not available, error) raw codes, unsigned fields only
-    factor: float
-    offset: float
-    minimum: float | None
-    maximum: float | None
+    layout: SignalSpec  # bit layout and scaling (dbc/signals.py, as tiremu decode uses it)
+    reserved_from: int | None  # the lowest reserved raw code (unsigned fields only)
+    low: float  # the DBC range, widened by 1e-9 of its bounds (rounding)
+    high: float
+    in_range: bool  # every raw value that is no reserved code lies in the range
+    word: tuple[bool, np.uint64, np.uint64] | None  # (big endian, shift, mask) in 8 bytes
+
+
+def _layout_spec(role: str, sig: Any, length: int) -> _SignalSpec:
+    """What decoding one signal needs, precomputed (DBC range, reserved codes, bit window)."""
+    lay = SignalSpec.from_cantools(sig)
+    n = lay.length
+    reserved = None
+    if not lay.signed and not lay.is_float and n >= 2:
+        reserved = min(reserved_codes(n))  # the two highest codes
+    lo, hi = sig.minimum, sig.maximum
+    low = -math.inf if lo is None else lo - 1e-9 * abs(lo)
+    high = math.inf if hi is None else hi + 1e-9 * abs(hi)
+    in_range = False
+    if not lay.is_float and n <= 53:
+        top = (reserved if reserved is not None else 1 << n) - 1
+        raw = (-(1 << (n - 1)), (1 << (n - 1)) - 1) if lay.signed else (0, top)
+        ends = [float(r) * lay.scale + lay.offset for r in raw]
+        in_range = low <= min(ends) and max(ends) <= high
+    word = None
+    mask = np.uint64((1 << n) - 1) if n < 64 else np.uint64(0xFFFFFFFFFFFFFFFF)
+    if length <= 8 and lay.big_endian and lay.first_bit() + n <= 64:
+        word = (True, np.uint64(64 - lay.first_bit() - n), mask)
+    elif length <= 8 and not lay.big_endian and lay.start + n <= 64:
+        word = (False, np.uint64(lay.start), mask)
+    return _SignalSpec(role, lay, reserved, low, high, in_range, word)
 
 
 class Sample(Enum):
@@ -103,29 +139,17 @@ class Sample(Enum):
 
 
 class InputDecoder:
-    """Decodes one input message into internal-convention role values (axis map applied)."""
+    """Decodes one input message into internal-convention role values (axis map applied),
+    a whole block of payloads at a time (:meth:`decode_array`): one frame, the frames of a
+    tick or a chunk of a log give the same values row by row."""
 
     def __init__(self, config: InputConfig, message: Message) -> None:
         self.config = config
-        self._message = message
-        specs = []
-        for role, name in config.signals.items():
-            sig = message.get_signal_by_name(name)
-            reserved = None
-            if not sig.is_signed and not sig.is_float and sig.length >= 2:
-                reserved = tuple(reserved_codes(sig.length))
-            specs.append(
-                _SignalSpec(
-                    role,
-                    name,
-                    reserved,
-                    float(sig.scale),
-                    float(sig.offset),
-                    sig.minimum,
-                    sig.maximum,
-                )
-            )
-        self._specs = tuple(specs)
+        self._specs = tuple(
+            _layout_spec(role, message.get_signal_by_name(name), config.length)
+            for role, name in config.signals.items()
+        )
+        self._width = max(config.length, 8) + 8  # the payload columns the bit windows read
         # the internal quantities whose source is in this input (axis map, section 2), then
         # the roles outside the map (speed, pressure, camber)
         self._mapped = tuple(
@@ -135,28 +159,68 @@ class InputDecoder:
         self.roles = self._mapped + self._unmapped
 
     def decode(self, data: bytes | bytearray) -> tuple[Sample, tuple[float, ...]]:
-        """Role values in ``self.roles`` order, or INVALID (reserved code, out of range)."""
-        raw = cast(
-            "dict[str, int | float]",
-            self._message.decode(bytes(data), decode_choices=False, scaling=False),
-        )
-        sensor: dict[str, float] = {}
-        for spec in self._specs:
-            r = raw[spec.signal]
-            if spec.reserved is not None and int(r) in spec.reserved:
-                return Sample.INVALID, ()
-            value = float(r) * spec.factor + spec.offset  # IEEE float signals stay exact
-            if not math.isfinite(value):
-                return Sample.INVALID, ()
-            if (spec.minimum is not None and value < spec.minimum - 1e-9 * abs(spec.minimum)) or (
-                spec.maximum is not None and value > spec.maximum + 1e-9 * abs(spec.maximum)
-            ):
-                return Sample.INVALID, ()
-            sensor[spec.role] = value
+        """One payload: role values in ``self.roles`` order, or INVALID."""
+        row = np.frombuffer(bytes(data), np.uint8).reshape(1, -1)
+        ok, values = self.decode_array(row)
+        return (Sample.OK, tuple(values[0].tolist())) if ok[0] else (Sample.INVALID, ())
+
+    def decode_array(self, data: NDArray[np.uint8]) -> tuple[NDArray[np.bool_], FloatArray]:
+        """Payloads (rows, zero padded, at least the message's length) -> (valid, values):
+        a row is invalid when a field holds a reserved code or a value outside the DBC range
+        or not finite; ``values`` has one column per role (``self.roles``), the axis map
+        applied. The arithmetic is cantools' ``decode(scaling=False)`` then ``raw * scale +
+        offset``, element by element, so a row's values do not depend on the block."""
+        n = data.shape[0]
+        values = np.empty((n, len(self.roles)), np.float64)
+        if n == 0:
+            return np.ones(0, np.bool_), values
+        if self.config.length <= 8:  # the fields lie in the first 8 bytes
+            word = np.ascontiguousarray(data[:, :8])
+            padded = word
+        else:
+            padded = np.zeros((n, self._width), np.uint8)
+            cols = min(data.shape[1], self._width)
+            padded[:, :cols] = data[:, :cols]
+            word = np.ascontiguousarray(padded[:, :8])
+        le = word.view("<u8").ravel().astype(np.uint64)
+        be = word.view(">u8").ravel().astype(np.uint64)
+        ok = np.ones(n, np.bool_)
+        sensor: dict[str, FloatArray] = {}
+        with np.errstate(invalid="ignore", over="ignore"):
+            for spec in self._specs:
+                lay = spec.layout
+                if spec.word is not None:
+                    big, shift, mask = spec.word
+                    raw = ((be if big else le) >> shift) & mask
+                else:
+                    raw = lay.extract(padded, le, be)
+                if spec.reserved_from is not None:
+                    ok &= raw < np.uint64(spec.reserved_from)
+                if lay.is_float:
+                    value = lay.physical(raw)
+                    ok &= np.isfinite(value)
+                else:  # float(raw) * scale + offset, as cantools' raw value is scaled
+                    value = _as_float(raw, lay.signed, lay.length) * lay.scale + lay.offset
+                if not spec.in_range:
+                    ok &= (value >= spec.low) & (value <= spec.high)
+                sensor[spec.role] = value
         internal = self.config.axes.apply(sensor)  # the axis map, once, at decode time
-        return Sample.OK, tuple(
-            [internal[q] for q in self._mapped] + [sensor[r] for r in self._unmapped]
-        )
+        for k, q in enumerate(self._mapped):
+            values[:, k] = internal[q]
+        for k, r in enumerate(self._unmapped, start=len(self._mapped)):
+            values[:, k] = sensor[r]
+        return ok, values
+
+
+def _as_float(raw: NDArray[np.uint64], signed: bool, length: int) -> FloatArray:
+    """Raw bits of an integer field as the nearest float64 (exact up to 53 bits)."""
+    if signed:
+        shift = np.uint64(64 - length)
+        return ((raw << shift).view(np.int64) >> np.int64(64 - length)).astype(np.float64)
+    return raw.astype(np.float64)
+
+
+REJECTS: tuple[Reject, ...] = tuple(Reject)  # a reason's code in Screen.reasons: its index
 
 
 class Screen:
@@ -164,26 +228,64 @@ class Screen:
 
     def __init__(self, inputs: dict[tuple[int, bool], InputConfig], bus_fd: bool) -> None:
         self._inputs = inputs
+        self.keys = tuple(inputs)
         self._bus_fd = bus_fd
+        codes = np.array([fid | int(ext) << 32 for fid, ext in self.keys], np.int64)
+        self._order = np.argsort(codes)
+        self._sorted = codes[self._order] if codes.size else np.array([-1], np.int64)
+        self._fd = np.array([c.fd for c in inputs.values()] or [False], np.bool_)
+        self._length = np.array([c.length for c in inputs.values()] or [0], np.int64)
         self.rejected: Counter[Reject] = Counter()
 
     def admit(self, frame: Frame) -> InputConfig | None:
         """The input a data frame belongs to, or None (counted) when it must be dropped."""
-        reason = self._reason(frame)
-        if reason is not None:
-            self.rejected[reason] += 1
+        reason, which = self.reasons(
+            np.array([frame.arbitration_id], np.int64),
+            np.array([frame.is_extended_id]),
+            np.array([frame.is_remote_frame]),
+            np.array([frame.is_fd]),
+            np.array([len(frame.data)]),
+        )
+        if reason[0] >= 0:
+            self.rejected[REJECTS[reason[0]]] += 1
             return None
-        return self._inputs[(frame.arbitration_id, frame.is_extended_id)]
+        return self._inputs[self.keys[which[0]]]
 
-    def _reason(self, frame: Frame) -> Reject | None:
-        if frame.is_remote_frame:
-            return Reject.REMOTE
-        cfg = self._inputs.get((frame.arbitration_id, frame.is_extended_id))
-        if cfg is None:
-            other = self._inputs.get((frame.arbitration_id, not frame.is_extended_id))
-            return Reject.ID_TYPE if other is not None else Reject.UNKNOWN_ID
-        if frame.is_fd != cfg.fd or (frame.is_fd and not self._bus_fd):
-            return Reject.FD
-        if len(frame.data) != cfg.length:
-            return Reject.LENGTH
-        return None
+    def reasons(
+        self,
+        ids: NDArray[np.integer[Any]],
+        extended: NDArray[np.bool_],
+        remote: NDArray[np.bool_],
+        fd: NDArray[np.bool_],
+        length: NDArray[np.integer[Any]],
+    ) -> tuple[NDArray[np.int8], NDArray[np.intp]]:
+        """Per data frame (not error frames): the reason it is dropped (an index in REJECTS,
+        -1: admitted, the first that applies of remote, ID type or unknown ID, FD, length)
+        and the input it belongs to (an index in ``keys``, -1: none). Counts nothing."""
+        n = ids.shape[0]
+        code = ids.astype(np.int64) | extended.astype(np.int64) << 32
+        which, known = self._lookup(code)
+        _, other = self._lookup(code ^ (1 << 32))  # an input has the ID with the other type
+        reason = np.full(n, -1, np.int8)
+        safe = np.where(known, which, 0)
+        bad_fd = (fd != self._fd[safe]) | (fd & (not self._bus_fd))
+        checks = (
+            (Reject.LENGTH, known & (length != self._length[safe])),
+            (Reject.FD, known & bad_fd),
+            (Reject.UNKNOWN_ID, ~known & ~other),
+            (Reject.ID_TYPE, ~known & other),
+            (Reject.REMOTE, remote),
+        )  # the last that applies wins: the reverse of the order of the rule
+        for r, mask in checks:
+            reason[mask] = REJECTS.index(r)
+        which[reason >= 0] = -1
+        return reason, which
+
+    def _lookup(self, code: NDArray[np.int64]) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
+        """Per ID code (ID | extended << 32): the index of its input in ``keys`` (-1: none)
+        and whether there is one."""
+        pos = np.minimum(np.searchsorted(self._sorted, code), self._sorted.size - 1)
+        hit = self._sorted[pos] == code
+        if not self.keys:
+            return np.full(code.shape, -1, np.intp), hit & False
+        return np.where(hit, self._order[pos], -1), hit

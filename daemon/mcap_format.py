@@ -39,7 +39,7 @@ from typing import Any, Final, Literal, get_args
 
 import can
 
-import tiremu
+from tiremu.common.version import __version__
 from tiremu.daemon.frames import Code, EstimateFields
 from tiremu.dbc import WHEELS
 from tiremu.dbc.quality import Quality, RecordingState
@@ -246,7 +246,7 @@ def _check_name(kind: str, name: str) -> str:
 def header_metadata(**fields: str) -> dict[str, str]:
     """The ``tiremu`` metadata record of a file: versions first, then ``fields``."""
     return {
-        "software_version": tiremu.__version__,
+        "software_version": __version__,
         "format": FORMAT_VERSION,
         "schema_version": str(SCHEMA_VERSION),
         **fields,

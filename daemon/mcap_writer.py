@@ -24,7 +24,7 @@ from typing import IO, Any, Final, Literal
 
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
-import tiremu
+from tiremu.common.version import __version__
 from tiremu.daemon import mcap_format as fmt
 
 __all__ = ["AttachmentFile", "Compression", "McapWriter"]
@@ -35,7 +35,7 @@ COMPRESSION: Final[dict[str, CompressionType]] = {
     "lz4": CompressionType.LZ4,
     "none": CompressionType.NONE,
 }
-LIBRARY: Final = f"tiremu/{tiremu.__version__} {LIBRARY_IDENTIFIER}"
+LIBRARY: Final = f"tiremu/{__version__} {LIBRARY_IDENTIFIER}"
 _SEQ_MASK: Final = 0xFFFFFFFF  # MCAP's sequence field is 32 bits
 
 

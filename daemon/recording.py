@@ -51,6 +51,7 @@ import can
 
 from tiremu.daemon import mcap_format as fmt
 from tiremu.daemon.mcap_writer import COMPRESSION, AttachmentFile, Compression, McapWriter
+from tiremu.daemon.retention import enforce_quota
 from tiremu.dbc.quality import RecordingState
 
 __all__ = ["Namer", "Recorder", "SegmentFile", "create_file"]
@@ -123,6 +124,8 @@ class Recorder:
     rotation off; a segment exceeds ``rotate_bytes`` by at most about one chunk.
     ``namer`` names the segments instead of ``directory`` and ``prefix``; ``channels``
     adds topics with their ``(schema name, JSON Schema)`` (for :meth:`decoded`).
+    ``quota_bytes``: the segment directory's quota, kept as each segment opens by deleting
+    the oldest finished recordings (daemon.retention); needs ``rotate_bytes``.
     """
 
     def __init__(
@@ -136,6 +139,7 @@ class Recorder:
         tire_state: Mapping[str, Any] | None = None,
         rotate_bytes: int | None = 512 * 2**20,
         rotate_seconds: float | None = None,
+        quota_bytes: int | None = None,
         queue_size: int = 16384,
         compression: Compression = "zstd",
         chunk_size: int = 256 * 1024,
@@ -154,6 +158,8 @@ class Recorder:
             raise ValueError(f"rotate_bytes must be >= 4096, got {rotate_bytes}")
         if rotate_seconds is not None and rotate_seconds <= 0:
             raise ValueError(f"rotate_seconds must be > 0, got {rotate_seconds}")
+        if quota_bytes is not None and (rotate_bytes is None or quota_bytes < 2 * rotate_bytes):
+            raise ValueError(f"quota_bytes must be >= 2 * rotate_bytes, got {quota_bytes}")
         self.directory = Path(directory)
         self.prefix = prefix
         self._namer = namer
@@ -168,6 +174,7 @@ class Recorder:
         self._tire_state_json = json.dumps(self.tire_state, sort_keys=True, allow_nan=False)
         self.rotate_bytes = rotate_bytes
         self.rotate_seconds = rotate_seconds
+        self.quota_bytes = quota_bytes
         self.flush_interval = flush_interval
         self.file_mode = file_mode
         self.recording_id = uuid.uuid4().hex
@@ -483,6 +490,10 @@ class Recorder:
         final = self._final_path()
         f = SegmentFile(final.with_name(final.name + ".part"), self.file_mode)
         self._file = f
+        if self.quota_bytes is not None and self.rotate_bytes is not None:
+            # room for this segment: its cap plus about one chunk (daemon.retention)
+            reserve = self.rotate_bytes + self._chunk_size
+            enforce_quota(final.parent, self.quota_bytes, reserve, f.path)
         now_wall = time.time_ns()
         header = fmt.header_metadata(
             recording_id=self.recording_id,

@@ -33,6 +33,7 @@ def build_service(config: ServiceConfig, record_dir: Path | None = None) -> Serv
             tire_state=tire_state,
             rotate_bytes=config.recording.max_bytes,
             rotate_seconds=config.recording.max_seconds,
+            quota_bytes=config.recording.quota_bytes,
             queue_size=config.recording.queue_size,
         )
         recorder.start()

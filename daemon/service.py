@@ -23,7 +23,7 @@ from typing import Any, Protocol
 
 import can
 
-from tiremu import __version__
+from tiremu.common.version import __version__
 from tiremu.daemon import mcap_format as fmt
 from tiremu.daemon.config import ServiceConfig, load_databases
 from tiremu.daemon.core import Core, OutFrame

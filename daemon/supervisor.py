@@ -6,33 +6,31 @@ backlog never makes old inputs look fresh) and hands it to the service loop thro
 bounded queue (a full queue blocks the reader, so the kernel's receive buffer takes the
 back-pressure; memory stays bounded).
 Any receive or send error closes the bus and re-creates it with exponential backoff
-(docs/can-interface.md section 6: after ENODEV a socket receives nothing, forever).
+(docs/can-interface.md section 6: after ENODEV a socket receives nothing, forever), except a
+full transmit queue (ENOBUFS: a burst on a controller's 10-frame queue), which is the
+frame's failure, not the bus's. A configured bit rate that differs from the interface's is
+logged at each open (daemon.linkinfo).
 """
 
 from __future__ import annotations
 
+import errno
 import logging
 import queue
-import socket
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from tiremu.daemon.bus import Backoff, config_settings, create_bus
 from tiremu.daemon.config import BusConfig
+from tiremu.daemon.linkinfo import bitrate_check
 from tiremu.daemon.ratelimit import RateLimitedLog
 
 log = logging.getLogger("tiremu.bus")
 
-BACKOFF_MIN_S = 0.1
-BACKOFF_MAX_S = 2.0
 RECV_TIMEOUT_S = 0.05
-NOTHING_FILTER: dict[str, int | bool] = {
-    "can_id": 0x1FFFFFFF,
-    "can_mask": 0x1FFFFFFF,
-    "extended": True,
-}
 
 
 @dataclass(frozen=True)
@@ -76,32 +74,24 @@ def receive_instant(
 
 
 def open_python_can_bus(config: BusConfig, filters: list[dict[str, int | bool]]) -> Any:
-    """The default factory: ``can.Bus`` with kernel filters and a raised receive buffer."""
-    import can
-
-    kwargs: dict[str, Any] = {"interface": config.interface, "channel": config.channel}
-    if config.interface == "socketcan":
-        # kernel filters; error frames pass them (CAN_RAW_ERR_FILTER). A bus without inputs
-        # (output only) gets one that matches nothing but the unused extended ID 0x1FFFFFFF.
-        # Other interfaces filter in Python, where a filter list would drop error frames too.
-        kwargs["can_filters"] = filters or [NOTHING_FILTER]
-    if config.fd:
-        kwargs["fd"] = True
-    if config.bitrate:
-        kwargs["bitrate"] = config.bitrate
-    bus = can.Bus(**kwargs)
-    sock = getattr(bus, "socket", None)
-    if isinstance(sock, socket.socket):
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, config.receive_buffer_bytes)
-        got = sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
-        log.info(
-            "bus %s: receive buffer %d bytes (asked %d; the kernel doubles the value and "
-            "caps it at net.core.rmem_max)",
-            config.name,
-            got,
-            config.receive_buffer_bytes,
-        )
+    """The default factory: the one opener (daemon.bus) with the config's settings, kernel
+    filters and receive buffer."""
+    bus = create_bus(
+        config_settings(config, filters),
+        receive_buffer_bytes=config.receive_buffer_bytes,
+        name=config.name,
+    )
+    if config.interface == "socketcan" and config.bitrate:
+        matches, said = bitrate_check(config)
+        (log.info if matches else log.warning)("%s", said)
     return bus
+
+
+def queue_full(err: BaseException) -> bool:
+    """Whether a send failed only because the transmit queue was full (ENOBUFS; python-can
+    puts the errno in ``error_code``)."""
+    code = getattr(err, "error_code", None) or getattr(err, "errno", None)
+    return code == errno.ENOBUFS
 
 
 class BusSupervisor:
@@ -148,14 +138,16 @@ class BusSupervisor:
         self._close("stopped")
 
     def send(self, message: Any) -> None:
-        """Send on this bus from the service loop; an error marks the bus for re-creation."""
+        """Send on this bus from the service loop; an error marks the bus for re-creation,
+        unless only the transmit queue was full (:func:`queue_full`)."""
         bus = self.bus
         if bus is None:
             raise OSError(f"bus {self.config.name} is not open")
         try:
             bus.send(message, timeout=0.005)
-        except Exception:
-            self._failed.set()
+        except Exception as err:
+            if not queue_full(err):
+                self._failed.set()
             raise
 
     def _close(self, why: str) -> None:
@@ -204,7 +196,7 @@ class BusSupervisor:
         )
 
     def _run(self) -> None:
-        backoff = BACKOFF_MIN_S
+        backoff = Backoff()
         name = self.config.name
         while not self._stop.is_set():
             if self.bus is None:
@@ -217,10 +209,9 @@ class BusSupervisor:
                         self.config.interface,
                         self.config.channel,
                         err,
-                        backoff,
+                        backoff.delay,
                     )
-                    self._stop.wait(backoff)
-                    backoff = min(backoff * 2, BACKOFF_MAX_S)
+                    self._stop.wait(backoff.failed())
                     continue
                 with self._lock:
                     self.bus = bus
@@ -233,11 +224,10 @@ class BusSupervisor:
                 if self._failed.is_set():
                     raise OSError("a send on this bus failed")
             except Exception as err:
-                log.warning("bus %s: %s; re-creating it in %.1f s", name, err, backoff)
+                log.warning("bus %s: %s; re-creating it in %.1f s", name, err, backoff.delay)
                 self._close(str(err))
-                self._stop.wait(backoff)
-                backoff = min(backoff * 2, BACKOFF_MAX_S)
+                self._stop.wait(backoff.failed())
                 continue
             if msg is not None:
-                backoff = BACKOFF_MIN_S
+                backoff.reset()
                 self._put("frame", msg)

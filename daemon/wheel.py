@@ -11,13 +11,15 @@ from __future__ import annotations
 import functools
 import logging
 import math
+from bisect import bisect_left
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from tiremu.daemon.config import NOISE_PRIOR, GateConfig, InputConfig, ServiceConfig, WheelConfig
 from tiremu.daemon.frames import Code, EstimateFields
-from tiremu.daemon.inputs import InputDecoder, Sample
+from tiremu.daemon.inputs import InputDecoder
+from tiremu.daemon.samples import InputSamples
 from tiremu.dbc.quality import Gate, Quality
 from tiremu.estimator import EstimatorConfig, SensorNoise, Status, estimate
 from tiremu.estimator.chain import InputChain
@@ -46,9 +48,15 @@ def _table1(pressure: float, wear: Wear, extrapolate: bool) -> float:
 
 
 class RateGroup:
-    """The low-pass filters and transient tests of every filtered input at one rate: one
-    ``sosfilt`` call and a few numpy calls per tick for all of them (estimator.filters,
-    estimator.settling), each input's state carried on its own."""
+    """The low-pass filters and transient tests of every filtered input at one rate: a few
+    ``sosfilt`` and numpy calls per tick for all of them (estimator.filters,
+    estimator.settling), each input's state carried on its own.
+
+    A member's samples are filtered ahead, from its first unfiltered sample to the end of
+    its batch (daemon.samples: the frames of one tick in the service, a chunk of a log
+    offline), in one call, and each tick takes the output at its last sample. The filter
+    is a recurrence over samples, so its output at a sample does not depend on how the
+    samples were cut into calls; a restart drops the outputs filtered ahead."""
 
     def __init__(self, cutoff_hz: float, rate_hz: float, order: int) -> None:
         self.filter = FilterGroup(cutoff_hz, rate_hz, order)
@@ -67,17 +75,18 @@ class RateGroup:
 
     def flush(self) -> None:
         """Filter every member's samples since the last tick; each keeps its latest output."""
-        pending = {
-            m: np.asarray(s.pending_v, dtype=np.float64)
-            for m, s in enumerate(self.members)
-            if s.pending_v
-        }
+        pending = [m for m, s in enumerate(self.members) if s.has_pending()]
         if not pending:
             return
-        out = self.filter.process(pending)
-        settled = self.settling.update({m: (pending[m], out[m][-1]) for m in pending})
+        ahead = {m: self.members[m].unfiltered() for m in pending}
+        ahead = {m: block for m, block in ahead.items() if block.shape[0]}
+        if ahead:
+            for m, y in self.filter.process(ahead).items():
+                self.members[m].filtered(y)
+        last = {m: self.members[m].filtered_last() for m in pending}
+        settled = self.settling.update({m: (self.members[m].pending(), last[m]) for m in pending})
         for m in pending:
-            self.members[m].take(out[m][-1], settled[m])
+            self.members[m].take(last[m], settled[m])
 
     def restart(self, member: int) -> None:
         self.filter.reset(member)
@@ -87,8 +96,12 @@ class RateGroup:
 class InputState:
     """Samples since the last tick, the deadline and the filtered value of one input message.
 
-    Filtered inputs belong to the :class:`RateGroup` of their rate; slow optional inputs
-    (pressure, camber) have none and use their latest sample, unfiltered.
+    The samples come in batches (daemon.samples.InputSamples, :meth:`attach`), received up
+    to a batch row at a time (:meth:`receive`); pending are the received valid samples no
+    tick took yet (indexes ``[_c, _e)`` of the batch's arrays), filtered ahead up to
+    ``_y_end`` (outputs ``_y`` from index ``_y_start``). Filtered inputs belong to the
+    :class:`RateGroup` of their rate; slow optional inputs (pressure, camber) have none and
+    use their latest sample, unfiltered.
     """
 
     def __init__(self, decoder: InputDecoder, start_ns: int, group: RateGroup | None) -> None:
@@ -98,8 +111,10 @@ class InputState:
         self.group = group
         self.group_delay_s = 0.0 if group is None else group.group_delay_s
         self.group_delay_ns = round(self.group_delay_s * NS)
-        self.pending_t: list[int] = []
-        self.pending_v: list[tuple[float, ...]] = []
+        self._s = InputSamples([], np.empty(0, np.int64), np.empty((0, len(self.roles))), [], [])
+        self._c = self._e = self._bad = 0
+        self._y = np.empty((0, len(self.roles)))
+        self._y_start = self._y_end = 0
         self.invalid_since_tick = False
         self.last_ok_ns: int | None = None  # receive time of the last valid sample
         self.deadline_ref_ns = start_ns
@@ -116,16 +131,71 @@ class InputState:
         """Slow optional inputs (pressure, camber only) are not filtered."""
         return set(roles) <= {"pressure", "camber"}
 
-    def add(self, t_ns: int, data: bytes | bytearray) -> None:
-        status, values = self.decoder.decode(data)
-        if status is Sample.INVALID:
+    def attach(self, samples: InputSamples) -> None:
+        """The next batch's samples (the last batch was received to its end); samples still
+        pending, and their outputs filtered ahead, are carried to its front."""
+        old, c = self._s, self._c
+        if self._e != len(old.ok_rows) or self._bad != len(old.bad_rows):
+            raise AssertionError("a batch attached before the last one was received")
+        carried = len(old.ok_rows) - c
+        if carried:
+            t = np.concatenate([old.t_ns[c:], samples.t_ns])
+            samples = InputSamples(
+                [-1] * carried + samples.ok_rows,
+                t,
+                np.concatenate([old.values[c:], samples.values]),
+                np.maximum.accumulate(t).tolist(),
+                samples.bad_rows,
+            )
+        self._y = self._y[c - self._y_start :]
+        self._y_start, self._y_end = 0, max(self._y_end - c, 0)
+        self._s = samples
+        self._c, self._e, self._bad = 0, carried, 0
+
+    def receive(self, row: int) -> None:
+        """The batch's frames before ``row`` have arrived."""
+        s = self._s
+        e = bisect_left(s.ok_rows, row, lo=self._e)
+        if e > self._e:
+            # receive instants are clamped per frame (docs/can-interface.md section 1), so
+            # one may precede the frame before it: the deadline counts from the latest
+            t = s.t_max[e - 1]
+            self.last_ok_ns = t if self.last_ok_ns is None else max(self.last_ok_ns, t)
+            self._e = e
+        bad = bisect_left(s.bad_rows, row, lo=self._bad)
+        if bad > self._bad:
             self.invalid_since_tick = True
-            return
-        # receive instants are clamped per frame (docs/can-interface.md section 1), so one
-        # may precede the frame before it: the deadline counts from the latest
-        self.last_ok_ns = t_ns if self.last_ok_ns is None else max(self.last_ok_ns, t_ns)
-        self.pending_t.append(t_ns)
-        self.pending_v.append(values)
+            self._bad = bad
+
+    def has_pending(self) -> bool:
+        return self._e > self._c
+
+    def pending(self) -> np.ndarray:
+        """The pending samples' values (rows: samples, columns: roles)."""
+        return self._s.values[self._c : self._e]
+
+    def unfiltered(self) -> np.ndarray:
+        """The samples to filter ahead: from the first not filtered to the batch's end,
+        when a pending one is not filtered yet (else none)."""
+        if self._y_end >= self._e:
+            return self._s.values[:0]
+        return self._s.values[self._y_end :]
+
+    def filtered(self, y: np.ndarray) -> None:
+        """The filter's outputs for :meth:`unfiltered`'s samples."""
+        kept = self._y[self._c - self._y_start :]
+        self._y = y if not kept.shape[0] else np.concatenate([kept, y])
+        self._y_start = self._c
+        self._y_end = self._c + self._y.shape[0]
+
+    def filtered_last(self) -> np.ndarray:
+        """The filter's output at the last pending sample."""
+        last: np.ndarray = self._y[self._e - 1 - self._y_start]
+        return last
+
+    def drop_pending(self) -> None:
+        """Forget the pending samples (a failed tick)."""
+        self._c = self._e
 
     def restart_deadline(self, t_ns: int) -> None:
         """The bus was (re)created: the deadline counts from now (section 3)."""
@@ -141,16 +211,15 @@ class InputState:
 
     def flush_unfiltered(self) -> None:
         """An input without a filter: its latest sample since the last tick is its value."""
-        if self.pending_v:
-            self.take(np.asarray(self.pending_v[-1], dtype=np.float64), None)
+        if self.has_pending():
+            self.take(self._s.values[self._e - 1], None)
 
     def take(self, value: np.ndarray, settled: np.ndarray | None) -> None:
-        """The filtered value at the last pending sample (from the group's flush)."""
+        """The (filtered) value at the last pending sample: the pending samples are taken."""
         self.value = value
         self.settled = settled
-        self.value_t_ns = self.pending_t[-1]
-        self.pending_t.clear()
-        self.pending_v.clear()
+        self.value_t_ns = int(self._s.t_ns[self._e - 1])
+        self._c = self._e
 
     def has_settled(self) -> bool:
         """Its filtered values of the roles in SETTLING_FLOORS are no mixture of two states."""
@@ -162,9 +231,12 @@ class InputState:
         return all(flags[k] for k in self._settling_index)
 
     def restart(self) -> None:
-        """Forget the value and the filter state: a stale input is never held."""
+        """Forget the value and the filter state: a stale input is never held; the outputs
+        filtered ahead are dropped (the next sample starts the filter again)."""
         self.value = None
         self.settled = None
+        self._y = self._y[:0]
+        self._y_start = self._y_end = self._c
         if self.group is not None:
             self.group.restart(self._member)
 
@@ -292,12 +364,17 @@ class WheelProcessor:
         self.report = WheelReport(Quality.INITIALISING, Gate.NONE, False, False, True, True)
         self._wft = [i for i in inputs if set(i.roles) & {"fx", "fy", "fz", "mx", "my", "mz"}]
         self._slip = [i for i in inputs if set(i.roles) & {"alpha", "speed"}]
+        # role -> the inputs that carry it, in config order, with its column
+        self._sources: dict[str, list[tuple[InputState, int]]] = {}
+        for i in inputs:
+            for column, role in enumerate(i.roles):
+                self._sources.setdefault(role, []).append((i, column))
 
     def latest(self, role: str) -> float | None:
         """The latest filtered value of a role, None when its input has none (timed out)."""
-        for i in self.inputs:
-            if role in i.roles and i.value is not None:
-                return float(i.value[i.roles.index(role)])
+        for i, column in self._sources.get(role, ()):
+            if i.value is not None:
+                return float(i.value[column])
         return None
 
     def fail(self) -> None:
@@ -305,9 +382,8 @@ class WheelProcessor:
         filters restarted."""
         self.held = None
         for i in self.inputs:
+            i.drop_pending()
             i.restart()
-            i.pending_t.clear()
-            i.pending_v.clear()
             i.invalid_since_tick = False
         self.noise.gap()  # the filters restart: no difference spans the restart
         self.report = WheelReport(Quality.ERROR, Gate.NONE, False, False, False, False)

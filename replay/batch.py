@@ -37,6 +37,9 @@ from tiremu.replay.offline import NS, Checkpoint, OfflineResult, finish, replay_
 from tiremu.replay.timebase import EPOCH_MIN_S, WallClock
 
 DEFAULT_SEGMENT_FRAMES: Final = 500_000  # a few minutes of a 4-wheel drive
+# the local cluster's workers: no statistical profiler (it samples the task's stack every
+# 10 ms for the dashboard's Profile page; docs/campaign.md, "What limits scaling")
+LOCAL_CLUSTER_CONFIG: Final = {"distributed.worker.profile.enabled": False}
 TRUTH_SUFFIX: Final = ".truth.csv"
 Status = Literal["more", "done", "skipped", "failed"]
 
@@ -407,6 +410,7 @@ def dask_client(scheduler: str | None, workers: int, dashboard: str | None) -> I
     """A Dask client: of ``scheduler`` (an address or a scheduler file; SchedulerError when
     it cannot be reached), else of a new local cluster of ``workers`` processes on the
     loopback interface (``dashboard``: its address, ``None`` for none)."""
+    import dask
     from distributed import Client, LocalCluster
 
     if scheduler:
@@ -421,6 +425,7 @@ def dask_client(scheduler: str | None, workers: int, dashboard: str | None) -> I
             yield client
         return
     with (
+        dask.config.set(LOCAL_CLUSTER_CONFIG),
         LocalCluster(
             n_workers=workers,
             threads_per_worker=1,

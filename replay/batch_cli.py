@@ -14,7 +14,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from tiremu.exit_codes import FAILED, OK, UsageError
+from tiremu.common.exit_codes import FAILED, OK, UsageError
 
 BAR_WIDTH = 24
 

@@ -5,7 +5,8 @@
 ``--timing``, ``--bus-kwargs``, ``--filter``) and says in ``--help`` what is used when one is
 not given. Where an option is not given, python-can's configuration (its config file,
 ``CAN_INTERFACE``/``CAN_CHANNEL``/``CAN_BITRATE``/``CAN_CONFIG``) applies, and after it the
-command's default. :func:`open_bus` opens the bus so described, and fails with one line.
+command's default. :func:`bus_settings` gives the keyword arguments the one opener
+(daemon.bus.open_bus) opens the bus with.
 """
 
 from __future__ import annotations
@@ -14,23 +15,13 @@ import argparse
 from collections.abc import Mapping
 from typing import Any, Final
 
-import can
 import can.cli
 import can.util
 
-from tiremu.exit_codes import BUS_UNAVAILABLE, CommandError
-
-__all__ = ["BusOpenError", "add_bus_arguments", "bus_settings", "describe", "open_bus"]
+__all__ = ["add_bus_arguments", "bus_settings"]
 
 GROUP_TITLE: Final = "bus (python-can options)"
 _KEYS: Final = ("interface", "channel", "bitrate", "fd", "data_bitrate", "timing")
-
-
-class BusOpenError(CommandError):
-    """The bus cannot be opened: one line naming interface, channel and the reason; the
-    command's exit status is ``BUS_UNAVAILABLE``."""
-
-    code = BUS_UNAVAILABLE
 
 
 def python_can_config() -> dict[str, Any]:
@@ -97,25 +88,3 @@ def bus_settings(
     if "bus_kwargs" in args:
         settings.update(args.bus_kwargs)
     return settings
-
-
-def describe(settings: Mapping[str, Any]) -> str:
-    """``interface:channel`` for messages."""
-    return f"{settings.get('interface', '?')}:{settings.get('channel', '?')}"
-
-
-def open_bus(
-    args: argparse.Namespace,
-    defaults: Mapping[str, str | None] | None = None,
-    **overrides: Any,
-) -> can.BusABC:
-    """Open the bus the options describe (``defaults`` as in :func:`bus_settings`);
-    ``overrides`` (e.g. ``channel=`` of a mapping) win over the options.
-
-    Raises :class:`BusOpenError` with one line when python-can cannot open it.
-    """
-    settings = {**bus_settings(args, defaults), **overrides}
-    try:
-        return can.Bus(**settings)
-    except Exception as exc:
-        raise BusOpenError(f"cannot open bus {describe(settings)}: {exc}") from None

@@ -14,7 +14,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from tiremu.exit_codes import FAILED, OK, UsageError
+from tiremu.common.exit_codes import FAILED, OK, UsageError
 from tiremu.replay.check_axes import (
     MIN_VALID_S,
     ROLES,

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any, Final
 from urllib.parse import quote
 
-from tiremu import __version__
+from tiremu.common.version import __version__
 
 KINDS: Final = ("estimates", "decoded")
 PART_FORMAT: Final = "part-{:05d}.parquet"

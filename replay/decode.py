@@ -35,111 +35,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tiremu.dbc.quality import reserved_codes
+from tiremu.dbc.signals import SignalSpec
 from tiremu.replay.io import FrameArray
 
 __all__ = [
     "DecodeResult",
     "Decoder",
     "MessageTable",
-    "SignalSpec",
 ]
-
-
-@dataclass(frozen=True)
-class SignalSpec:
-    """Bit layout and scaling of one signal, taken from cantools."""
-
-    name: str
-    start: int  # cantools start bit (LSB for Intel, MSB in DBC numbering for Motorola)
-    length: int
-    big_endian: bool
-    signed: bool
-    is_float: bool
-    scale: float
-    offset: float
-    multiplexer_signal: str | None = None
-    multiplexer_ids: tuple[int, ...] = ()
-    unit: str = ""
-    choices: tuple[tuple[int, str], ...] = ()  # the VAL_ table: (raw code, text)
-    reserved: tuple[int, ...] = ()  # raw codes with no number (see the module docstring)
-    comment: str = ""
-
-    @classmethod
-    def from_cantools(cls, s: Any) -> SignalSpec:
-        """The spec of a cantools signal."""
-        choices = tuple((int(k), str(v)) for k, v in (s.choices or {}).items())
-        reserved: tuple[int, ...] = ()
-        if choices and not s.is_signed and not s.is_float and s.length >= 2:
-            codes = set(reserved_codes(int(s.length)))
-            if {k for k, _ in choices} <= codes:
-                reserved = tuple(sorted(k for k, _ in choices))
-        return cls(
-            name=s.name,
-            start=int(s.start),
-            length=int(s.length),
-            big_endian=s.byte_order == "big_endian",
-            signed=bool(s.is_signed),
-            is_float=bool(s.is_float),
-            scale=s.scale,
-            offset=s.offset,
-            multiplexer_signal=s.multiplexer_signal,
-            multiplexer_ids=tuple(s.multiplexer_ids or ()),
-            unit=s.unit or "",
-            choices=choices,
-            reserved=reserved,
-            comment=s.comment or "",
-        )
-
-    def first_bit(self) -> int:
-        """Position of the signal's first bit in MSB-first numbering (big endian only)."""
-        return 8 * (self.start // 8) + 7 - self.start % 8
-
-    def extract(self, data: NDArray[np.uint8], le: NDArray[np.uint64] | None,
-                be: NDArray[np.uint64] | None) -> NDArray[np.uint64]:  # fmt: skip
-        """Raw unsigned bits of every row (``le``/``be``: the 8-byte words, if length <= 8)."""
-        n = self.length
-        mask = np.uint64((1 << n) - 1) if n < 64 else np.uint64(0xFFFFFFFFFFFFFFFF)
-        if self.big_endian:
-            j = self.first_bit()
-            if be is not None and j + n <= 64:
-                return (be >> np.uint64(64 - j - n)) & mask
-            b0, r = divmod(j, 8)
-            word = _window(data, b0, big=True)
-            if r + n <= 64:
-                return (word >> np.uint64(64 - r - n)) & mask
-            extra = data[:, b0 + 8].astype(np.uint64)
-            hi = word << np.uint64(r + n - 64)
-            return (hi | (extra >> np.uint64(72 - r - n))) & mask
-        s = self.start
-        if le is not None and s + n <= 64:
-            return (le >> np.uint64(s)) & mask
-        b0, r = divmod(s, 8)
-        word = _window(data, b0, big=False) >> np.uint64(r)
-        if r + n > 64:
-            extra = data[:, b0 + 8].astype(np.uint64)
-            word |= extra << np.uint64(64 - r)
-        return word & mask
-
-    def physical(self, raw: NDArray[np.uint64]) -> NDArray[np.float64]:
-        """Scaled values of raw bits, as cantools computes them."""
-        n = self.length
-        if self.is_float:
-            with np.errstate(invalid="ignore"):
-                if n == 32:
-                    val: NDArray[Any] = raw.astype(np.uint32).view(np.float32).astype(np.float64)
-                else:
-                    val = raw.view(np.float64)
-        elif self.signed:
-            shift = np.uint64(64 - n)  # two's complement: move the sign bit to bit 63
-            val = (raw << shift).view(np.int64) >> np.int64(64 - n)
-        else:
-            val = raw
-        if n > 53 and not self.is_float:  # beyond float64's integers: Python's arithmetic
-            scale, offset = self.scale, self.offset
-            return np.array([float(r * scale + offset) for r in val.tolist()], np.float64)
-        with np.errstate(invalid="ignore", over="ignore"):
-            return val.astype(np.float64) * float(self.scale) + float(self.offset)
 
 
 def _reserved(raw: NDArray[np.uint64], spec: SignalSpec) -> NDArray[np.bool_]:
@@ -150,11 +53,6 @@ def _reserved(raw: NDArray[np.uint64], spec: SignalSpec) -> NDArray[np.bool_]:
         raw >= np.uint64(spec.reserved[0]) if top else raw == np.uint64(spec.reserved[0])
     )
     return codes
-
-
-def _window(data: NDArray[np.uint8], b0: int, big: bool) -> NDArray[np.uint64]:
-    w = np.ascontiguousarray(data[:, b0 : b0 + 8]).view(">u8" if big else "<u8").ravel()
-    return w.astype(np.uint64)
 
 
 @dataclass

@@ -52,11 +52,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from tiremu import unmatched
+from tiremu.common.exit_codes import FAILED, OK, UsageError
+from tiremu.common.outputs import add_force_argument, check_output
 from tiremu.dbc import dbc_path
 from tiremu.dbc.load import load_dbc_files
-from tiremu.exit_codes import FAILED, OK, UsageError
-from tiremu.outputs import add_force_argument, check_output
+from tiremu.replay import unmatched
 from tiremu.replay.decode import Decoder, DecodeResult
 from tiremu.replay.decode_sinks import SINKS, STDIO, CsvSink
 from tiremu.replay.decode_tables import (
@@ -265,7 +265,7 @@ def _discard(part: Path) -> None:
 
 def _options(args: argparse.Namespace, out: Path, log: Path, dbcs: list[Path]) -> SinkOptions:
     """The output's options, after checking that the layout fits OUT and OUT may be
-    written (tiremu.outputs' policy; for a per-message directory: new, or ``--force``)."""
+    written (tiremu.common.outputs' policy; for a per-message directory: new, or ``--force``)."""
     suffix = out.suffix.lower()
     directory = args.layout == "per-message" and suffix != ".mcap"
     if out == STDIO:

@@ -12,8 +12,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from tiremu.common.exit_codes import UsageError
 from tiremu.daemon import mcap_format as fmt
-from tiremu.exit_codes import UsageError
 from tiremu.replay.decode import Decoder, DecodeResult, MessageTable
 from tiremu.replay.decode_tables import SinkOptions, long_signals_metadata
 

@@ -31,7 +31,8 @@ from typing import Any, Final
 import numpy as np
 from numpy.typing import NDArray
 
-from tiremu.replay.decode import Decoder, DecodeResult, MessageTable, SignalSpec
+from tiremu.dbc.signals import SignalSpec
+from tiremu.replay.decode import Decoder, DecodeResult, MessageTable
 
 LAYOUTS: Final = ("long", "per-message", "wide")
 _UNITS: Final = {"s": 1_000_000_000, "ms": 1_000_000, "us": 1_000, "ns": 1}
@@ -70,7 +71,7 @@ class Provenance:
 
     def metadata(self) -> dict[str, str]:
         """The file metadata (string keys and values)."""
-        from tiremu import __version__
+        from tiremu.common.version import __version__
 
         self._thread.join()
         log_hash, *dbc_hashes = self._hashes or [""] * len(self._paths)

@@ -16,7 +16,7 @@ import can
 
 from tiremu.daemon import mcap_format as fmt
 from tiremu.dbc.load import DbcError, load_dbc_files
-from tiremu.replay.decode import SignalSpec
+from tiremu.dbc.signals import SignalSpec
 
 __all__ = ["DbcDecoder"]
 

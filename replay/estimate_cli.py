@@ -7,17 +7,18 @@ import csv
 import sys
 import tempfile
 from collections import Counter
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from tiremu import unmatched
+from tiremu.common.exit_codes import FAILED, OK, UsageError
+from tiremu.common.outputs import add_force_argument, check_output
 from tiremu.daemon.config import ServiceConfig
 from tiremu.daemon.schema import ConfigError
-from tiremu.exit_codes import FAILED, OK, UsageError
-from tiremu.outputs import add_force_argument, check_output
 from tiremu.replay import truth as truth_io
+from tiremu.replay import unmatched
 from tiremu.replay.accuracy import band_errors
 from tiremu.replay.estimate_table import (
     COLUMNS,
@@ -27,7 +28,8 @@ from tiremu.replay.estimate_table import (
     is_recording,
     log_config,
 )
-from tiremu.replay.offline import OfflineResult, replay_log, replay_recording
+from tiremu.replay.io.frames import FrameArray
+from tiremu.replay.offline import OfflineResult, replay_recording
 from tiremu.replay.progress import Progress, add_quiet_argument
 from tiremu.replay.timebase import WallClock, is_relative, relative_note
 
@@ -171,24 +173,50 @@ def _run_core(
         progress.phase("estimating", total=len(records), unit="records")
         result = replay_recording(progress.count(records, len(records)), config)
         return result, config, WallClock.from_records(records), error
-    from tiremu.replay.io import LogError, read_log
+    from tiremu.replay.io import LogError, iter_log_arrays
+    from tiremu.replay.offline import finish, replay_arrays
 
-    frames: list[tuple[float, str | None, Any]] = []
-    error = None
-    progress.phase("reading", unit="frames")
-    try:
-        for f in progress.count(read_log(log, tolerant=tolerant)):
-            frames.append((f.t_s, f.channel, f.msg))
-    except LogError as err:
-        error = str(err)
+    failed: list[str] = []
+    first: list[float] = []
+    progress.phase("estimating", unit="frames")
+
+    def parts() -> Iterator[FrameArray]:
+        """The log's frames in batches (streamed: memory bounded), counted as they pass;
+        damage ends them (the frames before it are estimated)."""
+        done = 0
+        try:
+            for part in iter_log_arrays(log, tolerant=tolerant):
+                if not first and len(part):
+                    first.append(float(part.t[0]))
+                seen.update(_frames_by_bus(config, part))
+                done += len(part)
+                progress.update(done)
+                yield part
+        except LogError as err:
+            failed.append(str(err))
+
+    result, state = replay_arrays(parts(), config, None)
+    finish(result, state)
     if log.suffix == ".mcap":
         truth.update(_truth_from_mcap(log))
-    keys = ((ch, int(m.arbitration_id), bool(m.is_extended_id)) for _, ch, m in frames)
-    seen.update(unmatched.frames_by_bus(config, keys))
-    if frames and is_relative(frames[0][0]):
-        notes.append(relative_note("estimate", log, frames[0][0]))
-    progress.phase("estimating", total=len(frames), unit="frames")
-    return replay_log(progress.count(frames, len(frames)), config), config, None, error
+    if first and is_relative(first[0]):
+        notes.append(relative_note("estimate", log, first[0]))
+    return result, config, None, failed[0] if failed else None
+
+
+def _frames_by_bus(config: ServiceConfig, part: FrameArray) -> Counter[tuple[str, int, bool]]:
+    """A batch's frames by (bus, ID, extended), as the core takes them."""
+    key = part.channel.astype(np.int64) << 33 | part.extended.astype(np.int64) << 32 | part.id
+    codes, counts = np.unique(key, return_counts=True)
+    channels = part.channels or ("",)
+    frames = (
+        (channels[c >> 33] or None, c & 0xFFFFFFFF, bool(c >> 32 & 1)) for c in codes.tolist()
+    )
+    total: Counter[tuple[str, int, bool]] = Counter()
+    for frame, n in zip(frames, counts.tolist(), strict=True):
+        for where in unmatched.frames_by_bus(config, [frame]):  # the channel rule's one home
+            total[where] += n
+    return total
 
 
 def _truth_from_records(records: list[Any]) -> truth_io.Truth:

@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tiremu.replay import truth as truth_io
-from tiremu.replay.vehicle_frames import merge, scenario_blocks, truth_rows
+from tiremu.sim.vehicle_frames import merge, scenario_blocks, truth_rows
 
 if TYPE_CHECKING:
     from tiremu.sim.scenarios import Scenario, Setup

@@ -12,10 +12,11 @@ import threading
 import time
 from pathlib import Path
 
-from tiremu.exit_codes import OK, CommandError, UsageError
-from tiremu.outputs import add_force_argument, check_output
+from tiremu.common.exit_codes import OK, CommandError, UsageError
+from tiremu.common.outputs import add_force_argument, check_output
+from tiremu.daemon.bus import open_bus
 from tiremu.replay import truth as truth_io
-from tiremu.replay.bus_options import add_bus_arguments, open_bus
+from tiremu.replay.bus_options import add_bus_arguments, bus_settings
 from tiremu.replay.feed import Drive, FeedOptions, simulate
 from tiremu.replay.progress import Progress, add_quiet_argument
 from tiremu.sim.errors import ConvergenceError
@@ -255,7 +256,7 @@ def _to_bus(args: argparse.Namespace, speed: float, drive: Drive) -> int:
 
     from tiremu.replay.schedule import DeadlineScheduler
 
-    bus = open_bus(args)  # BusOpenError: exit status BUS_UNAVAILABLE
+    bus = open_bus(bus_settings(args))  # BusOpenError: exit status BUS_UNAVAILABLE
     stop = False
 
     def on_signal(*_: object) -> None:

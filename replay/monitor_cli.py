@@ -16,8 +16,9 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from tiremu.exit_codes import FAILED, OK, UsageError
-from tiremu.replay.bus_options import add_bus_arguments, open_bus
+from tiremu.common.exit_codes import FAILED, OK, UsageError
+from tiremu.daemon.bus import open_bus
+from tiremu.replay.bus_options import add_bus_arguments, bus_settings
 
 if TYPE_CHECKING:
     import can
@@ -102,7 +103,8 @@ def _need(module: str, what: str, needed: bool) -> None:
 def _open(args: argparse.Namespace, config: ServiceConfig) -> can.BusABC:
     out = config.buses[config.output_bus]
     defaults = {"interface": out.interface, "channel": out.channel}
-    return open_bus(args, defaults, receive_own_messages=False)  # BusOpenError: BUS_UNAVAILABLE
+    settings = {**bus_settings(args, defaults), "receive_own_messages": False}
+    return open_bus(settings)  # BusOpenError: exit status BUS_UNAVAILABLE
 
 
 def _bus_source(bus: can.BusABC, poll_s: float) -> Source:

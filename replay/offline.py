@@ -21,17 +21,20 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
-from typing import Any, cast
+from typing import Any
 
 import can
+import numpy as np
+from numpy.typing import NDArray
 
 from tiremu.daemon import mcap_format as fmt
 from tiremu.daemon.config import ServiceConfig, load_databases
 from tiremu.daemon.core import SEND_FAULT_S, Core, OutFrame
-from tiremu.daemon.inputs import Frame
+from tiremu.daemon.samples import FrameBatch
 from tiremu.dbc.e2e import COUNTER_MAX
+from tiremu.replay.io.frames import FrameArray, LogFrame
 from tiremu.replay.mcap_reader import Record
 
 NS = 1_000_000_000
@@ -211,39 +214,93 @@ def replay_segment(
     start: Checkpoint | None,
 ) -> tuple[OfflineResult, Checkpoint | None]:
     """Feed one segment of (time [s], channel, message) from ``start`` (None: the log's
-    beginning); the frames are consumed one by one, never held.
+    beginning); the frames are taken in chunks of :data:`MESSAGE_CHUNK` (:func:`replay_arrays`).
 
     Returns the segment's result and the checkpoint after its last frame (None: no frame
     yet); ``start`` is not changed, so a retried segment gives the same output. After a
     log's last segment, :func:`finish` runs the final tick. :func:`replay_log` is one
     segment from the beginning, then :func:`finish`.
     """
+    return replay_arrays(_message_chunks(frames), config, start)
+
+
+MESSAGE_CHUNK = 4096  # python-can messages per FrameArray in replay_segment
+
+
+def _message_chunks(
+    frames: Iterable[tuple[float, str | None, can.Message]],
+) -> Iterator[FrameArray]:
+    chunk: list[LogFrame] = []
+    for t_s, channel, msg in frames:
+        chunk.append(LogFrame(t_s, channel, msg))
+        if len(chunk) == MESSAGE_CHUNK:
+            yield FrameArray.from_messages(chunk)
+            chunk = []
+    if chunk:
+        yield FrameArray.from_messages(chunk)
+
+
+def replay_arrays(
+    parts: Iterable[FrameArray], config: ServiceConfig, start: Checkpoint | None
+) -> tuple[OfflineResult, Checkpoint | None]:
+    """:func:`replay_segment` for frames as columns (a log read by replay.io.iter_log_arrays):
+    each part is one batch of the core (daemon.samples), screened, decoded and filtered in
+    a few array calls, then received tick by tick. The ticks and the frames each tick sees
+    are those of feeding the frames one by one: a tick runs before a frame whose time is
+    later than it, so a tick sees the frames up to the first one after it (in log order)."""
     state = copy.deepcopy(start)
     result = OfflineResult()
     tick_ns = round(config.tick_s * NS)
     buses = list(config.buses)
-    for t_s, channel, msg in frames:
-        t = round(t_s * NS)
+    for part in parts:
+        n = len(part)
+        if not n:
+            continue
+        t = np.rint(part.t * NS).astype(np.int64)  # round(t_s * NS), frame by frame
         if state is None:
-            core = Core(config, load_databases(config.buses), t)
+            t0 = int(t[0])
+            core = Core(config, load_databases(config.buses), t0)
             for b in buses:
-                core.bus_opened(t, b)
+                core.bus_opened(t0, b)
             cycle_ns = round(config.status_cycle_s * NS)
             gap = _Gap(steady_after_ns(config), output_period_ticks(config), cycle_ns)
-            state = Checkpoint(core, t + tick_ns, gap)
-        while t > state.next_tick_ns:
-            state.next_tick_ns += _skip(state.gap, state.next_tick_ns, t, tick_ns, result)
-            if t > state.next_tick_ns:
-                _tick(state.core, state.next_tick_ns, result, state.gap)
-                state.next_tick_ns += tick_ns
-        bus = channel if channel in config.buses else buses[0]
-        state.core.frame(t, bus, cast(Frame, msg))  # a can.Message is a Frame
-        state.gap.last_frame_ns = max(state.gap.last_frame_ns, t)
-        state.gap.repeated = False
-        state.gap.last_output = None
-        result.frames += 1
-        state.frames += 1
+            state = Checkpoint(core, t0 + tick_ns, gap)
+        state.core.batch(_batch(part, t, buses))
+        latest = np.maximum.accumulate(t)
+        i = 0
+        while i < n:
+            t_i = int(latest[i])  # the first frame after the last tick: its own time
+            while t_i > state.next_tick_ns:
+                state.next_tick_ns += _skip(state.gap, state.next_tick_ns, t_i, tick_ns, result)
+                if t_i > state.next_tick_ns:
+                    _tick(state.core, state.next_tick_ns, result, state.gap)
+                    state.next_tick_ns += tick_ns
+            end = int(np.searchsorted(latest, state.next_tick_ns, side="right"))
+            state.core.receive(end)
+            state.gap.last_frame_ns = max(state.gap.last_frame_ns, int(latest[end - 1]))
+            state.gap.repeated = False
+            state.gap.last_output = None
+            result.frames += end - i
+            state.frames += end - i
+            i = end
     return result, state
+
+
+def _batch(part: FrameArray, t_ns: NDArray[np.int64], buses: list[str]) -> FrameBatch:
+    """A part of a log as a batch of the core: a channel that names a configured bus goes
+    there, any other (or none) to the first bus."""
+    table = np.array([buses.index(c) if c in buses else 0 for c in part.channels] or [0])
+    return FrameBatch(
+        t_ns=t_ns,
+        bus=table[part.channel].astype(np.intp),
+        id=part.id.astype(np.int64),
+        extended=part.extended,
+        error=part.error,
+        remote=part.remote,
+        fd=part.fd,
+        length=part.dlc.astype(np.int64),
+        data=part.data,
+    )
 
 
 def finish(result: OfflineResult, state: Checkpoint | None) -> None:

@@ -23,36 +23,26 @@ import math
 import os
 import re
 import signal
-import socket
 import sys
 import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
 from types import FrameType
-from typing import Final
 
 import can
 
+from tiremu.common.exit_codes import FAILED, OK, UsageError
+from tiremu.common.outputs import add_force_argument, check_output
 from tiremu.daemon import mcap_format as fmt
+from tiremu.daemon.bus import Backoff, BusOpenError, describe, open_bus
 from tiremu.dbc import dbc_path
 from tiremu.dbc.load import DbcError
-from tiremu.exit_codes import FAILED, OK, UsageError
-from tiremu.outputs import add_force_argument, check_output
-from tiremu.replay.bus_options import (
-    BusOpenError,
-    add_bus_arguments,
-    bus_settings,
-    describe,
-    open_bus,
-)
+from tiremu.replay.bus_options import add_bus_arguments, bus_settings
 from tiremu.replay.mcap_reader import RecordingError, recover
 from tiremu.replay.record import RecordSink, segment_path
 
 __all__ = ["add_arguments", "add_recover_arguments", "record", "run", "run_recover"]
-
-RCVBUF: Final = 4 * 2**20  # asked for on SocketCAN; the kernel caps it at net.core.rmem_max
-
 
 # -- the command -------------------------------------------------------------------------------
 
@@ -89,13 +79,6 @@ def _wall_ns(msg: can.Message) -> int:
     if ts and abs(ts * 1e9 - now) < 86_400e9:  # hardware timestamps on another base: use now
         return round(ts * 1e9)
     return now
-
-
-def _raise_rcvbuf(bus: can.BusABC) -> None:
-    sock = getattr(bus, "socket", None)
-    if isinstance(sock, socket.socket):
-        with contextlib.suppress(OSError):
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF)
 
 
 def _check_args(args: argparse.Namespace) -> tuple[str, str, int | None, float | None]:
@@ -137,9 +120,8 @@ def glob_escape(text: str) -> str:
 
 
 def _open_bus(args: argparse.Namespace) -> can.BusABC:
-    bus = open_bus(args)
-    _raise_rcvbuf(bus)
-    return bus
+    """The one opener (daemon.bus: the receive buffer raised on SocketCAN)."""
+    return open_bus(bus_settings(args))
 
 
 def record(
@@ -169,7 +151,12 @@ def record(
     frames = bus_errors = 0
     began = time.monotonic()
     end = None if args.duration is None else began + args.duration
-    backoff = 0.1
+    backoff = Backoff()  # as the service's supervisor: wait after every failure
+
+    def wait() -> None:
+        delay = backoff.failed()
+        stop.wait(delay if end is None else max(0.0, min(delay, end - time.monotonic())))
+
     if ready is not None:
         ready.set()
     try:
@@ -177,14 +164,12 @@ def record(
             now = time.monotonic()
             if end is not None and now >= end:
                 break
-            if bus is None:  # lost: re-create with backoff
+            if bus is None:  # lost: re-create it
                 try:
                     bus = _open_bus(args)
-                    backoff = 0.1
                 except BusOpenError as exc:  # names the bus
                     print(f"tiremu record: {exc}; retrying", file=sys.stderr)
-                    stop.wait(backoff)
-                    backoff = min(backoff * 2, 2.0)
+                    wait()
                     continue
             timeout = 0.2 if end is None else max(0.0, min(0.2, end - now))
             try:
@@ -195,8 +180,10 @@ def record(
                 with contextlib.suppress(Exception):
                     bus.shutdown()
                 bus = None
+                wait()
                 continue
             if msg is not None:
+                backoff.reset()
                 sink.frame(msg, time.monotonic_ns(), _wall_ns(msg))
                 frames += 1
             sink.poll()

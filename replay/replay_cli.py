@@ -27,9 +27,10 @@ from typing import TextIO
 
 import can
 
-from tiremu import unmatched
-from tiremu.exit_codes import FAILED, INTERRUPTED, OK, UsageError
-from tiremu.replay.bus_options import BusOpenError, add_bus_arguments, bus_settings, open_bus
+from tiremu.common.exit_codes import FAILED, INTERRUPTED, OK, UsageError
+from tiremu.daemon.bus import BusOpenError, open_bus
+from tiremu.replay import unmatched
+from tiremu.replay.bus_options import add_bus_arguments, bus_settings
 from tiremu.replay.io import SUPPORTED, LogError, LogFrame, read_log
 from tiremu.replay.replayer import IdFilter, Replayer, SendError, last_log_time
 from tiremu.replay.schedule import DeadlineScheduler
@@ -184,7 +185,7 @@ def _open_buses(args: argparse.Namespace, channels: Sequence[str]) -> dict[str, 
     buses: dict[str, can.BusABC] = {}
     try:
         for ch in channels:
-            buses[ch] = open_bus(args, channel=ch)
+            buses[ch] = open_bus({**bus_settings(args), "channel": ch})
     except BusOpenError:
         for bus in buses.values():
             bus.shutdown()

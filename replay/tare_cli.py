@@ -25,9 +25,9 @@ from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from tiremu.common.exit_codes import OK, UsageError
+from tiremu.common.outputs import add_force_argument, check_output
 from tiremu.dbc import dbc_path
-from tiremu.exit_codes import OK, UsageError
-from tiremu.outputs import add_force_argument, check_output
 from tiremu.replay.io import LogError
 from tiremu.replay.tare_log import collect, config_inputs, reference_inputs, stretch_frames
 

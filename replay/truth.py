@@ -37,7 +37,7 @@ Truth = dict[str, dict[str, FloatArray]]  # wheel -> column -> values (incl. "t_
 
 
 def from_streams(truth_streams: dict[str, dict[str, FloatArray]]) -> Truth:
-    """Truth from ``replay.vehicle_frames.truth_rows`` (slip angle in rad there)."""
+    """Truth from ``sim.vehicle_frames.truth_rows`` (slip angle in rad there)."""
     return {
         w: {
             "t_s": ch["t"],

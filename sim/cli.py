@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from tiremu.exit_codes import OK, UsageError
-from tiremu.outputs import add_force_argument, check_output
+from tiremu.common.exit_codes import OK, UsageError
+from tiremu.common.outputs import add_force_argument, check_output
 from tiremu.sim.errors import ConvergenceError, ParameterError
 from tiremu.sim.presets import Preset, load_preset, parse_wear, preset_names
 

@@ -46,14 +46,15 @@ FloatArray = NDArray[np.float64]
 DEG = np.pi / 180.0
 
 # name -> overrides of the shipped config (sim.envelope_run); "open": no absolute Fx gate,
-# to find the largest |Fx|/Fz the corrected estimate serves (check E3); "x_max 0.18": a
-# tighter conditioning gate, compared on the pure-slip grid (the paper preset's model error
-# grows towards small excitation, docs/envelope.md)
+# to find the largest |Fx|/Fz the corrected estimate serves (check E3); "x_max 0.21": the
+# paper's conditioning gate (kappa_x <= 1.5) in place of the shipped 0.18, compared on the
+# pure-slip grid (the model error and the noise grow towards small excitation,
+# docs/excitation.md)
 CONFIGS: dict[str, dict[str, Any]] = {
     "new": {},
     "old": OLD_BEHAVIOUR,
     "open": {"gates.fx_max": 1.0},
-    "x_max 0.18": {"gates.x_max": 0.18},
+    "x_max 0.21": {"gates.x_max": 0.21},
 }
 
 
@@ -102,7 +103,7 @@ class Grid:
     calib_s: tuple[float, ...] = (0.35, 0.6)  # slip fractions of the excitation bands (E4)
     noise_types: tuple[str, ...] = NOISE_TYPES
     sine_offsets: bool = True  # the slalom also with Mz0 +2 Nm and Fy0 -100 N (check E5)
-    compare_x_max: bool = True  # the pure-slip grid also under "x_max 0.18" (CONFIGS)
+    compare_x_max: bool = True  # the pure-slip grid also under "x_max 0.21" (CONFIGS)
 
 
 def full_grid() -> Grid:
@@ -330,7 +331,7 @@ def build_jobs(g: Grid) -> list[Job]:
                 if r == 0.0:
                     levels = g.noise_levels if p == "faithful" else (1.0,)
                     runs = [(0.0, "new"), *((lvl, "new") for lvl in levels), (1.0, "old")]
-                    runs += [(1.0, "x_max 0.18")] if g.compare_x_max else []
+                    runs += [(1.0, "x_max 0.21")] if g.compare_x_max else []
                 else:
                     runs = [(1.0, "new"), (0.0, "open")]
                     runs += [(1.0, "old")] if p in g.old_presets else []

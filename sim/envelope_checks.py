@@ -265,40 +265,52 @@ def check_e3(runs: Sequence[Run]) -> tuple[Check, dict[str, Any]]:
     return chk, info
 
 
-def check_e4(runs: Sequence[Run]) -> tuple[Check, dict[str, Any]]:
-    """E4: noise-induced error within 1 and 2 mu_std at the calibration goal, per band,
-    model, noise level and type; every combination of the goal must have been run."""
+def _calibration(runs: Sequence[Run], unquantised: bool) -> tuple[dict[str, Any], list[str]]:
+    """Per calibration case (model, noise type and level, band): the noise-induced error's
+    shares within 1 and 2 mu_std, on the decoded frames or on what the core computed before
+    encoding (``unquantised``: unrounded mu and mu_std, no ties); and the combinations of
+    the goal not run."""
     calib = [r for r in runs if r.family == "calib"]
     clean = {r.label: r for r in calib if r.noise == 0.0}
     table: dict[str, Any] = {}
-    shares1, shares2, counts = [], [], []
     for r in (r for r in calib if r.noise > 0.0):
         c = clean.get(r.label)
         if c is None:
             continue
+        mu, c_mu = (r.ticks.mu_raw, c.ticks.mu_raw) if unquantised else (r.ticks.mu, c.ticks.mu)
+        std = r.ticks.mu_std_raw if unquantised else r.ticks.mu_std
         for s, (t0, t1) in _band_windows(r):
             t = r.ticks.t
             idx = np.flatnonzero((t >= t0) & (t <= t1) & r.ticks.valid & c.ticks.valid)
             if idx.size:
                 idx = idx[:: max(round(INDEPENDENT_S / (t[1] - t[0])), 1)]
-            d = r.ticks.mu[idx] - c.ticks.mu[idx]
+            d = mu[idx] - c_mu[idx]
             n = int(idx.size)
-            s1 = within(d, r.ticks.mu_std[idx], 1.0)
-            s2 = within(d, r.ticks.mu_std[idx], 2.0)
+            s1 = within(d, std[idx], 1.0)
+            s2 = within(d, std[idx], 2.0)
             table[f"{r.label} {r.kind} x{r.noise:g} s={s:g}"] = {
                 "n": n,
                 "within_1_sigma": s1,
                 "within_2_sigma": s2,
-                "median_mu_std": float(np.median(r.ticks.mu_std[idx])) if n else math.nan,
+                "median_mu_std": float(np.median(std[idx])) if n else math.nan,
                 "rms_noise_err": float(np.sqrt(np.mean(d**2))) if n else math.nan,
                 "in_goal": _in_goal(s1, s2),
             }
-            shares1.append(s1)
-            shares2.append(s2)
-            counts.append(n)
     done = {(r.kind, r.noise) for r in calib if r.noise > 0.0}
     missing = [f"{k} x{lvl:g}" for k in NOISE_TYPES for lvl in NOISE_LEVELS if (k, lvl) not in done]
-    f1, f2 = finite(np.array(shares1 or [math.nan])), finite(np.array(shares2 or [math.nan]))
+    return table, missing
+
+
+def _calibration_check(
+    name: str, what: str, table: dict[str, Any], missing: list[str], resolution: bool
+) -> Check:
+    """The calibration goal over every case of ``table``; ``resolution``: mark the cases
+    whose median sent mu_std is at most 2 frame steps (the round-up alone inflates it by up
+    to one step)."""
+    rows = list(table.values())
+    f1 = finite(np.array([v["within_1_sigma"] for v in rows] or [math.nan]))
+    f2 = finite(np.array([v["within_2_sigma"] for v in rows] or [math.nan]))
+    counts = [v["n"] for v in rows]
     stats = [
         float(f2.min()) if f2.size else math.nan,
         float(f2.max()) if f2.size else math.nan,
@@ -316,30 +328,44 @@ def check_e4(runs: Sequence[Run]) -> tuple[Check, dict[str, Any]]:
         and stats[3] <= 0.80
     )
     note = f"not run: {', '.join(missing)}; " if missing else ""
-    models = sorted({r.label for r in calib})
-    # outside the goal, and whether the true sigma lies below what the frame can carry
-    # (median sent mu_std <= 2 steps: the round-up alone inflates it by up to one step)
+    models = sorted({k.split()[0] for k in table})
     step = mu_std_step()
     outside = [
         f"{k} ({v['within_1_sigma']:.2f}/{v['within_2_sigma']:.2f}"
-        + (", at resolution" if v["median_mu_std"] <= 2 * step + 1e-9 else "")
+        + (", at resolution" if resolution and v["median_mu_std"] <= 2 * step + 1e-9 else "")
         + ")"
         for k, v in table.items()
         if not v["in_goal"]
     ]
-    chk = Check(
-        "E4 calibration",
+    return Check(
+        name,
         f"{note}within 2 mu_std {stats[0]:.3f}-{stats[1]:.3f}, within 1 mu_std "
         f"{stats[2]:.3f}-{stats[3]:.3f}, at least {int(stats[4])} independent samples per "
         f"band ({', '.join(models)}; {len(table)} band x level x type cases); "
         f"{len(outside)} outside the goal (within 1/2 mu_std): {'; '.join(outside) or 'none'}",
         stats,
-        "per band, model, noise level (x0.5, x1, x2) and noise type (white, AR(1) 5 Hz, "
-        "Fy-Mz correlated 0.5, DBC-quantised): 90-99 % of noise-induced errors within "
+        f"{what}: per band, model, noise level (x0.5, x1, x2) and noise type (white, AR(1) "
+        "5 Hz, Fy-Mz correlated 0.5, DBC-quantised): 90-99 % of noise-induced errors within "
         "2 mu_std and 55-80 % within 1 mu_std, >= 200 independent samples",
         ok,
     )
-    return chk, table
+
+
+def check_e4(runs: Sequence[Run]) -> tuple[Check, dict[str, Any]]:
+    """E4: noise-induced error within 1 and 2 mu_std at the calibration goal, per band,
+    model, noise level and type, on the decoded frames; every combination must have run."""
+    table, missing = _calibration(runs, unquantised=False)
+    what = "decoded frames (mu step 0.001, MuStd step 0.002 rounded up, ties count half)"
+    return _calibration_check("E4 calibration", what, table, missing, True), table
+
+
+def check_c4(runs: Sequence[Run]) -> tuple[Check, dict[str, Any]]:
+    """C4, reported next to E4: the same goal on what the core computed before encoding
+    (unrounded mu and mu_std), the estimator's calibration without the frame's resolution."""
+    table, missing = _calibration(runs, unquantised=True)
+    what = "the core's unrounded mu and mu_std (before encoding)"
+    name = "C4 calibration before encoding"
+    return _calibration_check(name, what, table, missing, False), table
 
 
 def _in_goal(s1: float, s2: float) -> bool:
@@ -519,10 +545,11 @@ def summary(runs: Sequence[Run], quick: bool) -> dict[str, Any]:
     e1, coverage = check_e1(rows)
     e3, combined = check_e3(runs)
     e4, calibration = check_e4(runs)
+    c4, calibration_unquantised = check_c4(runs)
     e5, plausibility = check_e5(runs)
     e6, tracking = check_e6(runs)
     r1, robustness = low_mu(rows)
-    checks = [e1, *check_e2(runs), e3, e4, *e5, e6, r1]
+    checks = [e1, *check_e2(runs), e3, e4, c4, *e5, e6, r1]
     configs = {}
     for name, overrides in CONFIGS.items():
         cfg, missing = configured(overrides)
@@ -543,8 +570,9 @@ def summary(runs: Sequence[Run], quick: bool) -> dict[str, Any]:
             "configs": configs,
             "coverage": coverage,
             "combined_slip": combined,
-            "x_max_0.18": compare_config(rows, "x_max 0.18"),
+            "x_max_0.21": compare_config(rows, "x_max 0.21"),
             "calibration": calibration,
+            "calibration_unquantised": calibration_unquantised,
             "plausibility": plausibility,
             "tracking": tracking,
             "transient_sine_steer": transient(runs),

@@ -65,7 +65,9 @@ def _table(
 def _grid_panels(data: dict[str, Any], key: str, scale: str | None, title: str) -> Figure:
     """Rows: preset x config at noise x1; columns: loads; cells: mu x Fx/Fz."""
     pts = [r for r in data["points"] if r["family"] == "grid" and r["noise"] == 1.0]
-    panels = sorted({(r["preset"], r["config"]) for r in pts}, key=lambda k: (k[0], k[1] != "new"))
+    # per preset: the shipped defaults first, then the compared configurations by name
+    keys = {(r["preset"], r["config"]) for r in pts}
+    panels = sorted(keys, key=lambda k: (k[0], k[1] != "new", k[1]))
     loads = sorted({r["fz_n"] for r in pts})
     xs, ys = sorted({r["fx_fz"] for r in pts}), sorted({r["mu"] for r in pts})
     fig, axes = _figure(len(panels), len(loads), 3.2 * len(loads) + 1, 2.6 * len(panels) + 0.6)

@@ -22,10 +22,11 @@ from numpy.typing import NDArray
 
 from tiremu.daemon.config import DEFAULT_CONFIG, ServiceConfig, load_config, load_databases
 from tiremu.daemon.core import Core
+from tiremu.daemon.frames import Code, Field
 from tiremu.daemon.wheel import NS
 from tiremu.dbc import load_reference
 from tiremu.dbc.quality import Quality
-from tiremu.replay.vehicle_frames import merge, scenario_blocks
+from tiremu.sim.vehicle_frames import merge, scenario_blocks
 
 if TYPE_CHECKING:
     from cantools.database.can import Database, Message
@@ -36,10 +37,12 @@ if TYPE_CHECKING:
 FloatArray = NDArray[np.float64]
 FRESH = (int(Quality.VALID), int(Quality.FULL_SLIDING))
 
-# "old behaviour": the paper's fixed 2 deg gate, the former absolute Fx gate (0.1) with no
-# relative one, and no combined-slip correction (docs/combined-slip.md)
+# "old behaviour": the paper's fixed 2 deg gate and conditioning gate (x_max = 0.21,
+# kappa_x <= 1.5), the former absolute Fx gate (0.1) with no relative one, and no
+# combined-slip correction (docs/combined-slip.md)
 OLD_BEHAVIOUR: dict[str, Any] = {
     "gates.alpha_min_deg": 2.0,
+    "gates.x_max": 0.21,
     "gates.fx_max": 0.1,
     "gates.fx_rel": math.inf,
     "wheels.*.combined_slip": False,
@@ -98,11 +101,22 @@ class Ticks:
     age: FloatArray  # s
     quality: NDArray[np.int64]
     gate: NDArray[np.int64]  # first failing gate of the last status page 1 (0 before one)
+    # what the core computed before encoding (EstimateFields): the unrounded mu and mu_std
+    # the frame carries in steps of 0.001 and 0.002 (rounded up); NaN where no value
+    mu_raw: FloatArray
+    mu_std_raw: FloatArray
 
     def take(self, m: NDArray[np.bool_]) -> Ticks:
         """The ticks where ``m`` holds."""
         return Ticks(
-            self.t[m], self.mu[m], self.mu_std[m], self.age[m], self.quality[m], self.gate[m]
+            self.t[m],
+            self.mu[m],
+            self.mu_std[m],
+            self.age[m],
+            self.quality[m],
+            self.gate[m],
+            self.mu_raw[m],
+            self.mu_std_raw[m],
         )
 
     @property
@@ -135,11 +149,14 @@ def run_core(frames: list[can.Message], config: ServiceConfig, wheel: str = "FR"
     core.bus_opened(start, bus)
     next_tick = start + tick_ns
     sent: list[tuple[int, int, bytes]] = []
+    computed: list[tuple[float, float]] = []  # (mu, mu_std) of each estimate frame of ``wheel``
 
     def tick(t: int) -> None:
         for f in core.tick(t):
             core.send_result(t, f.arbitration_id, True)
             sent.append((t, f.arbitration_id, f.data))
+            if f.kind == "estimate" and f.wheel == wheel and f.fields is not None:
+                computed.append((_number(f.fields.mu), _number(f.fields.mu_std)))
 
     for m in frames:
         t = round(m.timestamp * NS)
@@ -148,7 +165,17 @@ def run_core(frames: list[can.Message], config: ServiceConfig, wheel: str = "FR"
             next_tick += tick_ns
         core.frame(t, bus, cast("Frame", m))
     tick(next_tick)
-    return _decode(sent, wheel)
+    ticks = _decode(sent, wheel)
+    raw = np.array(computed, dtype=np.float64).reshape(-1, 2)
+    has = ticks.fresh | np.isin(ticks.quality, HELD)  # a value the frame carries
+    mu_raw = np.where(has & np.isfinite(ticks.mu), raw[:, 0], np.nan)
+    std_raw = np.where(has & np.isfinite(ticks.mu_std), raw[:, 1], np.nan)
+    return replace(ticks, mu_raw=mu_raw, mu_std_raw=std_raw)
+
+
+def _number(value: Field) -> float:
+    """A field's physical value, NaN for a reserved code."""
+    return math.nan if isinstance(value, Code) else float(value)
 
 
 VALUES = ("Mu", "MuStd", "Age")
@@ -198,6 +225,7 @@ def _decode(sent: list[tuple[int, int, bytes]], wheel: str) -> Ticks:
                 if gates:
                     gates[-1] = gate  # the status frame goes out in the same tick
     a = np.array(rows, dtype=np.float64).reshape(-1, 5)
+    nan = np.full(a.shape[0], np.nan)
     return Ticks(
         a[:, 0],
         a[:, 1],
@@ -205,4 +233,6 @@ def _decode(sent: list[tuple[int, int, bytes]], wheel: str) -> Ticks:
         a[:, 3],
         a[:, 4].astype(np.int64),
         np.asarray(gates, dtype=np.int64),
+        nan,
+        nan,
     )

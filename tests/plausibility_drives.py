@@ -22,8 +22,8 @@ from tiremu.daemon.core import Core
 from tiremu.daemon.wheel import WheelProcessor
 from tiremu.dbc import load_reference
 from tiremu.estimator.plausibility import Finding, State
-from tiremu.replay.vehicle_frames import merge, scenario_blocks
 from tiremu.sim.scenarios import DriveProfile, ScenarioConfig, ScenarioResult, run_scenario
+from tiremu.sim.vehicle_frames import merge, scenario_blocks
 
 DB = load_reference()
 TICK_NS = 10_000_000

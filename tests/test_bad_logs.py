@@ -17,6 +17,8 @@ import pytest
 
 from tiremu.cli import main
 from tiremu.daemon.config import DEFAULT_CONFIG, load_config
+from tiremu.daemon.schema import ConfigError
+from tiremu.dbc import reference_dbc_path
 from tiremu.replay import offline
 from tiremu.replay.decode import Decoder
 from tiremu.replay.feed import FeedOptions, simulate
@@ -58,13 +60,13 @@ def _run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str]:
 def test_a_huge_forward_jump_costs_a_bounded_number_of_ticks(tmp_path: Path) -> None:
     log = tmp_path / "j.log"
     log.write_text(
-        "(0.000000) vcan0 101#0A80FCCDF1270100\n(9999999999.000000) vcan0 101#0A80FCCDF1270100\n"
+        "(0.000000) vcan0 101#0A80FCCDF1270100\n(9199999999.000000) vcan0 101#0A80FCCDF1270100\n"
     )
     config = load_config(DEFAULT_CONFIG)
     result = replay_log(((f.t_s, f.channel, f.msg) for f in read_log(log)), config)
     assert result.frames == 2 and result.gaps == 1
     assert result.ticks < 5000
-    assert result.ticks + result.skipped_ticks == round(9999999999 / config.tick_s) + 1
+    assert result.ticks + result.skipped_ticks == round(9199999999 / config.tick_s) + 1
 
 
 def test_skipped_ticks_leave_the_output_the_service_would_have_sent(
@@ -190,7 +192,44 @@ def test_an_asc_frame_line_with_a_bad_channel_is_reported(tmp_path: Path) -> Non
 
 def test_a_stray_byte_in_an_asc_frame_line_is_reported(tmp_path: Path) -> None:
     err = _error(_asc(tmp_path, " 0.003000 1  101   Rx \xaf d 8 00 80 00 80 7B 0A 02 00\n"))
-    assert err.position == "line 6" and "classic CAN frame" in err.what
+    assert err.position == "line 6" and "unreadable ASC line" in err.what
+
+
+@pytest.mark.parametrize(
+    "line",
+    [  # damage found by `make fuzz` (seed 2026, ASC): each was read as another frame or passed over
+        " 0.003000 1  109     \x1a3RE\x84 \xc6s        Rx   d 8 00 80 00 80 46 04 02 00\n",
+        " 0.003000 1  109 02 00\n",  # bytes deleted across a line end
+        " 0.003000 1  101             Rx   d 8 01 80    d 8 00 80 00 80 D0 03 02 00\n",
+        " 0.003000 1  109     [ \xb3     Rx   d 8 00 80 00 80 63 03 02 00\n",
+        " 0.003000 1  109 \x03           Rx   d 8 00 80 00 80 0C 04 02 00\n",
+        " 0.003000 1  101             Rx   d 8 01 80 0D F7 35 8B 01\n",  # a byte short
+        ' 0.003000 1  109"\xb89 \xd9        Rx   d 8 00 80 00 80 4D 04 02 00\n',
+        " 0.003000 1  0.198000 1  109             Rx   d 8 00 80 00 80 E6 04 02 00\n",
+        " 0.003000 21             Rx   d 8 FB 01 FB 81 01 80 8C 80\n",
+    ],
+)
+def test_a_damaged_asc_classic_frame_line_is_reported(tmp_path: Path, line: str) -> None:
+    err = _error(_asc(tmp_path, line))
+    assert err.position == "line 6" and "unreadable ASC line" in err.what
+
+
+def test_whole_asc_classic_lines_are_frames(tmp_path: Path) -> None:
+    lines = [
+        " 0.003000 1  1A0x          Tx   d 2 01 02  Length = 136000 BitCount = 70 ID = 416x\n",
+        " 0.003000 2  101             Rx   r\n",
+        " 0.003000 1  101             Rx   d 0\n",
+    ]
+    got = [f.msg for f in read_log(_asc(tmp_path, *lines))]
+    assert [
+        (m.arbitration_id, m.is_extended_id, m.is_remote_frame, bytes(m.data)) for m in got
+    ] == [
+        (0x101, False, False, bytes.fromhex("008000807B0A0200")),
+        (0x1A0, True, False, b"\x01\x02"),
+        (0x101, False, True, b""),
+        (0x101, False, False, b""),
+        (0x101, False, False, bytes.fromhex("008000807B0A0200")),
+    ]
 
 
 def test_an_asc_file_without_end_triggerblock_is_truncated(tmp_path: Path) -> None:
@@ -202,7 +241,9 @@ def test_an_asc_file_without_end_triggerblock_is_truncated(tmp_path: Path) -> No
     assert len(got) == 2
 
 
-@pytest.mark.parametrize("stamp", ["nan", "inf", "-inf", "1e300", "-1"])
+@pytest.mark.parametrize(
+    "stamp", ["nan", "inf", "-inf", "1e300", "-1", "9300000000"]
+)  # 9.3e9: past int64 ns
 def test_csv_timestamps_must_be_finite_and_plausible(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], stamp: str
 ) -> None:
@@ -315,3 +356,21 @@ def test_a_damaged_mf4_is_one_line_without_a_destructor_traceback(tmp_path: Path
                           text=True, timeout=120, check=False)  # fmt: skip
     assert done.returncode == 1 and "Traceback" not in done.stderr, done.stderr
     assert done.stderr.splitlines()[-1].endswith("at frame 1")
+
+
+# --------------------------------------------------------------------------- config
+
+
+def test_check_config_refuses_two_dbc_files_of_one_name(tmp_path: Path) -> None:
+    """`run --record` attaches the config and its DBC files by name: two of one name
+    crashed the recorder after check-config had passed."""
+    for sub in ("a", "b"):
+        (tmp_path / sub).mkdir()
+        (tmp_path / sub / "x.dbc").write_bytes(reference_dbc_path().read_bytes())
+    text = DEFAULT_CONFIG.read_text().replace('dbc = ["reference"]', 'dbc = ["a/x.dbc", "b/x.dbc"]')
+    assert 'dbc = ["a/x.dbc", "b/x.dbc"]' in text
+    config = tmp_path / "t.toml"
+    config.write_text(text)
+    config.chmod(0o644)
+    with pytest.raises(ConfigError, match=r"file names must differ: .*a/x\.dbc.*b/x\.dbc"):
+        load_config(config)

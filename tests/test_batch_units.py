@@ -15,8 +15,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from tiremu import __version__
 from tiremu.cli import main
+from tiremu.common.version import __version__
 from tiremu.daemon.config import DEFAULT_CONFIG, load_config
 from tiremu.daemon.schema import ConfigError
 from tiremu.replay import dataset

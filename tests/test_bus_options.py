@@ -7,7 +7,8 @@ import can.util
 import pytest
 
 from tiremu.cli import _build_parser
-from tiremu.replay.bus_options import GROUP_TITLE, BusOpenError, bus_settings, open_bus
+from tiremu.daemon.bus import BusOpenError, open_bus
+from tiremu.replay.bus_options import GROUP_TITLE, bus_settings
 
 # command, the arguments it needs besides the bus, its default interface and channel
 COMMANDS = (
@@ -48,7 +49,7 @@ def test_every_command_takes_the_same_bus_options(command, extra, interface, cha
         "can_filters": [{"can_id": 0x101, "can_mask": 0x7FF}],
         "receive_own_messages": True,
     }
-    bus = open_bus(args)
+    bus = open_bus(bus_settings(args))
     try:
         assert bus.channel_info == "Virtual bus channel side"
     finally:
@@ -75,5 +76,5 @@ def test_python_can_environment_beats_the_default_and_the_command_line_beats_bot
 def test_a_bus_that_cannot_be_opened_is_one_line():
     args = _parse(["record", "-o", "x.mcap", "-i", "socketcan", "-c", "tiremu-none0"])
     with pytest.raises(BusOpenError, match=r"^cannot open bus socketcan:tiremu-none0: ") as err:
-        open_bus(args)
+        open_bus(bus_settings(args))
     assert "\n" not in str(err.value)

@@ -8,12 +8,14 @@ from pathlib import Path
 
 import pytest
 
-from tiremu import __version__, exit_codes, unmatched
 from tiremu.cli import SUBCOMMANDS, _build_parser, main, parse
+from tiremu.common import exit_codes
+from tiremu.common.exit_codes import BUS_UNAVAILABLE, FAILED, NO_MATCH, OK, USAGE
+from tiremu.common.version import __version__
 from tiremu.dbc import reference_dbc_path
 from tiremu.demo_command import _bus_argv
 from tiremu.estimator import brush_forces
-from tiremu.exit_codes import BUS_UNAVAILABLE, FAILED, NO_MATCH, OK, USAGE
+from tiremu.replay import unmatched
 from tiremu.replay.bus_options import bus_settings
 
 
@@ -151,7 +153,7 @@ def test_demo_brush_table(capsys):
     assert float(rows[0][5]) == pytest.approx(1.0, abs=1e-9)  # exact on the brush model
 
 
-# -- exit statuses (tiremu.exit_codes; README, "Exit status") -------------------------------
+# -- exit statuses (tiremu.common.exit_codes; README, "Exit status") -------------------------------
 
 NO_BUS = ["-i", "socketcan", "-c", "tiremu-none0"]  # no such interface, or no AF_CAN at all
 GOOD = "(0.000000) vcan0 101#0011223344556677\n(0.010000) vcan0 201#00\n"
@@ -315,8 +317,8 @@ def test_record_retries_a_lost_bus_that_cannot_be_reopened_yet(tmp_path, monkeyp
     on stderr, not the end of the recording (and not a traceback)."""
     import can
 
+    from tiremu.daemon.bus import BusOpenError
     from tiremu.replay import record_cli
-    from tiremu.replay.bus_options import BusOpenError
 
     class Lost(can.BusABC):
         def __init__(self) -> None:

@@ -17,8 +17,9 @@ from tests.brush_frames import Point, decode_estimate, message, wheel_frames
 from tests.daemon_configs import write_config
 from tiremu.daemon.config import load_config, load_databases
 from tiremu.daemon.core import Core, OutFrame
+from tiremu.daemon.samples import FrameBatch
 from tiremu.dbc.e2e import E2EReceiver, E2EStatus
-from tiremu.dbc.quality import Quality
+from tiremu.dbc.quality import BusState, Quality
 
 MS = 1_000_000
 TICK = 10 * MS
@@ -181,12 +182,14 @@ def test_error_frame_is_never_decoded_and_reports_bus_off(make_core):
     d.run(300 * MS, {"FR": Point(4.0, 0.9)})
     state = d.core.wheels[0].inputs[0]
     before = state.last_ok_ns
-    for fid in (0x040, 0x101):  # bus-off class; and one that collides with an input's ID
-        err = can.Message(
-            arbitration_id=fid | 0x040, data=bytes(8), is_error_frame=True, is_extended_id=False
-        )
-        d.core.frame(d.t + 1, "meas", err)
-    assert state.last_ok_ns == before and not state.pending_v
+    errors = [
+        can.Message(arbitration_id=fid | 0x040, data=bytes(8), is_error_frame=True)
+        for fid in (0x040, 0x101)  # bus-off class; and one that collides with an input's ID
+    ]
+    d.core.batch(FrameBatch.of_frames([(d.t + 1, 0, e) for e in errors]))
+    d.core.receive(len(errors))
+    assert state.last_ok_ns == before and not state.has_pending()
+    assert d.core.error_frames == 2 and d.core.bus_state["meas"] is BusState.BUS_OFF
     d.run(d.t + TICK, {"FR": Point(4.0, 0.9)})
     assert d.qualities()[-1][1] == "BUS_FAULT"
     restarted = can.Message(arbitration_id=0x100, data=bytes(8), is_error_frame=True)
@@ -409,7 +412,7 @@ def test_a_frame_the_decoder_cannot_handle_is_counted_not_fatal(make_core, monke
     def broken(data):
         raise KeyError("page")
 
-    monkeypatch.setattr(state.decoder, "decode", broken)
+    monkeypatch.setattr(state.decoder, "decode_array", broken)
     d.run(d.t + 20 * MS, {"FR": Point(4.0, 0.9)})
     assert (
         d.core.rejected[__import__("tiremu.daemon.inputs").daemon.inputs.Reject.UNDECODABLE] >= 10

@@ -23,8 +23,8 @@ from tiremu.dbc import load_reference
 from tiremu.replay.feed import FeedOptions, simulate
 from tiremu.replay.mcap_reader import read_records
 from tiremu.replay.offline import replay_recording
-from tiremu.replay.vehicle_frames import encode_many
 from tiremu.sim.scenarios import SCENARIOS, DryWetIcy, Setup, params
+from tiremu.sim.vehicle_frames import encode_many
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -2,9 +2,9 @@
 
 The design's folders (estimator/, daemon/, dbc/, replay/, sim/) stay at the top of the
 repository and are the subpackages ``tiremu.estimator`` ... (``tiremu/<name>`` links to
-them), so an install puts one top-level package, ``tiremu``, into site-packages. A stray
-``import daemon`` would work in a checkout and break (or pick up python-daemon) when
-installed, hence this check.
+them; ``tiremu.common``, below them all, is a folder of tiremu/ itself), so an install
+puts one top-level package, ``tiremu``, into site-packages. A stray ``import daemon`` would
+work in a checkout and break (or pick up python-daemon) when installed, hence this check.
 """
 
 from __future__ import annotations

@@ -22,7 +22,6 @@ from tiremu.estimator import EstimatorConfig, SensorNoise, brush_forces, estimat
 from tiremu.estimator.filters import StreamingLowPass
 from tiremu.estimator.noise import NoiseEstimator, lags_for, robust_covariance
 from tiremu.replay.offline import replay_log
-from tiremu.replay.vehicle_frames import merge, scenario_blocks
 from tiremu.sim.presets import load_preset
 from tiremu.sim.response import build_table
 from tiremu.sim.sensors import (
@@ -33,6 +32,7 @@ from tiremu.sim.sensors import (
     noisy_sensors,
     sample,
 )
+from tiremu.sim.vehicle_frames import merge, scenario_blocks
 
 FS, TICK, CUTOFF = 500.0, 0.01, 10.0
 PER_TICK = round(FS * TICK)

@@ -1,4 +1,4 @@
-"""One output policy for every command that writes a file (tiremu.outputs): an existing
+"""One output policy for every command that writes a file (tiremu.common.outputs): an existing
 output only with --force, an input never; and a full disk is one line, leaving nothing."""
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 from tiremu.cli import main
-from tiremu.exit_codes import UsageError
-from tiremu.outputs import check_output
+from tiremu.common.exit_codes import UsageError
+from tiremu.common.outputs import check_output
 
 ROOT = Path(__file__).resolve().parents[1]
 

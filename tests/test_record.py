@@ -210,7 +210,7 @@ def test_record_to_mcap_with_time_rotation_and_decoded_topics(tmp_path: Path) ->
 
 
 def test_record_refuses_bad_output(tmp_path: Path) -> None:
-    from tiremu.exit_codes import UsageError
+    from tiremu.common.exit_codes import UsageError
 
     (tmp_path / "taken.mcap").write_bytes(b"")
     cases = [

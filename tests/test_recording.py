@@ -19,7 +19,7 @@ import can
 import pytest
 from mcap.reader import make_reader
 
-import tiremu
+from tiremu.common.version import __version__
 from tiremu.daemon import mcap_format as fmt
 from tiremu.daemon.recording import Recorder, SegmentFile
 from tiremu.dbc.quality import Quality, RecordingState
@@ -149,7 +149,7 @@ def test_round_trip_of_every_record_kind(tmp_path: Path) -> None:
         digest = hashlib.sha256(p.read_bytes()).hexdigest()
         assert att[p.name].data == p.read_bytes()
         assert att[p.name].sha256 == digest == meta["tiremu.attachments"][p.name]
-    assert meta["tiremu"]["software_version"] == tiremu.__version__
+    assert meta["tiremu"]["software_version"] == __version__
     assert json.loads(meta["tiremu"]["tire_state"]) == {"size": "205/55R16", "wear": 0.2}
     assert meta["tiremu.segment_end"]["records"] == str(len(expected))
 

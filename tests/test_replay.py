@@ -15,7 +15,7 @@ from typing import Any
 import can
 import pytest
 
-from tiremu.exit_codes import UsageError
+from tiremu.common.exit_codes import UsageError
 from tiremu.replay import record_cli, replay_cli
 from tiremu.replay.io import LogFrame, read_log, write_log
 from tiremu.replay.replay_cli import parse_channel_map, parse_ids

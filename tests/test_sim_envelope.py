@@ -14,7 +14,15 @@ import pytest
 
 from tiremu.cli import main
 from tiremu.sim.envelope import STEP_T, WARM_UP_S, Job, Run, execute
-from tiremu.sim.envelope_checks import check_e4, check_e6, e2_bound, low_mu, within
+from tiremu.sim.envelope_checks import (
+    check_c4,
+    check_e4,
+    check_e6,
+    e2_bound,
+    low_mu,
+    mu_std_step,
+    within,
+)
 from tiremu.sim.envelope_drives import (
     Offsets,
     Point,
@@ -121,9 +129,14 @@ def _run(
     mu_act: np.ndarray,
     segments: tuple[Segment, ...] = (),
     noise: float = 1.0,
+    raw: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Run:
+    """A synthetic run of VALID ticks; ``raw``: the unrounded (mu, mu_std), else the same."""
     n = t.size
-    ticks = Ticks(t, mu, std, np.full(n, 0.005), np.full(n, 2), np.zeros(n, dtype=np.int64))
+    mu_raw, std_raw = (mu, std) if raw is None else raw
+    ticks = Ticks(
+        t, mu, std, np.full(n, 0.005), np.full(n, 2), np.zeros(n, dtype=np.int64), mu_raw, std_raw
+    )
     nan = np.full(n, np.nan)
     return Run(
         family,
@@ -157,6 +170,44 @@ def test_calibration_shares_of_gaussian_errors_are_the_normal_ones():
     assert not chk.passed and "not run: white x0.5" in chk.finding
     every = [replace(noisy, kind=k, noise=lvl) for k in NOISE_TYPES for lvl in (0.5, 1.0, 2.0)]
     assert check_e4([*every, clean])[0].passed
+
+
+def test_unquantised_check_sees_what_the_frame_rounding_hides():
+    # sigma 0.0008 (the frame sends 0.002): decoded, nearly every error lies within 1
+    # mu_std and E4 fails; on the unrounded values (C4) the shares are the normal ones
+    (c,) = solve_points([Point("brush", 1.0)])
+    segs = (Segment(c, -0.02, -0.02, 200.0),)
+    t = np.arange(20_000) * 0.01
+    rng = np.random.default_rng(11)
+    sigma = np.full(t.size, 0.0008)
+    d = sigma * rng.standard_normal(t.size)
+    sent = np.full(t.size, mu_std_step())
+    clean = _run("calib", t, np.full(t.size, 1.0), sent, t, segs, 0.0, (np.ones(t.size), sigma))
+    noisy = _run("calib", t, np.round(1.0 + d, 3), sent, t, segs, 1.0, (1.0 + d, sigma))
+    every = [replace(noisy, kind=k, noise=lvl) for k in NOISE_TYPES for lvl in (0.5, 1.0, 2.0)]
+    decoded, table = check_e4([*every, clean])
+    unquantised, raw_table = check_c4([*every, clean])
+    assert not decoded.passed and "at resolution" in decoded.finding
+    assert unquantised.passed and unquantised.name.startswith("C4")
+    band = next(iter(raw_table.values()))
+    assert abs(band["within_1_sigma"] - 0.683) < 0.035 and band["median_mu_std"] == 0.0008
+    assert next(iter(table.values()))["within_1_sigma"] > 0.95
+
+
+def test_the_core_reports_its_unrounded_mu_std_next_to_the_frame():
+    # the frame's MuStd is the unrounded value rounded up to its 0.002 step, never 0;
+    # its mu the unrounded one to the nearest 0.001
+    pt = Point("brush", 1.0)
+    (c,) = solve_points([pt])
+    segs = tuple(ramps([c], 1.5, WARM_UP_S))
+    (r,) = execute(Job("grid", ("brush",), (pt,), segs, 1.0, "new", seed=3))
+    v = r.ticks.valid
+    step = mu_std_step()
+    raw, sent = r.ticks.mu_std_raw[v], r.ticks.mu_std[v]
+    assert v.sum() > 50 and np.all(raw > 0.0)
+    assert np.all(sent >= raw - 1e-12) and np.all(sent < np.maximum(raw, 1e-12) + step + 1e-9)
+    assert np.all(np.abs(r.ticks.mu[v] - r.ticks.mu_raw[v]) <= 0.0005 + 1e-9)
+    assert np.all(np.isnan(r.ticks.mu_raw[np.isnan(r.ticks.mu)]))
 
 
 def test_a_tie_counts_half_within():

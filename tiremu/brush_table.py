@@ -14,8 +14,8 @@ import argparse
 
 import numpy as np
 
+from tiremu.common.exit_codes import OK, UsageError
 from tiremu.estimator import EstimatorConfig, Status, brush_forces, estimate, sliding_limit_angle
-from tiremu.exit_codes import OK, UsageError
 
 FZ_N = 4000.0
 A_M = 0.0555

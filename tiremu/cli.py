@@ -13,8 +13,8 @@ import sys
 from collections.abc import Sequence
 from typing import NamedTuple
 
-from tiremu import __version__
-from tiremu.exit_codes import INTERRUPTED, OK, USAGE, CommandError
+from tiremu.common.exit_codes import INTERRUPTED, OK, USAGE, CommandError
+from tiremu.common.version import __version__
 
 
 class Subcommand(NamedTuple):
@@ -137,7 +137,7 @@ def _intermixable(parser: argparse.ArgumentParser) -> bool:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``tiremu`` console script; returns the exit status
-    (tiremu.exit_codes)."""
+    (tiremu.common.exit_codes)."""
     args_list = list(sys.argv[1:] if argv is None else argv)
     args, chosen = parse(args_list)
     if chosen is None:

@@ -28,8 +28,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from tiremu.exit_codes import OK, UsageError
-from tiremu.replay.bus_options import add_bus_arguments, bus_settings, open_bus
+from tiremu.common.exit_codes import OK, UsageError
+from tiremu.daemon.bus import open_bus
+from tiremu.replay.bus_options import add_bus_arguments, bus_settings
 
 if TYPE_CHECKING:
     import can
@@ -115,6 +116,7 @@ def run(args: argparse.Namespace) -> int:
             interface=args.interface,
             channel=channel,
             bitrate=bus.get("bitrate") or b.bitrate,
+            data_bitrate=bus.get("data_bitrate") or b.data_bitrate,
             fd=bool(bus.get("fd")) or b.fd,
         )
         for n, b in config.buses.items()
@@ -182,7 +184,8 @@ def _run(
     db = load_reference()
     est_ids = {w.estimate_id: w for w in config.wheels}
     receivers = {fid: E2EReceiver(w.data_id) for fid, w in est_ids.items()}
-    listener = open_bus(args, channel=channel)  # BusOpenError: exit status BUS_UNAVAILABLE
+    listen = {**bus_settings(args), "channel": channel}
+    listener = open_bus(listen)  # BusOpenError: exit status BUS_UNAVAILABLE
     recorder = Recorder(
         tmp,
         prefix="demo",
@@ -202,7 +205,7 @@ def _run(
     if virtual:
         feeder = threading.Thread(
             target=_feed,
-            args=(open_bus(args, channel=channel), drive, speed, anchor, DeadlineScheduler),
+            args=(open_bus(listen), drive, speed, anchor, DeadlineScheduler),
             daemon=True,
         )
         feeder.start()

@@ -13,12 +13,12 @@ from typing import TextIO
 import numpy as np
 from numpy.typing import NDArray
 
+from tiremu.common.exit_codes import OK, UsageError
+from tiremu.common.outputs import add_force_argument, check_output
 from tiremu.estimator import Estimate, EstimatorConfig, estimate
 from tiremu.estimator.axes import AxisMap
 from tiremu.estimator.corrected import estimate_skewed
 from tiremu.estimator.status import Status
-from tiremu.exit_codes import OK, UsageError
-from tiremu.outputs import add_force_argument, check_output
 
 INPUT_COLUMNS = ("Fy", "Fz", "Mz", "a")
 OUTPUT_COLUMNS = ("mu", "lambda", "x_pa", "status", "mu_std")

@@ -39,7 +39,7 @@ __all__ = [
 ]
 
 MAX_LINE_BYTES: Final = 65536  # a text log line, newline included
-MAX_TIMESTAMP_S: Final = 1e10  # about the year 2286; candump's 10 integer digits
+MAX_TIMESTAMP_S: Final = 9.2e9  # the year 2261: every time fits int64 nanoseconds (9.22e9 s)
 MAX_FRAMES_PER_S: Final = 1_000_000  # in one second of log time (8 saturated FD buses: 200k)
 MAX_BLF_OBJECT_BYTES: Final = 64 << 20  # a BLF object, and a log container's inflated data
 FD_LENGTHS: Final = frozenset((*range(9), 12, 16, 20, 24, 32, 48, 64))

@@ -322,6 +322,8 @@ def fuzz(
             if ref.code != 0:
                 raise RuntimeError(f"{tool} fails on the valid {fmt} log: {ref.stderr[-500:]}")
         base[fmt] = good.read_bytes(), refs, _frames(good)
+    gc.collect()
+    gc.freeze()  # the imports are no garbage: each run's collect scans only what is new
     cases: list[Case] = []
     for i in range(n):
         for fmt, (data, refs, ref_frames) in base.items():

@@ -12,13 +12,16 @@ The tests run in file order and share the installed service:
    a feeder sends the inputs on can1; the main PID stays (watchdog pings arrive);
 4. nothing listens on a port; ``systemd-analyze security`` (online) <= 1.5;
 5. warnings reach the journal at priority warning (``journalctl -p warning``);
-6. watchdog: ``kill -STOP`` of the main PID, systemd kills and restarts it within
+6. the controller: a flood fills can0's transmit queue (ENOBUFS): frames fail, not the
+   bus; the bit rate read over rtnetlink as ``ip`` shows it, ``check-config`` failing on a
+   mismatch; still ERROR-ACTIVE after the flood (QEMU produces no bus errors, no bus-off);
+7. watchdog: ``kill -STOP`` of the main PID, systemd kills and restarts it within
    WatchdogSec + RestartSec (+ the measured time the killed process took to exit), the
    E2E counter restarts at 0, the journal says why;
-7. ``systemctl stop`` within the stop timeout leaves a finished MCAP in the
+8. ``systemctl stop`` within the stop timeout leaves a finished MCAP in the
    StateDirectory, readable by a member of tiremu-operators, not by another user;
    nothing else written by the service outside it;
-8. a broken config leaves the unit failed with one journal line naming the key; a
+9. a broken config leaves the unit failed with one journal line naming the key; a
    restart after a config change takes the new config.
 
 ``TIREMU_UNIT_BREAK`` breaks the installation on purpose (the test must then fail):
@@ -178,7 +181,7 @@ def substitutions() -> dict[str, list[str | Callable[[], str]]]:
             f"--no-deps {wheel}",
             bind_dependencies,
             *(
-                [f"sed -i 's/self._send(\"WATCHDOG=1\")/True/' {VENV_SITE}/daemon/notify.py"]
+                [f"sed -i 's/self._send(\"WATCHDOG=1\")/True/' {VENV_SITE}/tiremu/daemon/notify.py"]
                 if "watchdog" in BREAK
                 else []
             ),
@@ -347,14 +350,145 @@ def test_warnings_reach_the_journal_at_priority_warning(feeder: h.Feeder) -> Non
     )
 
 
-# -- 6. the watchdog --------------------------------------------------------------------
+# -- 6. the controller: a full transmit queue, the bit rate, restart ---------------------
+def test_full_transmit_queue_fails_frames_not_the_bus(feeder: h.Feeder) -> None:
+    """A flood on can0 (cangen, another sender on the service's controller) keeps its
+    10-frame transmit queue full: the service's sends fail with ENOBUFS. It keeps its bus
+    and its PID, logs the failures, its E2E counter advances only for frames that went out
+    (+1 from each received frame to the next), the frames that do get out say BUS_FAULT,
+    and it is VALID again after the flood."""
+    from tiremu.daemon.config import load_config
+    from tiremu.daemon.core import SEND_FAULT_S
+    from tiremu.dbc.quality import Quality
+
+    pid = int(prop("MainPID"))
+    since = time.monotonic()
+    rx0 = rx_lost(IN)
+    with h.Candump(WORK / "enobufs.log", EST_FILTER, name=IN) as cap:
+        time.sleep(1.0)
+        t0 = time.time()
+        # -i: cangen ignores its own ENOBUFS and keeps the queue full; lowest priority
+        flood = subprocess.Popen(["nice", "-n", "19", "cangen", "can0", "-g", "0", "-i",
+                                  "-I", "7FF", "-L", "8", "-D", "i"])  # fmt: skip
+
+        def failed() -> list[dict[str, Any]]:
+            return [
+                e
+                for e in journal(f"-u {UNIT}", "-b")
+                if mono_s(e) >= since and "failed" in str(e.get("MESSAGE"))
+                and "[Error Code 105]" in str(e.get("MESSAGE"))
+            ]  # fmt: skip
+
+        try:
+            failures = wait(failed, 120, "a send failure with ENOBUFS in the journal")
+            time.sleep(3.0)
+        finally:
+            flood.terminate()
+            flood.wait(timeout=30)
+        t1 = time.time()
+
+        # back to what it said before the flood: VALID if it was (under a loaded host the
+        # starved service may not have been), else at least no longer BUS_FAULT
+        before = {h.quality(f) for f in h.of_id(cap.frames(), h.EST_FR) if f.t <= t0}
+        target = {"VALID"} if "VALID" in before else {q.name for q in Quality} - {"BUS_FAULT"}
+
+        def recovered() -> bool:
+            late = t1 + SEND_FAULT_S
+            return any(h.quality(f) in target for f in h.of_id(cap.frames(), h.EST_FR)
+                       if f.t > late)  # fmt: skip
+
+        wait(recovered, 300, f"one of {sorted(target)} after the flood")
+        frames = cap.stop()
+    lost_rx = rx_lost(IN) - rx0
+    assert int(prop("MainPID")) == pid and prop("NRestarts") == "0"
+    said = lines([e for e in journal(f"-u {UNIT}", "-b") if mono_s(e) >= since])
+    recreated = [s for s in said if "re-creating" in s]
+    assert not recreated, recreated  # the bus stayed open: a full queue is not its fault
+    est = h.of_id(frames, h.EST_FR)
+    # no counter step for a frame that was not sent: with no loss on can1 every step is +1;
+    # where can1 says it lost frames (its receive FIFO overruns under the flood), the gaps
+    # (a lower bound: counters wrap at 15) are at most that; never a repeat or a bad CRC
+    states = h.e2e_statuses(est, h.EST_FR)
+    cs = h.counters(est)
+    assert "ERROR" not in states and all((b - a) % 15 for a, b in itertools.pairwise(cs)), cs
+    gaps = sum((b - a) % 15 - 1 for a, b in itertools.pairwise(cs))
+    if lost_rx == 0:
+        assert set(states[1:]) == {"OK"}, states
+    assert gaps <= lost_rx, (gaps, lost_rx, cs)
+    # a frame that gets out while a send failed less than SEND_FAULT_S ago is BUS_FAULT
+    # with the held value, or NOT_AVAILABLE without one (docs/can-interface.md section 3)
+    to_wall = time.time() - time.monotonic()
+    t_fail = mono_s(failures[0]) + to_wall
+    fault = [(f.t, h.quality(f)) for f in est if t_fail < f.t <= t1 + SEND_FAULT_S]
+    assert {q for _, q in fault} <= {"BUS_FAULT", "NOT_AVAILABLE"}, fault
+    hold_s = load_config(make_config(), check_permissions=False).hold_time_s
+    last_valid = max((f.t for f in est if f.t < t_fail and h.quality(f) == "VALID"), default=None)
+    if last_valid is not None and fault and fault[0][0] < last_valid + hold_s:
+        assert fault[0][1] == "BUS_FAULT", fault
+    stats = json.loads(sh("ip -details -statistics -json link show can0").stdout)[0]
+    tx = stats["stats64"]["tx"]
+    checked(
+        f"ENOBUFS: a cangen flood on can0 for {t1 - t0:.1f} s: {len(failures)} journal "
+        f"line(s) like {str(failures[0]['MESSAGE'])[:80]!r}; same PID, bus not re-created; "
+        f"{len(fault)} EST frames out during it and {SEND_FAULT_S:g} s after "
+        f"({sorted({q for _, q in fault})}); E2E counters +1 ({gaps} gaps, can1 lost "
+        f"{lost_rx}); {sorted(target)} after it; can0 tx packets {tx['packets']}, "
+        f"dropped {tx['dropped']}"
+    )
+
+
+def rx_lost(iface: str) -> int:
+    """Frames an interface says it lost on receive (errors, drops, FIFO overruns)."""
+    rx = json.loads(sh(f"ip -statistics -json link show {iface}").stdout)[0]["stats64"]["rx"]
+    return int(rx["errors"]) + int(rx["dropped"]) + int(rx.get("over_errors", 0))
+
+
+def test_bit_rate_as_ip_shows_it_and_a_mismatch_fails_check_config(feeder: h.Feeder) -> None:
+    """daemon.linkinfo reads can0 as `ip -details -json link` shows it; `tiremu check-config`
+    passes at can0's bit rate and fails, naming the key, at another. QEMU's controllers
+    have no bit timing and no acknowledgement errors: a mismatched controller would still
+    exchange frames there, and bus-off (hence restart-ms) cannot be reached: after the
+    flood of the test before, can0 is still ERROR-ACTIVE with error counters 0."""
+    from tiremu.daemon.linkinfo import read_link
+
+    shown = json.loads(sh("ip -details -json link show can0").stdout)[0]
+    info = shown["linkinfo"]["info_data"]
+    link = read_link("can0")
+    assert link is not None and link.kind == shown["linkinfo"]["info_kind"] == "can"
+    assert link.bitrate == info["bittiming"]["bitrate"] == BITRATE, (link, info)
+    assert link.state == info["state"] and link.restart_ms == info["restart_ms"] == 100
+    tiremu = "/opt/tiremu/bin/tiremu"
+    results = {}
+    for rate in (BITRATE, BITRATE // 2):
+        cfg = WORK / f"bitrate-{rate}.toml"
+        cfg.write_text(h.service_config(channel="can0", extra=f"bitrate = {rate}"))
+        results[rate] = sh(f"{tiremu} check-config {cfg}", check=False)
+    good, bad = results[BITRATE], results[BITRATE // 2]
+    assert good.returncode == 0 and f"can0 at {BITRATE} bit/s as configured" in good.stdout
+    err = bad.stderr.strip().splitlines()
+    assert bad.returncode == 2 and len(err) == 1, (bad.returncode, bad.stderr)
+    assert "buses.meas.bitrate" in err[0] and f"runs at {BITRATE} bit/s" in err[0], err
+    # after the flood (the test before): still no error at all on the emulated bus
+    berr = info.get("berr_counter", {"tx": 0, "rx": 0})
+    assert link.state == "ERROR-ACTIVE" and (berr["tx"], berr["rx"]) == (0, 0), info
+    checked(
+        f"can0 over rtnetlink as ip shows it: {link}; check-config passes at {BITRATE}, "
+        f"fails at {BITRATE // 2} with {err[0]!r}; after the flood still {link.state}, "
+        f"error counters {berr} (QEMU: no bus errors, so no bus-off and no restart-ms)"
+    )
+
+
+# -- 7. the watchdog --------------------------------------------------------------------
 def test_watchdog_kills_a_hung_service_and_restarts_it(feeder: h.Feeder) -> None:
     pid = int(prop("MainPID"))
     with h.Candump(WORK / "restart.log", EST_FILTER, name=IN) as cap:
         time.sleep(1.0)
         t_stop, t_stop_wall = time.monotonic(), time.time()
         os.kill(pid, signal.SIGSTOP)
-        wait(lambda: int(prop("MainPID")) not in (0, pid), 120, "a new main PID")
+        # a stopped process dies of the watchdog's SIGABRT only at the SIGKILL that follows
+        # after TimeoutAbortSec; then RestartSec; and exec takes its time on a loaded host
+        dies_s = STATE_OF["watchdog_s"] + span_s("TimeoutAbortUSec") + STATE_OF["restart_s"]
+        wait(lambda: int(prop("MainPID")) not in (0, pid), dies_s + 300, "a new main PID")
         wait(lambda: prop("ActiveState") == "active", 600, "READY=1 of the new process")
         exec_s = int(prop("ExecMainStartTimestampMonotonic")) / 1e6
         ready_s = int(prop("ActiveEnterTimestampMonotonic")) / 1e6 - exec_s
@@ -386,7 +520,7 @@ def test_watchdog_kills_a_hung_service_and_restarts_it(feeder: h.Feeder) -> None
     )
 
 
-# -- 7. stop and the recording ----------------------------------------------------------
+# -- 8. stop and the recording ----------------------------------------------------------
 def can_read(user: str, path: Path) -> bool:
     return sh(f"runuser -u {user} -- head -c 1 {path} >/dev/null", check=False).returncode == 0
 
@@ -424,7 +558,7 @@ def test_stop_leaves_a_finished_recording_for_operators(feeder: h.Feeder) -> Non
     )
 
 
-# -- 8. configs -------------------------------------------------------------------------
+# -- 9. configs -------------------------------------------------------------------------
 def test_broken_config_fails_the_unit_and_a_changed_config_is_taken(feeder: h.Feeder) -> None:
     good = make_config().read_text()
     bad = good.replace(f"tick_ms = {h.TICK_MS}", 'tick_ms = "fast"')
@@ -469,5 +603,5 @@ def test_summary() -> None:
         print(f"[systemd] - {line}")
     ready = ", ".join(f"{s:.1f}" for s in STATE_OF.get("ready_s", []))
     print(f"[systemd] exec -> READY=1 under TCG: {ready} s", flush=True)
-    assert len(CHECKED) == 8, "a check above failed"
+    assert len(CHECKED) == 10, "a check above failed"
     sys.stdout.flush()

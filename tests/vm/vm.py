@@ -360,10 +360,50 @@ def _venv_python() -> str:
     return str(venv)
 
 
-def _passthrough() -> str:
-    """Environment the VM's command inherits from ours (the VM starts with a clean one)."""
-    keep = ("PYTHONPATH", "TIREMU_TEST_VCAN")
-    return "".join(f"export {k}={shlex.quote(os.environ[k])}\n" for k in keep if os.environ.get(k))
+def snapshot(dest: Path) -> Path:
+    """A copy of the checkout's files (tracked, and untracked but not ignored; symlinks as
+    symlinks) in ``dest``, which the VM runs instead of the checkout.
+
+    The VM reads the host's files over 9p with ``cache=loose`` while people keep editing
+    the checkout: a file rewritten during a run was once read with NUL bytes in it (a
+    SyntaxError at import). The copy is one consistent tree for the whole run: a file
+    whose size or mtime changed while it was copied is copied again. Without git (not a
+    checkout), the checkout itself is used.
+    """
+    listed = subprocess.run(
+        ["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
+        cwd=ROOT,
+        capture_output=True,
+    )
+    if listed.returncode != 0:
+        say(f"not a git checkout ({listed.stderr.decode().strip()}): the VM reads {ROOT}")
+        return ROOT
+    for rel in sorted(set(listed.stdout.split(b"\0")) - {b""}):
+        src, dst = ROOT / os.fsdecode(rel), dest / os.fsdecode(rel)
+        if not os.path.lexists(src):
+            continue  # deleted in the working tree
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        if src.is_symlink():
+            os.symlink(os.readlink(src), dst)
+            continue
+        for _ in range(20):
+            before = src.stat()
+            shutil.copy2(src, dst)
+            after = src.stat()
+            if (before.st_size, before.st_mtime_ns) == (after.st_size, after.st_mtime_ns):
+                break
+            time.sleep(0.05)
+    return dest
+
+
+def _passthrough(src: Path = ROOT) -> str:
+    """Environment the VM's command inherits from ours (the VM starts with a clean one);
+    ``src`` (the tree the VM runs) comes first on PYTHONPATH, before the editable install's
+    mapping to the checkout, also for the ``tiremu`` processes the tests start."""
+    env = {"PYTHONPATH": ":".join(p for p in (str(src), os.environ.get("PYTHONPATH")) if p)}
+    if os.environ.get("TIREMU_TEST_VCAN"):
+        env["TIREMU_TEST_VCAN"] = os.environ["TIREMU_TEST_VCAN"]
+    return "".join(f"export {k}={shlex.quote(v)}\n" for k, v in env.items())
 
 
 def _vcan_setup() -> str:
@@ -406,12 +446,13 @@ def suite(pytest_args: list[str]) -> int:
     say(f"{why}: running the SocketCAN tests in a QEMU/TCG VM ({find_kernel() or CACHE})")
     t0 = time.monotonic()
     out = Path(tempfile.mkdtemp(prefix="vm-", dir=BUILD))
+    src = snapshot(out / "src")
     junit = out / "junit.xml"
     args = " ".join(shlex.quote(a) for a in [*base, f"--junitxml={junit}"])
     script = (
-        f"cd {shlex.quote(str(ROOT))} || exit 1\n"
+        f"cd {shlex.quote(str(src))} || exit 1\n"
         "export TIREMU_SOCKETCAN=vm PYTHONUNBUFFERED=1\n"
-        f"{_passthrough()}"
+        f"{_passthrough(src)}"
         f"exec {shlex.quote(_venv_python())} -m pytest {args}\n"
     )
     status, out = run_vm(script, out=out)
@@ -439,9 +480,10 @@ def systemd(pytest_args: list[str]) -> int:
     t0 = time.monotonic()
     BUILD.mkdir(exist_ok=True)
     out = Path(tempfile.mkdtemp(prefix="vm-systemd-", dir=BUILD))
+    src = snapshot(out / "src")
     subprocess.run(
         [_venv_python(), "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation",
-         "-w", str(out), str(ROOT)],
+         "-w", str(out), str(src)],
         check=True,
     )  # fmt: skip
     junit = out / "junit.xml"
@@ -458,7 +500,7 @@ def systemd(pytest_args: list[str]) -> int:
     )
     breaks = os.environ.get("TIREMU_UNIT_BREAK", "")
     script = (
-        f"cd {shlex.quote(str(ROOT))} || exit 1\n"
+        f"cd {shlex.quote(str(src))} || exit 1\n"
         f"export TIREMU_SYSTEMD_VM=1 TIREMU_UNIT_BREAK={shlex.quote(breaks)} "
         "PYTHONUNBUFFERED=1 HOME=/root LANG=C.UTF-8\n"
         f"{shlex.quote(_venv_python())} -m pytest {args}\n"

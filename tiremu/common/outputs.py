@@ -11,7 +11,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, Protocol
 
-from tiremu.exit_codes import UsageError
+from tiremu.common.exit_codes import UsageError
 
 
 class _Arguments(Protocol):

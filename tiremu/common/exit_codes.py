@@ -1,6 +1,6 @@
 """The exit statuses of every ``tiremu`` command (README, "Exit status"), in one place.
 
-A leaf module (it imports nothing of tiremu), so every command and the dispatcher use it.
+A leaf module (it imports nothing of tiremu), so every layer may use it.
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from typing import TYPE_CHECKING, Final
 
-from tiremu.exit_codes import NO_MATCH
+from tiremu.common.exit_codes import NO_MATCH
 
 if TYPE_CHECKING:
     from tiremu.daemon.config import ServiceConfig

@@ -1,0 +1,142 @@
+"""Frames to per-input sample arrays: the first stage of the core, for a batch of frames.
+
+A :class:`FrameBatch` holds received frames as columns with their monotonic receive times
+and bus indexes: the frames of one tick (the service, from :meth:`FrameBatch.of_frames`)
+or a chunk of a log (``tiremu estimate``). :func:`split` screens and decodes it
+(daemon.inputs: :meth:`~daemon.inputs.Screen.reasons`,
+:meth:`~daemon.inputs.InputDecoder.decode_array`; docs/can-interface.md sections 2 and 6)
+into :class:`InputSamples` per input and :class:`BusRows` per bus. Invariants: every
+array is in batch row order; a row is in exactly one of an input's ``ok_rows`` or
+``bad_rows``, a bus's ``rejected`` rows or its ``error_rows``; nothing is counted here (the
+core counts rows as it reaches them, tick by tick, so a batch's split does not depend on
+where the ticks fall).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tiremu.daemon.inputs import REJECTS, Frame, InputDecoder, Reject, Screen
+
+log = logging.getLogger("tiremu.core")
+IntArray = NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class FrameBatch:
+    """Received frames as columns; ``data`` zero padded, ``length`` the payload bytes."""
+
+    t_ns: IntArray  # monotonic receive time
+    bus: NDArray[np.intp]  # index of the bus in the config's bus order
+    id: NDArray[np.int64]  # arbitration ID (error frames: the error class)
+    extended: NDArray[np.bool_]
+    error: NDArray[np.bool_]
+    remote: NDArray[np.bool_]
+    fd: NDArray[np.bool_]
+    length: NDArray[np.int64]
+    data: NDArray[np.uint8]
+
+    def __len__(self) -> int:
+        return int(self.t_ns.shape[0])
+
+    @classmethod
+    def of_frames(cls, frames: Sequence[tuple[int, int, Frame]]) -> FrameBatch:
+        """(receive time [ns], bus index, frame) of single frames, e.g. those of one tick."""
+        payloads = [bytes(f.data) for _, _, f in frames]
+        width = 64 if any(len(p) > 8 for p in payloads) else 8
+        n = len(frames)
+        data = np.frombuffer(b"".join(p.ljust(width, b"\0") for p in payloads), np.uint8)
+        flags = np.array(
+            [
+                (f.is_extended_id, f.is_error_frame, f.is_remote_frame, f.is_fd)
+                for _, _, f in frames
+            ],
+            np.bool_,
+        ).reshape(n, 4)
+        return cls(
+            t_ns=np.array([t for t, _, _ in frames], np.int64),
+            bus=np.array([b for _, b, _ in frames], np.intp),
+            id=np.array([f.arbitration_id for _, _, f in frames], np.int64),
+            extended=flags[:, 0],
+            error=flags[:, 1],
+            remote=flags[:, 2],
+            fd=flags[:, 3],
+            length=np.array([len(p) for p in payloads], np.int64),
+            data=data.reshape(n, width),
+        )
+
+
+@dataclass
+class InputSamples:
+    """One input's samples in a batch: valid ones with their times and values (columns:
+    the decoder's roles), and the rows of invalid ones."""
+
+    ok_rows: list[int]
+    t_ns: IntArray
+    values: NDArray[np.float64]
+    t_max: list[int]  # running maximum of t_ns (receive instants may step back)
+    bad_rows: list[int]
+
+
+@dataclass
+class BusRows:
+    """One bus's frames in a batch that are no input's samples."""
+
+    error_rows: list[int]
+    rejected_rows: list[int]
+    rejected_codes: NDArray[np.int8]  # per rejected row, its index in daemon.inputs.REJECTS
+
+
+def split(
+    batch: FrameBatch, screens: Sequence[Screen], decoders: Sequence[Sequence[InputDecoder]]
+) -> tuple[list[list[InputSamples]], list[BusRows]]:
+    """Per bus (config order; ``decoders[b]`` in ``screens[b].keys`` order): the samples of
+    each input and the bus's error and rejected rows."""
+    samples: list[list[InputSamples]] = []
+    buses: list[BusRows] = []
+    for b, screen in enumerate(screens):
+        on_bus = np.flatnonzero(batch.bus == b)
+        errors = on_bus[batch.error[on_bus]]
+        rows = on_bus[~batch.error[on_bus]]
+        reason, which = screen.reasons(
+            batch.id[rows],
+            batch.extended[rows],
+            batch.remote[rows],
+            batch.fd[rows],
+            batch.length[rows],
+        )
+        per_input = []
+        order = np.argsort(which, kind="stable")  # rows grouped by input, in row order
+        bounds = np.searchsorted(which[order], np.arange(-1, len(decoders[b]) + 1)).tolist()
+        for k, decoder in enumerate(decoders[b]):
+            mine = rows[order[bounds[k + 1] : bounds[k + 2]]]
+            if not mine.size:
+                per_input.append(_no_samples(decoder))
+                continue
+            try:
+                ok, values = decoder.decode_array(batch.data[mine])
+            except Exception:  # never expected: the frames are dropped, counted, logged
+                log.exception("bus %d: input %s: decoding failed", b, decoder.config.name)
+                reason[which == k] = REJECTS.index(Reject.UNDECODABLE)
+                per_input.append(_no_samples(decoder))
+                continue
+            if ok.all():
+                good, bad = mine, []
+            else:
+                good, bad, values = mine[ok], mine[~ok].tolist(), values[ok]
+            t = batch.t_ns[good]
+            t_max = np.maximum.accumulate(t).tolist() if t.size else []
+            per_input.append(InputSamples(good.tolist(), t, values, t_max, bad))
+        samples.append(per_input)
+        rejected = reason >= 0
+        buses.append(BusRows(errors.tolist(), rows[rejected].tolist(), reason[rejected]))
+    return samples, buses
+
+
+def _no_samples(decoder: InputDecoder) -> InputSamples:
+    return InputSamples([], np.empty(0, np.int64), np.empty((0, len(decoder.roles))), [], [])

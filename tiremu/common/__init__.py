@@ -1,0 +1,2 @@
+"""What every layer of tiremu shares and that depends on no other part of it: the version,
+the exit statuses and the errors that end a command, and the output-file policy."""
