@@ -116,7 +116,7 @@ class GateConfig:
     fy_min: float = 0.05
     alpha_min_deg: float = 0.5  # a sensor-noise floor; the conditioning gate adapts to mu
     alpha_hysteresis_deg: float = 0.3
-    x_max: float = 0.21
+    x_max: float = 0.18  # kappa_x <= 1, lambda <= 0.75 (docs/excitation.md: the envelope's)
     std_max: float = 0.05
     mu_max: float = 2.0
 

@@ -22,6 +22,9 @@ from tiremu.replay.estimate_table import COLUMNS
 pytestmark = pytest.mark.slow
 
 SCENARIOS = {"a": ("skid_pad", "sine_steer"), "b": ("friction_change", "dry_wet_icy")}
+# a 1 s sine steer reaches the conditioning gate (|Fy| >= 0.59 mu Fz, docs/excitation.md)
+# only with more than the default 5 m/s^2
+SETTINGS = {"sine_steer": ["--set", "ay_amplitude=8"]}
 ESTIMATE_COLUMNS = list(COLUMNS)  # tiremu estimate's columns
 
 
@@ -41,7 +44,7 @@ def campaign(tmp_path_factory: pytest.TempPathFactory) -> Path:
         for seed, s in enumerate(scenarios):
             log = d / "logs" / vehicle / f"{s}.log"
             assert main(["feed", "-o", str(log), "--scenario", s, "--duration", "1",
-                         "--seed", str(seed)]) == 0  # fmt: skip
+                         "--seed", str(seed), *SETTINGS.get(s, [])]) == 0  # fmt: skip
     whole = (d / "logs" / "a" / "skid_pad.log").read_bytes()
     (d / "logs" / "b" / "cut.log").write_bytes(whole[: len(whole) // 2].rstrip(b"\n")[:-3])
     (d / "logs" / "a" / "garbage.log").write_bytes(bytes(range(256)) * 8)
