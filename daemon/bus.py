@@ -19,6 +19,7 @@ from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any, Final
 
 from tiremu.common.exit_codes import BUS_UNAVAILABLE, CommandError
+from tiremu.daemon.bus_keys import RECEIVE_BUFFER_BYTES
 
 if TYPE_CHECKING:
     import can
@@ -27,7 +28,6 @@ if TYPE_CHECKING:
 
 __all__ = [
     "NOTHING_FILTER",
-    "RECEIVE_BUFFER_BYTES",
     "Backoff",
     "BusOpenError",
     "config_settings",
@@ -38,9 +38,6 @@ __all__ = [
 
 log = logging.getLogger("tiremu.bus")
 
-RECEIVE_BUFFER_BYTES: Final = 4 * 2**20
-"""SO_RCVBUF asked for on SocketCAN unless configured (the kernel caps it at
-net.core.rmem_max; systemd/60-tiremu-can.conf lifts the cap)."""
 
 BACKOFF_MIN_S: Final = 0.1
 BACKOFF_MAX_S: Final = 2.0

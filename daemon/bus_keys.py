@@ -16,6 +16,10 @@ from typing import Final, cast
 
 from tiremu.daemon.schema import Table
 
+RECEIVE_BUFFER_BYTES: Final = 4 * 2**20
+"""SO_RCVBUF asked for on SocketCAN unless configured (the kernel caps it at
+net.core.rmem_max; systemd/60-tiremu-can.conf lifts the cap)."""
+
 BusOption = bool | int | float | str
 
 

@@ -16,8 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from tiremu.daemon.bus import RECEIVE_BUFFER_BYTES
-from tiremu.daemon.bus_keys import BusOption, read_options
+from tiremu.daemon.bus_keys import RECEIVE_BUFFER_BYTES, BusOption, read_options
 from tiremu.daemon.schema import ConfigError, Table
 from tiremu.dbc import WHEELS
 from tiremu.estimator.axes import CONVENTIONS, AxisMap

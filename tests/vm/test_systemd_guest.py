@@ -361,6 +361,8 @@ def test_full_transmit_queue_fails_frames_not_the_bus(feeder: h.Feeder) -> None:
     from tiremu.daemon.core import SEND_FAULT_S
     from tiremu.dbc.quality import Quality
 
+    margin_s = 0.05  # the send queue and the tick phase: a frame decided before a failure
+
     pid = int(prop("MainPID"))
     since = time.monotonic()
     rx0 = rx_lost(IN)
@@ -416,11 +418,20 @@ def test_full_transmit_queue_fails_frames_not_the_bus(feeder: h.Feeder) -> None:
         assert set(states[1:]) == {"OK"}, states
     assert gaps <= lost_rx, (gaps, lost_rx, cs)
     # a frame that gets out while a send failed less than SEND_FAULT_S ago is BUS_FAULT
-    # with the held value, or NOT_AVAILABLE without one (docs/can-interface.md section 3)
+    # with the held value, or NOT_AVAILABLE without one (docs/can-interface.md section 3).
+    # Judged against every logged failure (a rate-limited log names fewer, never more);
+    # margin_s keeps a frame decided just before a failure, or just after the fault time
+    # ran out, out of the judgement.
     to_wall = time.time() - time.monotonic()
-    t_fail = mono_s(failures[0]) + to_wall
-    fault = [(f.t, h.quality(f)) for f in est if t_fail < f.t <= t1 + SEND_FAULT_S]
-    assert {q for _, q in fault} <= {"BUS_FAULT", "NOT_AVAILABLE"}, fault
+    fail_t = sorted(mono_s(e) + to_wall for e in failed())
+    t_fail = fail_t[0]
+    fault = [
+        (f.t, h.quality(f))
+        for f in est
+        if any(t + margin_s < f.t <= t + SEND_FAULT_S - margin_s for t in fail_t)
+    ]
+    assert fault, "no frame got out within SEND_FAULT_S of a failed send"
+    assert {q for _, q in fault} <= {"BUS_FAULT", "NOT_AVAILABLE"}, fault[:20]
     hold_s = load_config(make_config(), check_permissions=False).hold_time_s
     last_valid = max((f.t for f in est if f.t < t_fail and h.quality(f) == "VALID"), default=None)
     if last_valid is not None and fault and fault[0][0] < last_valid + hold_s:
@@ -430,7 +441,8 @@ def test_full_transmit_queue_fails_frames_not_the_bus(feeder: h.Feeder) -> None:
     checked(
         f"ENOBUFS: a cangen flood on can0 for {t1 - t0:.1f} s: {len(failures)} journal "
         f"line(s) like {str(failures[0]['MESSAGE'])[:80]!r}; same PID, bus not re-created; "
-        f"{len(fault)} EST frames out during it and {SEND_FAULT_S:g} s after "
+        f"{len(fault)} EST frames out within {SEND_FAULT_S:g} s of one of {len(fail_t)} "
+        f"logged failures "
         f"({sorted({q for _, q in fault})}); E2E counters +1 ({gaps} gaps, can1 lost "
         f"{lost_rx}); {sorted(target)} after it; can0 tx packets {tx['packets']}, "
         f"dropped {tx['dropped']}"
