@@ -314,6 +314,11 @@ def test_measured_curves_fold_both_slip_signs():
 GOLDEN = ROOT / "tests" / "data" / "golden" / "golden.mcap"
 
 
+def _sent_ticks(tick_mono_ns: list[int], sent_mono_ns: list[int]) -> list[int]:
+    """For each frame sent, the index of the tick it follows (the last at or before it)."""
+    return [int(i) for i in np.searchsorted(tick_mono_ns, sent_mono_ns, side="right") - 1]
+
+
 def test_estimate_and_decode_of_a_recording_share_one_time_axis(tmp_path, capsys):
     """Each re-estimated tick (wall time) meets the EST_FR frame the service sent at that
     tick in the decoded recording, a send latency later, with the same mu (null where the
@@ -332,8 +337,15 @@ def test_estimate_and_decode_of_a_recording_share_one_time_axis(tmp_path, capsys
     }
     assert [ticks[t] / 1e9 for t in e["t_mono_ns"]] == pytest.approx(e["t_s"], abs=1e-6)
     assert min(e["t_s"]) > 1.7e9  # wall-clock time, not seconds since boot
+    # the tick each sent frame follows; a tick sends none only while its bus is not open:
+    # BUS_FAULT, or NOT_AVAILABLE while there is no held value (docs/can-interface.md 3)
+    sent_ticks = _sent_ticks(e["t_mono_ns"], d["t_mono_ns"])
+    assert sent_ticks == sorted(set(sent_ticks)) and len(sent_ticks) == len(d["t"])
+    unsent = set(range(len(e["t_s"]))) - set(sent_ticks)
+    faults = {"BUS_FAULT", "NOT_AVAILABLE"}
+    assert len(unsent) < 5 and {e["quality"][i] for i in unsent} <= faults, unsent
+    e = {k: [v[i] for i in sent_ticks] for k, v in e.items()}
     t_sent = np.array(d["t"])
-    assert len(t_sent) == len(e["t_s"])
     latency = t_sent - np.array(e["t_s"])  # the service sends each tick's frame after it
     assert latency.min() >= 0 and np.median(latency) < 0.005 and latency.max() < 0.2
     mono_latency = np.array(d["t_mono_ns"]) - np.array(e["t_mono_ns"])  # both clocks agree
@@ -414,14 +426,23 @@ def test_feed_onto_a_full_disk_leaves_no_truncated_log(tmp_path):
 def test_estimate_gate_column_is_the_status_frames_first_failing_gate(tmp_path):
     """Each page-1 status frame the service sent (sent.log) names the first failing gate
     of the tick whose estimate frame it follows: the estimate table's ``gate`` there."""
-    out = tmp_path / "est.csv"
+    pytest.importorskip("pyarrow.parquet")
+    out, dec = tmp_path / "est.csv", tmp_path / "dec.parquet"
     assert main(["estimate", str(GOLDEN), "-o", str(out)]) == 0
-    gates = [r["gate"] for r in _read_csv(out)]
+    assert main(["decode", str(GOLDEN), "--dbc", "reference", "-o", str(dec), "--include-tx",
+                 "--signals", "EST_FR.Mu$", "--tolerant"]) == 0  # fmt: skip
+    import pyarrow.parquet as pq
+
+    rows = _read_csv(out)
+    sent_mono = pq.read_table(dec).to_pydict()["t_mono_ns"]
+    # the ticks that sent frames (none while the output bus is not open), in sent.log order
+    sent_ticks = _sent_ticks([int(r["t_mono_ns"]) for r in rows], sent_mono)
+    gates = [rows[i]["gate"] for i in sent_ticks]
     status = load_reference().get_message_by_name("STATUS")
     tick, checked = -1, 0
     for line in (GOLDEN.parent / "sent.log").read_text().split():
         ident, data = line.split("#")
-        if int(ident, 16) == 0x301:  # EST_FR: a tick
+        if int(ident, 16) == 0x301:  # EST_FR: a tick that sent
             tick += 1
         elif int(ident, 16) == status.frame_id:
             decoded = status.decode(bytes.fromhex(data))

@@ -435,7 +435,8 @@ def _no_false_alarm(run: Run, min_consistent: int = 50) -> None:
 def test_no_false_alarm_on_the_ramps_that_show_the_errors(
     tmp_path: Path, mu: float, ay: float
 ) -> None:
-    run = drive(write_config(tmp_path), messages(simulate(ramp(mu, ay))))
+    # 7 s: the conditioning gate (|Fy| >= 0.59 mu Fz) passes in the ramp's last sixth
+    run = drive(write_config(tmp_path), messages(simulate(ramp(mu, ay, duration=7.0))))
     _no_false_alarm(run)
     assert len(run.times(quality=["VALID"])) > 100  # the drive excites the tyre
 
@@ -471,7 +472,8 @@ def test_no_false_alarm_with_camber_and_the_input_chain(tmp_path: Path, camber: 
     )
     (tmp_path / "cal.toml").chmod(0o644)
     faults = {"FR": SensorFaults(camber_deg=camber, radius=LoadedRadius(loaded_m=0.30))}
-    result = simulate(ramp(1.0, 7.0), sensors=six_channel_sensors(), faults=faults)
+    drive_7s = ramp(1.0, 7.0, duration=7.0)  # as on the ramps above
+    result = simulate(drive_7s, sensors=six_channel_sensors(), faults=faults)
     run = drive(write_config(tmp_path, head='calibration = "cal.toml"\n'), messages(result))
     _no_false_alarm(run)
     assert len(run.times(quality=["VALID"])) > 100
