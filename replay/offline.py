@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -34,7 +34,7 @@ from tiremu.daemon.config import ServiceConfig, load_databases
 from tiremu.daemon.core import SEND_FAULT_S, Core, OutFrame
 from tiremu.daemon.samples import FrameBatch
 from tiremu.dbc.e2e import COUNTER_MAX
-from tiremu.replay.io.frames import FrameArray, LogFrame
+from tiremu.replay.io.frames import FrameArray, LogFrame, message_arrays
 from tiremu.replay.mcap_reader import Record
 
 NS = 1_000_000_000
@@ -214,30 +214,15 @@ def replay_segment(
     start: Checkpoint | None,
 ) -> tuple[OfflineResult, Checkpoint | None]:
     """Feed one segment of (time [s], channel, message) from ``start`` (None: the log's
-    beginning); the frames are taken in chunks of :data:`MESSAGE_CHUNK` (:func:`replay_arrays`).
+    beginning), as arrays of ``message_arrays`` (replay/io/frames.py) to :func:`replay_arrays`.
 
     Returns the segment's result and the checkpoint after its last frame (None: no frame
     yet); ``start`` is not changed, so a retried segment gives the same output. After a
     log's last segment, :func:`finish` runs the final tick. :func:`replay_log` is one
     segment from the beginning, then :func:`finish`.
     """
-    return replay_arrays(_message_chunks(frames), config, start)
-
-
-MESSAGE_CHUNK = 4096  # python-can messages per FrameArray in replay_segment
-
-
-def _message_chunks(
-    frames: Iterable[tuple[float, str | None, can.Message]],
-) -> Iterator[FrameArray]:
-    chunk: list[LogFrame] = []
-    for t_s, channel, msg in frames:
-        chunk.append(LogFrame(t_s, channel, msg))
-        if len(chunk) == MESSAGE_CHUNK:
-            yield FrameArray.from_messages(chunk)
-            chunk = []
-    if chunk:
-        yield FrameArray.from_messages(chunk)
+    messages = (LogFrame(t_s, channel, msg) for t_s, channel, msg in frames)
+    return replay_arrays(message_arrays(messages), config, start)
 
 
 def replay_arrays(

@@ -18,7 +18,7 @@ import can
 
 from tiremu.replay.io import asc, blf, candump, csv, mcap, mf4, trc
 from tiremu.replay.io.checks import RateLimit
-from tiremu.replay.io.frames import FrameArray, LogError, LogFrame, ReadStats
+from tiremu.replay.io.frames import FrameArray, LogError, LogFrame, ReadStats, message_arrays
 
 __all__ = [
     "SUPPORTED",
@@ -110,7 +110,6 @@ def read_log(
 
 
 _BATCH_FRAMES: Final = 1 << 17
-_MESSAGES: Final = 4096  # python-can messages held before they become columns
 
 
 def iter_log_arrays(
@@ -134,31 +133,20 @@ def iter_log_arrays(
     if suffix == ".log":  # chunks of bounded size already
         yield from _limited_arrays(p, candump.read_arrays(p, tolerant, st, progress))
         return
+    parts = (
+        _limited_arrays(p, blf.read_arrays(p, tolerant, st, progress))
+        if suffix == ".blf"
+        else message_arrays(read_log(p, tolerant=tolerant, stats=st, include_tx=include_tx))
+    )
     pending: list[FrameArray] = []
     size = 0
     try:
-        if suffix == ".blf":
-            for part in _limited_arrays(p, blf.read_arrays(p, tolerant, st, progress)):
-                pending.append(part)
-                size += len(part)
-                if size >= batch:
-                    yield FrameArray.concat(pending)
-                    pending, size = [], 0
-        else:
-            frames: list[LogFrame] = []  # python-can messages: columns every _MESSAGES
-            try:
-                for frame in read_log(p, tolerant=tolerant, stats=st, include_tx=include_tx):
-                    frames.append(frame)
-                    if len(frames) >= _MESSAGES:
-                        pending.append(FrameArray.from_messages(frames))
-                        size += len(frames)
-                        frames = []
-                    if size >= batch:
-                        yield FrameArray.concat(pending)
-                        pending, size = [], 0
-            finally:
-                if frames:
-                    pending.append(FrameArray.from_messages(frames))
+        for part in parts:
+            pending.append(part)
+            size += len(part)
+            if size >= batch:
+                yield FrameArray.concat(pending)
+                pending, size = [], 0
     except LogError:
         if pending:
             yield FrameArray.concat(pending)

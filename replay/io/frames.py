@@ -13,9 +13,19 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["COLUMNS", "MAX_ERRORS", "FrameArray", "LogError", "LogFrame", "ReadStats"]
+__all__ = [
+    "COLUMNS",
+    "MAX_ERRORS",
+    "MESSAGES_PER_ARRAY",
+    "FrameArray",
+    "LogError",
+    "LogFrame",
+    "ReadStats",
+    "message_arrays",
+]
 
 MAX_ERRORS: Final = 100  # problems kept in ReadStats.errors (all are counted)
+MESSAGES_PER_ARRAY: Final = 4096  # python-can messages held before they become columns
 
 COLUMNS: Final = (
     "t", "id", "extended", "dlc", "data", "error", "remote", "fd", "brs", "esi", "channel",
@@ -231,3 +241,26 @@ class FrameArray:
                 check=False,
             )
             yield LogFrame(float(self.t[i]), channel, msg)
+
+
+def message_arrays(
+    frames: Iterable[LogFrame], size: int = MESSAGES_PER_ARRAY
+) -> Iterator[FrameArray]:
+    """Per-frame messages as columns, ``size`` frames an array (the last may be shorter).
+
+    If reading ``frames`` raises :class:`LogError`, the frames before it come out as one
+    last array first, and then the error is raised: nothing read is lost.
+    """
+    chunk: list[LogFrame] = []
+    try:
+        for frame in frames:
+            chunk.append(frame)
+            if len(chunk) == size:
+                yield FrameArray.from_messages(chunk)
+                chunk = []
+    except LogError:
+        if chunk:
+            yield FrameArray.from_messages(chunk)
+        raise
+    if chunk:
+        yield FrameArray.from_messages(chunk)
