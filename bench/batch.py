@@ -8,11 +8,14 @@ read, engine, Parquet part, rename, marker), without Dask. Each cluster's start-
 its workers are up, with tiremu imported and the config loaded) is timed on its own and
 left out of the batch time; the batch time is ``replay.batch.run_jobs`` from submission
 to the last commit. ``--rounds`` rounds of loop, 1 worker, 2 workers, side by side; the
-figures are the medians over the rounds.
+figures are the medians over the rounds. Besides the times, the voluntary context switches
+of the thread that runs the tasks (the loop's, a worker's task thread): a thread that only
+computes sleeps only to wait for the GIL, which the worker's event loop takes from it, or
+for I/O; a count, so it does not depend on the load as times do.
 
 Speed-up = batch time with 1 worker / with 2; overhead = batch time with 1 worker / loop
-time - 1. Run: ``nice -n 10 .venv/bin/python bench/batch.py`` (writes the "batch" section
-of BENCHMARKS.md); ``--quick``: 2 short logs, one round, prints only.
+time - 1. Run: ``nice -n 19 .venv/bin/python bench/batch.py --rounds 5`` (writes the "batch"
+section of BENCHMARKS.md); ``--quick``: 2 short logs, one round, prints only.
 """
 
 from __future__ import annotations
@@ -27,6 +30,9 @@ import tempfile
 import time
 from pathlib import Path
 from typing import Any
+from unittest import mock
+
+import dask
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -35,6 +41,7 @@ from tiremu.replay import batch
 from tiremu.replay.manifest import DEFAULT_MANIFEST
 
 SCENARIOS = ("skid_pad", "sine_steer")
+TASK_THREADS = "Dask-Default-Threads"  # the name of a Dask worker's task threads
 
 
 def make_logs(d: Path, count: int, seconds: float) -> list[Path]:
@@ -52,11 +59,26 @@ def make_logs(d: Path, count: int, seconds: float) -> list[Path]:
     return logs
 
 
-def loop(logs: list[Path], root: Path) -> tuple[float, int, float]:
-    """Every log's task run and committed in this process: seconds, frames, CPU share."""
+def waits(name: str) -> int:
+    """Voluntary context switches so far of this process's threads whose name holds
+    ``name`` (Linux: /proc)."""
+    import threading
+    from pathlib import Path
+
+    total = 0
+    for t in threading.enumerate():
+        if name in t.name:
+            status = Path(f"/proc/self/task/{t.native_id}/status").read_text()
+            total += int(status.split("voluntary_ctxt_switches:")[1].split()[0])
+    return total
+
+
+def loop(logs: list[Path], root: Path) -> tuple[float, int, float, int]:
+    """Every log's task run and committed in this process: seconds, frames, CPU share,
+    the voluntary context switches of this (the only) thread."""
     batch._entry_config(DEFAULT_MANIFEST.entries[0])  # as the workers have it, loaded
     jobs, _ = batch.plan([str(p) for p in logs], DEFAULT_MANIFEST, root, ["estimates"])
-    start, cpu = time.perf_counter(), time.process_time()
+    start, cpu, slept = time.perf_counter(), time.process_time(), waits("MainThread")
     frames = 0
     for job in jobs:
         out = batch.run_segment(job, 0, None)
@@ -65,27 +87,37 @@ def loop(logs: list[Path], root: Path) -> tuple[float, int, float]:
         batch._finish(out, log)
         frames += out.frames
     seconds = time.perf_counter() - start
-    return seconds, frames, (time.process_time() - cpu) / seconds
+    return seconds, frames, (time.process_time() - cpu) / seconds, waits("MainThread") - slept
 
 
-def on_cluster(logs: list[Path], root: Path, workers: int) -> dict[str, Any]:
-    """Start-up and batch time with ``workers`` worker processes."""
+def on_cluster(
+    logs: list[Path], root: Path, workers: int, defaults: bool = False
+) -> dict[str, Any]:
+    """Start-up and batch time with ``workers`` worker processes; ``defaults``: with Dask's
+    default monitor intervals (only the profiler off, as before LOCAL_CLUSTER_CONFIG set
+    them), for the side-by-side comparison."""
+    restore = {k: dask.config.get(k) for k in batch.LOCAL_CLUSTER_CONFIG if defaults}
+    restore.pop("distributed.worker.profile.enabled", None)
     start = time.perf_counter()
-    with batch.dask_client(None, workers, None) as client:
+    with (
+        mock.patch.dict(batch.LOCAL_CLUSTER_CONFIG, restore),
+        batch.dask_client(None, workers, None) as client,
+    ):
         client.wait_for_workers(workers)
         client.run(batch._entry_config, DEFAULT_MANIFEST.entries[0])  # imports, config
         startup = time.perf_counter() - start
         jobs, _ = batch.plan([str(p) for p in logs], DEFAULT_MANIFEST, root, ["estimates"])
-        cpu = client.run(time.process_time)
+        cpu, slept = client.run(time.process_time), client.run(waits, TASK_THREADS)
         start = time.perf_counter()
         progress = batch.run_jobs(client, jobs)
         seconds = time.perf_counter() - start
         cpu_s = sum(t - cpu[w] for w, t in client.run(time.process_time).items())
+        slept_n = sum(n - slept[w] for w, n in client.run(waits, TASK_THREADS).items())
     assert all(log.status == "done" for log in progress.finished), progress.finished
     tasks = [log.seconds for log in progress.finished]
     share = cpu_s / seconds / workers
     return {"startup": startup, "seconds": seconds, "frames": progress.frames, "tasks": tasks,
-            "cpu": share}  # fmt: skip
+            "cpu": share, "waits": slept_n / seconds}  # fmt: skip
 
 
 def main() -> int:
@@ -98,8 +130,9 @@ def main() -> int:
     count, seconds = (2, 2.0) if args.quick else (args.logs, args.seconds)
     rounds = 1 if args.quick else args.rounds
     load = os.getloadavg()
-    loops: list[tuple[float, int, float]] = []
+    loops: list[tuple[float, int, float, int]] = []
     ones: list[dict[str, Any]] = []
+    olds: list[dict[str, Any]] = []
     twos: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
@@ -107,45 +140,66 @@ def main() -> int:
         for k in range(rounds):
             loops.append(loop(logs, d / f"loop{k}"))
             ones.append(on_cluster(logs, d / f"one{k}", 1))
+            olds.append(on_cluster(logs, d / f"old{k}", 1, defaults=True))
             twos.append(on_cluster(logs, d / f"two{k}", 2))
     load_after = os.getloadavg()
     frames = loops[0][1]
     assert all(
-        x[1] == o["frames"] == t["frames"] == frames
-        for x, o, t in zip(loops, ones, twos, strict=True)
+        x[1] == o["frames"] == t["frames"] == p["frames"] == frames
+        for x, o, t, p in zip(loops, ones, twos, olds, strict=True)
     )
     loop_s = statistics.median(x[0] for x in loops)
     loop_cpu = statistics.median(x[2] for x in loops)
-    one, two = ({k: statistics.median(r[k] for r in rs) for k in ("startup", "seconds", "cpu")}
-                for rs in (ones, twos))  # fmt: skip
+    loop_waits = statistics.median(x[3] / x[0] for x in loops)
+    one, two, old = ({k: statistics.median(r[k] for r in rs)
+                      for k in ("startup", "seconds", "cpu", "waits")}
+                     for rs in (ones, twos, olds))  # fmt: skip
     tasks = [t for r in ones for t in r["tasks"]]
     speedups = [o["seconds"] / t["seconds"] for o, t in zip(ones, twos, strict=True)]
     overheads = [o["seconds"] / x[0] - 1.0 for x, o in zip(loops, ones, strict=True)]
+    old_overheads = [o["seconds"] / x[0] - 1.0 for x, o in zip(loops, olds, strict=True)]
     speedup, overhead = statistics.median(speedups), statistics.median(overheads)
     per_task = statistics.median(
         (o["seconds"] - x[0]) / count for x, o in zip(loops, ones, strict=True)
     )
+    options = (
+        " --quick"
+        if args.quick
+        else "".join(
+            f" --{k} {getattr(args, k)}"
+            for k in ("logs", "seconds", "rounds")
+            if getattr(args, k) != parser.get_default(k)
+        )
+    )
+    niceness = os.nice(0)
+    nice = f"nice -n {niceness} " if niceness else ""
+    command = f"{nice}.venv/bin/python bench/batch.py{options}"
     lines = [
         "## Batch on Dask (`tiremu batch`, 1 and 2 worker processes)",
         "",
-        f"Command: `nice -n 10 .venv/bin/python bench/batch.py{' --quick' if args.quick else ''}`; "
+        f"Command: `{command}`; "
         f"machine: {machine_line()}; {os.cpu_count()} cores, load average (1, 5, 15 min) "
         f"{load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f} before the run and "
         f"{load_after[0]:.2f}, {load_after[1]:.2f}, {load_after[2]:.2f} after it (other jobs "
         f"share the cores). {count} candump logs ({', '.join(SCENARIOS)}, "
         f"{frames:,} frames in all), one task per log (no log is split). {rounds} rounds of: "
-        "loop, 1 worker, 2 workers; every figure is the median over the rounds.",
+        "loop, 1 worker, 1 worker with Dask's default monitor intervals, 2 workers; every "
+        "figure is the median over the rounds.",
         "",
         "| run | cluster start-up [s] | batch time [s] | frames/s "
-        "| CPU per process [% of a core] |",
-        "|---|---|---|---|---|",
+        "| CPU per process [% of a core] | task thread waits [1/s] |",
+        "|---|---|---|---|---|---|",
         f"| the tasks in a loop, one process, no Dask | - | {loop_s:.1f} | {frames / loop_s:,.0f} "
-        f"| {loop_cpu:.0%} |",
+        f"| {loop_cpu:.0%} | {loop_waits:.1f} |",
     ]
-    for name, r in (("1 worker process", one), ("2 worker processes", two)):
+    for name, r in (
+        ("1 worker process", one),
+        ("1 worker process, Dask's default intervals", old),
+        ("2 worker processes", two),
+    ):
         lines.append(
             f"| `run_jobs`, {name} | {r['startup']:.1f} | {r['seconds']:.1f} "
-            f"| {frames / r['seconds']:,.0f} | {r['cpu']:.0%} |"
+            f"| {frames / r['seconds']:,.0f} | {r['cpu']:.0%} | {r['waits']:.1f} |"
         )
     lines += [
         "",
@@ -156,9 +210,22 @@ def main() -> int:
         f"- Overhead of 1 worker against the loop: {overhead:+.1%} (goal <= 10 %; per round "
         f"{', '.join(f'{x:+.1%}' for x in overheads)}); that is {per_task:+.2f} s per task. "
         "The loop does a task's whole work, so this is Dask's own cost: scheduling, "
-        "shipping the job and outcome, the worker's event loop and monitors.",
+        "shipping the job and outcome, the worker's event loop and monitors. With Dask's "
+        "default monitor intervals (only the profiler off): "
+        f"{statistics.median(old_overheads):+.1%} "
+        f"(per round {', '.join(f'{x:+.1%}' for x in old_overheads)}).",
+        "- Task thread waits: the voluntary context switches per second of batch time of the "
+        "threads that ran the tasks (summed over the workers). A thread that only computes "
+        "sleeps only to wait for the GIL or for I/O; the loop's thread shows the I/O.",
         f"- Task time per log (1 worker, all rounds): {min(tasks):.1f}-{max(tasks):.1f} s.",
     ]
+    shares = [loop_cpu, one["cpu"], old["cpu"], two["cpu"]]
+    if min(shares) < 0.8:
+        lines.append(
+            f"- A loaded machine: the processes got {min(shares):.0%}-{max(shares):.0%} of a "
+            "core each, so the wall-time ratios (speed-up, overhead) test no goal in this run; "
+            "the waits, a count, still compare the runs."
+        )
     text = "\n".join(lines)
     print(text)
     if not args.quick:

@@ -21,6 +21,7 @@ import logging
 import tempfile
 import time
 import uuid
+import warnings
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,9 +38,19 @@ from tiremu.replay.offline import NS, Checkpoint, OfflineResult, finish, replay_
 from tiremu.replay.timebase import EPOCH_MIN_S, WallClock
 
 DEFAULT_SEGMENT_FRAMES: Final = 500_000  # a few minutes of a 4-wheel drive
-# the local cluster's workers: no statistical profiler (it samples the task's stack every
-# 10 ms for the dashboard's Profile page; docs/campaign.md, "What limits scaling")
-LOCAL_CLUSTER_CONFIG: Final = {"distributed.worker.profile.enabled": False}
+# The local cluster's workers: no statistical profiler (it samples the task's stack every
+# 10 ms for the dashboard's Profile page), no GIL sampler, and the event loop's periodic
+# callbacks (loop tick, memory and system monitors) once a second or less instead of up to
+# 50 times: each one takes the GIL from the task's thread, which then waits for it
+# (docs/campaign.md, "What limits scaling").
+LOCAL_CLUSTER_CONFIG: Final = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.system-monitor.gil.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.admin.system-monitor.disk": False,
+}
 TRUTH_SUFFIX: Final = ".truth.csv"
 Status = Literal["more", "done", "skipped", "failed"]
 
@@ -424,16 +435,19 @@ def dask_client(scheduler: str | None, workers: int, dashboard: str | None) -> I
         with client:
             yield client
         return
-    with (
-        dask.config.set(LOCAL_CLUSTER_CONFIG),
-        LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address=dashboard,
-            silence_logs=logging.ERROR,
-        ) as cluster,
-        Client(cluster) as client,
-    ):
-        yield client
+    with warnings.catch_warnings():
+        # 8787 taken: the cluster takes a free port, whose address the caller prints
+        warnings.filterwarnings("ignore", message="Port .* is already in use")
+        with (
+            dask.config.set(LOCAL_CLUSTER_CONFIG),
+            LocalCluster(
+                n_workers=workers,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address=dashboard,
+                silence_logs=logging.ERROR,
+            ) as cluster,
+            Client(cluster) as client,
+        ):
+            yield client

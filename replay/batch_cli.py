@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from tiremu.common.exit_codes import FAILED, OK, UsageError
+from tiremu.replay.progress import add_quiet_argument
 
 BAR_WIDTH = 24
 
@@ -67,6 +68,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--report-only", type=Path, metavar="DATASET", help="only (re)write DATASET/report/"
     )
+    add_quiet_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -118,9 +120,10 @@ def run(args: argparse.Namespace) -> int:
         else:
             link = client.dashboard_link
         print(f"tiremu batch: dashboard {link}", file=sys.stderr)
-        bar = _Bar(sys.stderr.isatty())
-        progress = batch.run_jobs(client, jobs, bar.update)
-        bar.close()
+        bar = None if args.quiet else _Bar(sys.stderr.isatty())
+        progress = batch.run_jobs(client, jobs, None if bar is None else bar.update)
+        if bar is not None:
+            bar.close()
     write_report(root)
     return _summary(progress, time.perf_counter() - started, root, len(unmatched))
 

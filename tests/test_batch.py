@@ -1,12 +1,19 @@
 """``tiremu batch`` on a Dask cluster (two worker processes, started once for the module):
-the acceptance of docs/campaign.md, read back with pyarrow.dataset, pandas and DuckDB."""
+the acceptance of docs/campaign.md, read back with pyarrow.dataset, pandas and DuckDB; every
+log format; what the user sees on stderr."""
 
 from __future__ import annotations
 
+import importlib.util
+import os
+import re
+import select
 import shutil
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
+import can
 import duckdb
 import pandas as pd
 import pyarrow.dataset as ds
@@ -17,7 +24,9 @@ from tiremu.cli import main
 from tiremu.daemon.config import DEFAULT_CONFIG
 from tiremu.dbc import reference_dbc_path
 from tiremu.replay import batch, dataset
+from tiremu.replay.batch_cli import BAR_WIDTH
 from tiremu.replay.estimate_table import COLUMNS
+from tiremu.replay.io import SUPPORTED, read_log, write_log
 
 pytestmark = pytest.mark.slow
 
@@ -202,3 +211,212 @@ def test_report_only_rewrites_the_report(first_run, capsys):
     assert "4 logs estimated, 2 failed" in (out / "report" / "report.md").read_text()
     assert main(["batch", "--report-only", str(out / "estimates")]) == 2
     assert "not a tiremu batch dataset" in capsys.readouterr().err
+
+
+# --- every log format ---------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def formats(tmp_path_factory: pytest.TempPathFactory, scheduler: str) -> tuple[Path, Path]:
+    """One 1 s drive written in every format tiremu reads (MF4 by python-can's writer, the
+    others by tiremu's), run through `tiremu batch` in segments of 500 frames."""
+    d = tmp_path_factory.mktemp("formats")
+    drive = d / "drive.log"
+    assert main(["feed", "-o", str(drive), "--scenario", "sine_steer", "--duration", "1",
+                 *SETTINGS["sine_steer"]]) == 0  # fmt: skip
+    frames = [f.msg for f in read_log(drive)]
+    logs = d / "logs"
+    logs.mkdir()
+    for ext in SUPPORTED:
+        log = logs / f"drive{ext}"
+        if ext != ".mf4":
+            assert write_log(log, frames) == len(frames)
+        elif importlib.util.find_spec("asammdf") is not None:
+            with can.io.MF4Writer(str(log)) as writer:
+                for m in frames:
+                    writer.on_message_received(m)
+    out = d / "ds"
+    args = ["batch", str(logs), "-o", str(out), "--scheduler", scheduler,
+            "--segment-frames", "500"]  # fmt: skip
+    assert main(args) == 0
+    return logs, out
+
+
+@pytest.mark.parametrize("ext", SUPPORTED)
+def test_every_format_gives_tiremu_estimates_rows(formats, ext, tmp_path):
+    """Each format's log, read in three segments, is `tiremu estimate` of it row for row."""
+    if ext == ".mf4":
+        pytest.importorskip("asammdf", reason="MF4 needs the mf4 extra")
+    logs, out = formats
+    log = logs / f"drive{ext}"
+    ref = tmp_path / "ref.parquet"
+    assert main(["estimate", str(log), "-o", str(ref)]) == 0
+    expected = pq.read_table(ref).to_pandas()
+    assert (expected.quality == "VALID").sum() > 20  # the drive was estimated, not dropped
+    marker = dataset.read_marker(out, "estimates", dataset.log_key("default", log.name))
+    assert marker["segments"] == 3
+    part = out / marker["partition"]
+    got = ds.dataset(part).to_table().to_pandas()
+    pd.testing.assert_frame_equal(got[ESTIMATE_COLUMNS], expected)
+
+
+# --- what the user sees on stderr ---------------------------------------------------
+
+# "tiremu batch: 2/3 done /x/a.log (1,234 frames/s, ETA 3 s)"
+LOG_LINE = re.compile(
+    r"tiremu batch: (\d+)/(\d+) (\w+) (\S+) \(([\d,]+) frames/s, ETA (\S+)( s)?\)"
+)
+# "[######------] 2/3 logs, 1,234 frames/s, ETA 3 s "
+BAR = re.compile(r"\[(#*)(-*)\] (\d+)/(\d+) logs, ([\d,]+) frames/s, ETA (\S+)( s)? ")
+SUMMARY = re.compile(
+    r"tiremu batch: (\d+) logs: (\d+) done, (\d+) skipped, (\d+) failed in [\d.]+ s "
+    r"\(([\d,]+) frames\); dataset (\S+), report (\S+)"
+)
+
+
+@pytest.fixture(scope="module")
+def small(campaign: Path) -> tuple[list[str], dict[str, int]]:
+    """Vehicle a's logs (two drives of two segments of 700 frames each, a garbage file):
+    the batch arguments but -o, and each good log's frame count."""
+    logs = campaign / "logs" / "a"
+    frames = {p.name: sum(1 for _ in read_log(p)) for p in logs.glob("s*.log")}
+    assert sorted(frames) == ["sine_steer.log", "skid_pad.log"]
+    assert all(700 < n <= 1400 for n in frames.values())  # two segments each
+    return ["batch", str(logs), "--segment-frames", "700"], frames
+
+
+def _check_summary(line: str, counts: tuple[int, int, int], frames: int, out: Path) -> None:
+    m = SUMMARY.fullmatch(line)
+    assert m is not None, line
+    assert tuple(int(x) for x in m.group(2, 3, 4)) == counts
+    assert int(m.group(1)) == sum(counts)
+    assert int(m.group(5).replace(",", "")) == frames
+    assert (m.group(6), m.group(7)) == (str(out), str(out / "report" / "report.md"))
+
+
+def _dashboard_line(line: str) -> None:
+    """The scheduler's dashboard address: the loopback interface (the test cluster's)."""
+    assert re.fullmatch(r"tiremu batch: dashboard http://127\.0\.0\.1:\d+/status", line), line
+
+
+def test_progress_is_a_line_per_log_when_not_a_terminal(small, scheduler, tmp_path, capsys):
+    args, frames = small
+    out = tmp_path / "ds"
+    assert main([*args, "-o", str(out), "--scheduler", scheduler]) == 1  # the garbage file
+    lines = capsys.readouterr().err.splitlines()
+    assert "\r" not in "".join(lines)  # no bar redrawn in place
+    _dashboard_line(lines[0])
+    logs = [LOG_LINE.fullmatch(line) for line in lines[1:4]]
+    assert all(logs), lines
+    assert [(int(m[1]), int(m[2])) for m in logs] == [(1, 3), (2, 3), (3, 3)]
+    status = {Path(m[4]).name: m[3] for m in logs}
+    assert status == {"skid_pad.log": "done", "sine_steer.log": "done", "garbage.log": "failed"}
+    for m in logs:  # the rate of the frames estimated so far; the time left, known by then
+        assert m[3] == "failed" or int(m[5].replace(",", "")) > 0
+        assert m[6] != "?" and m[7] == " s"
+    assert logs[-1][6] == "0"
+    _check_summary(lines[4], (2, 0, 1), sum(frames.values()), out)
+    assert lines[5].startswith("tiremu batch: failed: ") and "garbage.log" in lines[5]
+    assert len(lines) == 6
+
+
+def _at_a_terminal(args: list[str], monkeypatch: pytest.MonkeyPatch) -> tuple[int, str, list[str]]:
+    """``main(args)`` with stderr a terminal (a pty, line-buffered as Python's stderr):
+    the status, all that the terminal received, and what it had received by the end of
+    each segment's progress update (so while the batch still ran)."""
+    master, slave = os.openpty()
+    received = bytearray()
+
+    def drain() -> str:
+        while select.select([master], [], [], 0)[0]:
+            received.extend(os.read(master, 65536))
+        return received.decode().replace("\r\n", "\n")  # the terminal's newline is \r\n
+
+    seen: list[str] = []
+    run_jobs = batch.run_jobs
+
+    def watched(client, jobs, on_segment=None):
+        def each(out, progress):
+            on_segment(out, progress)
+            seen.append(drain())
+
+        return run_jobs(client, jobs, None if on_segment is None else each)
+
+    with monkeypatch.context() as patch, os.fdopen(slave, "w", buffering=1) as tty:
+        patch.setattr(batch, "run_jobs", watched)
+        patch.setattr(sys, "stderr", tty)
+        status = main(args)
+        tty.flush()
+        text = drain()
+    os.close(master)
+    return status, text, seen
+
+
+def test_progress_is_a_bar_at_a_terminal(small, scheduler, tmp_path, monkeypatch):
+    """One redraw per finished segment (five: two logs of two, the garbage file), each
+    on the terminal as it happens; the bar's fill is the share of the logs done."""
+    args, frames = small
+    out = tmp_path / "ds"
+    status, text, seen = _at_a_terminal([*args, "-o", str(out), "--scheduler", scheduler],
+                                        monkeypatch)  # fmt: skip
+    assert status == 1
+    head, rest = text.split("\n", 1)
+    _dashboard_line(head)
+    bar, rest = rest.split("\n", 1)
+    draws = bar.split("\r")
+    assert draws[0] == ""  # each redraw starts at the line's start
+    bars = [BAR.fullmatch(d) for d in draws[1:]]
+    assert len(bars) == 5 and all(bars), draws
+    done = [int(m[3]) for m in bars]
+    assert done == sorted(done) and done[-1] == 3 and all(int(m[4]) == 3 for m in bars)
+    for m, n in zip(bars, done, strict=True):
+        assert (len(m[1]), len(m[1]) + len(m[2])) == (round(BAR_WIDTH * n / 3), BAR_WIDTH)
+    assert bars[-1][6] == "0"
+    assert int(bars[-1][5].replace(",", "")) > 0
+    for k, so_far in enumerate(seen):  # the terminal had redraw k when segment k was done
+        assert so_far.count("\r") == k + 1 and so_far.endswith(draws[k + 1])
+    summary, failed, end = rest.split("\n")
+    _check_summary(summary, (2, 0, 1), sum(frames.values()), out)
+    assert failed.startswith("tiremu batch: failed: ") and "garbage.log" in failed
+    assert end == "" and "/3 done" not in text  # no per-log lines
+
+
+def test_quiet_shows_no_progress_only_the_dashboard_and_the_summary(
+    small, scheduler, tmp_path, monkeypatch
+):
+    """At a terminal, over logs done already (each a skipped outcome, which the bar shows
+    without --quiet), and on the fresh ones."""
+    args, frames = small
+    out = tmp_path / "ds"
+    assert main([*args, "-o", str(out), "--scheduler", scheduler]) == 1
+    for counts, total in (((0, 2, 1), 0), ((2, 0, 1), sum(frames.values()))):
+        if counts[0]:
+            shutil.rmtree(out)
+        status, text, seen = _at_a_terminal(
+            [*args, "-o", str(out), "--scheduler", scheduler, "--quiet"], monkeypatch
+        )
+        assert status == 1 and seen == []
+        lines = text.split("\n")
+        assert "\r" not in text and len(lines) == 4 and lines[3] == "", lines
+        _dashboard_line(lines[0])
+        _check_summary(lines[1], counts, total, out)
+        assert lines[2].startswith("tiremu batch: failed: ") and "garbage.log" in lines[2]
+
+
+def test_a_local_cluster_prints_its_dashboard(small, tmp_path, capsys):
+    """Without --scheduler: a local cluster of one worker, its dashboard on the loopback
+    interface, or why there is none."""
+    args, frames = small
+    out = tmp_path / "ds"
+    assert main([*args, "-o", str(out), "--workers", "1"]) == 1
+    lines = capsys.readouterr().err.splitlines()
+    if importlib.util.find_spec("bokeh") is None:
+        assert lines[0] == "tiremu batch: dashboard off (it needs bokeh: tiremu[batch])"
+    else:
+        _dashboard_line(lines[0])
+    assert len(lines) == 6 and all(LOG_LINE.fullmatch(line) for line in lines[1:4]), lines
+    _check_summary(lines[4], (2, 0, 1), sum(frames.values()), out)
+    assert main([*args, "-o", str(out), "--workers", "1", "--dashboard", "none", "-q"]) == 1
+    lines = capsys.readouterr().err.splitlines()
+    assert lines[0] == "tiremu batch: dashboard off"
+    _check_summary(lines[1], (0, 2, 1), 0, out)
