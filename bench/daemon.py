@@ -274,6 +274,11 @@ def goal_verdict(runs: list[dict[str, float]], goal: float = 16000.0) -> str:
     return f"In this run at {goal:,.0f} frames/s: goal NOT met: " + "; ".join(short) + "."
 
 
+def _nice() -> str:
+    """The command's ``nice -n N`` prefix, when it runs niced."""
+    return f"nice -n {os.nice(0)} " if os.nice(0) else ""
+
+
 def core_only(baseline: Path | None, quick: bool) -> int:
     """The core's per-frame and per-tick cost (and a baseline tree's, side by side)."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -285,7 +290,7 @@ def core_only(baseline: Path | None, quick: bool) -> int:
     lines = [
         "## Daemon core per tick, side by side",
         "",
-        f"Command: `.venv/bin/python {command}`; machine: {machine_line()}; load average "
+        f"Command: `{_nice()}.venv/bin/python {command}`; machine: {machine_line()}; load average "
         f"{os.getloadavg()[0]:.1f} at the end. The deterministic core alone (no bus, no "
         "threads), four instrumented wheels on the reference schedule, 10 ms tick.",
         "",
@@ -351,7 +356,7 @@ def main() -> int:
     lines = [
         "## Daemon pipeline (virtual bus, one process)",
         "",
-        f"Command: `.venv/bin/python {command}`; "
+        f"Command: `{_nice()}.venv/bin/python {command}`; "
         f"machine: {machine_line()}. Four instrumented wheels (reference schedule: 3 frames "
         "at 500 Hz, 1 at 250 Hz and 1 at 10 Hz per wheel), 10 ms tick.",
         "",

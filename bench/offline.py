@@ -162,25 +162,26 @@ def main() -> int:
     lines = [
         "## Offline estimation beside decode",
         "",
-        "Command: `nice -n 10 .venv/bin/python bench/offline.py"
-        + (" --quick" if args.quick else "")
-        + (f" --baseline {args.baseline}" if args.baseline else "")
+        "Command: `"
+        + (f"nice -n {os.nice(0)} " if os.nice(0) else "")
+        + " ".join([".venv/bin/python bench/offline.py", *sys.argv[1:]])
         + f"`; machine: {machine_line()}; load average {os.getloadavg()[0]:.1f} at the end. "
         f"{frames:,} frames of a 4-wheel `tiremu feed` drive (repeated), the four-wheel config; "
         f"each command a fresh process, timed end to end (start-up included), medians of "
         f"{rounds} alternating rounds.",
         "",
-        "| log | estimate [s] | estimate [frames/s] | estimate CPU [s] | decode to Parquet [s] "
-        "| decode CPU [s] | estimate / decode | estimate peak RSS [MB] |",
-        "|---|---|---|---|---|---|---|---|",
+        "| log | estimate [s] | estimate [frames/s] | estimate CPU [s] | estimate [frames/CPU s] "
+        "| decode to Parquet [s] | decode CPU [s] | estimate / decode | estimate peak RSS [MB] |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     result: dict[str, object] = {"frames": frames}
     for suffix, tools in runs.items():
         est, dec = _median(tools["estimate"], "wall"), _median(tools["decode"], "wall")
         rss = _median(tools["estimate"], "rss_mb")
+        cpu = _median(tools["estimate"], "cpu")
         lines.append(
-            f"| {suffix} | {est:.1f} | {frames / est:,.0f} | "
-            f"{_median(tools['estimate'], 'cpu'):.1f} | {dec:.1f} | "
+            f"| {suffix} | {est:.1f} | {frames / est:,.0f} | {cpu:.1f} | {frames / cpu:,.0f} | "
+            f"{dec:.1f} | "
             f"{_median(tools['decode'], 'cpu'):.1f} | {est / dec:.1f}x | {rss:.0f} |"
         )
         result[suffix] = {"estimate_s": est, "decode_s": dec, "rss_mb": rss}

@@ -14,19 +14,23 @@ Frames are processed in batches, in stages with array interfaces: screening and 
 (daemon.wheel.RateGroup), then the per-tick rule. The service's frames since the last
 event are one batch (:meth:`Core.frame` only keeps them); ``tiremu estimate`` hands a
 chunk of a log as one batch (:meth:`Core.batch`) and says, before each event, up to which
-of its rows the frames have arrived (:meth:`Core.receive`). Both call the same functions,
-and the output does not depend on the batch sizes (tests/test_engine_equivalence.py).
+of its rows the frames have arrived (:meth:`Core.receive`). Ticks run the same way:
+:meth:`Core.tick` is :meth:`Core.ticks` of one tick, and ``tiremu estimate`` runs thousands
+in one call, each stage once over all of them (the input chain and the estimator as array
+calls, only the state rule tick by tick). Both call the same functions, and the output
+does not depend on the batch sizes (tests/test_engine_equivalence.py).
 """
 
 from __future__ import annotations
 
+import copy
 import functools
 import logging
 from bisect import bisect_left
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, TypeVar
+from typing import TYPE_CHECKING, NamedTuple, TypeVar
 
 import numpy as np
 
@@ -45,6 +49,7 @@ from tiremu.daemon.samples import BusRows, FrameBatch, split
 from tiremu.daemon.wheel import (
     NS,
     EstimateAt,
+    EstimatorInputs,
     InputState,
     RateGroup,
     TickState,
@@ -73,6 +78,30 @@ class OutFrame:
     kind: str  # "estimate" or "status"
     wheel: str | None = None
     fields: EstimateFields | None = None  # what an estimate frame carries, for recordings
+
+
+class BatchError(Exception):
+    """A step failed in a run of several ticks (:meth:`Core.ticks`): the core is left
+    part way; the caller repeats the ticks one by one from its state before the run."""
+
+
+@dataclass(frozen=True)
+class TickOutput:
+    """One tick's frames, and what offline analysis keeps of it (:meth:`Core.ticks`)."""
+
+    t_ns: int
+    frames: list[OutFrame]
+    gates: dict[str, Gate]  # each wheel's first failing gate
+    inputs: dict[str, dict[str, float | None]] | None  # Core.wheel_inputs at the tick
+    status: StatusFields | None  # the status fields at the tick
+
+
+class _StatusInputs(NamedTuple):
+    all_open: bool
+    bus_states: tuple[BusState, ...]
+    rejected: int
+    missed: int
+    recording: RecordingState
 
 
 class Core:
@@ -128,6 +157,7 @@ class Core:
         self._received = 0  # its rows received so far
         self._rows: list[BusRows] = []
         self._cursor: list[tuple[int, int]] = []  # per bus: error and rejected rows reached
+        self._strict = False  # a run of several ticks: a failing step raises (Core.ticks)
 
     # -- events ---------------------------------------------------------------------------
     def frame(self, t_ns: int, bus: str, frame: Frame) -> None:
@@ -195,6 +225,14 @@ class Core:
         self._attach(frames)
         self.receive(len(frames))
 
+    def copy(self) -> Core:
+        """A deep copy, to repeat ticks from (:class:`BatchError`); what no event changes
+        is shared: the config, the decoders and the received batch with its samples."""
+        shared: list[object] = [self.config, self._batch, *self._rows, *self._decoders]
+        shared += [s.samples for states in self._states for s in states]
+        memo: dict[int, object] = {id(x): x for x in shared}
+        return copy.deepcopy(self, memo)
+
     def bus_opened(self, t_ns: int, bus: str) -> None:
         """The bus was (re)created: its inputs' deadlines count from now."""
         self._flush_buffer()
@@ -233,6 +271,105 @@ class Core:
     # -- the tick -------------------------------------------------------------------------
     def tick(self, t_ns: int, missed: int = 0) -> list[OutFrame]:
         """Process a tick at ``t_ns`` (``missed`` ticks were skipped before it)."""
+        return self.ticks([t_ns], missed=[missed])[0].frames
+
+    def ticks(
+        self,
+        times: Sequence[int],
+        rows: Sequence[int] | None = None,
+        missed: Sequence[int] | None = None,
+        *,
+        all_sent: bool = False,
+        keep: bool = False,
+    ) -> list[TickOutput]:
+        """Process consecutive ticks at ``times``, before each the batch's frames up to
+        ``rows[k]`` received (:meth:`receive`), ``missed[k]`` ticks skipped before it.
+
+        The stages run once over all the ticks: per tick the inputs' filters and the state
+        rule up to the estimator (deadlines, validity, start-up: :meth:`WheelProcessor.begin`);
+        per wheel over all its ticks the input chain and the noise estimate
+        (:meth:`WheelProcessor.estimator_inputs`); the estimator for every wheel and tick in
+        one call; then per tick the rest of the rule (gates, hysteresis, plausibility, hold)
+        and the frames. One tick is the service's tick (a failing step puts its wheel in
+        ERROR); with several, a failing step raises :class:`BatchError` (the caller repeats
+        them one by one from its state before). ``all_sent``: every frame is sent (the
+        counters advance after each tick; offline). ``keep``: each output also holds the
+        wheels' inputs, and the last two the status (offline analysis).
+        """
+        self._strict = len(times) > 1
+        try:
+            return self._ticks(times, rows, missed, all_sent, keep)
+        except Exception as err:
+            if self._strict:
+                raise BatchError(str(err)) from err
+            raise
+        finally:
+            self._strict = False
+
+    def _ticks(
+        self,
+        times: Sequence[int],
+        rows: Sequence[int] | None,
+        missed: Sequence[int] | None,
+        all_sent: bool,
+        keep: bool,
+    ) -> list[TickOutput]:
+        n = len(times)
+        begun: list[list[TickState | None]] = []
+        status_in: list[_StatusInputs] = []
+        inputs_at: list[dict[str, dict[str, float | None]] | None] = []
+        for k, t_ns in enumerate(times):
+            if rows is not None:
+                self.receive(rows[k])
+            begun.append(self._begin(t_ns, 0 if missed is None else missed[k]))
+            status_in.append(self._status_inputs())
+            inputs_at.append(self.wheel_inputs() if keep and n > 1 else None)
+        # per wheel over its ticks: the input chain, the noise estimate (vectorised)
+        xs: list[list[EstimatorInputs | None]] = [[None] * len(self.wheels) for _ in times]
+        for w, wheel in enumerate(self.wheels):
+            mine = [(k, b[w]) for k, b in enumerate(begun) if b[w] is not None]
+            states = [tick for _, tick in mine if tick is not None]
+            if not states:
+                continue
+            step = functools.partial(wheel.estimator_inputs, states)
+            got = self._guarded(wheel, states[0].t_ns, step)
+            if got is None:  # one tick (the service): the wheel failed
+                wheel.abandon(states[0])
+                begun[mine[0][0]][w] = None
+                continue
+            for (k, _), x in zip(mine, got, strict=True):
+                xs[k][w] = x
+        # the estimator for every wheel and tick with inputs, in one vectorised call
+        ready = [(k, w, x) for k, row in enumerate(xs) for w, x in enumerate(row) if x is not None]
+        estimates: dict[tuple[int, int], EstimateAt] = {}
+        try:
+            results = estimate_wheels(self.wheels[0].estimator, [x for _, _, x in ready])
+            estimates = {(k, w): e for (k, w, _), e in zip(ready, results, strict=True)}
+        except Exception:
+            if self._strict:
+                raise
+            log.exception("the estimator failed at t=%d ns", times[0])
+            for k, w, _ in ready:
+                tick = begun[k][w]
+                assert tick is not None
+                self.wheels[w].fail()
+                self.wheels[w].abandon(tick)
+                begun[k][w] = None
+        out = []
+        for k, t_ns in enumerate(times):
+            frames = self._finish(t_ns, begun[k], xs[k], estimates, k, status_in[k])
+            if all_sent:
+                for f in frames:
+                    self.send_result(t_ns, f.arbitration_id, True)
+            inputs = inputs_at[k] if n > 1 else self.wheel_inputs() if keep else None
+            status = self._status_from(status_in[k]) if keep and k >= n - 2 else None
+            gates = {w.config.position: w.report.gate for w in self.wheels}
+            out.append(TickOutput(t_ns, frames, gates, inputs, status))
+        return out
+
+    def _begin(self, t_ns: int, missed: int) -> list[TickState | None]:
+        """A tick's first stage: the inputs' filters, then each wheel's rule up to the
+        estimator (None: the wheel failed)."""
         self._flush_buffer()
         self.missed_ticks += missed
         send_fault = (
@@ -246,6 +383,8 @@ class Core:
                 state.flush_unfiltered()
             filtered = True
         except Exception:
+            if self._strict:
+                raise
             log.exception("input filters failed at t=%d ns", t_ns)
             filtered = False
         begun: list[TickState | None] = []
@@ -263,30 +402,33 @@ class Core:
             begun.append(
                 self._guarded(wheel, t_ns, functools.partial(wheel.begin, t_ns, bus_fault))
             )
-        # the estimator for every wheel with inputs, in one vectorised call
-        ready = [(k, b.inputs) for k, b in enumerate(begun) if b is not None and b.inputs]
-        estimates: dict[int, EstimateAt] = {}
-        try:
-            results = estimate_wheels(self.wheels[0].estimator, [x for _, x in ready])
-            estimates = {k: e for (k, _), e in zip(ready, results, strict=True)}
-        except Exception:
-            log.exception("the estimator failed at t=%d ns", t_ns)
-            for k, _ in ready:
-                self.wheels[k].fail()
-                begun[k] = None
+        return begun
+
+    def _finish(
+        self,
+        t_ns: int,
+        begun: list[TickState | None],
+        xs: list[EstimatorInputs | None],
+        estimates: dict[tuple[int, int], EstimateAt],
+        k: int,
+        status_in: _StatusInputs,
+    ) -> list[OutFrame]:
+        """A tick's last stage: each wheel's rest of the rule, the frames."""
         out = []
-        for k, wheel in enumerate(self.wheels):
+        for w, wheel in enumerate(self.wheels):
             fid = wheel.config.estimate_id
-            tick = begun[k]
+            tick = begun[w]
             fields = None
             if tick is not None:
-                finish = functools.partial(wheel.finish, tick, estimates.get(k))
+                finish = functools.partial(wheel.finish, tick, xs[w], estimates.get((k, w)))
                 fields = self._guarded(wheel, t_ns, finish)
             if fields is None:
                 fields = wheel.error_fields()
             try:
                 data = encode_estimate(fields, self.counters.get(fid, 0), wheel.config.data_id)
             except Exception:
+                if self._strict:
+                    raise
                 log.exception("wheel %s: encoding failed at t=%d ns", wheel.config.position, t_ns)
                 fields = wheel.error_fields()
                 data = encode_estimate(fields, self.counters.get(fid, 0), wheel.config.data_id)
@@ -298,7 +440,7 @@ class Core:
                 self._next_status_ns = t_ns + cycle
             fid = self.config.status_id
             data = encode_status(
-                self.status_fields(),
+                self._status_from(status_in),
                 self._status_page,
                 self.counters.get(fid, 0),
                 self.config.status_data_id,
@@ -307,13 +449,15 @@ class Core:
             out.append(OutFrame(fid, data, "status"))
         return out
 
-    @staticmethod
-    def _guarded(wheel: WheelProcessor, t_ns: int, step: Callable[[], T]) -> T | None:
+    def _guarded(self, wheel: WheelProcessor, t_ns: int, step: Callable[[], T]) -> T | None:
         """One step of a wheel's tick; an exception is logged and puts the wheel in ERROR
-        (section 3: the held value dropped, the filters restarted): None."""
+        (section 3: the held value dropped, the filters restarted): None. In a run of
+        several ticks it propagates (:meth:`ticks`)."""
         try:
             return step()
         except Exception:
+            if self._strict:
+                raise
             log.exception("wheel %s: processing failed at t=%d ns", wheel.config.position, t_ns)
             wheel.fail()
             return None
@@ -324,6 +468,21 @@ class Core:
         return {w.config.position: {r: w.latest(r) for r in roles} for w in self.wheels}
 
     def status_fields(self) -> StatusFields:
+        """The status frame's fields now."""
+        return self._status_from(self._status_inputs())
+
+    def _status_inputs(self) -> _StatusInputs:
+        """What the status takes of the buses and counters (the wheels: their reports)."""
+        rejected = sum(sum(screen.rejected.values()) for screen in self.screens.values())
+        return _StatusInputs(
+            all(self.bus_open.values()),
+            tuple(self.bus_state.values()),
+            rejected,
+            self.missed_ticks,
+            self.recording,
+        )
+
+    def _status_from(self, s: _StatusInputs) -> StatusFields:
         by_pos = {w.config.position: w.report for w in self.wheels}
 
         def per_wheel(attr: str, default: bool) -> tuple[bool, bool, bool, bool]:
@@ -331,7 +490,7 @@ class Core:
             return (vals[0], vals[1], vals[2], vals[3])
 
         gates = [by_pos[w].gate if w in by_pos else Gate.NONE for w in WHEELS]
-        if not all(self.bus_open.values()):
+        if not s.all_open:
             service = ServiceState.WAITING_FOR_BUS
         elif any(
             r.quality
@@ -343,23 +502,23 @@ class Core:
                 Quality.NOT_AVAILABLE,
             )
             for r in by_pos.values()
-        ) or self.recording in (RecordingState.STOPPED_DISK_FULL, RecordingState.STOPPED_ERROR):
+        ) or s.recording in (RecordingState.STOPPED_DISK_FULL, RecordingState.STOPPED_ERROR):
             service = ServiceState.DEGRADED
         else:
             service = ServiceState.RUNNING
         version = _version_numbers(__version__)
         return StatusFields(
             service=service,
-            recording=self.recording,
-            bus_states=tuple(self.bus_state.values()),
+            recording=s.recording,
+            bus_states=s.bus_states,
             healthy_wft=per_wheel("healthy_wft", False),
             healthy_slip=per_wheel("healthy_slip", False),
             nominal_pressure=per_wheel("nominal_pressure", False),
             nominal_camber=per_wheel("nominal_camber", False),
             version=version,
             first_failing_gate=(gates[0], gates[1], gates[2], gates[3]),
-            rejected_frames=sum(self.rejected.values()),
-            missed_ticks=self.missed_ticks,
+            rejected_frames=s.rejected,
+            missed_ticks=s.missed,
         )
 
 

@@ -5,6 +5,7 @@ after the CRC. Saturation happens before encoding, so no value can become a rese
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from enum import Enum
@@ -53,6 +54,7 @@ def _raw(value: Field, lsb: float, offset: float, top: int, bits: int, *, up: bo
     return min(max(raw, 0), top)
 
 
+@functools.lru_cache(maxsize=4096)
 def estimate_payload(fields: EstimateFields) -> int:
     """Bits 16-63 of the estimate frame as an integer (section 3 table)."""
     mu = _raw(fields.mu, 0.001, 0.0, 2000, 11)
@@ -71,7 +73,14 @@ def estimate_payload(fields: EstimateFields) -> int:
 
 def encode_estimate(fields: EstimateFields, counter: int, data_id: int) -> bytes:
     """The 8 protected bytes of an estimate frame (profile 11, nibble mode)."""
-    return protect(estimate_payload(fields).to_bytes(8, "little"), data_id, counter, E2EMode.NIBBLE)
+    return _protected(estimate_payload(fields), data_id, counter)
+
+
+@functools.lru_cache(maxsize=4096)
+def _protected(payload: int, data_id: int, counter: int) -> bytes:
+    """The payload's bytes protected; cached, like :func:`estimate_payload`: a held or
+    unavailable estimate repeats its frame every counter cycle."""
+    return protect(payload.to_bytes(8, "little"), data_id, counter, E2EMode.NIBBLE)
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,7 @@ from bisect import bisect_left
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numpy.typing import NDArray
 
 from tiremu.daemon.config import NOISE_PRIOR, GateConfig, InputConfig, ServiceConfig, WheelConfig
 from tiremu.daemon.frames import Code, EstimateFields
@@ -38,6 +39,9 @@ log = logging.getLogger("tiremu.core")
 # with the residual that always passes (N, Nm, deg): below the noise a good sensor has after
 # the filter, so that on real signals their own noise sets the threshold.
 SETTLING_FLOORS = {"fy": 1.0, "fz": 1.0, "mz": 0.01, "alpha": 0.005}
+_CHAIN_ROLES = ("fx", "fy", "fz", "mx", "my", "mz")
+_ESTIMATOR_ROLES = (*_CHAIN_ROLES, "speed", "alpha")  # RawInputs' values, in its order
+FloatArray = NDArray[np.float64]
 
 
 @functools.lru_cache(maxsize=256)
@@ -119,12 +123,17 @@ class InputState:
         self.last_ok_ns: int | None = None  # receive time of the last valid sample
         self.deadline_ref_ns = start_ns
         self.timeout_ns = round(self.config.timeout_s * NS)
-        self.value: np.ndarray | None = None
+        self.value: list[float] | None = None  # per role, the value the tick takes
         self.value_t_ns = 0
         # the transient gate (docs/excitation.md): whether each filtered role has settled
         self.settled: np.ndarray | None = None
         self._settling_index = [k for k, r in enumerate(self.roles) if r in SETTLING_FLOORS]
         self._member = -1 if group is None else group.join(self)
+
+    @property
+    def samples(self) -> InputSamples:
+        """The attached batch's samples (never changed once attached)."""
+        return self._s
 
     @staticmethod
     def is_slow(roles: tuple[str, ...]) -> bool:
@@ -216,7 +225,7 @@ class InputState:
 
     def take(self, value: np.ndarray, settled: np.ndarray | None) -> None:
         """The (filtered) value at the last pending sample: the pending samples are taken."""
-        self.value = value
+        self.value = value.tolist()
         self.settled = settled
         self.value_t_ns = int(self._s.t_ns[self._e - 1])
         self._c = self._e
@@ -266,18 +275,41 @@ class EstimateAt:
 
 
 @dataclass(frozen=True)
+class RawInputs:
+    """One wheel's filtered role values at a tick, before the input chain (transducer axes
+    after the axis map); pressure and camber None when their input has no value."""
+
+    fx: float
+    fy: float
+    fz: float
+    mx: float
+    my: float
+    mz: float
+    speed: float
+    alpha: float
+    pressure: float | None
+    camber: float | None
+
+
+@dataclass(frozen=True)
 class TickState:
-    """What :meth:`WheelProcessor.begin` found, for :meth:`WheelProcessor.finish`."""
+    """What :meth:`WheelProcessor.begin` found, for :meth:`WheelProcessor.finish`: what the
+    rest of the rule reads of the inputs is taken here, so that the inputs may move on to
+    later ticks before this one is finished (Core.ticks)."""
 
     t_ns: int
     bus_fault: bool
-    invalid: set[int]  # id() of the inputs with an invalid sample since the last tick
-    healthy: set[int]  # id() of the inputs neither timed out nor invalid
     req_timeout: bool
     req_invalid: bool
+    initialised: bool
     pressure: float | None
     camber: float | None
-    inputs: EstimatorInputs | None  # None: no estimate this tick
+    raw: RawInputs | None  # None: no estimate this tick
+    t_info_ns: int  # the oldest required sample time minus the filter's group delay
+    settled: bool  # the transient gate's inputs
+    slip: float | Code  # the slip-angle field
+    healthy_wft: bool
+    healthy_slip: bool
 
 
 def estimate_wheels(config: EstimatorConfig, inputs: list[EstimatorInputs]) -> list[EstimateAt]:
@@ -364,6 +396,7 @@ class WheelProcessor:
         self.report = WheelReport(Quality.INITIALISING, Gate.NONE, False, False, True, True)
         self._wft = [i for i in inputs if set(i.roles) & {"fx", "fy", "fz", "mx", "my", "mz"}]
         self._slip = [i for i in inputs if set(i.roles) & {"alpha", "speed"}]
+        self._slip_angle_input = next((i for i in self._slip if "alpha" in i.roles), None)
         # role -> the inputs that carry it, in config order, with its column
         self._sources: dict[str, list[tuple[InputState, int]]] = {}
         for i in inputs:
@@ -374,18 +407,26 @@ class WheelProcessor:
         """The latest filtered value of a role, None when its input has none (timed out)."""
         for i, column in self._sources.get(role, ()):
             if i.value is not None:
-                return float(i.value[column])
+                return i.value[column]
         return None
 
     def fail(self) -> None:
         """This tick's processing failed (section 3): ERROR, the held value dropped and the
         filters restarted."""
-        self.held = None
+        self.fail_inputs()
+        self.fail_outputs()
+
+    def fail_inputs(self) -> None:
+        """The inputs' part of :meth:`fail`: the filters restart."""
         for i in self.inputs:
             i.drop_pending()
             i.restart()
             i.invalid_since_tick = False
         self.noise.gap()  # the filters restart: no difference spans the restart
+
+    def fail_outputs(self) -> None:
+        """The outputs' part of :meth:`fail`: ERROR, the held value dropped."""
+        self.held = None
         self.report = WheelReport(Quality.ERROR, Gate.NONE, False, False, False, False)
 
     def error_fields(self) -> EstimateFields:
@@ -393,7 +434,7 @@ class WheelProcessor:
 
     def begin(self, t_ns: int, bus_fault: bool) -> TickState:
         """The state rule at ``t_ns`` up to the estimator: deadlines, validity, start-up and
-        the estimator's inputs; the inputs' samples are already filtered (Core.tick)."""
+        the filtered role values; the inputs' samples are already filtered (Core.ticks)."""
         timed_out = {id(i) for i in self.inputs if i.timed_out(t_ns)}
         invalid = {id(i) for i in self.inputs if i.invalid_since_tick}
         for i in self.inputs:
@@ -401,10 +442,9 @@ class WheelProcessor:
         req_timeout = any(id(i) in timed_out for i in self.required)
         req_invalid = any(id(i) in invalid for i in self.required)
         if req_timeout:
-            # section 3: filters restart and the slip-angle hysteresis resets
+            # section 3: filters restart (the slip-angle hysteresis resets in finish)
             for i in self.inputs:
                 i.restart()
-            self.alpha_passed = False
         for i in self.inputs:
             if id(i) in timed_out and not i.config.required:
                 i.value = None  # optional inputs fall back to their nominal value
@@ -418,31 +458,60 @@ class WheelProcessor:
                     self.initialised = True
             else:
                 self.healthy_since_ns = None
-        pressure = self.latest("pressure")
-        self.finding = Finding.NOT_EVALUABLE
+        pressure, camber = self.latest("pressure"), self.latest("camber")
+        raw = self._raw_inputs(pressure, camber) if all_healthy else None
+        slip_input = self._slip_angle_input
+        slip: float | Code = Code.NOT_AVAILABLE
+        if slip_input is not None and id(slip_input) in invalid:
+            slip = Code.ERROR
+        elif slip_input is not None and id(slip_input) in healthy and slip_input.value is not None:
+            slip = slip_input.value[slip_input.roles.index("alpha")]
         return TickState(
             t_ns,
             bus_fault,
-            invalid,
-            healthy,
             req_timeout,
             req_invalid,
+            self.initialised,
             pressure,
-            self.latest("camber"),
-            self._estimator_inputs(t_ns, pressure) if all_healthy else None,
+            camber,
+            raw,
+            min(i.value_t_ns for i in self.required) - self.group_delay_ns,
+            raw is not None and self._settled(),
+            slip,
+            all(id(i) in healthy for i in self._wft),
+            all(id(i) in healthy for i in self._slip),
         )
 
-    def finish(self, tick: TickState, e: EstimateAt | None) -> EstimateFields:
-        """The rest of the rule, given this wheel's estimate (None when it has no inputs)."""
+    def _raw_inputs(self, pressure: float | None, camber: float | None) -> RawInputs | None:
+        """This tick's filtered role values, None while a role has no value."""
+        found = [self.latest(r) for r in _ESTIMATOR_ROLES]
+        values = [v for v in found if v is not None]
+        if len(values) < len(found):
+            return None
+        fx, fy, fz, mx, my, mz, speed, alpha = values
+        return RawInputs(fx, fy, fz, mx, my, mz, speed, alpha, pressure, camber)
+
+    def abandon(self, tick: TickState) -> None:
+        """A begun tick that is not finished (a later step failed): what :meth:`finish`
+        would have taken of it, the slip-angle hysteresis reset on a timeout."""
+        if tick.req_timeout:
+            self.alpha_passed = False
+
+    def finish(
+        self, tick: TickState, x: EstimatorInputs | None, e: EstimateAt | None
+    ) -> EstimateFields:
+        """The rest of the rule, given this wheel's estimator inputs and estimate (None when
+        it has none)."""
         t_ns = tick.t_ns
-        fresh, gate = (None, Gate.NONE) if e is None else self._judged(tick, e)
+        self.abandon(tick)
+        self.finding = Finding.NOT_EVALUABLE
+        fresh, gate = (None, Gate.NONE) if x is None or e is None else self._judged(tick, x, e)
         fresh, gate = self._plausible(t_ns, fresh, gate)
         confirmed = self.plausibility.state is State.CONFIRMED
-        invalid, healthy = tick.invalid, tick.healthy
 
         if tick.bus_fault:
             quality = Quality.BUS_FAULT
-        elif not self.initialised:
+        elif not tick.initialised:
             quality = Quality.INITIALISING
         elif tick.req_invalid or confirmed or (fresh is not None and fresh[0] == "invalid"):
             quality = Quality.HELD_INPUT_INVALID
@@ -453,18 +522,12 @@ class WheelProcessor:
         else:
             quality = Quality.HELD_LOW_EXCITATION
 
-        slip_input = next((i for i in self._slip if "alpha" in i.roles), None)
-        slip: float | Code = Code.NOT_AVAILABLE
-        if slip_input is not None and id(slip_input) in invalid:
-            slip = Code.ERROR
-        elif slip_input is not None and id(slip_input) in healthy and slip_input.value is not None:
-            slip = float(slip_input.value[slip_input.roles.index("alpha")])
-
+        slip = tick.slip
         self.report = WheelReport(
             quality,
             gate,
-            all(id(i) in healthy for i in self._wft),
-            all(id(i) in healthy for i in self._slip),
+            tick.healthy_wft,
+            tick.healthy_slip,
             tick.pressure is None,
             tick.camber is None,
         )
@@ -495,42 +558,60 @@ class WheelProcessor:
         age = (t_ns - held.t_info_ns) / NS
         return EstimateFields(held.mu, quality, held.mu_std, age, slip, held.lower_bound)
 
-    def _estimator_inputs(self, t_ns: int, pressure: float | None) -> EstimatorInputs | None:
-        """This tick's contact-frame inputs of the estimator, None while a role has no value."""
-        names = ("fx", "fy", "fz", "mx", "my", "mz", "speed", "alpha")
-        found = [self.latest(r) for r in names]
-        values = [v for v in found if v is not None]
-        if len(values) < len(found):
-            return None
-        fx, fy, fz, mx, my, mz, speed, alpha = values
+    def estimator_inputs(self, ticks: list[TickState]) -> list[EstimatorInputs | None]:
+        """The contact-frame estimator inputs of each begun tick (None: no estimate), in
+        tick order: the input chain, the combined-slip correction and the contact length
+        in one array call over the ticks, then the noise estimate tick by tick."""
+        out: list[EstimatorInputs | None] = [None] * len(ticks)
+        which = [k for k, tick in enumerate(ticks) if tick.raw is not None]
+        if not which:
+            return out
+        raw = [r for r in (ticks[k].raw for k in which) if r is not None]
+        col = {r: np.array([getattr(x, r) for x in raw]) for r in _ESTIMATOR_ROLES}
+        fx, fy, fz, mz = col["fx"], col["fy"], col["fz"], col["mz"]
         if self.chain is not None:
             # the input chain (docs/input-chain.md): hub, transducer axes -> contact, road axes
-            camber = self.latest("camber")
-            c = self.chain.to_contact(
-                {"fx": fx, "fy": fy, "fz": fz, "mx": mx, "my": my, "mz": mz}, camber_deg=camber
-            )
-            fx, fy, fz, mz = (float(c[k]) for k in ("fx", "fy", "fz", "mz"))
+            cambers = [x.camber for x in raw]
+            camber = None
+            if any(c is not None for c in cambers):
+                static = self.chain.camber_deg
+                camber = np.array([static if c is None else c for c in cambers])
+            c = self.chain.to_contact({r: col[r] for r in _CHAIN_ROLES}, camber_deg=camber)
+            fx, fy, fz, mz = (np.asarray(c[k], dtype=np.float64) for k in ("fx", "fy", "fz", "mz"))
+        pressures = [x.pressure for x in raw]
         if self.config.combined_slip:
-            mz = self._pure_slip_moment(mz, fx, fy, pressure)
-        a = self._contact_half_length(pressure, fz)
-        noise = self._input_noise(t_ns, fy, mz, fz)
-        return EstimatorInputs(
-            fx, fy, fz, mz, speed, alpha, a, self.estimator.noise if noise is None else noise
-        )
+            mz = self._pure_slip_moment(mz, fx, fy, pressures)
+        a = self._contact_half_length(pressures, fz).tolist()
+        fxs, fys, fzs, mzs = fx.tolist(), fy.tolist(), fz.tolist(), mz.tolist()
+        for j, k in enumerate(which):
+            x = raw[j]
+            noise = self._input_noise(ticks[k].t_ns, fys[j], mzs[j], fzs[j])
+            out[k] = EstimatorInputs(
+                fxs[j],
+                fys[j],
+                fzs[j],
+                mzs[j],
+                x.speed,
+                x.alpha,
+                a[j],
+                self.estimator.noise if noise is None else noise,
+            )
+        return out
 
-    def _judged(self, tick: TickState, e: EstimateAt) -> tuple[tuple[str, float, float, int], Gate]:
+    def _judged(
+        self, tick: TickState, x: EstimatorInputs, e: EstimateAt
+    ) -> tuple[tuple[str, float, float, int], Gate]:
         """(kind, mu, mu_std, t_info) of this tick's estimate, and the first failing gate."""
-        x = tick.inputs
-        assert x is not None
         self.finding = judge(
             TickInputs(x.fx, x.fy, x.fz, x.mz, x.alpha, x.a, x.noise.mz), self.plausibility.config
         )
         mu, mu_std = e.mu, e.mu_std
-        t_oldest = min(i.value_t_ns for i in self.required)
-        t_info = t_oldest - self.group_delay_ns
+        t_info = tick.t_info_ns
         if e.status is Status.INVALID_INPUT:
             return ("invalid", mu, mu_std, t_info), Gate.NONE
-        gate = self._first_failing_gate(x.fx, x.fy, x.fz, x.speed, x.alpha, e.x_pa, mu, mu_std)
+        gate = self._first_failing_gate(
+            x.fx, x.fy, x.fz, x.speed, x.alpha, e.x_pa, mu, mu_std, tick.settled
+        )
         # FULL_SLIDING: every gate but conditioning and mu_std passes (section 3)
         sliding_gates_pass = gate in (Gate.NONE, Gate.CONDITIONING, Gate.MU_STD)
         if e.status is Status.FULL_SLIDING and sliding_gates_pass and mu <= self.gates.mu_max:
@@ -579,29 +660,31 @@ class WheelProcessor:
             self._noise_of = (cov, SensorNoise.from_covariance(cov, self.service.noise))
         return self._noise_of[1]
 
-    def _pure_slip_moment(self, mz: float, fx: float, fy: float, pressure: float | None) -> float:
+    def _pure_slip_moment(
+        self, mz: FloatArray, fx: FloatArray, fy: FloatArray, pressure: list[float | None]
+    ) -> FloatArray:
         """Mz without the moment of Fx at the carcass offset Fy/KCL(P), at the contact centre
         in road axes, after the input chain's d*Fx step (docs/combined-slip.md; eq 5)."""
         c = self.config
-        p = c.nominal_pressure_bar if pressure is None else min(max(pressure, 0.5), 6.0)
-        kcl = carcass_lateral_stiffness(p, c.kcl_slope, c.kcl_offset)  # > 0 on 0.5..6 bar
-        return float(pure_slip_moment(mz, fx, fy, kcl))
+        p = [c.nominal_pressure_bar if x is None else min(max(x, 0.5), 6.0) for x in pressure]
+        kcl = carcass_lateral_stiffness(np.array(p), c.kcl_slope, c.kcl_offset)  # > 0 on 0.5..6
+        return pure_slip_moment(mz, fx, fy, kcl)
 
-    def _contact_half_length(self, pressure: float | None, fz: float) -> float:
+    def _contact_half_length(self, pressure: list[float | None], fz: FloatArray) -> FloatArray:
         """a [m] at the load: Table 1 (docs/model.md 2.10) at the pressure and wear, moved to
         the load by estimator.contact_load (its uncertainty is model error, not in mu_std)."""
         c = self.config.contact
         if c.source == "fixed":
             assert c.fixed_m is not None
-            a_ref = c.fixed_m
+            a_ref = np.full(fz.shape, c.fixed_m)
         else:
-            p = self.config.nominal_pressure_bar if pressure is None else pressure
+            p = [self.config.nominal_pressure_bar if x is None else x for x in pressure]
             if not c.extrapolate:
-                p = min(max(p, 2.0), 2.8)  # outside Table 1 the nearest row (config: extrapolate)
-            a_ref = _table1(p, c.wear, c.extrapolate)
+                p = [min(max(x, 2.0), 2.8) for x in p]  # outside Table 1 the nearest row
+            a_ref = np.array([_table1(x, c.wear, c.extrapolate) for x in p])
         if c.load_model.law == "fixed":
             return a_ref
-        return float(half_length_at_load(a_ref, max(fz, 1.0), c.load_model))
+        return half_length_at_load(a_ref, np.maximum(fz, 1.0), c.load_model)
 
     def _settled(self) -> bool:
         """Every role the estimate is built from has settled (the transient gate)."""
@@ -617,6 +700,7 @@ class WheelProcessor:
         x_pa: float,
         mu: float,
         mu_std: float,
+        settled: bool,
     ) -> Gate:
         """The gates of section 3 in their order; the slip-angle gate has hysteresis."""
         g = self.gates
@@ -630,7 +714,7 @@ class WheelProcessor:
             (Gate.FX, abs(fx) <= g.fx_max * fz and abs(fx) <= g.fx_rel * mu_hat * fz),
             (Gate.FY, abs(fy) >= g.fy_min * fz),
             (Gate.SLIP_ANGLE, self.alpha_passed),
-            (Gate.TRANSIENT, self._settled()),
+            (Gate.TRANSIENT, settled),
             (Gate.CONDITIONING, x_pa <= g.x_max),
             (Gate.MU_STD, math.isfinite(mu_std) and mu_std <= g.std_max),
             (Gate.MU_MAX, math.isfinite(mu) and mu <= g.mu_max),

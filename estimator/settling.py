@@ -77,6 +77,7 @@ class SettlingGroup:
         self._columns: list[NDArray[np.intp]] = []
         self._n_raw: list[int] = []  # samples seen since the member's start (0: not started)
         self._n_res: list[int] = []  # residuals seen since then
+        self._layouts: dict[tuple[int, ...], tuple[NDArray[np.intp], list[int]]] = {}
 
     def add(self, floor: ArrayLike) -> int:
         """A new member, one column per entry of ``floor`` (the residual that always passes,
@@ -108,17 +109,24 @@ class SettlingGroup:
         each of its signals has settled at that sample."""
         w, history = self.window, self._history
         members = list(blocks)
-        for m in members:  # the raw windows
+        by_tail: dict[int, list[int]] = {}  # the raw windows, one write per tail length
+        for m in members:
             raw = blocks[m][0]
-            cols, n = self._columns[m], raw.shape[0]
             if self._n_raw[m] == 0:  # the filter's start: the past equals the first sample
+                cols = self._columns[m]
                 self._raw[:, cols] = raw[0]
                 self._n_raw[m] = w
                 self._passed[cols] = self.hold
-            tail = raw[-w:]
-            first = self._n_raw[m] + n - tail.shape[0]
-            self._raw[(np.arange(first, first + tail.shape[0]) % w)[:, None], cols] = tail
-            self._n_raw[m] += n
+            by_tail.setdefault(min(raw.shape[0], w), []).append(m)
+        for length, group in by_tail.items():
+            firsts = [self._n_raw[m] + blocks[m][0].shape[0] - length for m in group]
+            ring_rows = (np.array(firsts)[:, None] + np.arange(length)) % w  # (members, tail)
+            widths = [self._columns[m].size for m in group]
+            cols = np.concatenate([self._columns[m] for m in group])
+            tails = np.concatenate([blocks[m][0][-w:] for m in group], axis=1)
+            self._raw[np.repeat(ring_rows, widths, axis=0).T, cols] = tails
+            for m in group:
+                self._n_raw[m] += blocks[m][0].shape[0]
         # the robust scale from each member's past residuals, one call per residual count
         due: dict[int, list[int]] = {}
         for m in members:
@@ -131,9 +139,14 @@ class SettlingGroup:
             self._scale[cols] = MAD_TO_SIGMA * np.median(
                 np.abs(past - np.median(past, axis=0)), axis=0
             )
-        cols = np.concatenate([self._columns[m] for m in members])
+        key = tuple(members)
+        layout = self._layouts.get(key)
+        if layout is None:  # the members of a tick repeat from tick to tick: cached
+            widths = [self._columns[m].size for m in members]
+            layout = (np.concatenate([self._columns[m] for m in members]), widths)
+            self._layouts[key] = layout
+        cols, widths = layout
         y = np.concatenate([blocks[m][1] for m in members])
-        widths = [self._columns[m].size for m in members]
         n = np.repeat([blocks[m][0].shape[0] for m in members], widths)
         r = y - self._raw[:, cols].mean(axis=0)
         rows = np.repeat([self._n_res[m] % history for m in members], widths)
@@ -146,8 +159,7 @@ class SettlingGroup:
         self._passed[cols] = passed
         settled = passed >= self.hold
         out, start = {}, 0
-        for m in members:
-            width = self._columns[m].size
+        for m, width in zip(members, widths, strict=True):
             out[m] = settled[start : start + width]
             start += width
         return out

@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 
 from tiremu.daemon import mcap_format as fmt
 from tiremu.daemon.config import ServiceConfig, load_databases
-from tiremu.daemon.core import SEND_FAULT_S, Core, OutFrame
+from tiremu.daemon.core import SEND_FAULT_S, BatchError, Core, OutFrame, TickOutput
 from tiremu.daemon.samples import FrameBatch
 from tiremu.dbc.e2e import COUNTER_MAX
 from tiremu.replay.io.frames import FrameArray, LogFrame, message_arrays
@@ -77,13 +77,13 @@ class OfflineResult:
         return self.dropped_records == 0 and self.unknown_bus_frames == 0
 
 
-def _collect(result: OfflineResult, t_ns: int, out: list[OutFrame], core: Core) -> None:
-    result.inputs.append((t_ns, core.wheel_inputs()))
-    gates = {w.config.position: w.report.gate.name for w in core.wheels}
-    for f in out:
+def _collect(result: OfflineResult, tick: TickOutput) -> None:
+    assert tick.inputs is not None
+    result.inputs.append((tick.t_ns, tick.inputs))
+    for f in tick.frames:
         if f.fields is not None and f.wheel is not None:
             record = fmt.estimate_record(f.fields)
-            result.rows.append(EstimateRow(t_ns, f.wheel, record, gates[f.wheel]))
+            result.rows.append(EstimateRow(tick.t_ns, f.wheel, record, tick.gates[f.wheel].name))
 
 
 def replay_recording(records: Iterable[Record], config: ServiceConfig) -> OfflineResult:
@@ -119,9 +119,10 @@ def replay_recording(records: Iterable[Record], config: ServiceConfig) -> Offlin
             else:
                 result.unknown_bus_frames += 1
         elif rec.topic == fmt.TICK_TOPIC:
-            pending = core.tick(t, int(data.get("missed", 0)))
+            (tick,) = core.ticks([t], missed=[int(data.get("missed", 0))], keep=True)
+            pending = list(tick.frames)
             result.ticks += 1
-            _collect(result, t, pending, core)
+            _collect(result, tick)
         elif rec.topic == fmt.EVENTS_TOPIC:
             if data.get("kind") == fmt.RECORDING_DROPS:
                 result.dropped_records += int(data.get("count", 0))
@@ -230,9 +231,11 @@ def replay_arrays(
 ) -> tuple[OfflineResult, Checkpoint | None]:
     """:func:`replay_segment` for frames as columns (a log read by replay.io.iter_log_arrays):
     each part is one batch of the core (daemon.samples), screened, decoded and filtered in
-    a few array calls, then received tick by tick. The ticks and the frames each tick sees
-    are those of feeding the frames one by one: a tick runs before a frame whose time is
-    later than it, so a tick sees the frames up to the first one after it (in log order)."""
+    a few array calls, and its ticks run in runs of up to :data:`RUN_TICKS` (Core.ticks).
+    The ticks and the frames each tick sees are those of feeding the frames one by one: a
+    tick runs before a frame whose time is later than it, so a tick sees the frames whose
+    times (running maximum) are not later than it. Ticks that may be skipped as repeated
+    output in a gap (module docstring) run one at a time."""
     state = copy.deepcopy(start)
     result = OfflineResult()
     tick_ns = round(config.tick_s * NS)
@@ -252,23 +255,91 @@ def replay_arrays(
             state = Checkpoint(core, t0 + tick_ns, gap)
         state.core.batch(_batch(part, t, buses))
         latest = np.maximum.accumulate(t)
-        i = 0
-        while i < n:
-            t_i = int(latest[i])  # the first frame after the last tick: its own time
-            while t_i > state.next_tick_ns:
-                state.next_tick_ns += _skip(state.gap, state.next_tick_ns, t_i, tick_ns, result)
-                if t_i > state.next_tick_ns:
-                    _tick(state.core, state.next_tick_ns, result, state.gap)
-                    state.next_tick_ns += tick_ns
-            end = int(np.searchsorted(latest, state.next_tick_ns, side="right"))
-            state.core.receive(end)
-            state.gap.last_frame_ns = max(state.gap.last_frame_ns, int(latest[end - 1]))
-            state.gap.repeated = False
-            state.gap.last_output = None
-            result.frames += end - i
-            state.frames += end - i
-            i = end
+        _run_part(state, latest, tick_ns, result)
+        result.frames += n
+        state.frames += n
     return result, state
+
+
+RUN_TICKS = 4096  # ticks per call of Core.ticks (bounds the memory of a run)
+
+
+def _run_part(state: Checkpoint, latest: NDArray[np.int64], tick_ns: int, r: OfflineResult) -> None:
+    """The ticks before the part's last frame (``latest``: the running maximum of its
+    frame times), then the rest of its frames received."""
+    gap, last = state.gap, int(latest[-1])
+    received = 0
+    while state.next_tick_ns < last:
+        count = min(RUN_TICKS, -(-(last - state.next_tick_ns) // tick_ns))
+        times = state.next_tick_ns + tick_ns * np.arange(count, dtype=np.int64)
+        rows = np.searchsorted(latest, times, side="right")
+        seen = np.where(rows > 0, latest[np.maximum(rows - 1, 0)], gap.last_frame_ns)
+        in_gap = times - np.maximum(seen, gap.last_frame_ns) > gap.steady_ns
+        run = int(np.argmax(in_gap)) if in_gap.any() else count
+        if run:  # no tick of the run can be skipped (_skip needs a gap of steady_ns)
+            _run(state, times[:run].tolist(), rows[:run].tolist(), received, latest, r)
+            received = int(rows[run - 1])
+            state.next_tick_ns = int(times[run - 1]) + tick_ns
+            continue
+        # a tick in a gap: received up to it, then maybe skipped (the frame after it exists)
+        received = _receive(state, int(rows[0]), received, latest)
+        t_next = int(latest[received])
+        state.next_tick_ns += _skip(gap, state.next_tick_ns, t_next, tick_ns, r)
+        if t_next > state.next_tick_ns:
+            _run(state, [state.next_tick_ns], [received], received, latest, r)
+            state.next_tick_ns += tick_ns
+    _receive(state, len(latest), received, latest)
+
+
+def _receive(state: Checkpoint, row: int, received: int, latest: NDArray[np.int64]) -> int:
+    """The part's frames before ``row`` arrive (a new frame ends repeated output)."""
+    if row > received:
+        state.core.receive(row)
+        state.gap.last_frame_ns = max(state.gap.last_frame_ns, int(latest[row - 1]))
+        state.gap.repeated = False
+        state.gap.last_output = None
+    return row
+
+
+def _run(
+    state: Checkpoint,
+    times: list[int],
+    rows: list[int] | None,
+    received: int,
+    latest: NDArray[np.int64],
+    result: OfflineResult,
+) -> None:
+    """Ticks at ``times``, each after the part's frames before ``rows[k]`` (None: no more
+    frames); every frame sent. A run that fails part way (Core.BatchError) is repeated
+    tick by tick from a copy."""
+    saved = state.core.copy() if len(times) > 1 else None
+    try:
+        outs = state.core.ticks(times, rows, all_sent=True, keep=True)
+    except BatchError:
+        assert saved is not None and rows is not None
+        state.core = saved
+        for t, row in zip(times, rows, strict=True):
+            received = _receive(state, row, received, latest)
+            _run(state, [t], [row], received, latest, result)
+        return
+    gap = state.gap
+    rows = rows or [received] * len(times)
+    if rows[0] > received:
+        gap.last_output = None
+    if rows[-1]:
+        gap.last_frame_ns = max(gap.last_frame_ns, int(latest[rows[-1] - 1]))
+    for out in outs:
+        result.ticks += 1
+        for f in out.frames:
+            result.sent.append((f.arbitration_id, f.data))
+            if f.kind == "status":
+                gap.last_status_ns = out.t_ns
+        _collect(result, out)
+    # repeated output: the last two ticks' outputs, with no frame between them
+    keys = [(tuple(f.fields for f in o.frames if f.kind == "estimate"), o.status) for o in outs]
+    before = gap.last_output if len(outs) == 1 else keys[-2] if rows[-2] == rows[-1] else None
+    gap.repeated = keys[-1] == before
+    gap.last_output = keys[-1]
 
 
 def _batch(part: FrameArray, t_ns: NDArray[np.int64], buses: list[str]) -> FrameBatch:
@@ -291,7 +362,7 @@ def _batch(part: FrameArray, t_ns: NDArray[np.int64], buses: list[str]) -> Frame
 def finish(result: OfflineResult, state: Checkpoint | None) -> None:
     """The end of the log after its last segment: the final tick, into ``result``."""
     if state is not None:
-        _tick(state.core, state.next_tick_ns, result, state.gap)
+        _run(state, [state.next_tick_ns], None, 0, np.zeros(0, np.int64), result)
 
 
 def _skip(gap: _Gap, next_tick: int, t: int, tick_ns: int, result: OfflineResult) -> int:
@@ -315,17 +386,3 @@ def _skip(gap: _Gap, next_tick: int, t: int, tick_ns: int, result: OfflineResult
     result.skipped_ticks += periods * gap.period
     result.gaps += 1
     return int(periods * span)
-
-
-def _tick(core: Core, t: int, result: OfflineResult, gap: _Gap) -> None:
-    out = core.tick(t)
-    result.ticks += 1
-    for f in out:
-        core.send_result(t, f.arbitration_id, True)
-        result.sent.append((f.arbitration_id, f.data))
-        if f.kind == "status":
-            gap.last_status_ns = t
-    _collect(result, t, out, core)
-    output = (tuple(f.fields for f in out if f.kind == "estimate"), core.status_fields())
-    gap.repeated = output == gap.last_output
-    gap.last_output = output

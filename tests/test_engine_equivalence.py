@@ -23,15 +23,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tests.brush_frames import Point, wheel_frames
-from tests.daemon_configs import write_config
+from tests.daemon_configs import config_text, write_config
+from tests.test_daemon_chain import CALIBRATION
 from tiremu.daemon.config import ServiceConfig, load_config, load_databases
 from tiremu.daemon.core import Core
 from tiremu.daemon.samples import FrameBatch
+from tiremu.daemon.wheel import TickState, WheelProcessor
 from tiremu.dbc import WHEELS
 from tiremu.replay.io.frames import FrameArray, LogFrame
 from tiremu.replay.offline import replay_arrays
 
 MS = 1_000_000
+NS = 1_000_000_000
 STEP = 2 * MS
 TICK = 10 * MS
 
@@ -227,6 +230,19 @@ def test_chunks_of_any_size_give_the_frames_of_the_service(
     _assert_same(reference, chunked(config, evs, sizes))
 
 
+def _steady(seconds: float, wheels: tuple[str, ...], seed: int) -> list[LogFrame]:
+    """A drive without faults on the reference schedule, the load slightly noisy: long
+    enough for the online noise estimate (about a second of ticks) to take over."""
+    rnd = random.Random(seed)
+    out = []
+    for k in range(1, round(seconds * NS / STEP) + 1):
+        t = k * STEP
+        for w in wheels:
+            p = Point(3.0 + 0.5 * math.sin(0.002 * k), 0.9, fz=4000.0 + 50.0 * rnd.random())
+            out += [LogFrame(t / NS, "meas", f) for f in wheel_frames(w, p, t / NS)]
+    return out
+
+
 def _log(evs: list[Event]) -> list[LogFrame]:
     return [LogFrame(ev.t_ns / 1e9, "meas", ev.frame) for ev in evs if ev.frame is not None]
 
@@ -256,5 +272,56 @@ def test_a_log_in_parts_of_any_size_gives_the_same_estimates(
     assert one.sent == many.sent
     assert [(r.t_ns, r.wheel, r.fields, r.gate) for r in one.rows] == [
         (r.t_ns, r.wheel, r.fields, r.gate) for r in many.rows
+    ]
+    assert one.inputs == many.inputs
+
+
+def test_a_step_failing_in_a_run_of_ticks_gives_the_service_frames(tmp_path, monkeypatch) -> None:
+    """A wheel's step that raises at one tick puts that wheel in ERROR for that tick in the
+    service; in a run of many ticks (Core.ticks) the run is repeated tick by tick from a
+    copy, so the log in one part gives the frames of the log fed frame by frame."""
+    config = _config(tmp_path, WHEELS)
+    evs = events(7, WHEELS)
+    frames = _log(evs)
+    fail_at = round(frames[0].t_s * 1e9) + 40 * round(config.tick_s * 1e9)
+    finish = WheelProcessor.finish
+
+    def failing(self: WheelProcessor, tick: TickState, *args: object) -> object:
+        if tick.t_ns == fail_at and self.config.position == "FR":
+            raise RuntimeError("planted")
+        return finish(self, tick, *args)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(WheelProcessor, "finish", failing)
+    whole = FrameArray.from_messages(frames)
+    singles = (whole.take(slice(i, i + 1)) for i in range(len(whole)))
+    one, _ = replay_arrays(singles, config, None)
+    many, _ = replay_arrays([whole], config, None)
+    failed = [r for r in one.rows if r.t_ns == fail_at and r.wheel == "FR"]
+    assert [r.fields["quality"] for r in failed] == ["ERROR"]
+    assert one.sent == many.sent
+    assert [(r.t_ns, r.wheel, r.fields, r.gate) for r in one.rows] == [
+        (r.t_ns, r.wheel, r.fields, r.gate) for r in many.rows
+    ]
+
+
+def test_with_an_input_chain_a_log_in_one_part_gives_the_service_estimates(tmp_path) -> None:
+    """The input chain (calibration with offsets, mounting, lever and camber), evaluated
+    over the ticks of a run in one array call, gives the values of one tick at a time; the
+    drive is long enough (4 s) for the online noise estimate to take over from its prior."""
+    (tmp_path / "cal.toml").write_text(CALIBRATION)
+    path = tmp_path / "tiremu.toml"
+    text = config_text(wheels=("FR",), timeouts_ms=(20.0, 20.0, 40.0, 500.0))
+    path.write_text('calibration = "cal.toml"\n' + text)
+    config = load_config(path)
+    assert config.calibration is not None
+    whole = FrameArray.from_messages(_steady(4.0, ("FR",), seed=11))
+    singles = (whole.take(slice(i, i + 1)) for i in range(len(whole)))
+    one, _ = replay_arrays(singles, config, None)
+    many, _ = replay_arrays([whole], config, None)
+    late = [r for r in one.rows if r.t_ns > 2 * NS]  # past the noise prior (daemon.wheel)
+    assert late and all(r.fields["quality"] == "VALID" for r in late)
+    assert one.sent == many.sent
+    assert [(r.t_ns, r.fields, r.gate) for r in one.rows] == [
+        (r.t_ns, r.fields, r.gate) for r in many.rows
     ]
     assert one.inputs == many.inputs
