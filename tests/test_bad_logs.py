@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 import struct
+import tracemalloc
 import zlib
 from pathlib import Path
 
@@ -22,7 +24,7 @@ from tiremu.dbc import reference_dbc_path
 from tiremu.replay import offline
 from tiremu.replay.decode import Decoder
 from tiremu.replay.feed import FeedOptions, simulate
-from tiremu.replay.io import FrameArray, LogError, LogFrame, read_log, write_log
+from tiremu.replay.io import FrameArray, LogError, LogFrame, ReadStats, read_log, write_log
 from tiremu.replay.io.checks import MAX_LINE_BYTES
 from tiremu.replay.offline import output_period_ticks, replay_log
 from tiremu.replay.record import CandumpWriter
@@ -274,6 +276,53 @@ def test_a_line_over_the_limit_is_an_error_naming_it(tmp_path: Path, ext: str) -
     assert "MAX_LINE_BYTES" in err.what and err.position == f"line {len(lines) - 1}"
 
 
+def _traced_peak(path: Path) -> tuple[int, str]:
+    """The frames read (or the error) and the peak of Python's allocations meanwhile."""
+    tracemalloc.start()
+    try:
+        result = str(sum(1 for _ in read_log(path)))
+    except LogError as exc:
+        result = str(exc)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    return peak, result
+
+
+@pytest.mark.parametrize(("ext", "n"), [(".asc", 10000), (".csv", 16000), (".trc", 8000)])
+def test_text_readers_stream_in_memory_independent_of_the_file(
+    tmp_path: Path, ext: str, n: int
+) -> None:
+    """The ASC reader took about 7x, the CSV reader 3x the file size: now they hold a line
+    (files of about 600 kB; the readers' own peak is about 50 kB)."""
+    path = tmp_path / f"x{ext}"
+    frames = [
+        can.Message(timestamp=1 + i * 1e-3, arbitration_id=0x101, is_extended_id=False,
+                    data=bytes(8))
+        for i in range(n)
+    ]  # fmt: skip
+    write_log(path, frames)
+    peak, read = _traced_peak(path)
+    assert read == str(n)
+    assert peak < path.stat().st_size / 4, (peak, path.stat().st_size)
+
+
+@pytest.mark.parametrize("ext", [".log", ".asc", ".csv", ".trc"])
+def test_a_50_mb_line_is_refused_in_memory_bounded_by_the_limit(tmp_path: Path, ext: str) -> None:
+    """A 50 MB line cost about 1 GB; it is refused after MAX_LINE_BYTES (candump: after
+    one 8 MiB read chunk, whose limit is the same)."""
+    path = tmp_path / f"x{ext}"
+    write_log(path, [can.Message(timestamp=1.0, arbitration_id=0x101, is_extended_id=False,
+                                 data=bytes(8))] * 3)  # fmt: skip
+    lines = path.read_bytes().splitlines(keepends=True)
+    lines.insert(len(lines) - 1, b"1" * (50 << 20) + b"\n")
+    path.write_bytes(b"".join(lines))
+    del lines
+    peak, error = _traced_peak(path)
+    assert error.endswith(f"(MAX_LINE_BYTES) at line {len(path.read_bytes().splitlines()) - 1}")
+    bound = 3 * (8 << 20) if ext == ".log" else 1 << 20
+    assert peak < bound, peak
+
+
 # --------------------------------------------------------------------------- tools
 
 
@@ -340,7 +389,8 @@ def test_short_derandomised_fuzzing_finds_no_failure(tmp_path: Path) -> None:
 
 
 def test_a_damaged_mf4_is_one_line_without_a_destructor_traceback(tmp_path: Path) -> None:
-    """asammdf's destructor of a reader that failed to open printed a traceback."""
+    """asammdf's destructor of a reader that failed to open printed a traceback. The
+    damage passes the block check: a DZ block's unknown zip type (asammdf's KeyError)."""
     pytest.importorskip("asammdf", reason="MF4 needs the mf4 extra (pip install 'tiremu[mf4]')")
     import subprocess
     import sys
@@ -348,14 +398,90 @@ def test_a_damaged_mf4_is_one_line_without_a_destructor_traceback(tmp_path: Path
     from tests.fuzz import valid_log
 
     good = valid_log(tmp_path, ".mf4")
+    data = bytearray(good.read_bytes())
+    data[data.index(b"##DZ") + 24 + 2] = 0xD3  # the zip type (MDF 4.1 DZ block)
     cut = tmp_path / "cut.mf4"
-    cut.write_bytes(good.read_bytes()[:2740])
+    cut.write_bytes(bytes(data))
     dbc = Path(__file__).parents[1] / "dbc" / "tiremu.dbc"
     argv = ["decode", str(cut), "--dbc", str(dbc), "-o", str(tmp_path / "d.csv")]
     done = subprocess.run([sys.executable, "-m", "tiremu.cli", *argv], capture_output=True,
                           text=True, timeout=120, check=False)  # fmt: skip
     assert done.returncode == 1 and "Traceback" not in done.stderr, done.stderr
     assert done.stderr.splitlines()[-1].endswith("at frame 1")
+
+
+def _mf4_cycles_at(data: bytes) -> int:
+    """The byte offset of the cycle count of the first channel group of an MF4 file
+    (ASAM MDF 4.1 CG block: 24-byte header, 6 links, record ID, then the cycle count)."""
+    return data.index(b"##CG") + 24 + 6 * 8 + 8
+
+
+def test_a_damaged_mf4_cycle_count_is_refused_before_asammdf_allocates(tmp_path: Path) -> None:
+    """Fuzz case #196 of seed 2027: two changed bytes made a cycle count of 6e16, and
+    asammdf allocated 300 MB for a 10 kB file before it failed. The block structure is
+    checked first: the error names the field, and asammdf never reads the file."""
+    pytest.importorskip("asammdf", reason="MF4 needs the mf4 extra (pip install 'tiremu[mf4]')")
+    from tests.fuzz import run, valid_log
+
+    good = valid_log(tmp_path, ".mf4")
+    data = bytearray(good.read_bytes())
+    at = _mf4_cycles_at(data)
+    frames = len(list(read_log(good)))
+    assert struct.unpack_from("<Q", data, at) == (frames,)
+    data[at + 6] = 0xD3  # the damage of the fuzz case: the cycle count's 7th byte
+    data[at + 10] = 0xCC  # and the path separator's first
+    bad = tmp_path / "bad.mf4"
+    bad.write_bytes(bytes(data))
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr("can.io.mf4.MF4Reader", None)  # any use of asammdf would fail
+        err = _error(bad)
+    assert err.position == f"byte offset {at}"
+    assert re.fullmatch(r"damaged MF4 file: \d+ records of \d+ bytes, more than the \d+ bytes "
+                        r"of data", err.what), err.what  # fmt: skip
+    stats = ReadStats()
+    assert list(read_log(bad, tolerant=True, stats=stats)) == []
+    assert stats.skipped == 1 and stats.errors == [f"byte offset {at}: {err.what}"]
+    out = tmp_path / "runs"
+    ref, got = run("decode", good, out / "good"), run("decode", bad, out / "bad")
+    assert ref.code == 0 and got.code == 1, got.stderr
+    assert got.stderr.strip().endswith(f"at byte offset {at}")
+    assert got.rss_mb < ref.rss_mb + 20, (got.rss_mb, ref.rss_mb)
+
+
+def _put(data: bytearray, at: int, fmt: str, value: int) -> int:
+    struct.pack_into(fmt, data, at, value)
+    return at
+
+
+# Other MDF 4.1 fields that size an allocation, each set to a huge value (or a loop):
+# the damage, and where the error must be (both from the offset of a block's ID).
+MF4_RELATIVES = {
+    # a CG's invalidation bytes: records of 14 MB (the error is at its cycle count)
+    "cg invalidation bytes": lambda d: _put(d, d.index(b"##CG") + 100, "<I", 0xD30000) - 20,
+    # a DZ block's inflated size: 1 TiB
+    "dz inflated size": lambda d: _put(d, d.index(b"##DZ") + 32, "<Q", 1 << 40),
+    # the first CN's bit count: a channel of 2^31 bits (the error is at its byte offset)
+    "cn bit count": lambda d: _put(d, d.index(b"##CN") + 24 + 64 + 8, "<I", 1 << 31) - 4,
+    # the first DG's next link to itself: asammdf would loop
+    "dg chain loop": lambda d: _put(d, d.index(b"##DG") + 24, "<Q", d.index(b"##DG")) - 24,
+    # an unfinalised file: asammdf rewrites the blocks before reading
+    "unfinalised": lambda d: _put(d, 60, "<H", 1),
+}
+
+
+@pytest.mark.parametrize("field", sorted(MF4_RELATIVES))
+def test_mf4_fields_that_size_an_allocation_are_checked_first(tmp_path: Path, field: str) -> None:
+    pytest.importorskip("asammdf", reason="MF4 needs the mf4 extra (pip install 'tiremu[mf4]')")
+    from tests.fuzz import valid_log
+
+    data = bytearray(valid_log(tmp_path, ".mf4").read_bytes())
+    at = MF4_RELATIVES[field](data)
+    bad = tmp_path / "bad.mf4"
+    bad.write_bytes(bytes(data))
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr("can.io.mf4.MF4Reader", None)  # any use of asammdf would fail
+        err = _error(bad)
+    assert err.what.startswith("damaged MF4 file: ") and err.position == f"byte offset {at}"
 
 
 # --------------------------------------------------------------------------- config

@@ -1,5 +1,6 @@
-"""Generated configs: every config ``load_config`` (= ``check-config``) accepts starts the
-service core and runs 10 ticks without an exception; every other one is a ConfigError.
+"""Generated configs: every config ``load_config`` (= ``check-config``) accepts builds the
+service and its recorder, starts the core and runs 10 ticks, recorded, without an
+exception; every other one is a ConfigError.
 
 The configs are valid ones with random changes: values of random types and at the edges
 (0, negative, inf, nan, 1e308, 1e-300, huge integers), removed and unknown keys, nesting,
@@ -21,14 +22,24 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tests.daemon_configs import config_text
-from tiremu.daemon.config import DEFAULT_CONFIG, describe, load_config, load_databases
+from tiremu.daemon import mcap_format as fmt
+from tiremu.daemon.config import (
+    DEFAULT_CONFIG,
+    ServiceConfig,
+    describe,
+    load_config,
+    load_databases,
+)
 from tiremu.daemon.core import Core
-from tiremu.daemon.notify import Notifier
+from tiremu.daemon.recording import Recorder
+from tiremu.daemon.runner import build_service
 from tiremu.daemon.schema import ConfigError
-from tiremu.daemon.service import Service
+from tiremu.dbc.quality import RecordingState
+from tiremu.replay.io import read_log
 
 BASES = (DEFAULT_CONFIG.read_text(), config_text(wheels=("FR", "RL")))
 NS = 1_000_000_000
+WALL_NS = 1_797_000_000 * NS  # the recording's wall clock: 2026-12-12
 
 EDGE_FLOATS = [0.0, -0.0, -1.0, 1e-300, 5e-324, 1e308, -1e308, math.inf, -math.inf, math.nan]
 EDGE_INTS = [0, -1, 1, 0x7FF, 0x800, 0xFFF, 0x1FFFFFFF, 2**31, 2**63 - 1, -(2**63)]
@@ -171,8 +182,10 @@ class _Errors(logging.Handler):
 
 
 def _accepted_config_runs(content: bytes, frame_bytes: bytes) -> bool:
-    """Load ``content`` as a config; if accepted, describe it, set the service up and run
-    its core for 10 ticks with frames on every input. False when the config was refused."""
+    """Load ``content`` as a config; if accepted, describe it, build the service with its
+    recorder (as ``run --record`` does, into a temporary directory), run a core for 10
+    ticks with frames on every input, record them with the ticks and the frames sent,
+    and read the finished recording back. False when the config was refused."""
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "tiremu.toml"
         path.write_bytes(content)
@@ -182,33 +195,55 @@ def _accepted_config_runs(content: bytes, frame_bytes: bytes) -> bool:
         except ConfigError as err:
             assert "\n" not in str(err) and str(path) in str(err)
             return False
-    errors = _Errors()
-    log = logging.getLogger("tiremu")
-    log.addHandler(errors)
-    try:
-        describe(cfg)  # what check-config prints
-        Service(cfg, notifier=Notifier(None))  # the service's own set-up (no thread started)
-        core = Core(cfg, load_databases(cfg.buses), 0)
-        for bus in cfg.buses:
-            core.bus_opened(0, bus)
-        tick_ns = round(cfg.tick_s * NS)
-        inputs = [i for w in cfg.wheels for i in w.inputs]
-        for k in range(1, 11):
-            for n, inp in enumerate(inputs):
-                data = (frame_bytes * (inp.length // max(len(frame_bytes), 1) + 1))[: inp.length]
-                frame = can.Message(
-                    arbitration_id=inp.frame_id,
-                    data=data,
-                    is_extended_id=inp.extended,
-                    is_fd=inp.fd,
-                )
-                core.frame(k * tick_ns - n - 1, inp.bus, frame)
-            for out in core.tick(k * tick_ns):
-                core.send_result(k * tick_ns, out.arbitration_id, True)
-    finally:
-        log.removeHandler(errors)
-    assert not errors.records, errors.records[0].getMessage()
+        errors = _Errors()
+        log = logging.getLogger("tiremu")
+        log.addHandler(errors)
+        try:
+            describe(cfg)  # what check-config prints
+            service = build_service(cfg, Path(tmp) / "rec")  # its set-up; no thread started
+            recorder = service.recorder
+            assert isinstance(recorder, Recorder) and recorder.state is RecordingState.ON
+            frames = _ten_ticks(cfg, Core(cfg, load_databases(cfg.buses), 0), recorder, frame_bytes)
+            recorder.close()
+        finally:
+            log.removeHandler(errors)
+        assert not errors.records, errors.records[0].getMessage()
+        assert recorder.error is None and recorder.segments
+        recorded = [f for seg in recorder.segments for f in read_log(seg, include_tx=True)]
+        # a small queue_size may drop records (counted): then frames may be missing
+        assert len(recorded) == frames if recorder.dropped == 0 else len(recorded) <= frames
     return True
+
+
+def _ten_ticks(cfg: ServiceConfig, core: Core, recorder: Recorder, frame_bytes: bytes) -> int:
+    """Run ``core`` for 10 ticks with a frame on every input before each, recording the
+    frames, the ticks and what the service would send; the frames recorded."""
+    for bus in cfg.buses:
+        core.bus_opened(0, bus)
+    tick_ns = round(cfg.tick_s * NS)
+    inputs = [i for w in cfg.wheels for i in w.inputs]
+    recorded = 0
+    for k in range(1, 11):
+        t = k * tick_ns
+        for n, inp in enumerate(inputs):
+            data = (frame_bytes * (inp.length // max(len(frame_bytes), 1) + 1))[: inp.length]
+            frame = can.Message(
+                arbitration_id=inp.frame_id, data=data, is_extended_id=inp.extended, is_fd=inp.fd
+            )
+            recorder.frame(inp.bus, frame, t - n - 1, WALL_NS + t - n - 1)
+            core.frame(t - n - 1, inp.bus, frame)
+        recorder.tick(t, WALL_NS + t, 0)
+        for out in core.tick(t):
+            msg = can.Message(
+                arbitration_id=out.arbitration_id, data=out.data, is_extended_id=False
+            )
+            recorder.tx(cfg.output_bus, msg, t, WALL_NS + t)
+            core.send_result(t, out.arbitration_id, True)
+            if out.fields is not None and out.wheel is not None:
+                recorder.estimate(out.wheel, t, WALL_NS + t, fmt.estimate_record(out.fields))
+            recorded += 1
+        recorded += len(inputs)
+    return recorded
 
 
 FUZZ = settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -334,7 +334,7 @@ def test_mf4(tmp_path: Path) -> None:
     assert all(_same(a, g.msg) for a, g in zip(sent, got, strict=True))
     bad = tmp_path / "cut.mf4"
     bad.write_bytes(path.read_bytes()[:1000])
-    with pytest.raises(LogError, match=r"cut\.mf4: .* at frame \d+$"):
+    with pytest.raises(LogError, match=r"cut\.mf4: damaged MF4 file: .* at byte offset \d+$"):
         list(read_log(bad))
     gc.collect()  # asammdf's destructor of the failed reader complains here, not later
 

@@ -15,6 +15,7 @@ import pytest
 from tiremu.cli import main
 from tiremu.common.exit_codes import UsageError
 from tiremu.common.outputs import check_output
+from tiremu.replay.io import read_log, write_log
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -69,6 +70,12 @@ def test_every_command_refuses_its_input_as_output(tmp_path, capsys):
     log = _feed_log(tmp_path, capsys)
     data = log.read_bytes()
     ref = str(ROOT / "dbc" / "tiremu.dbc")
+    text_log = tmp_path / "drive.csv"  # decode X.csv -o X.csv: one name, log and table
+    write_log(text_log, (f.msg for f in read_log(log)), channel="can0")
+    text = text_log.read_bytes()
+    _refused(["decode", str(text_log), "--dbc", ref, "-o", str(text_log), "--force"], capsys,
+             "is the input")  # fmt: skip
+    assert text_log.read_bytes() == text
     for argv in (
         ["decode", str(log), "--dbc", ref, "-o", str(log), "--force"],
         ["estimate", str(log), "-o", str(log), "--force"],

@@ -12,10 +12,10 @@ frame types are in :mod:`replay.io.frames`.
 
 Damage (a truncated or corrupt file) stops the reading with one :class:`LogError`
 ``"{path}: {what} at {position}"`` (``line N`` for text formats, ``byte offset N`` for
-BLF, ``record N`` for MCAP, ``frame N`` for MF4) after every frame before it was
-yielded; :func:`read_log_array` attaches those frames to the error as ``partial``. With
-``tolerant=True`` damaged lines, containers and records are skipped and counted in
-:class:`ReadStats`. A text log whose last line has no newline counts as truncated.
+BLF and for MF4 blocks, ``record N`` for MCAP, ``frame N`` for MF4 frames) after every
+frame before it was yielded; :func:`read_log_array` attaches those frames to the error
+as ``partial``. With ``tolerant=True`` damaged lines, containers and records are skipped
+and counted in :class:`ReadStats`. A text log whose last line has no newline counts as truncated.
 
 Every frame is checked before it is yielded (ID range per ID type, length per classic or
 FD, a finite plausible timestamp: :mod:`replay.io.checks`); one that fails is damage.

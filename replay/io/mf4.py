@@ -1,5 +1,7 @@
 """ASAM MDF4 (``.mf4``) files, read with python-can's reader (needs asammdf: the ``mf4``
-extra); asammdf's own reports of a damaged file become one :class:`LogError` line."""
+extra) once their block structure is checked (:mod:`replay.io.mf4_blocks`: no damaged
+field makes asammdf allocate more than the file holds); asammdf's own reports of a
+damaged file become one :class:`LogError` line."""
 
 from __future__ import annotations
 
@@ -13,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from tiremu.replay.io.frames import LogError, LogFrame, ReadStats
+from tiremu.replay.io.mf4_blocks import check_blocks
 from tiremu.replay.io.pycan import checked_frame
 
 __all__ = ["read_log_frames"]
@@ -24,6 +27,13 @@ def read_log_frames(path: Path, tolerant: bool, stats: ReadStats) -> Iterator[Lo
         raise LogError(path, "reading MF4 needs asammdf (pip install 'tiremu[mf4]')", "frame 0")
     from can.io.mf4 import MF4Reader
 
+    try:
+        check_blocks(path)
+    except LogError as exc:
+        if not tolerant:
+            raise
+        stats.problem(f"{exc.position}: {exc.what}")
+        return
     with _quiet_asammdf():
         yield from _mf4_messages(MF4Reader, path, tolerant, stats)
 

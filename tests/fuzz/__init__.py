@@ -137,6 +137,9 @@ def _child(tool: str, log: Path, out: Path) -> None:
         os.dup2(err, 2)
         null = os.open(os.devnull, os.O_WRONLY)
         os.dup2(null, 1)
+        # the streams may be another's (pytest's capture): write to these descriptors
+        sys.stderr = open(2, "w", errors="replace", closefd=False)  # noqa: SIM115
+        sys.stdout = open(1, "w", closefd=False)  # noqa: SIM115
         from tiremu.cli import main
 
         if tool == "replay":
