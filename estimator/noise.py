@@ -14,10 +14,12 @@ cancels the signal's polynomial part up to degree k - 1: a swing of frequency f 
 fraction (2 pi f L dt)^k of its amplitude. Where L exceeds the correlation time of the
 filtered noise the terms are independent, so Var(D) = C(2k, k) Var(y) (70 for k = 4) and
 likewise for covariances. Two lags are used (docs/mu-std.md section 3): a long one (150 ms,
-the noise fully decorrelated) and a short one (80 ms, a swing of a sweep almost cancelled;
-coloured noise still slightly correlated there: its variance is taken x1.1). The signal
-can only add to a difference's variance, so per channel the smaller of the two estimates
-is taken.
+the noise decorrelated: the estimate of the noise itself) and a short one (80 ms, a swing of
+a sweep almost cancelled, but coloured noise still correlated there, which lowers its
+variance). A signal can only add to a difference's variance. Per channel the long lag is
+taken while its variance stays within 1.5 times the short lag's (what the noise's own
+correlation can give, down to AR(1) noise with a 3 Hz corner); beyond that a signal leaked
+into it, and the short lag's variance x1.1 is taken. Correlations come from the short lag.
 
 The variance of D over a window of ticks is robust: a mean of squares winsorised at 2.5
 sigma, sigma from the median absolute value, so that a transient moves it by a bounded
@@ -43,8 +45,13 @@ _PHI = 0.5 * (1.0 + math.erf(CLIP / math.sqrt(2.0)))  # standard normal CDF at C
 _PDF = math.exp(-0.5 * CLIP * CLIP) / math.sqrt(2.0 * math.pi)
 # E[min(Z^2, c^2)] for a standard normal Z: (2 Phi(c) - 1) - 2 c phi(c) + 2 c^2 (1 - Phi(c))
 CLIP_FACTOR = (2.0 * _PHI - 1.0) - 2.0 * CLIP * _PDF + 2.0 * CLIP * CLIP * (1.0 - _PHI)
-# The short lags' variances are taken x1.1: at 80 ms, 10 Hz, the filtered noise's own
-# correlation makes them 7 % high (white) to 17 % low (AR(1) at 5 Hz); 1.1 splits that.
+# Behind the 10 Hz filter the noise's own correlation makes the fourth difference's
+# variance at 80 ms 1.06 (white), 0.83 (AR(1) at 5 Hz) and 0.67 (AR(1) at 3.5 Hz) of
+# 70 Var(y), at 150 ms 1.00, 0.98 and 0.93 (docs/mu-std.md section 3): the long lag's
+# variance is 0.94, 1.19 and 1.38 times the short lag's (1.47 at a 3 Hz corner); more than
+# LEAK times means a signal leaked into it. The short lag, where it is taken, x1.1
+# (SHORT_LAG): between white noise and AR(1).
+LEAK = 1.5
 SHORT_LAG = 1.1
 
 
@@ -126,28 +133,32 @@ class NoiseEstimator:
             return None
         if self._cov is None or self._new >= self.refresh:
             d = self._ring[:filled]
-            longest = max(self.lags)
-            per_lag = [
-                robust_covariance(d[:, li]) / self._gain * (1.0 if lag == longest else SHORT_LAG)
-                for li, lag in enumerate(self.lags)
-            ]
+            order = np.argsort(self.lags)  # from the shortest lag to the longest
+            per_lag = [robust_covariance(d[:, li]) / self._gain for li in order]
             self._cov = least_contaminated(per_lag)
             self._new = 0
         return self._cov
 
 
 def least_contaminated(covs: list[FloatArray]) -> FloatArray:
-    """Per channel the smallest variance over the lags' covariances (the signal only adds);
-    each pair's correlation from the lag that gave the smaller product of the two."""
+    """The noise covariance from the lags' covariances, ``covs`` from the shortest lag to
+    the longest (docs/mu-std.md section 3): per channel the longest lag whose variance is
+    at most LEAK times the shortest lag's (no signal leaked into it), else the shortest
+    lag's x SHORT_LAG. Each pair's correlation from the shortest lag: the least contaminated
+    by a signal, and unbiased for noise of one spectrum in both channels (its own
+    correlation scales their covariance as it scales their variances)."""
     stack = np.stack(covs)  # (lags, n, n)
     var = np.diagonal(stack, axis1=1, axis2=2)  # (lags, n)
-    sigma = np.sqrt(var.min(axis=0))
+    clean = var <= LEAK * var[0]
+    clean[0] = True
+    pick = clean.shape[0] - 1 - np.argmax(clean[::-1], axis=0)  # (n,) longest clean lag
+    cols = np.arange(var.shape[1])
+    scale = np.where((pick == 0) & (len(covs) > 1), SHORT_LAG, 1.0)
+    sigma = np.sqrt(var[pick, cols] * scale)
     with np.errstate(divide="ignore", invalid="ignore"):
-        s = np.sqrt(var)
-        rho = np.nan_to_num(stack / (s[:, :, None] * s[:, None, :]))
-    pick = np.argmin(var[:, :, None] * var[:, None, :], axis=0)  # (n, n)
-    r = np.take_along_axis(rho, pick[None], axis=0)[0]
-    cov = np.clip(r, -1.0, 1.0) * np.outer(sigma, sigma)
+        s = np.sqrt(var[0])
+        rho = np.nan_to_num(stack[0] / np.outer(s, s))
+    cov = np.clip(rho, -1.0, 1.0) * np.outer(sigma, sigma)
     np.fill_diagonal(cov, sigma * sigma)
     values, vectors = np.linalg.eigh(cov)
     return np.asarray((vectors * np.maximum(values, 0.0)) @ vectors.T)

@@ -20,7 +20,14 @@ from tiremu.dbc import WHEELS, load_reference
 from tiremu.dbc.quality import Quality
 from tiremu.estimator import EstimatorConfig, SensorNoise, brush_forces, estimate
 from tiremu.estimator.filters import StreamingLowPass
-from tiremu.estimator.noise import NoiseEstimator, lags_for, robust_covariance
+from tiremu.estimator.noise import (
+    LEAK,
+    SHORT_LAG,
+    NoiseEstimator,
+    lags_for,
+    least_contaminated,
+    robust_covariance,
+)
 from tiremu.replay.offline import replay_log
 from tiremu.sim.presets import load_preset
 from tiremu.sim.response import build_table
@@ -83,11 +90,10 @@ def _sigma_rho(cov: np.ndarray) -> tuple[np.ndarray, float]:
 @pytest.mark.parametrize("kind", list(MODELS))
 def test_estimate_matches_the_filtered_noise(kind):
     """Against the noise itself, filtered as the daemon filters it (independent reference):
-    over 19 windows of 10 s the estimated sigma's mean lies within -12 % / +5 % (AR(1)
-    noise is still slightly correlated at the short lag, which can only lower it) and each
+    over 19 windows of 10 s the estimated sigma's mean lies within -7 % / +5 % and each
     window within 30 % (the scatter of ~100 independent ticks); the Fy-Mz correlation's
-    mean within 0.05 and each window's within 0.25. The signal's slopes and swings do not
-    enter."""
+    mean within 0.05 and each window's within 0.3 (3 sigma of a correlation from ~100
+    independent ticks). The signal's slopes and swings do not enter."""
     noisy, noise = _noisy_run(MODELS[kind], 200.0, seed=11)
     ref_sigma, ref_rho = _sigma_rho(np.cov(noise[200:].T))
     est = NoiseEstimator(3, lags=LAGS, window=1000)
@@ -100,10 +106,10 @@ def test_estimate_matches_the_filtered_noise(kind):
         ratios.append(sigma / ref_sigma)
         rhos.append(rho)
     ratio, rho_a = np.array(ratios[1:]), np.array(rhos[1:])  # the first holds the start-up
-    assert np.all((ratio.mean(axis=0) > 0.88) & (ratio.mean(axis=0) < 1.05)), ratio.mean(axis=0)
+    assert np.all((ratio.mean(axis=0) > 0.93) & (ratio.mean(axis=0) < 1.05)), ratio.mean(axis=0)
     assert np.all(np.abs(ratio - 1.0) < 0.3)
     assert abs(rho_a.mean() - ref_rho) < 0.05
-    assert np.all(np.abs(rho_a - ref_rho) < 0.25)
+    assert np.all(np.abs(rho_a - ref_rho) < 0.3)
 
 
 def test_white_noise_against_the_filter_gain():
@@ -139,7 +145,53 @@ def test_coloured_noise_passes_the_filter_and_a_sample_differencer_misses_it():
     cov = est.covariance()
     assert cov is not None
     ratio = np.sqrt(np.diag(cov)) / ref
-    assert np.all((ratio > 0.85) & (ratio < 1.05)), ratio  # the short lag's bias: docs
+    assert np.all((ratio > 0.93) & (ratio < 1.05)), ratio
+
+
+@pytest.mark.parametrize("corner_hz", [5.0, 7.0])
+def test_ar1_noise_against_its_analytic_filtered_sigma(corner_hz):
+    """AR(1) noise x[n] = p x[n-1] + sqrt(1 - p^2) w[n] (unit variance) behind the 10 Hz
+    filter: its true filtered sigma is sqrt(sum g^2), g the impulse response of the AR(1)
+    recursion followed by the filter (independent of the estimator). At the short lag
+    (80 ms) this noise is still correlated (+0.11 at 5 Hz), which lowered the former
+    estimate (the smaller of the long lag and the short one x1.1) by 7 % at 5 Hz; over 60
+    windows of 10 s on a signal with a slope and a 0.2 Hz swing the mean estimate lies
+    within 5 % of the true sigma, each window within 30 %."""
+    p = np.exp(-2.0 * np.pi * corner_hz / FS)
+    impulse = np.zeros(20_000)
+    impulse[0] = 1.0
+    ar1 = signal.lfilter([np.sqrt(1.0 - p * p)], [1.0, -p], impulse)
+    true_sigma = float(np.sqrt(np.sum(signal.sosfilt(StreamingLowPass(CUTOFF, FS).sos, ar1) ** 2)))
+    rng = np.random.default_rng(21)
+    n = round(610.0 * FS)
+    x0 = rng.normal()  # stationary from the first sample
+    raw = signal.lfilter([np.sqrt(1.0 - p * p)], [1.0, -p], rng.normal(size=n), zi=[p * x0])[0]
+    t = np.arange(n) / FS
+    ticks = _filtered_ticks(5.0 * t + 40.0 * np.sin(2.0 * np.pi * 0.2 * t) + raw)[1000:]
+    est = NoiseEstimator(1, lags=LAGS, window=1000)
+    ratios = []
+    for k in range(1000, ticks.size + 1, 1000):
+        est.update(ticks[k - 1000 : k, None])
+        cov = est.covariance()
+        assert cov is not None
+        ratios.append(float(np.sqrt(cov[0, 0])) / true_sigma)
+    ratio = np.array(ratios)
+    assert ratio.size == 60
+    assert abs(ratio.mean() - 1.0) < 0.05, ratio.mean()
+    assert np.all(np.abs(ratio - 1.0) < 0.3), ratio
+
+
+def test_the_long_lag_unless_a_signal_leaked_into_it():
+    """Per channel the long lag's variance while it is within LEAK times the short lag's
+    (the noise's own correlation), the short lag's x SHORT_LAG beyond (a sweep leaked into
+    the long lag); the correlation from the short lag in either case."""
+    short = np.array([[4.0, 1.0], [1.0, 1.0]])  # rho 0.5
+    long_ = np.array([[4.8, -3.0], [-3.0, 9.0]])  # channel 0 within LEAK, channel 1 not
+    cov = least_contaminated([short, long_])
+    sigma = np.sqrt(np.diag(cov))
+    np.testing.assert_allclose(sigma**2, [4.8, SHORT_LAG * 1.0])
+    assert 1.2 < LEAK < 9.0
+    np.testing.assert_allclose(cov[0, 1] / (sigma[0] * sigma[1]), 0.5)
 
 
 def test_blocks_or_rows_give_the_same_state():
