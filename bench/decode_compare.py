@@ -479,6 +479,7 @@ def main() -> int:
                     "per_frame": (med - statistics.median(w0)) / (frames[size] - frames[str(tiny)]),
                     "rss": max(x["rss_mib"] for x in walls[(tool, size)]),
                     "rss_sub": max(x["rss_mib"] for x in walls[(tool, str(sub))]),
+                    "wall_sub": statistics.median(x["wall"] for x in walls[(tool, str(sub))]),
                     "cpu": statistics.median(x["cpu"] / x["wall"] for x in walls[(tool, size)]),
                 }
             results[name] = {"table": table, "notes": notes, "frames": frames}
@@ -567,13 +568,27 @@ def report(
             )
         loop = "python-can + cantools loop"
         per = {tool: r["per_frame"] for tool, r in table.items()}
-        ratios = [
-            f"{per[f'{loop} ({e})'] / per[f'tiremu decode ({e})']:.1f}x on {e} (goal {g}x)"
-            for e, g in ((".log", 20), (".blf", 10))
-            if f"tiremu decode ({e})" in table
+        formats = [
+            (e, g) for e, g in ((".log", 20), (".blf", 10)) if f"tiremu decode ({e})" in table
         ]
-        lines += ["", "tiremu decode / the python-can + cantools loop, per frame, this run: "
-                  + ", ".join(ratios) + ".", ""]  # fmt: skip
+        ratios = [
+            f"{per[f'{loop} ({e})'] / per[f'tiremu decode ({e})']:.1f}x on {e} (goal {g}x: "
+            + ("met" if per[f"{loop} ({e})"] >= g * per[f"tiremu decode ({e})"] else "NOT met")
+            + ")"
+            for e, g in formats
+        ]
+        whole = [  # the same frames, start-up and imports included
+            f"{table[f'{loop} ({e})']['wall_sub'] / table[f'tiremu decode ({e})']['wall_sub']:.1f}x"
+            f" on {e}"
+            for e, _ in formats
+        ]
+        lines += [
+            "",
+            "tiremu decode / the python-can + cantools loop, per frame (start-up left out), "
+            f"this run: {', '.join(ratios)}. With start-up, the wall time of each process on "
+            f"the same {sub:,} frames: {', '.join(whole)}.",
+            "",
+        ]
     return "\n".join(lines).rstrip()
 
 

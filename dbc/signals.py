@@ -110,11 +110,16 @@ class SignalSpec:
             val = (raw << shift).view(np.int64) >> np.int64(64 - n)
         else:
             val = raw
-        if n > 53 and not self.is_float:  # beyond float64's integers: Python's arithmetic
-            scale, offset = self.scale, self.offset
+        scale, offset = self.scale, self.offset
+        if n > 53 and not self.is_float and (scale, offset) != (1, 0):
+            # beyond float64's integers: Python's arithmetic (unscaled: one rounding either way)
             return np.array([float(r * scale + offset) for r in val.tolist()], np.float64)
+        out = val.astype(np.float64)
         with np.errstate(invalid="ignore", over="ignore"):
-            return val.astype(np.float64) * float(self.scale) + float(self.offset)
+            if scale != 1:
+                out *= float(scale)
+            out += float(offset)  # also for 0: -0.0 becomes 0.0, as before
+        return out
 
 
 def _window(data: NDArray[np.uint8], b0: int, big: bool) -> NDArray[np.uint64]:

@@ -178,6 +178,8 @@ class _Plan:
     fd: bool
     signals: list[SignalSpec]
     wanted: set[str]
+    big_endian: bool  # some signal is big endian (Motorola)
+    in_word: bool  # every signal lies in the first 8 bytes
 
 
 class Decoder:
@@ -207,7 +209,13 @@ class Decoder:
                     or pattern.search(f"{m.name}.{s.name}")
                 }
                 fd = bool(m.is_fd)
-                self.plans[key] = _Plan(m.name, key[0], key[1], int(m.length), fd, specs, wanted)
+                big = any(s.big_endian for s in specs)
+                in_word = int(m.length) <= 8 and all(
+                    (s.first_bit() if s.big_endian else s.start) + s.length <= 64 for s in specs
+                )
+                self.plans[key] = _Plan(
+                    m.name, key[0], key[1], int(m.length), fd, specs, wanted, big, in_word
+                )
         if pattern is not None and not any(p.wanted for p in self.plans.values()):
             raise ValueError(f"--signals {signals!r} matches no signal of the DBC")
         self.plans = {k: p for k, p in self.plans.items() if p.wanted}
@@ -230,6 +238,7 @@ class Decoder:
             )
             special = special | out_of_range
         order, uniq, bounds = _group(frames, special)
+        words = _words(frames.data)
         tables: dict[tuple[int, bool], MessageTable] = {}
         for i, k in enumerate(uniq):
             if k < 0:
@@ -249,24 +258,31 @@ class Decoder:
                 result.bad_length[plan.name] = int(np.count_nonzero(short))
                 rows = rows[~short]
             if rows.size:
-                tables[ident] = self._decode_group(plan, frames, rows)
+                tables[ident] = self._decode_group(plan, frames, words, rows)
                 result.decoded += int(rows.size)
             if progress is not None:
                 progress(bounds[i + 1], len(order))
         result.tables = [tables[k] for k in self.plans if k in tables]
         return result
 
-    def _decode_group(self, plan: _Plan, frames: FrameArray, rows: NDArray[Any]) -> MessageTable:
-        width = max(plan.length, 8) + 8
-        data = np.zeros((rows.size, width), np.uint8)
-        cols = min(frames.data.shape[1], width - 8)
-        data[:, :cols] = frames.data[rows, :cols]
-        if plan.length <= 8:
-            word = np.ascontiguousarray(data[:, :8])
-            le: NDArray[np.uint64] | None = word.view("<u8").ravel().astype(np.uint64)
-            be: NDArray[np.uint64] | None = word.view(">u8").ravel().astype(np.uint64)
+    def _decode_group(
+        self, plan: _Plan, frames: FrameArray, words: NDArray[np.uint64], rows: NDArray[Any]
+    ) -> MessageTable:
+        """The rows of one message; ``words``: the first 8 payload bytes of every frame as
+        one little-endian word (classic messages are decoded from those alone)."""
+        le: NDArray[np.uint64] | None = None
+        be: NDArray[np.uint64] | None = None
+        if plan.in_word:
+            word = words[rows]
+            le = word.astype(np.uint64, copy=False)
+            if plan.big_endian:
+                be = word.view(">u8").astype(np.uint64)
+            data = np.empty((rows.size, 0), np.uint8)  # not read
         else:
-            le = be = None
+            width = max(plan.length, 8) + 8  # a 9-byte window stays inside
+            data = np.zeros((rows.size, width), np.uint8)
+            cols = min(frames.data.shape[1], width - 8)
+            data[:, :cols] = frames.data[rows, :cols]
         raws: dict[str, NDArray[np.uint64]] = {}
         active: dict[str, NDArray[np.bool_] | None] = {}
         columns: dict[str, NDArray[np.float64]] = {}
@@ -308,7 +324,7 @@ class Decoder:
             channel=frames.channel[rows],
             columns=columns,
             units={s.name: s.unit for s in plan.signals if s.name in columns},
-            row=rows.astype(np.int64),
+            row=rows.astype(np.int64, copy=False),
             present=present,
             null=null,
             raw={s.name: raws[s.name] for s in plan.signals if s.name in columns and s.choices},
@@ -355,6 +371,14 @@ def _group(
     bounds = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64).tolist() if pairs else [0]
     joined = np.concatenate(parts) if parts else np.empty(0, np.intp)
     return joined, [k for k, _, _ in pairs], bounds
+
+
+def _words(data: NDArray[np.uint8]) -> NDArray[np.uint64]:
+    """The first 8 bytes of every row of a payload matrix as a little-endian word (a view
+    when the matrix is 8 bytes wide)."""
+    head = data if data.shape[1] == 8 else data[:, :8]
+    words: NDArray[np.uint64] = np.ascontiguousarray(head).view("<u8").reshape(-1)
+    return words
 
 
 def _needed(plan: _Plan) -> set[str]:

@@ -168,7 +168,8 @@ def _values(values: NDArray[np.float64], null: NDArray[np.bool_] | None) -> Any:
 
 class _ParquetSink(_Sink):
     """The long table as Parquet: a row group per batch; dictionary pages only for the
-    name columns (dictionary-encoding the float columns costs more than it saves)."""
+    name columns (dictionary-encoding the float columns costs more than it saves);
+    min/max statistics only for ``t`` (every row group has every name)."""
 
     def __init__(self, path: Path, decoder: Decoder, options: SinkOptions) -> None:
         super().__init__(path, decoder, options)
@@ -193,7 +194,7 @@ class _ParquetSink(_Sink):
             self.schema,
             compression=options.compression,
             use_dictionary=["channel", "message", "signal", "label"],
-            write_statistics=["t", "channel", "message", "signal"],
+            write_statistics=["t"],
         )
 
     def write(self, result: DecodeResult) -> None:

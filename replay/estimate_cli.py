@@ -7,9 +7,9 @@ import csv
 import sys
 import tempfile
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 
@@ -22,6 +22,7 @@ from tiremu.replay import unmatched
 from tiremu.replay.accuracy import band_errors
 from tiremu.replay.estimate_table import (
     COLUMNS,
+    Columns,
     add_log_arguments,
     arrow_table,
     estimate_columns,
@@ -85,10 +86,10 @@ def run(args: argparse.Namespace) -> int:
     seen: Counter[tuple[str, int, bool]] = Counter()  # frames by (bus, ID, extended)
     notes: list[str] = []
     with tempfile.TemporaryDirectory() as tmp, Progress(enabled=not args.quiet) as progress:
-        result, config, clock, error = _run_core(
-            log, args.config, Path(tmp), args.tolerant, truth, seen, progress, notes
-        )
-        columns = estimate_columns(result, clock)
+        result, columns, config, error = _run_core(
+            log, args.config, Path(tmp), args.tolerant, truth, seen, progress, notes,
+            keep_inputs=args.compare_model is not None,
+        )  # fmt: skip
         progress.phase("writing")
         _write(args.output, columns)
     for note in notes:
@@ -143,6 +144,11 @@ def _config(path: Path | None, log: Path, tmp: Path) -> ServiceConfig:
         raise UsageError(str(err)) from None
 
 
+SEGMENT_FRAMES: Final = 1 << 18
+"""Frames of a log run through the core at a time: each segment's rows become compact
+columns before the next one runs, so memory grows only by those columns."""
+
+
 def _run_core(
     log: Path,
     config_path: Path | None,
@@ -152,27 +158,23 @@ def _run_core(
     seen: Counter[tuple[str, int, bool]],
     progress: Progress,
     notes: list[str],
-) -> tuple[OfflineResult, ServiceConfig, WallClock | None, str | None]:
+    *,
+    keep_inputs: bool = False,
+) -> tuple[OfflineResult, Columns, ServiceConfig, str | None]:
     """Run the core; a damaged log gives the result up to the damage and the error line.
-    A recording also gives its wall clock (any other log's times are wall time already).
-    ``seen`` gets a log's frames by (bus, ID, extended), as the core takes them; ``notes``
-    the lines to print after the progress display."""
+
+    Returns the run's counts (its rows, and its inputs unless ``keep_inputs``, left out:
+    they are the columns), the estimate columns (:func:`estimate_table.estimate_columns`;
+    a recording's ticks on its wall clock, any other log's times are wall time already),
+    the config and the error. ``seen`` gets a log's frames by (bus, ID, extended), as the
+    core takes them; ``notes`` the lines to print after the progress display. A log runs
+    in segments (:data:`SEGMENT_FRAMES`): memory grows with the compact columns only. A
+    recording is read record by record, none kept, but its one replay_recording call
+    keeps its rows until the end."""
     config = _config(config_path, log, tmp)
     if is_recording(log):
-        from tiremu.replay.mcap_reader import RecordingError, read_records
-
-        records = []
-        error = None
-        progress.phase("reading", unit="records")
-        try:
-            for rec in progress.count(read_records(log, tolerant=tolerant)):
-                records.append(rec)
-        except RecordingError as err:
-            error = str(err)
-        truth.update(_truth_from_records(records))
-        progress.phase("estimating", total=len(records), unit="records")
-        result = replay_recording(progress.count(records, len(records)), config)
-        return result, config, WallClock.from_records(records), error
+        result, columns, error = _run_recording(log, config, tolerant, truth, progress, keep_inputs)
+        return result, columns, config, error
     from tiremu.replay.io import LogError, iter_log_arrays
     from tiremu.replay.offline import finish, replay_arrays
 
@@ -195,13 +197,115 @@ def _run_core(
         except LogError as err:
             failed.append(str(err))
 
-    result, state = replay_arrays(parts(), config, None)
+    rows = _Rows(keep_inputs)
+    state = None
+    for segment in _segments(parts(), SEGMENT_FRAMES):  # each from the last one's state
+        result, state = replay_arrays(segment, config, state)
+        rows.add(result, None)
+        del result  # its rows are columns now
+    result = OfflineResult()
     finish(result, state)
+    rows.add(result, None)
     if log.suffix == ".mcap":
-        truth.update(_truth_from_mcap(log))
+        found, problem = _truth_from_mcap(log)
+        truth.update(found)
+        if problem is not None:
+            failed.append(problem)
     if first and is_relative(first[0]):
         notes.append(relative_note("estimate", log, first[0]))
-    return result, config, None, failed[0] if failed else None
+    return rows.result, rows.columns(), config, failed[0] if failed else None
+
+
+def _run_recording(
+    log: Path,
+    config: ServiceConfig,
+    tolerant: bool,
+    truth: truth_io.Truth,
+    progress: Progress,
+    keep_inputs: bool,
+) -> tuple[OfflineResult, Columns, str | None]:
+    """A tiremu recording replayed in one pass over its records (none kept but the
+    ticks' and events' for the wall clock); damage ends the records."""
+    from tiremu.daemon import mcap_format as fmt
+    from tiremu.replay.mcap_reader import RecordingError, read_records
+
+    failed: list[str] = []
+    timed: list[Any] = []  # the records WallClock.from_records reads
+    rows = truth_io.TruthRows()
+
+    def records() -> Iterator[Any]:
+        try:
+            for rec in read_records(log, tolerant=tolerant):
+                rows.add(rec.topic, rec.log_time, rec.data)
+                if rec.topic in (fmt.TICK_TOPIC, fmt.EVENTS_TOPIC):
+                    timed.append(rec)
+                yield rec
+        except RecordingError as err:
+            failed.append(str(err))
+
+    progress.phase("estimating", unit="records")
+    result = replay_recording(progress.count(records()), config)
+    truth.update(rows.truth())
+    out = _Rows(keep_inputs)
+    out.add(result, WallClock.from_records(timed))
+    out.result.sent, out.result.recorded_tx = result.sent, result.recorded_tx
+    return out.result, out.columns(), failed[0] if failed else None
+
+
+def _segments(parts: Iterable[FrameArray], frames: int) -> Iterator[list[FrameArray]]:
+    """Consecutive batches grouped into segments of at least ``frames`` frames (but the
+    last)."""
+    segment: list[FrameArray] = []
+    n = 0
+    for part in parts:
+        segment.append(part)
+        n += len(part)
+        if n >= frames:
+            yield segment
+            segment, n = [], 0
+    if segment:
+        yield segment
+
+
+class _Rows:
+    """The output of consecutive runs of the core: their counts in one OfflineResult
+    (without rows and sent frames) and their rows as compact columns per wheel."""
+
+    def __init__(self, keep_inputs: bool) -> None:
+        self.result = OfflineResult()
+        self.keep_inputs = keep_inputs
+        self.parts: dict[str, list[dict[str, np.ndarray]]] = {}
+        self.names: dict[str, str] = {}  # one str object per distinct text
+
+    def add(self, result: OfflineResult, clock: WallClock | None) -> None:
+        """One run's result (its rows then dropped by the caller)."""
+        total = self.result
+        total.frames += result.frames
+        total.ticks += result.ticks
+        total.skipped_ticks += result.skipped_ticks
+        total.gaps += result.gaps
+        total.unknown_bus_frames += result.unknown_bus_frames
+        total.dropped_records += result.dropped_records
+        if self.keep_inputs:
+            total.inputs.extend(result.inputs)
+        for wheel, cols in estimate_columns(result, clock).items():
+            compact = {c: self._compact(v) for c, v in cols.items()}
+            self.parts.setdefault(wheel, []).append(compact)
+
+    def _compact(self, values: np.ndarray) -> np.ndarray:
+        """Text columns as objects of shared strings (8 bytes a row, not 4 a character)."""
+        if values.dtype.kind != "U":
+            return values
+        names = self.names
+        return np.array([names.setdefault(v, v) for v in values.tolist()], dtype=object)
+
+    def columns(self) -> Columns:
+        """Every run's columns joined, per wheel (in the order the wheels first appear)."""
+        out: Columns = {}
+        for wheel in list(self.parts):
+            parts = self.parts.pop(wheel)
+            out[wheel] = {c: np.concatenate([p[c] for p in parts]) for c in COLUMNS}
+        return out
 
 
 def _frames_by_bus(config: ServiceConfig, part: FrameArray) -> Counter[tuple[str, int, bool]]:
@@ -219,25 +323,26 @@ def _frames_by_bus(config: ServiceConfig, part: FrameArray) -> Counter[tuple[str
     return total
 
 
-def _truth_from_records(records: list[Any]) -> truth_io.Truth:
-    rows: dict[str, dict[str, list[float]]] = {}
-    for rec in records:
-        if rec.topic.startswith(truth_io.TRUTH_PREFIX):
-            d = rec.data
-            cols = rows.setdefault(d["wheel"], {c: [] for c in truth_io.COLUMNS if c != "wheel"})
-            cols["t_s"].append(rec.log_time / 1e9)
-            for c in truth_io.COLUMNS[2:]:
-                cols[c].append(float(d[c]))
-    return {w: {c: np.asarray(v) for c, v in cols.items()} for w, cols in rows.items()}
-
-
-def _truth_from_mcap(log: Path) -> truth_io.Truth:
+def _truth_from_mcap(log: Path) -> tuple[truth_io.Truth, str | None]:
+    """The ``/truth/<wheel>`` records of an MCAP log, in a second pass that parses only them;
+    and one error line for the first malformed one (the records before it are kept)."""
+    from tiremu.replay.io import LogError
     from tiremu.replay.mcap_reader import RecordingError, read_records
 
+    rows = truth_io.TruthRows()
     try:
-        return _truth_from_records(list(read_records(log, tolerant=True)))
+        for rec in read_records(log, tolerant=True, topic_prefix=truth_io.TRUTH_PREFIX):
+            try:
+                rows.add(rec.topic, rec.log_time, rec.data)
+            except (KeyError, TypeError, ValueError) as err:
+                what = f"a malformed truth record on {rec.topic} ({type(err).__name__}: {err})"
+                return rows.truth(), str(LogError(log, what, f"log time {rec.log_time} ns"))
     except RecordingError:
-        return {}
+        pass
+    return rows.truth(), None
+
+
+_CSV_ROWS: Final = 1 << 16  # rows converted to Python values at a time
 
 
 def _write(path: Path, columns: dict[str, dict[str, np.ndarray]]) -> None:
@@ -248,9 +353,10 @@ def _write(path: Path, columns: dict[str, dict[str, np.ndarray]]) -> None:
                 w = csv.writer(f, lineterminator="\n")
                 w.writerow(COLUMNS)
                 for cols in columns.values():
-                    lists = [cols[c].tolist() for c in COLUMNS]
-                    for row in zip(*lists, strict=True):
-                        w.writerow(["" if v != v else v for v in row])  # NaN: empty
+                    for k in range(0, cols["t_s"].size, _CSV_ROWS):  # bounded lists
+                        lists = [cols[c][k : k + _CSV_ROWS].tolist() for c in COLUMNS]
+                        for row in zip(*lists, strict=True):
+                            w.writerow(["" if v != v else v for v in row])  # NaN: empty
         elif path.suffix == ".parquet":
             import pyarrow.parquet as pq
 

@@ -448,9 +448,12 @@ def _open(path: Path) -> IO[bytes]:
 class RecordReader:
     """Iterates the records of one recording; :attr:`stats` tells what it saw."""
 
-    def __init__(self, path: str | os.PathLike[str], *, tolerant: bool = False) -> None:
+    def __init__(
+        self, path: str | os.PathLike[str], *, tolerant: bool = False, topic_prefix: str = ""
+    ) -> None:
         self.path = Path(path)
         self.tolerant = tolerant
+        self.topic_prefix = topic_prefix
         self.stats = ReadStats()
         self.metadata: dict[str, dict[str, str]] = {}
 
@@ -510,6 +513,8 @@ class RecordReader:
         elif found[1] != fmt.MESSAGE_ENCODING:
             self.stats.foreign_messages += 1
             return None
+        elif not found[0].startswith(self.topic_prefix):
+            return None  # not asked for: not even parsed
         else:
             try:
                 data = json.loads(m.data)
@@ -544,14 +549,17 @@ def _unwrap(raw: int, last: int | None) -> int:
     return candidate
 
 
-def read_records(path: str | os.PathLike[str], *, tolerant: bool = False) -> RecordReader:
-    """The records of a recording in sequence order (iterate the result).
+def read_records(
+    path: str | os.PathLike[str], *, tolerant: bool = False, topic_prefix: str = ""
+) -> RecordReader:
+    """The records of a recording in sequence order (iterate the result); ``topic_prefix``:
+    only those of the topics that start with it (the others are not parsed).
 
     Damage raises :class:`RecordingError` with the byte offset after the records before
     it were yielded; with ``tolerant=True`` damaged parts are skipped and counted in the
     result's ``stats``.
     """
-    return RecordReader(path, tolerant=tolerant)
+    return RecordReader(path, tolerant=tolerant, topic_prefix=topic_prefix)
 
 
 def _side_records(path: str | os.PathLike[str], tolerant: bool) -> Iterator[Attachment | Metadata]:

@@ -8,6 +8,7 @@ lambda (adhesion fraction), Fz [N], a [m] (the simulator's own contact half-leng
 from __future__ import annotations
 
 import csv
+from array import array
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +50,34 @@ def from_streams(truth_streams: dict[str, dict[str, FloatArray]]) -> Truth:
         }
         for w, ch in truth_streams.items()
     }
+
+
+class TruthRows:
+    """The truth of a recording's ``/truth/<wheel>`` records, gathered as they stream past
+    (typed arrays, 8 bytes a value: no record is kept)."""
+
+    def __init__(self) -> None:
+        self._rows: dict[str, dict[str, array[float]]] = {}
+
+    def add(self, topic: str, log_time_ns: int, data: dict[str, Any]) -> None:
+        """One record; records of other topics are passed over."""
+        if not topic.startswith(TRUTH_PREFIX):
+            return
+        wheel = str(data["wheel"])
+        values = [float(data[c]) for c in COLUMNS[2:]]  # KeyError/ValueError: nothing added
+        cols = self._rows.get(wheel)
+        if cols is None:
+            cols = self._rows[wheel] = {c: array("d") for c in COLUMNS if c != "wheel"}
+        cols["t_s"].append(log_time_ns / 1e9)
+        for c, v in zip(COLUMNS[2:], values, strict=True):
+            cols[c].append(v)
+
+    def truth(self) -> Truth:
+        """The rows gathered so far, per wheel."""
+        return {
+            w: {c: np.frombuffer(v, np.float64).copy() for c, v in cols.items()}
+            for w, cols in self._rows.items()
+        }
 
 
 def sibling_csv(log: Path) -> Path:

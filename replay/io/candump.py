@@ -433,6 +433,10 @@ def _parse_candump(data: bytes, line0: int) -> _Parsed:
         else:
             ln = lens[todo]
             sel = todo[(ln > lay.hash) & (ln <= width) & (starts[todo] + width <= buf.size)]
+            # not tried: lines with separators elsewhere, remote and FD frames
+            at, data0 = starts[sel], lens[sel] == lay.hash + 1  # data0: no payload
+            hexed = data0 | (_HEX[buf[at + lay.hash + 1]] != 255)  # at most the newline
+            sel = sel[(buf[at + lay.hash] == 35) & (buf[at + lay.sp2] == 32) & hexed]
             rows = np.lib.stride_tricks.sliding_window_view(buf, width)[starts[sel]]
         nhex = lens[sel] - lay.hash - 1
         blocks = [
