@@ -36,7 +36,7 @@ import dask
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.report import machine_line, update_section
+from bench.report import machine_line, nice_prefix, update_section
 from tiremu.replay import batch
 from tiremu.replay.manifest import DEFAULT_MANIFEST
 
@@ -171,9 +171,7 @@ def main() -> int:
             if getattr(args, k) != parser.get_default(k)
         )
     )
-    niceness = os.nice(0)
-    nice = f"nice -n {niceness} " if niceness else ""
-    command = f"{nice}.venv/bin/python bench/batch.py{options}"
+    command = f"{nice_prefix()}.venv/bin/python bench/batch.py{options}"
     lines = [
         "## Batch on Dask (`tiremu batch`, 1 and 2 worker processes)",
         "",

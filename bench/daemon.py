@@ -36,7 +36,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.report import machine_line, update_section
+from bench.report import machine_line, nice_prefix, update_section
 from tests.brush_frames import Point, wheel_frames
 from tests.daemon_configs import write_config
 from tiremu.daemon.config import load_config, load_databases
@@ -274,11 +274,6 @@ def goal_verdict(runs: list[dict[str, float]], goal: float = 16000.0) -> str:
     return f"In this run at {goal:,.0f} frames/s: goal NOT met: " + "; ".join(short) + "."
 
 
-def _nice() -> str:
-    """The command's ``nice -n N`` prefix, when it runs niced."""
-    return f"nice -n {os.nice(0)} " if os.nice(0) else ""
-
-
 def core_only(baseline: Path | None, quick: bool) -> int:
     """The core's per-frame and per-tick cost (and a baseline tree's, side by side)."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -290,9 +285,9 @@ def core_only(baseline: Path | None, quick: bool) -> int:
     lines = [
         "## Daemon core per tick, side by side",
         "",
-        f"Command: `{_nice()}.venv/bin/python {command}`; machine: {machine_line()}; load average "
-        f"{os.getloadavg()[0]:.1f} at the end. The deterministic core alone (no bus, no "
-        "threads), four instrumented wheels on the reference schedule, 10 ms tick.",
+        f"Command: `{nice_prefix()}.venv/bin/python {command}`; machine: {machine_line()}; "
+        f"load average {os.getloadavg()[0]:.1f} at the end. The deterministic core alone "
+        "(no bus, no threads), four instrumented wheels on the reference schedule, 10 ms tick.",
         "",
         f"- Per input frame (Core.frame: kept for the tick, which screens and decodes the "
         f"tick's frames in one batch): median {cost['frame_median_us']:.1f} us.",
@@ -356,7 +351,7 @@ def main() -> int:
     lines = [
         "## Daemon pipeline (virtual bus, one process)",
         "",
-        f"Command: `{_nice()}.venv/bin/python {command}`; "
+        f"Command: `{nice_prefix()}.venv/bin/python {command}`; "
         f"machine: {machine_line()}. Four instrumented wheels (reference schedule: 3 frames "
         "at 500 Hz, 1 at 250 Hz and 1 at 10 Hz per wheel), 10 ms tick.",
         "",

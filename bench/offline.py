@@ -32,7 +32,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bench.report import machine_line, update_section  # noqa: E402
+from bench.report import machine_line, nice_prefix, update_section  # noqa: E402
 
 CACHE = ROOT / "bench" / ".cache"
 PY = sys.executable
@@ -163,7 +163,7 @@ def main() -> int:
         "## Offline estimation beside decode",
         "",
         "Command: `"
-        + (f"nice -n {os.nice(0)} " if os.nice(0) else "")
+        + nice_prefix()
         + " ".join([".venv/bin/python bench/offline.py", *sys.argv[1:]])
         + f"`; machine: {machine_line()}; load average {os.getloadavg()[0]:.1f} at the end. "
         f"{frames:,} frames of a 4-wheel `tiremu feed` drive (repeated), the four-wheel config; "

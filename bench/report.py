@@ -6,6 +6,7 @@ rewriting one section, or adding a new one, never moves the others around.
 
 from __future__ import annotations
 
+import os
 import platform
 import re
 from pathlib import Path
@@ -27,6 +28,12 @@ ORDER = (
     "limits",
 )
 _SECTION = re.compile(r"<!-- bench:(?P<name>[\w.-]+) -->\n.*?<!-- /bench:(?P=name) -->", re.S)
+
+
+def nice_prefix() -> str:
+    """The ``nice -n N`` that this process runs under, for a command line in a report."""
+    niceness = os.nice(0)
+    return f"nice -n {niceness} " if niceness else ""
 
 
 def machine_line() -> str:

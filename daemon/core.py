@@ -467,10 +467,6 @@ class Core:
         roles = ("fx", "fy", "fz", "mz", "alpha", "speed", "pressure")
         return {w.config.position: {r: w.latest(r) for r in roles} for w in self.wheels}
 
-    def status_fields(self) -> StatusFields:
-        """The status frame's fields now."""
-        return self._status_from(self._status_inputs())
-
     def _status_inputs(self) -> _StatusInputs:
         """What the status takes of the buses and counters (the wheels: their reports)."""
         rejected = sum(sum(screen.rejected.values()) for screen in self.screens.values())

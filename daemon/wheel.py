@@ -413,19 +413,11 @@ class WheelProcessor:
     def fail(self) -> None:
         """This tick's processing failed (section 3): ERROR, the held value dropped and the
         filters restarted."""
-        self.fail_inputs()
-        self.fail_outputs()
-
-    def fail_inputs(self) -> None:
-        """The inputs' part of :meth:`fail`: the filters restart."""
         for i in self.inputs:
             i.drop_pending()
             i.restart()
             i.invalid_since_tick = False
         self.noise.gap()  # the filters restart: no difference spans the restart
-
-    def fail_outputs(self) -> None:
-        """The outputs' part of :meth:`fail`: ERROR, the held value dropped."""
         self.held = None
         self.report = WheelReport(Quality.ERROR, Gate.NONE, False, False, False, False)
 

@@ -119,7 +119,12 @@ def check_blocks(path: Path) -> None:
         if len(ident) < 64 or ident[:8] != b"MDF     " or ident[8:9] != b"4":
             raise walk.fail("no finalised MDF 4 identification block", 0)
         if ident[60:64] != bytes(4):  # asammdf would rewrite the blocks it checked
-            raise walk.fail(f"an unfinalised MDF file (flags 0x{ident[60:64].hex()})", 60)
+            raise walk.fail(
+                f"an unfinalised MDF file (flags 0x{ident[60:64].hex()}: its logger stopped "
+                "before closing it); finalise it first, e.g. asammdf's MDF(path).save(new "
+                "path), and read that",
+                60,
+            )
         _all_blocks(walk)
         hd = walk.block(64, frozenset((b"HD",)))
         for dg in _chain(walk, hd.links[0] if hd.links else 0, b"DG", hd.pos + 24):
