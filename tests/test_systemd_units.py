@@ -140,6 +140,7 @@ def test_unit_contract() -> None:
     assert _setting("PrivateNetwork") == []
     assert _setting("DynamicUser") == []
     assert _setting("RestrictAddressFamilies") == ["AF_CAN AF_UNIX"]
+    assert _setting("MemoryMax") == ["512M"]  # headroom measured in the systemd VM test
 
 
 # --- the unit's sandbox, reproduced in a child process ------------------------------------

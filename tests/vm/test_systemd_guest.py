@@ -12,9 +12,10 @@ The tests run in file order and share the installed service:
    a feeder sends the inputs on can1; the main PID stays (watchdog pings arrive);
 4. nothing listens on a port; ``systemd-analyze security`` (online) <= 1.5;
 5. warnings reach the journal at priority warning (``journalctl -p warning``);
-6. the controller: a flood fills can0's transmit queue (ENOBUFS): frames fail, not the
-   bus; the bit rate read over rtnetlink as ``ip`` shows it, ``check-config`` failing on a
-   mismatch; still ERROR-ACTIVE after the flood (QEMU produces no bus errors, no bus-off);
+6. the controller: a flood fills can0's transmit queue, drained by a token bucket at a
+   busy bus' pace (ENOBUFS): frames fail, not the bus; the bit rate read over rtnetlink
+   as ``ip`` shows it, ``check-config`` failing on a mismatch; still ERROR-ACTIVE after
+   the flood (QEMU produces no bus errors, no bus-off);
 7. watchdog: ``kill -STOP`` of the main PID, systemd kills and restarts it within
    WatchdogSec + RestartSec (+ the measured time the killed process took to exit), the
    E2E counter restarts at 0, the journal says why;
@@ -22,7 +23,9 @@ The tests run in file order and share the installed service:
    StateDirectory, readable by a member of tiremu-operators, not by another user;
    nothing else written by the service outside it;
 9. a broken config leaves the unit failed with one journal line naming the key; a
-   restart after a config change takes the new config.
+   restart after a config change takes the new config;
+10. on a small tmpfs the recordings keep to their quota (oldest deleted first, each
+    logged, never the one being written); the memory peak leaves MemoryMax= headroom.
 
 ``TIREMU_UNIT_BREAK`` breaks the installation on purpose (the test must then fail):
 ``af_can`` removes AF_CAN from RestrictAddressFamilies=, ``watchdog`` keeps the installed
@@ -351,26 +354,52 @@ def test_warnings_reach_the_journal_at_priority_warning(feeder: h.Feeder) -> Non
 
 
 # -- 6. the controller: a full transmit queue, the bit rate, restart ---------------------
+# can0's transmit queue as a busy bus leaves it. QEMU's controllers send each frame at once
+# (no arbitration, no bit timing: docs/socketcan-vm.md), so a queue would stay full only
+# while a flood out-ran the guest's CPU, which is chance. A token bucket (tc tbf) in place
+# of can0's qdisc drains it at DRAIN_FPS, well below what the service alone sends (an EST
+# and a status frame per 100 ms tick: 20 frames/s; about 12 when a starved VM misses
+# ticks), and holds QUEUE_FRAMES: ENOBUFS then comes on every run, whatever the host load.
+# The queue is shorter than the controller's own (txqueuelen 10) so that a frame's wait in
+# it, and with it the test's margin, stays well under the hold time (2 s): the frames that
+# get out while the held value is fresh must say BUS_FAULT, later ones NOT_AVAILABLE
+# (docs/can-interface.md section 3). Afterwards the bucket is made fast before it
+# goes, so that the frames queued in it reach the bus (deleting it would drop them: a gap
+# in the E2E counter that no receiver counted).
+CAN_SKB_BYTES = 16  # CAN_MTU: a classic frame's length in the qdisc
+DRAIN_FPS = 5
+QUEUE_FRAMES = 2
+FLOOD_S = 12.0  # the flood runs this long after the first failure the journal shows
+
+
 def test_full_transmit_queue_fails_frames_not_the_bus(feeder: h.Feeder) -> None:
-    """A flood on can0 (cangen, another sender on the service's controller) keeps its
-    10-frame transmit queue full: the service's sends fail with ENOBUFS. It keeps its bus
-    and its PID, logs the failures, its E2E counter advances only for frames that went out
-    (+1 from each received frame to the next), the frames that do get out say BUS_FAULT,
-    and it is VALID again after the flood."""
+    """can0 drains at DRAIN_FPS while a cangen flood (another sender on the service's
+    controller, 10 frames/s) keeps its short queue full: the service's sends fail with
+    ENOBUFS. It keeps its bus and its PID, logs the failures, its E2E counter advances only
+    for frames that went out (+1 from each received frame to the next), the frames that do
+    get out say BUS_FAULT while the held value is fresh and NOT_AVAILABLE after the hold
+    time, never VALID, and it is VALID again after the flood."""
     from tiremu.daemon.config import load_config
     from tiremu.daemon.core import SEND_FAULT_S
     from tiremu.dbc.quality import Quality
 
-    margin_s = 0.05  # the send queue and the tick phase: a frame decided before a failure
-
-    pid = int(prop("MainPID"))
+    pid, restarts = int(prop("MainPID")), prop("NRestarts")
     since = time.monotonic()
     rx0 = rx_lost(IN)
+    tick_s = h.TICK_MS / 1000
+    bits_per_s = DRAIN_FPS * CAN_SKB_BYTES * 8
     with h.Candump(WORK / "enobufs.log", EST_FILTER, name=IN) as cap:
-        time.sleep(1.0)
+        time.sleep(2.0)
         t0 = time.time()
+        # the service alone must out-send the drain, or its sends would not keep failing
+        out_fps = sum(f.can_id in (h.EST_FR, h.STATUS) and f.t > t0 - 2.0
+                      for f in cap.frames()) / 2.0  # fmt: skip
+        assert out_fps > DRAIN_FPS, (out_fps, DRAIN_FPS)
+        bucket = f"burst {4 * CAN_SKB_BYTES} limit {QUEUE_FRAMES * CAN_SKB_BYTES}"
+        sh(f"tc qdisc replace dev can0 root tbf rate {bits_per_s}bit {bucket}")
+        rx_packets0 = rx_packets(IN)
         # -i: cangen ignores its own ENOBUFS and keeps the queue full; lowest priority
-        flood = subprocess.Popen(["nice", "-n", "19", "cangen", "can0", "-g", "0", "-i",
+        flood = subprocess.Popen(["nice", "-n", "19", "cangen", "can0", "-g", "100", "-i",
                                   "-I", "7FF", "-L", "8", "-D", "i"])  # fmt: skip
 
         def failed() -> list[dict[str, Any]]:
@@ -383,11 +412,18 @@ def test_full_transmit_queue_fails_frames_not_the_bus(feeder: h.Feeder) -> None:
 
         try:
             failures = wait(failed, 120, "a send failure with ENOBUFS in the journal")
-            time.sleep(3.0)
+            time.sleep(FLOOD_S)
         finally:
             flood.terminate()
             flood.wait(timeout=30)
+            t_drained = time.time()
+            drained = rx_packets(IN) - rx_packets0
+            sh(f"tc qdisc change dev can0 root tbf rate 1mbit {bucket}")  # the queue drains
         t1 = time.time()
+        # the longest a frame waited in can0's queue, from the drain rate measured on can1
+        # (twice: the bucket is a timer, and TCG delays timers)
+        drain_fps = drained / (t_drained - t0)
+        queue_s = 2 * QUEUE_FRAMES / drain_fps
 
         # back to what it said before the flood: VALID if it was (under a loaded host the
         # starved service may not have been), else at least no longer BUS_FAULT
@@ -395,14 +431,16 @@ def test_full_transmit_queue_fails_frames_not_the_bus(feeder: h.Feeder) -> None:
         target = {"VALID"} if "VALID" in before else {q.name for q in Quality} - {"BUS_FAULT"}
 
         def recovered() -> bool:
-            late = t1 + SEND_FAULT_S
+            late = t1 + SEND_FAULT_S + queue_s
             return any(h.quality(f) in target for f in h.of_id(cap.frames(), h.EST_FR)
                        if f.t > late)  # fmt: skip
 
         wait(recovered, 300, f"one of {sorted(target)} after the flood")
         frames = cap.stop()
+    wait(lambda: queued("can0") == 0, 60, "can0's bucket empty")
+    sh("tc qdisc del dev can0 root")  # back to the controller's pfifo_fast
     lost_rx = rx_lost(IN) - rx0
-    assert int(prop("MainPID")) == pid and prop("NRestarts") == "0"
+    assert (int(prop("MainPID")), prop("NRestarts")) == (pid, restarts)  # never restarted
     said = lines([e for e in journal(f"-u {UNIT}", "-b") if mono_s(e) >= since])
     recreated = [s for s in said if "re-creating" in s]
     assert not recreated, recreated  # the bus stayed open: a full queue is not its fault
@@ -419,34 +457,48 @@ def test_full_transmit_queue_fails_frames_not_the_bus(feeder: h.Feeder) -> None:
     assert gaps <= lost_rx, (gaps, lost_rx, cs)
     # a frame that gets out while a send failed less than SEND_FAULT_S ago is BUS_FAULT
     # with the held value, or NOT_AVAILABLE without one (docs/can-interface.md section 3).
-    # Judged against every logged failure (a rate-limited log names fewer, never more);
-    # margin_s keeps a frame decided just before a failure, or just after the fault time
-    # ran out, out of the judgement.
+    # Judged: the frames that reached can1 after the queue time (queue_s) plus a tick past
+    # the first failure the journal shows (the journal stamps a line when it reads it, so
+    # never before the failure) and before the bucket went: they were decided after a
+    # failure, and sends kept failing until then (the service alone out-sends the drain).
     to_wall = time.time() - time.monotonic()
-    fail_t = sorted(mono_s(e) + to_wall for e in failed())
-    t_fail = fail_t[0]
-    fault = [
-        (f.t, h.quality(f))
-        for f in est
-        if any(t + margin_s < f.t <= t + SEND_FAULT_S - margin_s for t in fail_t)
-    ]
-    assert fault, "no frame got out within SEND_FAULT_S of a failed send"
+    t_fail = min(mono_s(e) for e in failed()) + to_wall
+    fault = [(f.t, h.quality(f)) for f in est if t_fail + queue_s + tick_s < f.t <= t_drained]
+    assert fault, f"no EST frame got out from {t_fail + queue_s + tick_s} to {t_drained}"
     assert {q for _, q in fault} <= {"BUS_FAULT", "NOT_AVAILABLE"}, fault[:20]
     hold_s = load_config(make_config(), check_permissions=False).hold_time_s
     last_valid = max((f.t for f in est if f.t < t_fail and h.quality(f) == "VALID"), default=None)
-    if last_valid is not None and fault and fault[0][0] < last_valid + hold_s:
-        assert fault[0][1] == "BUS_FAULT", fault
+    # decided less than the hold time after the last VALID one (whose decision was at most
+    # queue_s before it reached can1): BUS_FAULT with the held value
+    fresh = [
+        (t, q) for t, q in fault if last_valid is not None and t + queue_s < last_valid + hold_s
+    ]
+    assert all(q == "BUS_FAULT" for _, q in fresh), fresh
     stats = json.loads(sh("ip -details -statistics -json link show can0").stdout)[0]
     tx = stats["stats64"]["tx"]
     checked(
-        f"ENOBUFS: a cangen flood on can0 for {t1 - t0:.1f} s: {len(failures)} journal "
+        f"ENOBUFS: can0 drained at {drain_fps:.1f} frames/s (tbf, {QUEUE_FRAMES}-frame "
+        f"queue) under a cangen flood for {t_drained - t0:.1f} s: {len(failures)} journal "
         f"line(s) like {str(failures[0]['MESSAGE'])[:80]!r}; same PID, bus not re-created; "
-        f"{len(fault)} EST frames out within {SEND_FAULT_S:g} s of one of {len(fail_t)} "
-        f"logged failures "
-        f"({sorted({q for _, q in fault})}); E2E counters +1 ({gaps} gaps, can1 lost "
+        f"{len(fault)} EST frames out while sends failed, all "
+        f"{sorted({q for _, q in fault})} ({len(fresh)} while the held value was fresh: "
+        f"BUS_FAULT); E2E counters +1 ({gaps} gaps, can1 lost "
         f"{lost_rx}); {sorted(target)} after it; can0 tx packets {tx['packets']}, "
         f"dropped {tx['dropped']}"
     )
+
+
+def queued(iface: str) -> int:
+    """Frames waiting in an interface's root qdisc."""
+    (qdisc,) = [q for q in json.loads(sh(f"tc -s -j qdisc show dev {iface}").stdout)
+                if q.get("root")]  # fmt: skip
+    return int(qdisc.get("qlen", 0))
+
+
+def rx_packets(iface: str) -> int:
+    """Frames an interface received."""
+    rx = json.loads(sh(f"ip -statistics -json link show {iface}").stdout)[0]["stats64"]["rx"]
+    return int(rx["packets"])
 
 
 def rx_lost(iface: str) -> int:
@@ -608,6 +660,117 @@ def test_broken_config_fails_the_unit_and_a_changed_config_is_taken(feeder: h.Fe
     )
 
 
+# -- 10. retention on a small disk, and memory -------------------------------------------
+QUOTA_MB = 4
+OLD_MB = 0.9  # five older recordings of this size: 4.5 MiB, over the quota on their own
+SUMMARY_SLACK = 64 * 1024
+
+
+def recording_sizes() -> dict[str, int]:
+    """The recordings in the StateDirectory and their sizes (a file renamed or deleted
+    while listed is left out)."""
+    sizes = {}
+    with os.scandir(STATE) as entries:
+        for entry in entries:
+            if ".mcap" in entry.name:
+                try:
+                    sizes[entry.name] = entry.stat().st_size
+                except FileNotFoundError:
+                    continue
+    return sizes
+
+
+def peak_rss_bytes(pid: str) -> int:
+    """A process's peak resident set (VmHWM)."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) * 1024
+    raise AssertionError(f"no VmHWM for {pid}")
+
+
+def test_recordings_keep_to_the_quota_on_a_small_tmpfs(feeder: h.Feeder) -> None:
+    """The StateDirectory on a 6 MiB tmpfs holding five older recordings (4.5 MiB), a
+    4 MiB quota, 1 MiB segments cut every 3 s: the service deletes the oldest finished
+    recordings first, each deletion in the journal, never the segment being written; the
+    directory stays within the quota at every look and the tmpfs never fills. The
+    service's memory peak (its cgroup's memory.peak) leaves MemoryMax= a 2x headroom."""
+    sh(f"systemctl stop {UNIT}")
+    sh(f"mount -t tmpfs -o size=6m,mode=0750,uid=tiremu,gid=tiremu-operators tmpfs {STATE}")
+    quota = QUOTA_MB * 2**20
+    try:
+        old = [STATE / f"old-{i}.mcap" for i in range(5)]
+        now = time.time()
+        for i, path in enumerate(old):
+            path.write_bytes(os.urandom(round(OLD_MB * 2**20)))
+            os.chown(path, int(sh("id -u tiremu").stdout), -1)
+            os.utime(path, (now - 600 + i, now - 600 + i))
+        config = (
+            make_config()
+            .read_text()
+            .replace(
+                f'directory = "{STATE}"\n',
+                f'directory = "{STATE}"\nmax_megabytes = 1\nmax_seconds = 3\n'
+                f"quota_megabytes = {QUOTA_MB}\n",
+            )
+        )
+        assert "quota_megabytes" in config
+        Path("/etc/tiremu/tiremu.toml").write_text(config)
+        since = time.monotonic()
+        looks = [recording_sizes()]  # before the service opened its first segment
+        start_service()
+
+        def rotated() -> bool:
+            looks.append(recording_sizes())
+            return sum(n.startswith("tiremu") and n.endswith(".mcap") for n in looks[-1]) >= 3
+
+        wait(rotated, 300, "three finished segments of the service")
+        # the cgroup's peak counts page cache too (the venv read at import, the tmpfs the
+        # service writes), which the kernel reclaims before MemoryMax= bites; the
+        # headroom is judged on the process's own peak resident set
+        cgroup = Path(f"/sys/fs/cgroup/system.slice/{UNIT}")
+        cgroup_peak = int((cgroup / "memory.peak").read_text())
+        memory_max = int(prop("MemoryMax"))
+        pid = prop("MainPID")
+        peak = peak_rss_bytes(pid)
+        sh(f"systemctl stop {UNIT}")
+        looks.append(recording_sizes())
+        said = lines([e for e in journal(f"-u {UNIT}", "-b") if mono_s(e) >= since])
+        df = sh(f"df -B1 --output=size,used {STATE}").stdout.split()
+    finally:
+        sh(f"systemctl stop {UNIT}", check=False)
+        sh(f"umount {STATE}", check=False)
+        Path("/etc/tiremu/tiremu.toml").write_text(make_config().read_text())
+    # from the service's first segment on (the first look is the older recordings alone);
+    # a segment's closing summary may add a few kilobytes to its reserve (daemon/retention.py)
+    assert sum(looks[0].values()) > quota  # the set-up forces deletions
+    over = [look for look in looks[1:] if sum(look.values()) > quota + SUMMARY_SLACK]
+    assert not over, over[:3]
+    deleted = [
+        s.split("deleted ", 1)[1].split(" ", 1)[0] for s in said if "recording: deleted" in s
+    ]
+    # oldest first: the older recordings in age order, then the service's own segments
+    assert deleted[: len(old)] == [p.name for p in old][: len(deleted)], deleted
+    assert len(deleted) >= 2, deleted  # 4.5 MiB + room for a 1 MiB segment > 4 MiB
+    gone = {n for look in looks for n in look if n.endswith(".mcap")} - set(looks[-1])
+    assert gone == set(deleted), (gone, deleted)  # every deletion logged, nothing else went
+    writing = {n.removesuffix(".part") for look in looks for n in look if n.endswith(".part")}
+    # a deleted segment of the service's own was finished (seen as .mcap) before it went
+    finished = {n for look in looks for n in look if n.endswith(".mcap")}
+    assert writing and all(n in finished for n in deleted), (writing, deleted)
+    assert not [s for s in said if "No space left" in s or "disk full" in s.lower()], said
+    assert memory_max < 2**62 and 2 * peak <= memory_max, (peak, memory_max)
+    checked(
+        f"retention: {QUOTA_MB} MiB quota on a 6 MiB tmpfs, 5 x {OLD_MB} MiB older recordings: "
+        f"{len(deleted)} deleted oldest first ({', '.join(deleted)}), each logged; at most "
+        f"{max(sum(look.values()) for look in looks[1:]) / 2**20:.2f} MiB in {len(looks) - 1} "
+        f"looks while it ran; "
+        f"tmpfs {int(df[-1]) / 2**20:.2f} of {int(df[-2]) / 2**20:.0f} MiB used at the end; "
+        f"service {pid}: peak RSS (VmHWM) {peak / 2**20:.0f} MiB, cgroup memory.peak "
+        f"{cgroup_peak / 2**20:.0f} MiB (page cache included), MemoryMax "
+        f"{memory_max / 2**20:.0f} MiB ({memory_max / peak:.1f}x the peak RSS)"
+    )
+
+
 def test_summary() -> None:
     """What was checked (the lines above), and the start-up times measured."""
     print("[systemd] ===== what the systemd VM test checked =====")
@@ -615,5 +778,5 @@ def test_summary() -> None:
         print(f"[systemd] - {line}")
     ready = ", ".join(f"{s:.1f}" for s in STATE_OF.get("ready_s", []))
     print(f"[systemd] exec -> READY=1 under TCG: {ready} s", flush=True)
-    assert len(CHECKED) == 10, "a check above failed"
+    assert len(CHECKED) == 11, "a check above failed"
     sys.stdout.flush()

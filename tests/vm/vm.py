@@ -72,8 +72,9 @@ MODULES = [
     "can-dev",
     "vcan",
 ]
-# the systemd VM's extras (tests/vm/init_systemd): overlayfs and the kvaser_pci controllers
-SYSTEMD_MODULES = ["overlay", "sja1000", "kvaser_pci"]
+# the systemd VM's extras (tests/vm/init_systemd): overlayfs, the kvaser_pci controllers,
+# and the token bucket qdisc that drains can0 at a busy bus' pace (tests/vm/test_systemd_guest.py)
+SYSTEMD_MODULES = ["overlay", "sja1000", "kvaser_pci", "sch_tbf"]
 LOUD = "=" * 8
 # systemd in the VM: no boot status noise on the console, the journal not echoed there
 SYSTEMD_CMDLINE = "systemd.show_status=error systemd.journald.forward_to_console=0"
