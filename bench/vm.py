@@ -17,6 +17,11 @@ guest); the host computes the figures from the captures.
    one candump captures inputs and estimates. Latency = candump time of the next estimate
    frame (0x301) after an input frame (WFT_F_FR) minus the input's candump time; and the
    estimate frame intervals.
+3. CPU where it belongs. Still fed, the service's CPU time (/proc/PID/stat) over
+   ``flood_s`` without, then with, a ``cangen -g 0`` flood of an ID it does not subscribe
+   to (at nice 19: other ECUs' traffic, not a fight for the CPU), ``flood_rounds`` such
+   pairs alternating: the median ratio; and in the windows without, its CPU per 1,000
+   input frames/s next to candump's per 1,000 frames/s.
 
 The VM is emulated (TCG, Python about 13x slower): only figures relative to each other
 within the same run mean anything.
@@ -55,8 +60,27 @@ TOOLS = ("tiremu replay", "can.player", "canplayer")
 # (seconds per replay, rounds, daemon warm-up [s], daemon measurement [s])
 # overlap: start ``tiremu run`` before the replays (its ~35 s of imports in parallel with
 # them: quicker, but the replay figures are then disturbed; quick mode only)
-FULL = {"replay_s": 5.0, "rounds": 3, "warmup_s": 5.0, "measure_s": 20.0, "overlap": False}
-QUICK = {"replay_s": 2.0, "rounds": 1, "warmup_s": 2.0, "measure_s": 4.0, "overlap": True}
+# flood_s: the service's CPU over that long without, then with, a cangen flood of an ID it
+# does not subscribe to, flood_rounds times alternating (0 = not measured)
+FULL = {
+    "replay_s": 5.0,
+    "rounds": 3,
+    "warmup_s": 5.0,
+    "measure_s": 20.0,
+    "overlap": False,
+    "flood_s": 6.0,
+    "flood_rounds": 3,
+}
+QUICK = {
+    "replay_s": 2.0,
+    "rounds": 1,
+    "warmup_s": 2.0,
+    "measure_s": 4.0,
+    "overlap": True,
+    "flood_s": 0.0,
+    "flood_rounds": 0,
+}
+FLOOD_ID = "555"  # in no input of the service's config: its kernel filters drop it
 META = "meta.json"
 # the last run's figures (JSON) and its captures; --quick has its own, not to overwrite these
 RESULTS = ROOT / "build" / "vm-bench.json"
@@ -124,6 +148,55 @@ class RawFeeder(threading.Thread):
                 except OSError:
                     self.errors += 1
         sock.close()
+
+
+def cpu_s(pid: int) -> float:
+    """A process's user + system CPU time so far."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def rx_packets(iface: str) -> int:
+    return int(Path(f"/sys/class/net/{iface}/statistics/rx_packets").read_text())
+
+
+def cpu_window(
+    pids: dict[str, int], seconds: float, iface: str, feeder: RawFeeder
+) -> dict[str, float]:
+    """CPU time of each process over ``seconds`` of wall time, the frames ``iface``
+    carried then (vcan: every frame sent on it) and the input frames the feeder sent."""
+    cpu0 = {name: cpu_s(pid) for name, pid in pids.items()}
+    rx0, sent0, t0 = rx_packets(iface), feeder.sent, time.monotonic()
+    time.sleep(seconds)
+    wall = time.monotonic() - t0
+    res = {f"{name}_cpu": (cpu_s(pid) - cpu0[name]) / wall for name, pid in pids.items()}
+    res.update(
+        wall_s=wall,
+        frames_per_s=(rx_packets(iface) - rx0) / wall,
+        inputs_per_s=(feeder.sent - sent0) / wall,
+    )
+    return res
+
+
+def measure_flood(
+    daemon_pid: int, candump_pid: int, seconds: float, rounds: int, feeder: RawFeeder
+) -> list[dict[str, Any]]:
+    """``rounds`` alternating pairs of windows: without, then with the flood."""
+    pids = {"daemon": daemon_pid, "candump": candump_pid}
+    pairs = []
+    for _ in range(rounds):
+        quiet = cpu_window(pids, seconds, "vcan0", feeder)
+        cangen = ["cangen", "vcan0", "-g", "0", "-I", FLOOD_ID, "-L", "8", "-D", "r"]
+        flood = subprocess.Popen(["nice", "-n", "19", *cangen])
+        try:
+            time.sleep(0.5)
+            flooded = cpu_window(pids, seconds, "vcan0", feeder)
+        finally:
+            flood.terminate()
+            flood.wait(timeout=10)
+        time.sleep(0.5)
+        pairs.append({"quiet": quiet, "flood": flooded})
+    return pairs
 
 
 def guest(out: Path) -> int:
@@ -202,6 +275,10 @@ def guest(out: Path) -> int:
         d["t_measure_wall"] = time.time()
         time.sleep(p["measure_s"])
         d["t_end_wall"] = time.time()
+        if p["flood_s"]:
+            d["flood"] = measure_flood(
+                daemon.pid, cap.proc.pid, p["flood_s"], p["flood_rounds"], feeder
+            )
         feeder.halt.set()
         feeder.join(timeout=5)
         cap.stop()
@@ -422,10 +499,47 @@ def section(res: dict[str, Any]) -> str:
             f"p90 {iv['abs_dev_p90']:.2f} ms, p99 {iv['abs_dev_p99']:.2f} ms.",
             f"- Sender: {dm['sent']:,} frames, {dm['send_errors']} send errors, "
             f"{dm['stalls']} stalls > 0.5 s; daemon exit status {dm['rc']}.",
+            *flood_lines(dm, p),
         ]
     else:
         lines.append(f"- Not measured: {json.dumps(dm)[:500]}")
     return "\n".join(lines)
+
+
+def flood_lines(dm: dict[str, Any], p: dict[str, Any]) -> list[str]:
+    """The CPU-where-it-belongs lines (a full run only)."""
+    import statistics
+
+    pairs = dm.get("flood")
+    if not pairs:
+        return ["- Flood of an unsubscribed ID: not measured in this run (quick)."]
+    ratios = [r["flood"]["daemon_cpu"] / r["quiet"]["daemon_cpu"] for r in pairs]
+    ratio = statistics.median(ratios)
+
+    def med(window: str, key: str) -> float:
+        return statistics.median(r[window][key] for r in pairs)
+
+    per_k = statistics.median(
+        r["quiet"]["daemon_cpu"] / (r["quiet"]["inputs_per_s"] / 1000) for r in pairs
+    )
+    dump_k = statistics.median(
+        r["quiet"]["candump_cpu"] / (r["quiet"]["frames_per_s"] / 1000) for r in pairs
+    )
+    return [
+        f"- Flood of ID 0x{FLOOD_ID} (not subscribed; `cangen -g 0` at nice 19), still fed: "
+        f"{len(pairs)} alternating pairs of {p['flood_s']:.0f} s windows without and with it "
+        f"(medians): vcan0 carried {med('quiet', 'frames_per_s'):,.0f} then "
+        f"{med('flood', 'frames_per_s'):,.0f} frames/s; the service's CPU "
+        f"{med('quiet', 'daemon_cpu'):.1%} then {med('flood', 'daemon_cpu'):.1%} of a core: "
+        f"ratio {ratio:.2f} (per pair {', '.join(f'{x:.2f}' for x in ratios)}; goal <= 1.10: "
+        f"{'met' if ratio <= 1.10 else 'NOT met'}); candump's (every frame) "
+        f"{med('quiet', 'candump_cpu'):.1%} then {med('flood', 'candump_cpu'):.1%}.",
+        f"- CPU per 1,000 frames/s (the windows without the flood): the service "
+        f"{per_k:.1%} of a core per 1,000 input frames/s (about "
+        f"{med('quiet', 'inputs_per_s'):,.0f}/s in), candump {dump_k:.1%} per 1,000 frames/s "
+        f"received: ratio {per_k / dump_k:.0f}x (the service filters, decodes, estimates and "
+        "sends; candump prints).",
+    ]
 
 
 def verdict(rp: dict[str, Any]) -> str:
