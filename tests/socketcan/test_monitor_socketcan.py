@@ -3,9 +3,9 @@
 The shared service (conftest ``service``) runs on vcan0, fed by the sensor sender at a known
 operating point, so each line can be checked against the truth, and candump, as an
 independent peer, says what was really on the bus: the qualities, the status frame, the
-input rates and when the last input frame came. (``tiremu feed`` itself sends at the
-shipped config's rates, 500 Hz transducers, more than this VM's service config expects; the
-virtual-bus test in tests/test_monitor.py runs the monitor on its frames.)
+input rates and when the last input frame came. ``tiremu feed`` sends at the shipped
+config's rates (500 Hz transducers): test_monitor_plain_on_tiremu_feed runs it at a tenth
+of real time, which gives this VM's service config its rates.
 """
 
 from __future__ import annotations
@@ -206,4 +206,96 @@ def test_monitor_plain_lines_and_a_stopped_input(fed: Service, tmp_path: Path) -
         f"[socketcan] monitor --plain: {len(parsed)} lines, {len(fed_lines)} while fed at mu "
         f"{truth.mu}; E2E ok +{per_interval:.1f} per {INTERVAL_S:g} s (candump: "
         f"{est_rate * INTERVAL_S:.1f}); qualities after the stop {sorted(shown_q)}"
+    )
+
+
+# `tiremu feed` at a tenth of real time sends the shipped config's rates slowed to this
+# VM's service config: transducers 500 -> 50 Hz, slip 250 -> 25 Hz (pressure 10 -> 1 Hz,
+# within its 2 s timeout)
+FEED_SPEED = 0.1
+FEED_MU = 0.9
+FEED_TOL_MU = 0.03  # the estimator's error on the feed's faithful drive, with its noise
+
+
+def test_monitor_plain_on_tiremu_feed(fed: Service, tmp_path: Path) -> None:
+    """``tiremu feed`` (steady cornering at mu 0.9, slowed to the service config's rates)
+    feeds the shared service in place of the sensor sender: the monitor's lines are VALID
+    at the feed's truth with clean E2E, its input rates are candump's; the feed stopped
+    (SIGSTOP), every input shows MISSING once overdue, not before."""
+    config = fed.workdir / "tiremu.toml"
+    inputs = _inputs(config)
+    truth_csv = tmp_path / "feed.truth.csv"
+    feed_err = tmp_path / "feed.err"
+    settings = [f"mu_dry={FEED_MU}", f"mu_wet={FEED_MU}", "a_y=7", "duration=30"]
+    cmd = [h.TIREMU, "feed", "--scenario", "friction_change", "--speed", str(FEED_SPEED),
+           "--truth", str(truth_csv), "-q", "-i", "socketcan", "-c", h.IFACE]  # fmt: skip
+    for s in settings:
+        cmd += ["--set", s]
+    fed.feeder.pause()
+    feed: subprocess.Popen[bytes] | None = None
+    startup_s = max(300.0, 3 * fed.startup_s)
+    try:
+        with h.Candump(tmp_path / "bus.log") as cap, open(feed_err, "w") as err_fh:
+            feed = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err_fh)
+            mon = PlainMonitor(config, tmp_path / "monitor.err")
+            try:
+
+                def valid_lines() -> int:
+                    return sum(_parts(line)[1]["q"] == "VALID" for *_, line in mon.lines[1:])
+
+                h.wait_for(lambda: valid_lines() >= 5 or feed.poll() is not None, startup_s,
+                           "5 VALID lines of the monitor on tiremu feed", step=0.5)  # fmt: skip
+                assert feed.poll() is None, feed_err.read_text()
+                t_pause = time.monotonic()
+                feed.send_signal(signal.SIGSTOP)
+
+                def all_missing() -> bool:
+                    return all(
+                        i["state"] == "MISSING" for i in _parts(mon.lines[-1][2])[3].values()
+                    )
+
+                h.wait_for(all_missing, startup_s, "every input MISSING in the monitor", step=0.2)
+                mon.wait_lines(len(mon.lines) + 1, startup_s)
+            finally:
+                t_resume_wall = time.time()
+                rc = mon.stop()
+            frames = cap.stop()
+    finally:
+        if feed is not None and feed.poll() is None:
+            feed.send_signal(signal.SIGTERM)  # delivered at SIGCONT: it stops before a burst
+            feed.send_signal(signal.SIGCONT)
+            feed.wait(timeout=60)
+        fed.feeder.resume()
+    fed.wait_valid(120)
+    assert rc in (0, 130), (rc, (tmp_path / "monitor.err").read_text())
+    truth_mu = {float(row.split(",")[2]) for row in truth_csv.read_text().splitlines()[1:]}
+    assert len(truth_mu) == 1, sorted(truth_mu)[:5]  # steady: one mu at its sliding speed
+    (mu_true,) = truth_mu
+    parsed = [(t, wall, *_parts(line)) for t, wall, line in mon.lines[1:]]
+    valid = [p for p in parsed if p[0] < t_pause and p[3]["q"] == "VALID"]
+    assert len(valid) >= 5, mon.lines
+    for *_, w, s, _ in valid:
+        assert abs(float(w["mu"]) - mu_true) <= FEED_TOL_MU, (w, mu_true)
+        assert (w["lost"], w["seq"], w["crc"]) == ("0", "0", "0"), w
+        assert s["service"] == "RUNNING" and s["crc"] == "0", s
+    # input rates as candump saw them over the VALID lines' span
+    span = (valid[0][1], valid[-1][1])
+    for name, (can_id, rate_hz, _) in inputs.items():
+        if rate_hz < 10 or span[1] - span[0] < 2.0:
+            continue
+        seen = sum(span[0] < f.t <= span[1] for f in h.of_id(frames, can_id)) / (span[1] - span[0])
+        shown = statistics.median(float(p[5][name]["rate"]) for p in valid)
+        assert abs(shown - seen) <= 0.15 * seen + 1.0, (name, shown, seen)
+    # the feed stopped: each input MISSING once overdue, never before
+    after = [p for p in parsed if p[0] >= t_pause]
+    for name, (can_id, _, timeout_s) in inputs.items():
+        last = max(f.t for f in h.of_id(frames, can_id) if f.t < t_resume_wall)
+        k = next(k for k, p in enumerate(after) if p[5][name]["state"] == "MISSING")
+        assert after[k][1] >= last + timeout_s, (name, after[k][1] - last)
+        assert all(p[5][name]["state"] == "MISSING" for p in after[k:]), name
+    print(
+        f"\n[socketcan] monitor --plain on tiremu feed (x{FEED_SPEED:g}): {len(valid)} VALID "
+        f"lines, mu {min(float(p[3]['mu']) for p in valid):.3f}-"
+        f"{max(float(p[3]['mu']) for p in valid):.3f} (truth {mu_true:.3f}); every input "
+        f"MISSING after the feed stopped"
     )
