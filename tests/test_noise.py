@@ -291,7 +291,9 @@ WHEEL_TYPES = dict(zip(WHEELS, NOISE_TYPES, strict=True))  # one noise type per 
 BANDS = {"lambda 0.6-0.75": (2.5, 3.0), "lambda 0.3-0.55": (4.5, 5.0)}  # slip angles [deg]
 SEGMENT_S, SETTLE_S, SPACING = 12.0, 1.0, 10  # ticks 0.1 s apart: beyond the correlation time
 FZ, SPEED = 4000.0, 20.0
-RESOLVED_STD = 0.006  # 3 bits of mu_std: rounding up adds 0.001 on average, 17 % here
+# 4 bits of mu_std: rounding up to the next bit (0.002) can make a Gaussian error's share
+# within 1 sigma P(|z| < 1 + 0.002 / sigma): 0.82 at 3 bits, at most 0.80 from 4 on
+RESOLVED_STD = 0.008
 
 
 def _four_wheel_config(tmp_path: Path):
@@ -375,9 +377,9 @@ def _segment_ticks(k: int, segment_s: float, settle_s: float) -> np.ndarray:
 def test_mu_std_is_calibrated_through_the_core(tmp_path, model, scale):
     """With the shipped config, per band and noise type, >= 200 independent VALID ticks:
     90-99 % within 2 mu_std and 55-80 % within 1 mu_std of the noise-free drive's estimate
-    (the noise-induced error only). Where mu_std is near the frame's bit (0.002, rounded
-    up), only the lower bounds can hold: a rounded-up sigma is never understated
-    (docs/mu-std.md section 7)."""
+    (the noise-induced error only). Where mu_std is within 4 bits of the frame's bit
+    (0.002, rounded up), only the lower bounds can hold: a rounded-up sigma is never
+    understated (docs/mu-std.md section 7)."""
     cfg = _four_wheel_config(tmp_path)
     frames, lams = _drive(model, scale, SEGMENT_S, seed=round(100 * scale))
     noisy = _decoded(replay_log(frames, cfg))
