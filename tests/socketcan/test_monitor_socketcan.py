@@ -214,7 +214,12 @@ def test_monitor_plain_lines_and_a_stopped_input(fed: Service, tmp_path: Path) -
 # within its 2 s timeout)
 FEED_SPEED = 0.1
 FEED_MU = 0.9
-FEED_TOL_MU = 0.03  # the estimator's error on the feed's faithful drive, with its noise
+
+
+def feed_tol_mu(mu: float) -> float:
+    """The estimator's accuracy bound on the faithful preset, feed's default (E2 of
+    docs/envelope.md): the truth is the friction at the actual sliding speed."""
+    return max(0.02, 0.05 * mu)
 
 
 def test_monitor_plain_on_tiremu_feed(fed: Service, tmp_path: Path) -> None:
@@ -275,7 +280,7 @@ def test_monitor_plain_on_tiremu_feed(fed: Service, tmp_path: Path) -> None:
     valid = [p for p in parsed if p[0] < t_pause and p[3]["q"] == "VALID"]
     assert len(valid) >= 5, mon.lines
     for *_, w, s, _ in valid:
-        assert abs(float(w["mu"]) - mu_true) <= FEED_TOL_MU, (w, mu_true)
+        assert abs(float(w["mu"]) - mu_true) <= feed_tol_mu(mu_true), (w, mu_true)
         assert (w["lost"], w["seq"], w["crc"]) == ("0", "0", "0"), w
         assert s["service"] == "RUNNING" and s["crc"] == "0", s
     # input rates as candump saw them over the VALID lines' span
