@@ -241,7 +241,9 @@ def test_watchdog_pings_stop_when_the_loop_hangs(tmp_path):
     assert any(b"READY=1" in m for m in before)
     assert sum(m == b"WATCHDOG=1" for m in before) >= 4  # every 50 ms
     hang.set()
-    time.sleep(0.1)
+    # drain: the iteration under way when the hang was set may still ping once, and a ping
+    # sent before may still wait in the socket (it failed a fresh-clone run once)
+    pings(0.2)
     during = pings(0.6)
     assert b"WATCHDOG=1" not in during
     release.set()
