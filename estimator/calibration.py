@@ -357,9 +357,15 @@ def parse_calibration(
 def load_calibration(path: str | Path, *, required: Collection[str]) -> Calibration:
     """Read and validate a calibration TOML file (the only I/O in estimator/)."""
     source = str(path)
-    with open(path, "rb") as f:
-        try:
-            data = tomllib.load(f)
-        except tomllib.TOMLDecodeError as err:
-            raise ValueError(f"{source}: not valid TOML: {err}") from None
+    try:
+        with open(path, "rb") as f:
+            raw = f.read()
+    except OSError as err:
+        raise ValueError(f"{source}: cannot read: {err.strerror}") from None
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as err:
+        raise ValueError(f"{source}: not UTF-8 text at byte {err.start}") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(f"{source}: not valid TOML: {err}") from None
     return parse_calibration(data, required=required, source=source)

@@ -103,3 +103,22 @@ def test_bad_calibration_is_one_config_error(tmp_path):
     path.write_text('calibration = "cal.toml"\n' + config_text())
     with pytest.raises(ConfigError, match=r"cal.toml: wheels.FR.mounting.roll_deg = 7.0"):
         load_config(path)
+
+
+def test_a_calibration_that_is_not_text_or_not_there_is_one_line_naming_it(tmp_path):
+    """A Latin-1 calibration file, or a missing one: one ConfigError naming the file."""
+    from tiremu.daemon.schema import ConfigError
+
+    cal = tmp_path / "cal.toml"
+    cal.write_bytes(CALIBRATION.replace("roll_deg", "# r\xf6ll\nroll_deg", 1).encode("latin-1"))
+    path = tmp_path / "tiremu.toml"
+    path.write_text('calibration = "cal.toml"\n' + config_text())
+    with pytest.raises(ConfigError) as info:
+        load_config(path)
+    said = str(info.value)
+    assert "cal.toml: not UTF-8 text at byte " in said and "\n" not in said, said
+    offset = int(said.rsplit("byte ", 1)[1].split()[0])
+    assert cal.read_bytes()[offset] == 0xF6
+    cal.unlink()
+    with pytest.raises(ConfigError, match=r"cal\.toml"):
+        load_config(path)
