@@ -27,15 +27,30 @@ TOL_MU = 0.02
 INPUTS = "101:7FF,109:7FF,121:7FF"  # candump filter: FR's transducer and slip sensor frames
 
 
-def _check_e2e(frames: list[h.Frame], data_id: int) -> None:
-    """Every frame passes the E2E check and the counter advances by exactly one."""
+def _check_e2e(
+    frames: list[h.Frame], data_id: int, outage: tuple[float, float] | None = None
+) -> None:
+    """Every frame passes the E2E check and the counter advances by exactly one. Across an
+    ``outage`` (wall times the link went down and up) one frame may be lost: the one the
+    service sent as the link went down or came up (the kernel dropped it; its send did not
+    fail). A counter that advanced for every failed send would skip many."""
     assert len(frames) > 5
     states = h.e2e_statuses(frames, data_id)
     assert states[0] == "INITIAL"
-    bad = [(i, s) for i, s in enumerate(states[1:], 1) if s != "OK"]
-    assert not bad, f"E2E: {bad[:5]} (counters {h.counters(frames)[:30]})"
     cs = h.counters(frames)
-    assert all((b - a) % 15 == 1 for a, b in itertools.pairwise(cs))
+    bad = [(i, s) for i, s in enumerate(states[1:], 1) if s != "OK"]
+    if outage is not None:
+        down, up = outage
+        lost = sum((b - a) % 15 - 1 for a, b in itertools.pairwise(cs))
+        assert lost <= 1, f"E2E: {lost} frames lost across the outage (counters {cs[:40]})"
+        bad = [
+            (i, s)
+            for i, s in bad
+            if not (s == "OK_SOME_LOST" and frames[i - 1].t <= up and frames[i].t >= down)
+        ]
+    assert not bad, f"E2E: {bad[:5]} (counters {cs[:30]})"
+    if outage is None:
+        assert all((b - a) % 15 == 1 for a, b in itertools.pairwise(cs))
 
 
 @dataclass(frozen=True)
@@ -252,11 +267,13 @@ def test_link_down_then_up(fed: Service, tmp_path: Path) -> None:
     pid = d.pid
     with h.Candump(tmp_path / "out.log", "300:7F0,310:7FF") as cap:
         time.sleep(1.0)
+        down_wall = time.time()
         h.vcan_set(up=False)
         t_down = time.monotonic()
         time.sleep(3.0)
         t_up = time.monotonic()
         h.vcan_set(up=True)
+        up_wall = time.time()
         fed.wait_valid(timeout=60)
         time.sleep(1.0)
         frames = cap.stop()
@@ -272,12 +289,13 @@ def test_link_down_then_up(fed: Service, tmp_path: Path) -> None:
     # whatever goes out between (if any: the first frame that gets through after "up" may
     # already be VALID again) is held (a send failed, inputs timed out) or NOT_AVAILABLE
     assert set(q[1:-1]) <= {"HELD_INPUT_TIMEOUT", "BUS_FAULT", "NOT_AVAILABLE"}, q
-    # no frame was sent while down (the send failed), and the counter continued by one
+    # no frame was sent while down (the send failed), and the counter continued by one (a
+    # frame sent as the link went down or came up may be lost in the kernel)
     est = h.of_id(frames, h.EST_FR)
     gap = max(h.intervals_ms(est))
     assert gap >= 1000 * (t_up - t_down), (gap, t_up - t_down)
-    _check_e2e(est, h.EST_FR)
-    _check_e2e(h.of_id(frames, h.STATUS), h.STATUS)
+    _check_e2e(est, h.EST_FR, (down_wall, up_wall))
+    _check_e2e(h.of_id(frames, h.STATUS), h.STATUS, (down_wall, up_wall))
 
 
 def test_link_deleted_then_added(fed: Service, tmp_path: Path) -> None:
