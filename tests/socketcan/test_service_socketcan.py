@@ -367,25 +367,24 @@ def test_flood_of_other_ids(fed: Service, tmp_path: Path) -> None:
     expected = span * 1000 / h.TICK_MS
     missed = h.status_pages(window, 1)
     d_missed = (int(missed[-1]["MissedTicks"]) - int(missed[0]["MissedTicks"])) % 4096
-    print(
-        f"\n[socketcan] flood of {(tx1 - tx0) / (t1 - t0):,.0f} frames/s for {t1 - t0:.1f} s: "
-        f"{len(est)} estimate frames in {span:.1f} s (grid {expected:.0f}; {d_missed} ticks "
-        f"counted missed); interval mean {statistics.mean(iv):.2f} ms, jitter |dt-"
-        f"{h.TICK_MS:g} ms| median {statistics.median(dev):.2f}, p99 {p99:.2f}, max "
-        f"{dev[-1]:.2f} ms; ahead of the grid at most "
-        f"{max(k * h.TICK_MS - (f.t - est[0].t) * 1000 for k, f in enumerate(est)):.1f} ms; "
-        f"service CPU {100 * (cpu1 - cpu0) / (t1 - t0):.0f} %; VmRSS "
-        f"{rss0} -> {rss1} kB"
-    )
-    # every tick of the grid was sent or counted as missed
-    assert len(est) + d_missed >= 0.9 * expected, (len(est), d_missed, expected)
     # no burst: a stall is not made up. A late frame followed by an on-time one is jitter,
     # not a burst (its interval is short); a burst sends more frames than ticks passed.
     # u = how far frame i runs ahead of the tick grid; between any earlier and later frame
     # it grows by at most one tick's lateness (a skipped tick lowers it), by n ticks in a
     # burst of n
     u = [k * h.TICK_MS - (f.t - est[0].t) * 1000 for k, f in enumerate(est)]
-    ahead = max(b - min(u[:k]) for k, b in enumerate(u) if k)
+    ahead = max(b - low for b, low in zip(u[1:], itertools.accumulate(u, min), strict=False))
+    print(
+        f"\n[socketcan] flood of {(tx1 - tx0) / (t1 - t0):,.0f} frames/s for {t1 - t0:.1f} s: "
+        f"{len(est)} estimate frames in {span:.1f} s (grid {expected:.0f}; {d_missed} ticks "
+        f"counted missed); interval mean {statistics.mean(iv):.2f} ms, jitter |dt-"
+        f"{h.TICK_MS:g} ms| median {statistics.median(dev):.2f}, p99 {p99:.2f}, max "
+        f"{dev[-1]:.2f} ms; ahead of the grid at most {ahead:.1f} ms; "
+        f"service CPU {100 * (cpu1 - cpu0) / (t1 - t0):.0f} %; VmRSS "
+        f"{rss0} -> {rss1} kB"
+    )
+    # every tick of the grid was sent or counted as missed
+    assert len(est) + d_missed >= 0.9 * expected, (len(est), d_missed, expected)
     assert ahead <= 1.5 * h.TICK_MS, (ahead, iv)
     q = _qualities([f for f in frames if f.t > t0 + 0.5])
     assert q.count("VALID") >= 0.9 * len(q), _runs(q)

@@ -495,15 +495,22 @@ def queued(iface: str) -> int:
     return int(qdisc.get("qlen", 0))
 
 
+def rx_stats(iface: str) -> dict[str, Any]:
+    """An interface's receive counters, as ``ip -statistics -json`` shows them."""
+    rx: dict[str, Any] = json.loads(sh(f"ip -statistics -json link show {iface}").stdout)[0][
+        "stats64"
+    ]["rx"]
+    return rx
+
+
 def rx_packets(iface: str) -> int:
     """Frames an interface received."""
-    rx = json.loads(sh(f"ip -statistics -json link show {iface}").stdout)[0]["stats64"]["rx"]
-    return int(rx["packets"])
+    return int(rx_stats(iface)["packets"])
 
 
 def rx_lost(iface: str) -> int:
     """Frames an interface says it lost on receive (errors, drops, FIFO overruns)."""
-    rx = json.loads(sh(f"ip -statistics -json link show {iface}").stdout)[0]["stats64"]["rx"]
+    rx = rx_stats(iface)
     return int(rx["errors"]) + int(rx["dropped"]) + int(rx.get("over_errors", 0))
 
 
