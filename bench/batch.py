@@ -2,7 +2,8 @@
 machine, against the offline engine in a plain loop in one process.
 
 The logs: ``tiremu feed`` drives of two scenarios, each copied to make ``--logs`` logs
-(default 8, 20 s each). The loop: the same jobs, each run by ``replay.batch.run_segment``
+(default 8, 200 s each: a 20 s drive
+repeated with shifted timestamps). The loop: the same jobs, each run by ``replay.batch.run_segment``
 and committed as ``run_jobs`` commits it, in this process: exactly a task's work (hash,
 read, engine, Parquet part, rename, marker), without Dask. Each cluster's start-up (until
 its workers are up, with tiremu imported and the config loaded) is timed on its own and
@@ -14,8 +15,8 @@ computes sleeps only to wait for the GIL, which the worker's event loop takes fr
 for I/O; a count, so it does not depend on the load as times do.
 
 Speed-up = batch time with 1 worker / with 2; overhead = batch time with 1 worker / loop
-time - 1. Run: ``nice -n 19 .venv/bin/python bench/batch.py --rounds 5`` (writes the "batch"
-section of BENCHMARKS.md); ``--quick``: 2 short logs, one round, prints only.
+time - 1. Run: ``.venv/bin/python bench/batch.py`` (at least 60 s of engine time in all;
+writes the "batch" section of BENCHMARKS.md); ``--quick``: 2 short logs, one round, prints only.
 """
 
 from __future__ import annotations
@@ -40,17 +41,30 @@ from bench.report import machine_line, nice_prefix, update_section
 from tiremu.replay import batch
 from tiremu.replay.manifest import DEFAULT_MANIFEST
 
-SCENARIOS = ("skid_pad", "sine_steer")
+SCENARIOS = ("sine_steer", "friction_change")  # both take a duration
+DRIVE_S = 20.0  # one simulated drive, repeated to make a log
 TASK_THREADS = "Dask-Default-Threads"  # the name of a Dask worker's task threads
 
 
 def make_logs(d: Path, count: int, seconds: float) -> list[Path]:
-    """``count`` logs, copies of one feed drive per scenario."""
+    """``count`` logs of ``seconds`` each: one feed drive (20 s at most) per scenario,
+    repeated end to end with its candump timestamps shifted (a cut in the signals at each
+    seam, as between two runs of a drive)."""
     made = []
+    drive_s = min(DRIVE_S, seconds)
     for s in SCENARIOS:
+        drive = d / f"{s}.drive.log"
+        cmd = [sys.executable, "-m", "tiremu", "feed", "--scenario", s, "--set"]
+        subprocess.run(
+            [*cmd, f"duration={drive_s}", "-o", str(drive)], check=True, capture_output=True
+        )
+        lines = drive.read_text().splitlines()
         made.append(d / f"{s}.log")
-        cmd = [sys.executable, "-m", "tiremu", "feed", "--scenario", s, "--duration"]
-        subprocess.run([*cmd, str(seconds), "-o", str(made[-1])], check=True, capture_output=True)
+        with made[-1].open("w") as out:
+            for k in range(max(1, round(seconds / drive_s))):
+                for line in lines:
+                    stamp, rest = line.split(")", 1)
+                    out.write(f"({float(stamp[1:]) + k * drive_s:.6f}){rest}\n")
     logs = []
     for i in range(count):
         logs.append(d / "logs" / f"run{i:02d}.log")
@@ -124,7 +138,12 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--logs", type=int, default=8)
-    parser.add_argument("--seconds", type=float, default=20.0, help="drive length of a log")
+    parser.add_argument(
+        "--seconds",
+        type=float,
+        default=200.0,
+        help="drive length of a log (8 x 200 s: about 60 s of engine time)",
+    )
     parser.add_argument("--rounds", type=int, default=3, help="rounds of loop, 1, 2 workers")
     args = parser.parse_args()
     count, seconds = (2, 2.0) if args.quick else (args.logs, args.seconds)
@@ -215,7 +234,9 @@ def main() -> int:
         "- Task thread waits: the voluntary context switches per second of batch time of the "
         "threads that ran the tasks (summed over the workers). A thread that only computes "
         "sleeps only to wait for the GIL or for I/O; the loop's thread shows the I/O.",
-        f"- Task time per log (1 worker, all rounds): {min(tasks):.1f}-{max(tasks):.1f} s.",
+        f"- Task time per log (1 worker, all rounds): {min(tasks):.1f}-{max(tasks):.1f} s; "
+        f"the offline engine's time in all (the loop): {loop_s:.1f} s"
+        + ("." if loop_s >= 60 else " (under the 60 s that keeps cluster start-up small)."),
     ]
     shares = [loop_cpu, one["cpu"], old["cpu"], two["cpu"]]
     if min(shares) < 0.8:

@@ -10,6 +10,8 @@ import re
 import select
 import shutil
 import sys
+import urllib.parse
+import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -403,6 +405,17 @@ def test_quiet_shows_no_progress_only_the_dashboard_and_the_summary(
         assert lines[2].startswith("tiremu batch: failed: ") and "garbage.log" in lines[2]
 
 
+def test_the_dashboard_serves_on_the_loopback_interface_only():
+    """The local cluster's dashboard answers HTTP at the printed address, which is the
+    loopback interface: a test vehicle's network does not see it."""
+    with batch.dask_client(None, 1, "127.0.0.1:0") as client:
+        link = client.dashboard_link
+        host = urllib.parse.urlsplit(link).hostname
+        assert host == "127.0.0.1", link
+        with urllib.request.urlopen(link, timeout=30) as page:
+            assert page.status == 200 and b"Dask" in page.read()
+
+
 def test_a_local_cluster_prints_its_dashboard(small, tmp_path, capsys):
     """Without --scheduler: a local cluster of one worker, its dashboard on the loopback
     interface, or why there is none."""
@@ -410,10 +423,7 @@ def test_a_local_cluster_prints_its_dashboard(small, tmp_path, capsys):
     out = tmp_path / "ds"
     assert main([*args, "-o", str(out), "--workers", "1"]) == 1
     lines = capsys.readouterr().err.splitlines()
-    if importlib.util.find_spec("bokeh") is None:
-        assert lines[0] == "tiremu batch: dashboard off (it needs bokeh: tiremu[batch])"
-    else:
-        _dashboard_line(lines[0])
+    _dashboard_line(lines[0])
     assert len(lines) == 6 and all(LOG_LINE.fullmatch(line) for line in lines[1:4]), lines
     _check_summary(lines[4], (2, 0, 1), sum(frames.values()), out)
     assert main([*args, "-o", str(out), "--workers", "1", "--dashboard", "none", "-q"]) == 1
