@@ -1,19 +1,21 @@
-"""The service's pipeline on python-can's virtual bus: per-frame and per-tick cost, the
-highest sustained input rate, and the latency from an input frame to the next estimate.
+"""The service's pipeline: per-frame and per-tick cost, the highest sustained input rate,
+and, paced, backlog, tick lateness, missed ticks and the latency from an input frame to the
+next estimate.
 
-    .venv/bin/python bench/daemon.py           # full run (about 1 minute), writes BENCHMARKS.md
+    .venv/bin/python bench/daemon.py           # full run (about 2 minutes), writes BENCHMARKS.md
     .venv/bin/python bench/daemon.py --quick   # smoke run for CI, no file update
-    .venv/bin/python bench/daemon.py --baseline /tmp/base  # also the core of another tree
+    .venv/bin/python bench/daemon.py --baseline /tmp/base  # the same for another tree too
     .venv/bin/python bench/daemon.py --core-only --baseline /tmp/base  # the core alone
 
 ``--baseline`` takes a source tree of another commit (``git archive COMMIT | tar -x -C
-/tmp/base``) and measures its core per tick in the same run, alternating with this tree's
-in separate processes, so that the two medians are side by side under the same load.
-``--core-only`` measures only the core (no virtual bus, no paced runs) and writes its own
-section of BENCHMARKS.md.
+/tmp/base``) and measures its core per tick and its paced runs in the same run,
+alternating with this tree's in separate processes (this file's harness in both), so
+that the figures are side by side under the same load. ``--core-only`` measures only the
+core (no bus, no paced runs) and writes its own section of BENCHMARKS.md.
 
-Measured on one core (the service is one Python process; the feeder runs as a thread in
-the same process because the virtual bus is in-process, so paced figures include its cost).
+The paced runs feed the service in two ways: a thread in its process on python-can's
+virtual bus (in-process only: the feeder's CPU and GIL are the service's too), and another
+process over loopback UDP in SocketCAN's frame format (bench/udp_can.py).
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ import threading
 import time
 import uuid
 from pathlib import Path
+from typing import Any
 
 import can
 import numpy as np
@@ -173,60 +176,75 @@ def _thread_cpu() -> dict[int, float]:
     return out
 
 
-def paced(config_dir: Path, rate: float, seconds: float) -> dict[str, float]:
-    """A feeder thread at ``rate`` frames/s; backlog, tick lateness and latency."""
+BURST_S = 0.001
+"""The paced feeder sends the frames due every millisecond at once, sleeping in between."""
+
+
+def paced(config_dir: Path, rate: float, seconds: float) -> dict[str, Any]:
+    """A feeder thread at ``rate`` frames/s, in bursts every ``BURST_S`` (it sleeps between
+    them, so it holds the GIL only while it sends); backlog, tick lateness, missed ticks and
+    latency over a window of ``seconds`` that starts once the feeder runs."""
     channel = uuid.uuid4().hex
     cfg = load_config(write_config(config_dir, wheels=WHEELS, channel=channel))
+    # the feeder's bus also receives the service's frames (not its own; read after the
+    # window): no listener bus, which would receive (and python-can deepcopy) every input
+    # frame a second time, and no harness thread woken by each estimate frame
     sender = can.Bus(interface="virtual", channel=channel)
-    listener = can.Bus(interface="virtual", channel=channel)
     service = Service(cfg, notifier=Notifier(None), keep_tick_lateness=True)
     base = [m for _, m in _frames(1.0, WHEELS)]
-    backlog = [0]
-    sends: list[int] = []
+    backlog = [0, 0]  # the largest in the window's first and second half
+    window = [float("inf")] * 2  # its start and middle, perf_counter
+    sends: list[int] = []  # wall ns of the 0x101 frames sent
     stop = threading.Event()
 
     def feed() -> None:
-        period = 1.0 / rate
-        t0 = time.perf_counter()
-        k = 0
+        t0, k = time.perf_counter(), 0
         while not stop.is_set():
-            due = t0 + k * period
+            burst = int((time.perf_counter() - t0) * rate)
+            for _ in range(burst - k):
+                m = base[k % len(base)]
+                sender.send(m)
+                if m.arbitration_id == 0x101:
+                    sends.append(time.time_ns())
+                k += 1
+            # sent and not yet handed to the core (frames wait for their tick by design)
             now = time.perf_counter()
-            if due > now:
-                time.sleep(max(due - now - 0.0002, 0))
-                while time.perf_counter() < due:
-                    pass
-            m = base[k % len(base)]
-            sender.send(m)
-            if m.arbitration_id == 0x101:
-                sends.append(time.monotonic_ns())
-            backlog[0] = max(backlog[0], service.events.qsize())
-            k += 1
+            if now >= window[0]:
+                half = int(now >= window[1])
+                backlog[half] = max(backlog[half], k - service.stats.frames)
+            stop.wait(BURST_S - (time.perf_counter() - t0) % BURST_S)
 
-    svc = threading.Thread(target=service.run, kwargs={"duration_s": seconds + 0.5})
+    svc = threading.Thread(target=service.run, kwargs={"duration_s": seconds + 5.0})
     svc.start()
-    time.sleep(0.3)
+    time.sleep(0.5)
     feeder = threading.Thread(target=feed)
     feeder.start()
-    est_times = []
+    time.sleep(0.2)  # the feeder's start-up is not measured
+    first_late, missed0, frames0 = (
+        len(service.stats.tick_late_ns),
+        service.core.missed_ticks,
+        service.stats.frames,
+    )
     cpu0, wall0, threads0 = time.process_time(), time.perf_counter(), _thread_cpu()
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        m = listener.recv(timeout=0.01)
-        if m is not None and m.arbitration_id == 0x301:
-            est_times.append(time.monotonic_ns())
+    window[:] = [wall0, wall0 + seconds / 2]
+    time.sleep(seconds)
     threads1, wall1, cpu1 = _thread_cpu(), time.perf_counter(), time.process_time()
+    late = np.array(service.stats.tick_late_ns[first_late:]) / 1e6
+    missed, frames = service.core.missed_ticks - missed0, service.stats.frames - frames0
     stop.set()
     feeder.join()
+    service.stop()
     svc.join(10)
+    est_times = []
+    while (m := sender.recv(timeout=0)) is not None:
+        if m.arbitration_id == 0x301:
+            est_times.append(round(m.timestamp * 1e9))  # the virtual bus stamps the send
     sender.shutdown()
-    listener.shutdown()
-    late = np.array(service.stats.tick_late_ns[10:]) / 1e6
     est = np.array(est_times)
     lat = []
     for s in sends[::20]:
         i = np.searchsorted(est, s)
-        if i < est.size:
+        if 0 < i < est.size:  # sent in the window, an estimate after it
             lat.append((est[i] - s) / 1e6)
     wall = wall1 - wall0
 
@@ -244,18 +262,151 @@ def paced(config_dir: Path, rate: float, seconds: float) -> dict[str, float]:
         "cpu_bus_threads": others,
         "cpu_harness": share(feeder.native_id) + share(main_tid),
         "rate": rate,
-        "received": service.stats.frames / seconds,
-        "backlog_max": float(backlog[0]),
+        "received": frames / wall,
+        "backlog_max": float(max(backlog)),
+        "backlog_halves": backlog,
         "tick_late_p99_ms": float(np.percentile(late, 99)) if late.size else float("nan"),
         "tick_late_max_ms": float(late.max()) if late.size else float("nan"),
-        "missed": float(service.core.missed_ticks),
+        "missed": float(missed),
         "latency_median_ms": float(np.median(lat)) if lat else float("nan"),
         "latency_p90_ms": float(np.percentile(lat, 90)) if lat else float("nan"),
         "latency_p99_ms": float(np.percentile(lat, 99)) if lat else float("nan"),
     }
 
 
-def goal_verdict(runs: list[dict[str, float]], goal: float = 16000.0) -> str:
+def paced_process(config_dir: Path, rate: float, seconds: float) -> dict[str, Any]:
+    """:func:`paced` with the feeder in another process, over loopback UDP (bench.udp_can,
+    given to the service by a bus factory): this process is the service alone (its main
+    thread sleeps through the window). Backlog: frames sent and not yet handed to the core,
+    sampled at each tick before it takes its frames."""
+    import multiprocessing
+
+    from bench import udp_can
+
+    cfg = load_config(write_config(config_dir, wheels=WHEELS))
+    port, peer = udp_can.free_port(), udp_can.free_port()
+    frames = [udp_can.build_can_frame(m) for _, m in _frames(1.0, WHEELS)]
+    ctx = multiprocessing.get_context("fork")  # before the service's threads exist
+    here, there = ctx.Pipe()
+    sent = ctx.Value("q", 0, lock=False)  # the feeder's count of frames sent
+    feeder = ctx.Process(
+        target=udp_can.feed_udp, args=(peer, port, frames, 0x101, 0x301, rate, BURST_S, there, sent)
+    )
+    feeder.start()
+
+    def factory(config: Any, filters: Any) -> udp_can.UdpCanBus:
+        return udp_can.UdpCanBus(port, peer, config.receive_buffer_bytes)
+
+    service = Service(cfg, bus_factory=factory, notifier=Notifier(None), keep_tick_lateness=True)
+    backlog, handed = [0, 0], [0]  # the largest in the window's halves; frames handed
+    window = [float("inf")] * 2
+    tick = service.core.tick
+
+    def probed(t_ns: int, missed: int = 0) -> Any:
+        now = time.perf_counter()
+        if now >= window[0]:
+            half = int(now >= window[1])
+            backlog[half] = max(backlog[half], sent.value - handed[0])
+        handed[0] = service.stats.frames
+        return tick(t_ns, missed)
+
+    service.core.tick = probed  # type: ignore[method-assign]
+    svc = threading.Thread(target=service.run, kwargs={"duration_s": seconds + 5.0})
+    svc.start()
+    time.sleep(0.5)
+    here.send(seconds + 0.2)
+    time.sleep(0.2)  # the feeder's start-up is not measured
+    first_late, missed0, frames0 = (
+        len(service.stats.tick_late_ns),
+        service.core.missed_ticks,
+        service.stats.frames,
+    )
+    cpu0, wall0, threads0 = time.process_time(), time.perf_counter(), _thread_cpu()
+    window[:] = [wall0, wall0 + seconds / 2]
+    time.sleep(seconds)
+    threads1, wall1, cpu1 = _thread_cpu(), time.perf_counter(), time.process_time()
+    late = np.array(service.stats.tick_late_ns[first_late:]) / 1e6
+    missed, received = service.core.missed_ticks - missed0, service.stats.frames - frames0
+    _, sends, est_times, feeder_cpu = here.recv()
+    feeder.join(10)
+    service.stop()
+    svc.join(10)
+    est = np.array(est_times)
+    lat = []
+    for s in sends[::20]:
+        i = np.searchsorted(est, s)
+        if 0 < i < est.size:
+            lat.append((est[i] - s) / 1e6)
+    wall = wall1 - wall0
+
+    def share(tid: int | None) -> float:
+        if tid not in threads0 or tid not in threads1:
+            return float("nan")
+        return (threads1[tid] - threads0[tid]) / wall
+
+    others = sum(share(i) for i in threads1 if i != svc.native_id and i in threads0)
+    return {
+        "cpu_process": (cpu1 - cpu0) / wall,
+        "cpu_service": share(svc.native_id),
+        "cpu_bus_threads": others - share(threading.main_thread().native_id),
+        "cpu_harness": feeder_cpu / (seconds + 0.2),
+        "rate": rate,
+        "received": received / wall,
+        "backlog_max": float(max(backlog)),
+        "backlog_halves": backlog,
+        "tick_late_p99_ms": float(np.percentile(late, 99)) if late.size else float("nan"),
+        "tick_late_max_ms": float(late.max()) if late.size else float("nan"),
+        "missed": float(missed),
+        "latency_median_ms": float(np.median(lat)) if lat else float("nan"),
+        "latency_p90_ms": float(np.percentile(lat, 90)) if lat else float("nan"),
+        "latency_p99_ms": float(np.percentile(lat, 99)) if lat else float("nan"),
+    }
+
+
+_PACED_HARNESS = """from __future__ import annotations
+import json, os, sys, tempfile, threading, time, types, uuid
+from pathlib import Path
+from typing import Any
+sys.path.insert(0, ".")
+import can
+import numpy as np
+from tiremu.daemon import service as service_module
+from tiremu.daemon.config import load_config
+from tiremu.daemon.notify import Notifier
+from tiremu.daemon.service import Service
+from tiremu.dbc import WHEELS
+from tests.brush_frames import Point, wheel_frames
+from tests.daemon_configs import write_config
+"""
+
+
+def paced_in(
+    tree: Path, run: str, rate: float, seconds: float, switch_s: float | None
+) -> dict[str, Any]:
+    """:func:`paced` or :func:`paced_process` (``run``) in a fresh process importing
+    ``tree``'s modules, with this tree's harness (this file's functions and bench.udp_can)
+    in both trees; ``switch_s``: the GIL switch interval the service sets, if not its own."""
+    from bench import udp_can
+
+    shim = inspect.getsource(udp_can).replace("from __future__ import annotations\n", "")
+    code = (
+        _PACED_HARNESS
+        + f"udp_can = types.ModuleType('bench.udp_can')\nexec({shim!r}, udp_can.__dict__)\n"
+        + "sys.modules['bench.udp_can'] = udp_can\n"
+        + "".join(inspect.getsource(f) for f in (_frames, _thread_cpu))
+        + f"BURST_S = {BURST_S}\n"
+        + inspect.getsource(paced)
+        + inspect.getsource(paced_process)
+        + ("" if switch_s is None else f"service_module.SWITCH_INTERVAL_S = {switch_s}\n")
+        + f"print(json.dumps({run}(Path(tempfile.mkdtemp()), {rate}, {seconds})))\n"
+    )
+    run = subprocess.run(
+        [sys.executable, "-c", code], cwd=tree, capture_output=True, text=True, check=True
+    )
+    return dict(json.loads(run.stdout.splitlines()[-1]), rate=rate)
+
+
+def goal_verdict(runs: list[dict[str, Any]], goal: float = 16000.0) -> str:
     """Met or not, and by how much, from the paced run at the goal rate (if there is one)."""
     r = next((r for r in runs if r["rate"] == goal), None)
     if r is None:
@@ -263,8 +414,11 @@ def goal_verdict(runs: list[dict[str, float]], goal: float = 16000.0) -> str:
     short = []
     if r["received"] < 0.98 * goal:
         short.append(f"received {r['received']:,.0f} frames/s = {r['received'] / goal:.0%} of it")
-    if r["backlog_max"] > goal * 0.01:  # more than one tick's worth of frames queued
-        short.append(f"backlog reached {r['backlog_max']:,.0f} frames (> one tick's worth)")
+    # bounded: it does not grow (a tick's frames wait for it by design, and a feeder or a
+    # tick delayed by other load makes a burst), by more than one tick's worth
+    first, second = r["backlog_halves"]
+    if second > first + goal * 0.01:
+        short.append(f"the backlog grew from {first:,.0f} to {second:,.0f} frames")
     if not r["tick_late_p99_ms"] <= 10.0:
         short.append(f"tick lateness p99 {r['tick_late_p99_ms']:.1f} ms > 10 ms")
     if r["missed"] > 0:
@@ -329,6 +483,29 @@ def _us(values: list[float]) -> str:
     )
 
 
+FEEDERS = {"paced": "thread, virtual bus", "paced_process": "process, UDP"}
+
+
+def paced_runs(
+    baseline: Path | None, rates: list[float], seconds: float
+) -> list[tuple[str, str, dict[str, Any]]]:
+    """The paced runs (feeder, tree, figures), each in a fresh process, the trees
+    alternating per rate and feeder; at the top rate also this tree with CPython's default
+    GIL switch interval (5 ms)."""
+    here = Path(__file__).resolve().parents[1]
+    runs = []
+    for run in FEEDERS:
+        for rate in rates:
+            variants: list[tuple[str, Path, float | None]] = [("this tree", here, None)]
+            if baseline is not None:
+                variants.append(("baseline", baseline, None))
+            if rate == rates[-1]:
+                variants.append(("this tree, switch interval 5 ms", here, 0.005))
+            for name, tree, switch_s in variants:
+                runs.append((FEEDERS[run], name, paced_in(tree, run, rate, seconds, switch_s)))
+    return runs
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
@@ -337,14 +514,17 @@ def main() -> int:
     args = parser.parse_args()
     if args.core_only:
         return core_only(args.baseline, args.quick)
+    load0 = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
         compared = None if args.baseline is None else side_by_side(args.baseline, args.quick)
         cost = per_frame_and_tick(d, args.quick)
         drain = drain_rate(d, 5_000 if args.quick else 60_000)
-        rates = [2000.0] if args.quick else [4000.0, 8000.0, 16000.0]
-        runs = [paced(d, r, 1.0 if args.quick else 4.0) for r in rates]
-    assert drain["frames"] > 0 and all(r["received"] > 0 for r in runs)
+    rates = [2000.0] if args.quick else [4000.0, 8000.0, 16000.0]
+    seconds = 1.0 if args.quick else 3.0
+    runs = paced_runs(args.baseline, rates, seconds)
+    load1 = os.getloadavg()
+    assert drain["frames"] > 0 and all(r["received"] > 0 for _, _, r in runs)
     command = "bench/daemon.py" + (" --quick" if args.quick else "")
     if args.baseline is not None:
         command += f" --baseline {args.baseline}"
@@ -352,8 +532,11 @@ def main() -> int:
         "## Daemon pipeline (virtual bus, one process)",
         "",
         f"Command: `{nice_prefix()}.venv/bin/python {command}`; "
-        f"machine: {machine_line()}. Four instrumented wheels (reference schedule: 3 frames "
-        "at 500 Hz, 1 at 250 Hz and 1 at 10 Hz per wheel), 10 ms tick.",
+        f"machine: {machine_line()}; load average (1, 5, 15 min) "
+        f"{', '.join(f'{x:.2f}' for x in load0)} at the start and "
+        f"{', '.join(f'{x:.2f}' for x in load1)} at the end (2 shared cores). Four "
+        "instrumented wheels (reference schedule: 3 frames at 500 Hz, 1 at 250 Hz and 1 at "
+        "10 Hz per wheel), 10 ms tick.",
         "",
         f"- Core, per input frame (kept for the tick): median {cost['frame_median_us']:.1f} us.",
         f"- Core, per tick (screening and decoding its frames, filters, input chain, "
@@ -369,22 +552,35 @@ def main() -> int:
                 f"{len(compared['this tree'])} alternating rounds in fresh processes): "
                 f"this tree {_us(compared['this tree'])}, baseline "
                 f"({args.baseline}) {_us(compared['baseline'])}; ratio "
-                f"{_ratio(compared):.1f}x."
+                f"{_ratio(compared):.1f}x; CPU time per tick: this tree "
+                f"{_us(compared['this tree cpu'])}, baseline {_us(compared['baseline cpu'])}; "
+                f"ratio {_ratio(compared, ' cpu'):.1f}x."
             ]
         ),
         f"- Whole service loop (virtual bus receive thread, queue, core, sends), draining a "
         f"pre-loaded bus: {drain['rate']:,.0f} frames/s sustained while ticking.",
         "",
-        "Paced input (a feeder thread in the same process):",
+        f"Paced input: the feeder sends the frames due every {BURST_S * 1e3:g} ms in one "
+        "burst and sleeps in between. Feeder *thread, virtual bus*: a thread in the service's "
+        "process on python-can's virtual bus; its bus also receives the service's frames, "
+        "read after the window (latency from the virtual bus's send stamps). Feeder "
+        "*process, UDP*: another process sends SocketCAN `struct can_frame`s over loopback "
+        "UDP (bench/udp_can.py), which the service reads with python-can's SocketCAN receive "
+        "function (`select`, `recvmsg`, the kernel's SO_TIMESTAMPNS stamp); the feeder reads "
+        "the service's frames (latency from the kernel stamps). "
+        f"Each run a fresh process, {seconds:g} s measured after the feeder started; the trees "
+        "alternate per rate.",
         "",
-        "| input rate [frames/s] | received [frames/s] | max backlog [frames] | tick lateness "
-        "p99 / max [ms] | missed ticks | input-to-estimate latency median / p90 / p99 [ms] "
-        "| CPU: process / service loop / bus receive threads / harness |",
-        "|---|---|---|---|---|---|---|",
+        "| feeder | tree | input rate [frames/s] | received [frames/s] | max backlog, first / "
+        "second half [frames] | tick lateness p99 / max [ms] | missed ticks | "
+        "input-to-estimate latency median / p90 / p99 [ms] | CPU: process / service loop / "
+        "bus receive threads / harness |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for r in runs:
+    for feeder, name, r in runs:
         lines.append(
-            f"| {r['rate']:,.0f} | {r['received']:,.0f} | {r['backlog_max']:.0f} | "
+            f"| {feeder} | {name} | {r['rate']:,.0f} | {r['received']:,.0f} | "
+            f"{r['backlog_halves'][0]:.0f} / {r['backlog_halves'][1]:.0f} | "
             f"{r['tick_late_p99_ms']:.2f} / {r['tick_late_max_ms']:.2f} | {r['missed']:.0f} | "
             f"{r['latency_median_ms']:.2f} / {r['latency_p90_ms']:.2f} / "
             f"{r['latency_p99_ms']:.2f} | {r['cpu_process']:.0%} / {r['cpu_service']:.0%} / "
@@ -392,18 +588,28 @@ def main() -> int:
         )
     lines += [
         "",
-        "CPU = CPU time / wall time over the paced window (100% = one core): the whole "
-        "process, and split by thread: the service's main loop, the virtual-bus receive "
-        "threads (python-can, feeding the service's queue), and the harness (the feeder "
-        "thread, which busy-waits to its deadlines, and the listener).",
-    ]
-    lines += [
+        "Backlog = frames sent and not yet handed to the core, sampled at every burst "
+        "(thread) or at every tick (process: sent minus handed before the tick's own), its "
+        "largest in the window's first and second half; a tick's frames wait for it by "
+        "design (one tick's worth is normal), and a feeder or a tick delayed by other load "
+        "makes a burst. CPU = CPU time / wall time over "
+        "the window (100% = one core): the service's whole process, and split by thread: "
+        "the service's main loop, the bus receive threads (the service's reader, which "
+        "takes what is queued in batches, and with the virtual bus python-can's own), and "
+        "the harness (thread: the feeder thread, python-can's deepcopy of each message it "
+        "sends included, and the main thread, which sleeps through the window; process: "
+        "the feeder process, not part of the process column).",
         "",
         "Goal: a saturated 1 Mbit/s bus (about 8,000 frames/s) with at least 2x "
-        "headroom on one core, i.e. 16,000 frames/s sustained with a bounded backlog and the "
-        "tick jitter within one cycle (10 ms).",
+        "headroom on one core, i.e. 16,000 frames/s sustained with a bounded backlog (it "
+        "does not grow: the second half's largest at most one tick's worth above the "
+        "first's), tick lateness p99 within one cycle (10 ms) and no missed tick.",
+        *(
+            f"Feeder {feeder}: "
+            + goal_verdict([r for f, name, r in runs if f == feeder and name == "this tree"])
+            for feeder in FEEDERS.values()
+        ),
     ]
-    lines.append(goal_verdict(runs))
     text = "\n".join(lines)
     print(text)
     if not args.quick:

@@ -2,19 +2,21 @@
 
 A thin layer around :class:`daemon.core.Core`. Ticks are scheduled on absolute monotonic
 deadlines (docs/can-interface.md section 1); a stall is not made up with a burst: the missed
-ticks are counted and the next tick is the next one on the grid. Frames read up to the
-tick time are handed to the core before the tick, later ones after it; the core gets each
-frame's kernel receive instant (daemon.supervisor), so ages and deadlines count from when
-the frame arrived, not from when it was read. The systemd
-watchdog is pinged from this loop after each completed tick, never from another thread.
+ticks are counted and the next tick is the next one on the grid. Between ticks the loop
+only sleeps to the next deadline (frames arriving do not wake it); at the tick it takes
+every event the bus readers queued up to the tick time and hands them to the core in the
+order they were read, then ticks. The core gets each frame's kernel receive instant
+(daemon.supervisor), so ages and deadlines count from when the frame arrived, not from
+when it was read. The systemd watchdog is pinged from this loop after each completed
+tick, never from another thread.
 """
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import queue
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -29,11 +31,24 @@ from tiremu.daemon.config import ServiceConfig, load_databases
 from tiremu.daemon.core import Core, OutFrame
 from tiremu.daemon.notify import Notifier
 from tiremu.daemon.ratelimit import RateLimitedLog
-from tiremu.daemon.supervisor import BusEvent, BusFactory, BusSupervisor, open_python_can_bus
+from tiremu.daemon.supervisor import (
+    QUEUE_ENTRIES,
+    BusFactory,
+    BusSupervisor,
+    Event,
+    Frames,
+    open_python_can_bus,
+)
 from tiremu.dbc.quality import RecordingState
 
 log = logging.getLogger("tiremu.service")
 STATUS_LINE_S = 1.0
+SWITCH_INTERVAL_S = 0.001
+"""CPython's GIL switch interval while the service runs (default 5 ms): the longest a
+thread that holds the GIL keeps a waiting one out, so the lateness a busy thread can add
+to a tick. Measured at 16,000 frames/s (BENCHMARKS.md "Daemon pipeline"): lower tick
+lateness with another busy thread in the process, no difference with the bus reader
+alone; it bounds the worst case at little cost."""
 
 
 class Recording(Protocol):
@@ -87,7 +102,7 @@ class Service:
         self.speed = speed
         self.notifier = notifier or Notifier.from_environment()
         self.recorder = recorder
-        self.events: queue.Queue[BusEvent] = queue.Queue(maxsize=50_000)
+        self.events: queue.Queue[Event] = queue.Queue(maxsize=QUEUE_ENTRIES)
         self._stamp_lock = threading.Lock()  # see BusSupervisor._put
         self.start_ns = clock()
         self.core = Core(config, load_databases(config.buses), self.start_ns)
@@ -112,7 +127,6 @@ class Service:
         self._keep_lateness = keep_tick_lateness
         self._stop = threading.Event()
         self._warn = RateLimitedLog(log)
-        self._carry: list[BusEvent] = []
 
     def stop(self) -> None:
         self._stop.set()
@@ -125,8 +139,12 @@ class Service:
         """The main loop; returns when stopped (or after ``duration_s``)."""
         for sup in self.supervisors.values():
             sup.start()
+        switch_interval = sys.getswitchinterval()
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
         tick_ns = int(self.config.tick_s * 1e9)
-        next_tick = self.start_ns + tick_ns
+        # the grid counts from the core's start; the ticks before the loop began (building
+        # the core, starting the readers) are not stalls of the loop, so not missed ones
+        next_tick = self.start_ns + ((self.clock() - self.start_ns) // tick_ns + 1) * tick_ns
         end = None if duration_s is None else self.start_ns + int(duration_s * 1e9)
         last_status = self.start_ns
         if self.recorder is not None:  # offline estimation starts the core at this time
@@ -140,24 +158,20 @@ class Service:
                 if end is not None and now >= end:
                     break
                 if now < next_tick:
-                    with contextlib.suppress(queue.Empty):
-                        wait_s = (next_tick - now) / 1e9 / self.speed
-                        self._handle(self.events.get(timeout=wait_s))
+                    self._stop.wait((next_tick - now) / 1e9 / self.speed)
                     continue
-                with self._stamp_lock:
-                    t_tick = self.clock()
-                self._drain_until(t_tick)
+                t_tick, events = self._take()
+                for ev in events:
+                    self._handle(ev)
                 missed = (t_tick - next_tick) // tick_ns
                 self._tick(t_tick, int(missed), t_tick - next_tick)
                 next_tick += (missed + 1) * tick_ns
-                for ev in self._carry:
-                    self._handle(ev)
-                self._carry.clear()
                 self.notifier.watchdog(self.clock())
                 if t_tick - last_status >= STATUS_LINE_S * 1e9:
                     last_status = t_tick
                     self.notifier.status(self.status_line())
         finally:
+            sys.setswitchinterval(switch_interval)
             self.notifier.stopping()
             for sup in self.supervisors.values():
                 sup.stop()
@@ -165,29 +179,34 @@ class Service:
                 self.recorder.close()
         return self.stats
 
-    def _drain_until(self, t_tick: int) -> None:
-        """Hand the core every event read up to the tick; keep later ones for after it."""
-        while True:
-            try:
-                ev = self.events.get_nowait()
-            except queue.Empty:
-                return
-            if ev.t_read_ns <= t_tick:
-                self._handle(ev)
-            else:
-                self._carry.append(ev)
+    def _take(self) -> tuple[int, list[Event]]:
+        """The tick time and every event queued before it: read under the lock the readers
+        stamp and queue under (daemon.supervisor), so none read before the tick is left out
+        and none read after it is taken."""
+        events = []
+        with self._stamp_lock:
+            t_tick = self.clock()
+            while True:
+                try:
+                    events.append(self.events.get_nowait())
+                except queue.Empty:
+                    return t_tick, events
 
-    def _handle(self, ev: BusEvent) -> None:
-        wall = ev.t_wall_ns
-        if ev.kind == "frame":
-            self.stats.frames += 1
-            if self.recorder is not None:
-                self.recorder.frame(ev.bus, ev.message, ev.t_ns, wall)
-            self.core.frame(ev.t_ns, ev.bus, ev.message)
+    def _handle(self, ev: Event) -> None:
+        if isinstance(ev, Frames):
+            self.stats.frames += len(ev.messages)
+            bus, frame = ev.bus, self.core.frame
+            if self.recorder is None:
+                for t_ns, msg in zip(ev.t_ns, ev.messages, strict=True):
+                    frame(t_ns, bus, msg)
+                return
+            for t_ns, wall, msg in zip(ev.t_ns, ev.t_wall_ns, ev.messages, strict=True):
+                self.recorder.frame(bus, msg, t_ns, wall)
+                frame(t_ns, bus, msg)
             return
         if self.recorder is not None:
             kind = fmt.BUS_EVENTS[ev.kind]
-            self.recorder.event(kind, ev.t_ns, wall, bus=ev.bus, error=ev.error)
+            self.recorder.event(kind, ev.t_ns, ev.t_wall_ns, bus=ev.bus, error=ev.error)
         if ev.kind == "opened":
             self.core.bus_opened(ev.t_ns, ev.bus)
         elif ev.kind == "closed":
@@ -243,9 +262,10 @@ class Service:
         assert self.recorder is not None
         drops = self.recorder.new_drops()
         if drops:
-            self._warn.warning(
-                "drops", "recording dropped %d record(s): the writer is behind", drops
-            )
+            if self.recorder.state is RecordingState.ON:  # a stopped one said why, once
+                self._warn.warning(
+                    "drops", "recording dropped %d record(s): the writer is behind", drops
+                )
             self.recorder.event(fmt.RECORDING_DROPS, t_ns, self.wall_clock(), count=drops)
         state = self.recorder.state
         if state is not self.core.recording:

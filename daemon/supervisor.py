@@ -1,10 +1,14 @@
 """The bus supervisor: opens a python-can bus, reads it on a thread, re-creates it on error.
 
-One reader thread per bus stamps every frame with the kernel's receive instant on the
-monotonic clock (:func:`receive_instant`: the read minus the frame's queueing delay, so a
-backlog never makes old inputs look fresh) and hands it to the service loop through a
-bounded queue (a full queue blocks the reader, so the kernel's receive buffer takes the
-back-pressure; memory stays bounded).
+One reader thread per bus takes what the bus holds in one go (:class:`Frames`: the frame it
+waited for and every frame already queued behind it, up to ``MAX_BATCH``), stamps each
+frame as it reads it with the kernel's receive instant on the monotonic clock
+(:func:`receive_instant`: the read minus the frame's queueing delay, so a backlog never
+makes old inputs look fresh) and hands the batch to the service loop through a bounded
+queue (a full queue blocks the reader, so the kernel's receive buffer takes the
+back-pressure; memory stays bounded). One queue entry and one lock per batch, not per
+frame: under load the batches grow, and the cost per frame falls (BENCHMARKS.md "Daemon
+pipeline").
 Any receive or send error closes the bus and re-creates it with exponential backoff
 (docs/can-interface.md section 6: after ENODEV a socket receives nothing, forever), except a
 full transmit queue (ENOBUFS: a burst on a controller's 10-frame queue), which is the
@@ -21,7 +25,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 from tiremu.daemon.bus import Backoff, config_settings, create_bus
 from tiremu.daemon.config import BusConfig
@@ -31,25 +35,40 @@ from tiremu.daemon.ratelimit import RateLimitedLog
 log = logging.getLogger("tiremu.bus")
 
 RECV_TIMEOUT_S = 0.05
+MAX_BATCH = 256
+"""Frames a reader takes from its bus in one go (then it hands them over and reads on)."""
+QUEUE_ENTRIES = 256
+"""Batches and bus events the service loop's queue holds: at most
+``QUEUE_ENTRIES * MAX_BATCH`` frames wait in the process, the rest in the kernel."""
 
 
-@dataclass(frozen=True)
-class BusEvent:
-    """Something a reader thread saw: a frame, or the bus opening or closing.
+class Frames(NamedTuple):
+    """The frames a reader took from its bus in one read, in order.
 
-    ``t_read_ns`` (monotonic) is when the reader took it: it decides the tick the event
-    belongs to. ``t_ns`` and ``t_wall_ns`` are the same instant on the monotonic and the
-    wall clock: for a frame the kernel's receive instant (``t_ns <= t_read_ns``), for the
-    other events the read.
+    ``t_read_ns`` (monotonic) is when it queued them: it decides the tick they belong to.
+    ``t_ns`` and ``t_wall_ns`` are each frame's kernel receive instant on the monotonic and
+    the wall clock (``t_ns[i] <= t_read_ns``).
     """
 
-    kind: str  # "frame" | "opened" | "closed"
+    bus: str
+    t_read_ns: int
+    t_ns: list[int]
+    t_wall_ns: list[int]
+    messages: list[Any]  # can.Message
+
+
+@dataclass(frozen=True, slots=True)
+class BusEvent:
+    """The bus opening or closing, at ``t_ns`` (monotonic) and ``t_wall_ns`` (wall)."""
+
+    kind: str  # "opened" | "closed"
     t_ns: int
     bus: str
-    message: Any  # can.Message for frames
     t_wall_ns: int
-    t_read_ns: int
     error: str = ""
+
+
+Event = Frames | BusEvent
 
 
 BusFactory = Callable[[BusConfig, list[dict[str, int | bool]]], Any]
@@ -101,7 +120,7 @@ class BusSupervisor:
         self,
         config: BusConfig,
         filters: list[dict[str, int | bool]],
-        events: queue.Queue[BusEvent],
+        events: queue.Queue[Event],
         factory: BusFactory = open_python_can_bus,
         clock: Callable[[], int] = time.monotonic_ns,
         stamp_lock: threading.Lock | None = None,
@@ -158,32 +177,43 @@ class BusSupervisor:
                 bus.shutdown()
             except Exception as err:
                 log.debug("bus %s: shutdown failed: %s", self.config.name, err)
-            self._put("closed", error=why)
+            self._put_event("closed", error=why)
 
-    def _put(self, kind: str, message: Any = None, error: str = "") -> None:
+    def _put(self, make: Callable[[int, int], Event]) -> None:
         """Stamp an event with its read time and queue it in one step, under the lock the
-        service loop holds while it reads its tick time: every event read before a tick is in
-        the queue when the loop drains it (a tick uses exactly the frames read before it). A
-        frame also gets its kernel receive instant (:func:`receive_instant`). A full queue
-        makes the reader wait (bounded memory); the event is stamped again when it gets in,
-        which changes a frame's read time but not its receive instant."""
+        service loop holds while it reads its tick time and takes the queue: every event read
+        before a tick is in the queue then (a tick uses exactly the frames read before it).
+        ``make(read_ns, wall_ns)`` builds the event from the read's instant on both clocks.
+        A full queue makes the reader wait (bounded memory); the event is stamped again when
+        it gets in, which changes its frames' read time but not their receive instants."""
         while not self._stop.is_set():
             with self.stamp_lock:
-                read_ns, wall_ns = self.clock(), self.wall_clock()
-                t_ns = read_ns
-                if kind == "frame":
-                    t_ns, wall_ns = receive_instant(
-                        read_ns, wall_ns, message.timestamp, self.max_backlog_ns, self.speed
-                    )
-                    if self.max_backlog_ns and t_ns == read_ns - self.max_backlog_ns:
-                        self._warn_clamped()
-                event = BusEvent(kind, t_ns, self.config.name, message, wall_ns, read_ns, error)
                 try:
-                    self.events.put_nowait(event)
+                    self.events.put_nowait(make(self.clock(), self.wall_clock()))
                     return
                 except queue.Full:
                     pass
             self._stop.wait(0.0005)
+
+    def _put_event(self, kind: str, error: str = "") -> None:
+        name = self.config.name
+        self._put(lambda read_ns, wall_ns: BusEvent(kind, read_ns, name, wall_ns, error))
+
+    def _put_frames(self, frames: Frames) -> None:
+        """Queue a batch read up to now (its read time is the queueing's)."""
+        self._put(lambda read_ns, _: frames._replace(t_read_ns=read_ns))
+
+    def _read(self, msg: Any, batch: Frames) -> None:
+        """Add a frame just read to ``batch``, stamped with its kernel receive instant."""
+        read_ns = self.clock()
+        t_ns, wall_ns = receive_instant(
+            read_ns, self.wall_clock(), msg.timestamp, self.max_backlog_ns, self.speed
+        )
+        if self.max_backlog_ns and t_ns == read_ns - self.max_backlog_ns:
+            self._warn_clamped()
+        batch.t_ns.append(t_ns)
+        batch.t_wall_ns.append(wall_ns)
+        batch.messages.append(msg)
 
     def _warn_clamped(self) -> None:
         self._warn.warning(
@@ -216,18 +246,26 @@ class BusSupervisor:
                 with self._lock:
                     self.bus = bus
                 self._failed.clear()
-                self._put("opened")
+                self._put_event("opened")
                 self.recreations += 1
                 log.info("bus %s: open (%s %s)", name, self.config.interface, self.config.channel)
+            batch = Frames(name, 0, [], [], [])
             try:
                 msg = self.bus.recv(timeout=RECV_TIMEOUT_S)
+                while msg is not None:
+                    self._read(msg, batch)
+                    if len(batch.messages) == MAX_BATCH:
+                        break
+                    msg = self.bus.recv(timeout=0)  # what is queued already, no wait
                 if self._failed.is_set():
                     raise OSError("a send on this bus failed")
             except Exception as err:
+                if batch.messages:  # read before the error: like any other frames
+                    self._put_frames(batch)
                 log.warning("bus %s: %s; re-creating it in %.1f s", name, err, backoff.delay)
                 self._close(str(err))
                 self._stop.wait(backoff.failed())
                 continue
-            if msg is not None:
+            if batch.messages:
                 backoff.reset()
-                self._put("frame", msg)
+                self._put_frames(batch)

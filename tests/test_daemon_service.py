@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import queue
 import signal
 import socket
 import subprocess
@@ -22,6 +23,13 @@ from tiremu.daemon.config import load_config
 from tiremu.daemon.core import Core
 from tiremu.daemon.notify import Notifier
 from tiremu.daemon.service import Service
+from tiremu.daemon.supervisor import (
+    MAX_BATCH,
+    BusEvent,
+    BusSupervisor,
+    Event,
+    Frames,
+)
 from tiremu.dbc.e2e import E2EReceiver, E2EStatus
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -76,7 +84,9 @@ def test_service_estimates_each_wheel_and_sends_only_its_frames(tmp_path):
     feeder = Feeder(channel, {"FL": Point(3.0, 0.7), "FR": Point(5.0, 1.05)}, seconds=1.6)
     service = Service(cfg, notifier=Notifier(None))
     feeder.start()
+    t_run = time.monotonic_ns()
     stats = service.run(duration_s=1.5)
+    grid = (service.start_ns + 1_500_000_000 - t_run) // 10_000_000  # ticks from the run on
     feeder.stop_event.set()
     feeder.join(5)
     received = listener.collect()
@@ -96,7 +106,7 @@ def test_service_estimates_each_wheel_and_sends_only_its_frames(tmp_path):
         states = [rx.receive(bytes(m.data)) for m in mine]
         assert states[0] is E2EStatus.INITIAL and set(states[1:]) == {E2EStatus.OK}
     # the tick grid is kept: processed ticks plus the counted missed ones cover the run
-    assert stats.ticks + service.core.missed_ticks >= 145 and stats.send_failures == 0
+    assert stats.ticks + service.core.missed_ticks >= grid - 1 and stats.send_failures == 0
 
 
 def test_malformed_frames_do_not_stop_the_service(tmp_path):
@@ -201,6 +211,131 @@ def test_service_waits_for_a_missing_bus_and_reports_bus_fault(tmp_path):
     assert opened >= 1 and set(seen[:opened]) == {"BUS_FAULT"}
     assert set(seen[opened:]) == {"INITIALISING"}
     assert len(attempts) == 3
+
+
+def test_the_ticks_before_the_loop_began_are_not_missed_ones(tmp_path):
+    """A service built 0.3 s before its loop starts: the first tick is the next one on the
+    grid from the core's start, with none of the 30 before it counted as missed (the
+    status frame's count is the loop's stalls)."""
+    cfg = load_config(write_config(tmp_path))
+    service = Service(cfg, bus_factory=lambda c, f: QueuedBus(0), notifier=Notifier(None))
+    first: list[tuple[int, int]] = []
+    original = service.core.tick
+
+    def tick(t_ns: int, missed: int = 0):  # type: ignore[no-untyped-def]
+        if not first:
+            first.append((t_ns, missed))
+        return original(t_ns, missed)
+
+    service.core.tick = tick  # type: ignore[method-assign]
+    time.sleep(0.3)
+    service.run(duration_s=0.5)
+    t_ns, missed = first[0]
+    assert t_ns - service.start_ns >= 300_000_000
+    assert missed < 10  # counted from the core's start it would be 30 or more
+
+
+class QueuedBus:
+    """A bus holding ``n`` frames already received (frame k carries k, stamped by the
+    kernel half a second before the bus was made), then only waits."""
+
+    def __init__(self, n: int) -> None:
+        stamp = time.time() - 0.5
+        self.frames = [
+            can.Message(arbitration_id=0x7F0, data=k.to_bytes(4, "big"), timestamp=stamp)
+            for k in range(n)
+        ]
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        if self.frames:
+            return self.frames.pop(0)
+        time.sleep(timeout or 0)
+        return None
+
+    def shutdown(self) -> None:
+        pass
+
+
+def test_the_reader_takes_what_is_queued_in_batches_each_frame_stamped(tmp_path):
+    """600 frames waiting: three queue entries of at most MAX_BATCH frames, in order, each
+    frame with its receive instant (the kernel's stamp, 0.5 s before: not the read)."""
+    cfg = load_config(write_config(tmp_path))
+    events: queue.Queue[Event] = queue.Queue()
+    t0 = time.monotonic_ns()
+    bus = QueuedBus(600)
+    sup = BusSupervisor(cfg.buses["meas"], [], events, lambda c, f: bus, max_backlog_s=2.0)
+    sup.start()
+    try:
+        got = [events.get(timeout=10) for _ in range(4)]  # opened, then the frames
+    finally:
+        sup.stop()
+    assert isinstance(got[0], BusEvent) and got[0].kind == "opened"
+    batches = [e for e in got[1:] if isinstance(e, Frames)]
+    assert [len(b.messages) for b in batches] == [MAX_BATCH, MAX_BATCH, 600 - 2 * MAX_BATCH]
+    sent = [int.from_bytes(m.data, "big") for b in batches for m in b.messages]
+    assert sent == list(range(600))
+    for b in batches:
+        assert all(t0 - 600_000_000 <= t <= t0 - 400_000_000 for t in b.t_ns)
+        assert len(b.t_ns) == len(b.t_wall_ns) == len(b.messages)
+
+
+class StreamBus:
+    """Frames arriving back to back at ``rate`` per second (numbered in their data), each
+    returned as soon as it is due: the reader hardly ever waits for its bus."""
+
+    def __init__(self, rate: float) -> None:
+        self.period_ns, self.k = round(1e9 / rate), 0
+        self.t0_ns = time.monotonic_ns()
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        wait_ns = self.t0_ns + (self.k + 1) * self.period_ns - time.monotonic_ns()
+        if wait_ns > 0:
+            time.sleep(min(wait_ns / 1e9, timeout or 0))
+            if wait_ns > (timeout or 0) * 1e9:
+                return None
+        self.k += 1
+        return can.Message(arbitration_id=0x7F0, data=self.k.to_bytes(4, "big"))
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        pass
+
+    def shutdown(self) -> None:
+        pass
+
+
+def test_a_stream_of_frames_leaves_the_ticks_on_their_grid_and_reaches_the_core_in_order(
+    tmp_path,
+):
+    """Frames arriving without pause (5,000/s of an ID no input has): the loop still ticks
+    on its grid (it sleeps to the deadline; the frames do not wake it), and the core gets
+    every frame in order, each at the first tick after it was read."""
+    cfg = load_config(write_config(tmp_path, extra="[service]\nmax_backlog_s = 0\n"))
+    bus = StreamBus(5000.0)
+    service = Service(cfg, bus_factory=lambda c, f: bus, notifier=Notifier(None))
+    handed: list[int] = []
+    at_tick: list[tuple[int, int, float]] = []  # frames handed, read, arrived since t_ns
+    original_frame, original_tick = service.core.frame, service.core.tick
+
+    def frame(t_ns: int, name: str, msg: can.Message) -> None:
+        handed.append(int.from_bytes(msg.data, "big"))
+        original_frame(t_ns, name, msg)
+
+    def tick(t_ns: int, missed: int = 0):  # type: ignore[no-untyped-def]
+        at_tick.append((len(handed), bus.k, (time.monotonic_ns() - t_ns) / bus.period_ns))
+        return original_tick(t_ns, missed)
+
+    service.core.frame = frame  # type: ignore[method-assign]
+    service.core.tick = tick  # type: ignore[method-assign]
+    t_run = time.monotonic_ns()
+    stats = service.run(duration_s=1.5)
+    grid = (service.start_ns + 1_500_000_000 - t_run) // 10_000_000
+    assert handed == list(range(1, len(handed) + 1))  # none lost, none reordered
+    assert len(handed) >= 1500  # at least a fifth of the stream (a loaded machine)
+    # the processed ticks and the counted missed ones cover the run; most ticks ran
+    assert stats.ticks + service.core.missed_ticks >= grid - 1 and stats.ticks >= grid // 4
+    # a tick hands over no frame not read yet, and leaves behind only the batch the reader
+    # had in hand at the tick time and the frames that arrived after it
+    assert all(n <= read <= n + MAX_BATCH + since + 1 for n, read, since in at_tick)
 
 
 def test_watchdog_pings_stop_when_the_loop_hangs(tmp_path):

@@ -24,7 +24,7 @@ from tiremu.daemon.core import OutFrame
 from tiremu.daemon.frames import Code, EstimateFields
 from tiremu.daemon.notify import Notifier
 from tiremu.daemon.service import Service
-from tiremu.daemon.supervisor import BusEvent, BusSupervisor, receive_instant
+from tiremu.daemon.supervisor import BusSupervisor, Event, Frames, receive_instant
 from tiremu.dbc.quality import Quality
 
 NS = 1_000_000_000
@@ -85,7 +85,7 @@ def test_a_timestamp_on_another_base_is_clamped_and_said(
     cfg = load_config(write_config(tmp_path, extra="[service]\nmax_backlog_s = 0.25\n"))
     service = Service(cfg, bus_factory=lambda c, f: OneFrameBus(), notifier=Notifier(None))
     assert service.supervisors["meas"].max_backlog_ns == NS // 4
-    events: queue.Queue[BusEvent] = queue.Queue()
+    events: queue.Queue[Event] = queue.Queue()
     sup = BusSupervisor(
         cfg.buses["meas"], [], events, lambda c, f: OneFrameBus(), max_backlog_s=cfg.max_backlog_s
     )
@@ -94,8 +94,9 @@ def test_a_timestamp_on_another_base_is_clamped_and_said(
         got = [events.get(timeout=10), events.get(timeout=10)]
     finally:
         sup.stop()
-    frame = next(e for e in got if e.kind == "frame")
-    assert frame.t_ns == frame.t_read_ns - NS // 4
+    frames = next(e for e in got if isinstance(e, Frames))
+    (t_ns,) = frames.t_ns  # its read (just before the batch was queued) minus the clamp
+    assert frames.t_read_ns - NS // 4 - NS // 10 < t_ns <= frames.t_read_ns - NS // 4
     assert "read 0.25 s or more after its kernel timestamp" in caplog.text
 
 
