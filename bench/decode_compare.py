@@ -2,6 +2,7 @@
 
     .venv/bin/python bench/decode_compare.py          # writes the "decode-compare" section
     .venv/bin/python bench/decode_compare.py --quick  # small logs, 1 run, checks only
+    .venv/bin/python bench/decode_compare.py --baseline /tmp/base  # also another tree's
 
 The tools, on the same logs (the cached logs of bench/decode.py: a mixed log, reference
 DBC + tests/data/mixed.dbc, and a regular reference-DBC log):
@@ -13,6 +14,10 @@ DBC + tests/data/mixed.dbc, and a regular reference-DBC log):
   one DBC, so the mixed log uses a merged DBC written by cantools);
 - asammdf: a script doing ``MDF(mf4).extract_bus_logging(...)`` and ``.save(OUT.mf4)`` on
   an MF4 of the same frames (written once by python-can's MF4Writer, untimed).
+
+``--baseline DIR`` adds ``tiremu decode`` of another source tree (``python -P -m tiremu``
+with ``PYTHONPATH=DIR``, e.g. ``git archive REV | tar -x -C DIR``) in the same interleaved
+rounds, and checks that its Parquet output of every whole log equals this tree's.
 
 Each is a real subprocess (``os.wait4`` gives its peak RSS and CPU time). Per-frame cost =
 (median wall time on a subsample - median wall time on a 1,000-frame head) / (frames
@@ -29,6 +34,7 @@ from __future__ import annotations
 import argparse
 import collections
 import contextlib
+import os
 import pickle
 import statistics
 import subprocess
@@ -159,7 +165,12 @@ def make_inputs(n: int, sub: int, tiny: int) -> dict[str, dict[str, Any]]:
 # --------------------------------------------------------------------------- running
 
 
-def run_proc(cmd: list[str], stdin: Path | None = None, stdout: Path | None = None) -> dict:
+def run_proc(
+    cmd: list[str],
+    stdin: Path | None = None,
+    stdout: Path | None = None,
+    env: dict[str, str] | None = None,
+) -> dict:
     """Run one command; wall time, peak RSS (MiB) and CPU time of that process alone.
 
     Through GNU time (``/usr/bin/time``): Linux carries a process's peak RSS over fork and
@@ -171,7 +182,7 @@ def run_proc(cmd: list[str], stdin: Path | None = None, stdout: Path | None = No
         stats = stack.enter_context(tempfile.NamedTemporaryFile("r", suffix=".time"))
         timed = ["/usr/bin/time", "-o", stats.name, "-f", "%M %U %S", *cmd]
         t0 = time.perf_counter()
-        proc = subprocess.run(timed, stdin=fin, stdout=fout, stderr=subprocess.PIPE)
+        proc = subprocess.run(timed, stdin=fin, stdout=fout, stderr=subprocess.PIPE, env=env)
         wall = time.perf_counter() - t0
         fields = Path(stats.name).read_text().split()
     if proc.returncode != 0:
@@ -180,7 +191,12 @@ def run_proc(cmd: list[str], stdin: Path | None = None, stdout: Path | None = No
     return {"wall": wall, "rss_mib": rss_kib / 1024, "cpu": user + system}
 
 
-def tool_commands(spec: dict[str, Any], size: str, tmp: Path) -> dict[str, dict[str, Any]]:
+BASE = "tiremu decode, baseline"  # the tool name of --baseline's tree
+
+
+def tool_commands(
+    spec: dict[str, Any], size: str, tmp: Path, baseline: Path | None = None
+) -> dict[str, dict[str, Any]]:
     """The command line of each tool for one input size ('full', or a head length)."""
     p, dbcs = spec["paths"], spec["dbcs"]
     me = str(Path(__file__).resolve())
@@ -193,6 +209,25 @@ def tool_commands(spec: dict[str, Any], size: str, tmp: Path) -> dict[str, dict[
             "cmd": [TIREMU, "decode", str(log), "--dbc", *dbcs, "-o", str(tmp / f"t{ext}.parquet")],
             "out": tmp / f"t{ext}.parquet",
         }
+        if baseline is not None:
+            out = tmp / f"b{ext}.parquet"
+            cmds[f"{BASE} ({ext})"] = {
+                # -P: no current directory first on sys.path (this tree's tiremu/)
+                "cmd": [
+                    PY,
+                    "-P",
+                    "-m",
+                    "tiremu",
+                    "decode",
+                    str(log),
+                    "--dbc",
+                    *dbcs,
+                    "-o",
+                    str(out),
+                ],
+                "out": out,
+                "env": {**os.environ, "PYTHONPATH": str(baseline)},
+            }
         if size != "full":
             cmds[f"python-can + cantools loop ({ext})"] = {
                 "cmd": [PY, me, "--worker", "pycan", str(log), str(tmp / f"p{ext}.pkl"), *dbcs],
@@ -415,6 +450,31 @@ def agreement(spec: dict[str, Any], outs: dict[str, Path]) -> dict[str, tuple[st
     return notes
 
 
+def same_parquet(wholes: dict[str, Path], tool: str) -> tuple[str, bool]:
+    """Whether the baseline tree's Parquet of the whole log equals this tree's: the same
+    schema, rows in the same order, the same values and nulls, NaN equal to NaN (tables
+    compared, not file bytes)."""
+    import numpy as np
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+
+    ours = wholes[tool.replace(BASE, "tiremu decode")]
+    a, b = pq.read_table(str(ours)), pq.read_table(str(wholes[tool]))
+
+    def same_column(x: Any, y: Any) -> bool:
+        if x.equals(y):
+            return True
+        return (
+            x.type == y.type == "double"
+            and pc.is_null(x).equals(pc.is_null(y))
+            and np.array_equal(x.to_numpy(), y.to_numpy(), equal_nan=True)  # NaN floats kept
+        )
+
+    same = a.schema == b.schema and all(same_column(a[c], b[c]) for c in a.column_names)
+    text = "the same table as" if same else "a table that DIFFERS from"
+    return f"whole-log Parquet: {a.num_rows:,} rows, {text} this tree's", same
+
+
 # --------------------------------------------------------------------------- main
 
 
@@ -429,6 +489,9 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="20k-frame logs, 1 run, no file update")
     ap.add_argument("--runs", type=int, default=3, help="runs per tool and size")
     ap.add_argument("--sub", type=int, default=100_000, help="subsample for the slow tools")
+    ap.add_argument(
+        "--baseline", type=Path, metavar="DIR", help="also tiremu decode of the tree in DIR"
+    )
     ap.add_argument("--worker", nargs="+", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
@@ -450,21 +513,31 @@ def main() -> int:
             frames = {s: count_frames(spec["paths"][f"{s}.log"]) for s in sizes}
             walls: dict[tuple[str, str], list[dict]] = {}
             outs: dict[str, Path] = {}
+            wholes: dict[str, Path] = {}  # the Parquet of the whole log, per tiremu tree
             for r in range(runs):
                 for size in sizes:
-                    cmds = tool_commands(spec, size, tmp)
+                    cmds = tool_commands(spec, size, tmp, args.baseline)
                     order = list(cmds)
                     order = order[r % len(order) :] + order[: r % len(order)]
                     for tool in order:
                         c = cmds[tool]
                         c["out"].unlink(missing_ok=True)  # tiremu refuses to overwrite
-                        res = run_proc(c["cmd"], c.get("stdin"), c["out"] if "stdin" in c else None)
+                        res = run_proc(
+                            c["cmd"], c.get("stdin"), c["out"] if "stdin" in c else None,
+                            c.get("env"),
+                        )  # fmt: skip
                         walls.setdefault((tool, size), []).append(res)
+                        if size == "full" and r == 0 and tool.startswith("tiremu"):
+                            keep = tmp / f"whole-{len(wholes)}{c['out'].suffix}"
+                            c["out"].replace(keep)
+                            wholes[tool] = keep
                         if size == str(sub) and r == 0:
                             keep = tmp / f"keep-{len(outs)}{c['out'].suffix}"
                             c["out"].replace(keep)
                             outs[tool] = keep
             notes = agreement(spec, outs)
+            for tool in [t for t in outs if t.startswith(BASE)]:
+                notes[tool] = same_parquet(wholes, tool)
             table = {}
             for tool in outs:
                 size = "full" if (tool, "full") in walls else str(sub)
@@ -481,6 +554,13 @@ def main() -> int:
                     "rss_sub": max(x["rss_mib"] for x in walls[(tool, str(sub))]),
                     "wall_sub": statistics.median(x["wall"] for x in walls[(tool, str(sub))]),
                     "cpu": statistics.median(x["cpu"] / x["wall"] for x in walls[(tool, size)]),
+                    # the same in CPU time: what other jobs on the machine change least
+                    "cpu_frame": (
+                        statistics.median(x["cpu"] for x in walls[(tool, size)])
+                        - statistics.median(x["cpu"] for x in walls[(tool, str(tiny))])
+                    )
+                    / (frames[size] - frames[str(tiny)]),
+                    "cpu_sub": statistics.median(x["cpu"] for x in walls[(tool, str(sub))]),
                 }
             results[name] = {"table": table, "notes": notes, "frames": frames}
         for tool, r in results[name]["table"].items():
@@ -520,6 +600,10 @@ def report(
     import pyarrow
 
     cmd = ".venv/bin/python bench/decode_compare.py" + (" --quick" if args.quick else "")
+    if args.runs != 3 and not args.quick:
+        cmd += f" --runs {args.runs}"
+    if args.baseline is not None:
+        cmd += f" --baseline {args.baseline}"
     lines = [
         "## Decoding side by side (each tool a process: frames/s, peak memory, agreement)",
         "",
@@ -536,15 +620,25 @@ def report(
         f"frames - median wall time on the first {tiny:,} frames) / (N - {tiny:,}), so interpreter "
         "start-up and imports (the start-up column, which is the wall time on those "
         f"{tiny:,} frames) are left out. Ratio = the tool's time per frame / tiremu's on the "
-        "same format (asammdf and the cantools command: tiremu on the candump log). Peak RSS "
+        "same format (asammdf and the cantools command: tiremu on the candump log). CPU per "
+        "frame: the same difference in process CPU time (user + system; on a shared machine "
+        "the steadier figure), and its ratio. Peak RSS "
         "= the process's maximum resident set (GNU time `%M`), at N and on the subsample "
         "(the same frames for every tool). CPU = process CPU time / wall time. Every tool "
-        "writes its result: tiremu a zstd Parquet long table, the loop a pickle of its rows "
-        "(collected in a list), the cantools command its text, asammdf a decoded MF4 "
+        "writes its result: tiremu a Parquet long table (snappy, the default), the loop a "
+        "pickle of its rows (collected in a list), the cantools command its text, asammdf a "
+        "decoded MF4 "
         "(`save`). asammdf reads an MF4 of the same frames written beforehand by "
         "python-can's `MF4Writer` (untimed). Agreement: on the subsample, every decoded value "
         "(time, channel, message, signal, value) equals the loop's, except differences by "
-        "design that are told apart frame by frame from the log and counted.",
+        "design that are told apart frame by frame from the log and counted."
+        + (
+            f" `{BASE}`: `tiremu decode` of the tree in {args.baseline} (`python -P -m tiremu`, "
+            "its PYTHONPATH), in the same rounds; its agreement: its Parquet of the whole log "
+            "compared with this tree's as tables (rows, order, values, nulls)."
+            if args.baseline is not None
+            else ""
+        ),
         "",
     ]
     for name, res in results.items():
@@ -554,16 +648,21 @@ def report(
             f"### {name} log ({dbcs}; {res['frames']['full']:,} frames)",
             "",
             "| tool | N | wall median [s] | spread | start-up [s] | frames/s | ratio | "
+            "CPU per frame [us] (ratio) | "
             "peak RSS at N / on subsample [MiB] | CPU | agreement (subsample) |",
-            "|---|---|---|---|---|---|---|---|---|---|",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for tool, r in table.items():
             ext = ".blf" if tool.endswith("(.blf)") else ".log"
             ours = table[f"tiremu decode ({ext})"]["per_frame"]
-            ratio = "1" if tool.startswith("tiremu") else f"{r['per_frame'] / ours:.1f}x"
+            ours_cpu = table[f"tiremu decode ({ext})"]["cpu_frame"]
+            mine = tool.startswith("tiremu decode (")
+            ratio = "1" if mine else f"{r['per_frame'] / ours:.1f}x"
+            cpu_ratio = "1" if mine else f"{r['cpu_frame'] / ours_cpu:.1f}x"
             lines.append(
                 f"| {tool} | {r['frames']:,} | {r['wall']:.2f} | {r['spread']:.0%} | "
                 f"{r['startup']:.2f} | {_fmt_rate(1 / r['per_frame'])} | {ratio} | "
+                f"{r['cpu_frame'] * 1e6:.2f} ({cpu_ratio}) | "
                 f"{r['rss']:.0f} / {r['rss_sub']:.0f} | {r['cpu']:.0%} | {notes[tool][0]} |"
             )
         loop = "python-can + cantools loop"
@@ -582,11 +681,33 @@ def report(
             f" on {e}"
             for e, _ in formats
         ]
+        cpu = {tool: r["cpu_frame"] for tool, r in table.items()}
+        in_cpu = [
+            f"{cpu[f'{loop} ({e})'] / cpu[f'tiremu decode ({e})']:.1f}x on {e}" for e, _ in formats
+        ]
+        whole_cpu = [
+            f"{table[f'{loop} ({e})']['cpu_sub'] / table[f'tiremu decode ({e})']['cpu_sub']:.1f}x"
+            f" on {e}"
+            for e, _ in formats
+        ]
+        base = [
+            f"{per[f'{BASE} ({e})'] / per[f'tiremu decode ({e})']:.2f}x on {e} (CPU time: "
+            f"{cpu[f'{BASE} ({e})'] / cpu[f'tiremu decode ({e})']:.2f}x)"
+            for e, _ in formats
+            if f"{BASE} ({e})" in per
+        ]
         lines += [
             "",
             "tiremu decode / the python-can + cantools loop, per frame (start-up left out), "
             f"this run: {', '.join(ratios)}. With start-up, the wall time of each process on "
-            f"the same {sub:,} frames: {', '.join(whole)}.",
+            f"the same {sub:,} frames: {', '.join(whole)}. In CPU time (the process's user + "
+            f"system; other jobs on the machine change it least): {', '.join(in_cpu)} per "
+            f"frame, {', '.join(whole_cpu)} with start-up."
+            + (
+                f" The baseline tree ({args.baseline}) / this tree, per frame: {', '.join(base)}."
+                if base
+                else ""
+            ),
             "",
         ]
     return "\n".join(lines).rstrip()

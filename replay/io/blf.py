@@ -38,6 +38,11 @@ _CAN_FD_MESSAGE, _CAN_FD_MESSAGE_64 = 100, 101
 _MSG_EXT: Final = 0x80000000
 _EDL, _BRS, _ESI = 1, 2, 4  # CAN_FD_MESSAGE flags (CAN_FD_MESSAGE_64: 12 bits higher)
 _DLC2LEN: Final = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
+_LOW_BYTES: Final = np.array([(1 << 8 * k) - 1 for k in range(9)], np.uint64)  # [k]: k bytes
+
+
+def _u64(value: int) -> np.uint64:
+    return np.uint64(value)
 
 
 class _BlfDamageError(Exception):
@@ -48,66 +53,19 @@ class _BlfDamageError(Exception):
 
 
 class _BlfObjects:
-    """Accumulates parsed objects of the uncompressed BLF stream as columns."""
+    """The parsed objects of one container's stream: runs of equal-sized CAN_MESSAGE
+    objects (positions only, gathered in one pass by :meth:`result`) and the other
+    objects as rows, each with its stream position."""
 
     def __init__(self, start_ts: float) -> None:
         self.start = start_ts
-        self.parts: list[FrameArray] = []
-        # t, id, extended, dlc, data, error, remote, FD flags (_EDL | _BRS | _ESI), channel
-        self.rows: list[tuple[float, int, bool, int, bytes, bool, bool, int, int]] = []
+        self.runs: list[tuple[int, int, int, int]] = []  # position, count, size, header
+        # position, t, id, extended, dlc, data, error, remote, FD flags (_EDL|_BRS|_ESI), channel
+        self.rows: list[tuple[int, float, int, bool, int, bytes, bool, bool, int, int]] = []
 
-    def flush_rows(self) -> None:
-        if not self.rows:
-            return
-        n = len(self.rows)
-        width = 64 if any(len(r[4]) > 8 for r in self.rows) else 8
-        data = np.frombuffer(
-            b"".join(r[4].ljust(width, b"\0")[:width] for r in self.rows), np.uint8
-        ).reshape(n, width)
-        cols = list(zip(*self.rows, strict=True))
-        self.parts.append(
-            _blf_part(
-                np.array(cols[0], np.float64),
-                np.array(cols[1], np.uint32),
-                np.array(cols[2], np.bool_),
-                np.array(cols[3], np.uint8),
-                data,
-                np.array(cols[5], np.bool_),
-                np.array(cols[6], np.bool_),
-                np.array(cols[7], np.uint8),
-                np.array(cols[8], np.int64),
-            )
-        )
-        self.rows.clear()
-
-    def run(self, block: NDArray[np.uint8], version: int) -> None:
-        """A run of equal-sized CAN_MESSAGE objects (rows of ``block``)."""
-        self.flush_rows()
-        h = 32 if version == 1 else 40
-        flags = np.ascontiguousarray(block[:, 16:20]).view("<u4").ravel()
-        ts = np.ascontiguousarray(block[:, 24:32]).view("<u8").ravel()
-        t = np.where(flags == 1, ts / 1e5, ts / 1e9) + self.start
-        chan = np.ascontiguousarray(block[:, h : h + 2]).view("<u2").ravel().astype(np.int64) - 1
-        mflags = block[:, h + 2]
-        dlc = block[:, h + 3]
-        can_id = np.ascontiguousarray(block[:, h + 4 : h + 8]).view("<u4").ravel()
-        data = block[:, h + 8 : h + 16].copy()
-        n = np.minimum(dlc, 8)
-        data[np.arange(8) >= n[:, None]] = 0
-        remote = (mflags & 0x80) != 0
-        self.parts.append(
-            _blf_part(
-                t,
-                can_id & 0x1FFFFFFF,
-                (can_id & _MSG_EXT) != 0,
-                np.where(remote, dlc, n).astype(np.uint8),
-                data,
-                np.zeros(len(t), np.bool_),
-                remote,
-                np.zeros(len(t), np.uint8),
-                chan,
-            )
-        )
+    def run(self, pos: int, count: int, osize: int, version: int) -> None:
+        """``count`` CAN_MESSAGE objects of ``osize`` bytes from ``pos``."""
+        self.runs.append((pos, count, osize, 32 if version == 1 else 40))
 
     def single(self, stream: bytes, pos: int, version: int, otype: int, osize: int) -> None:
         """One object at ``pos`` parsed with struct (error, FD, or a run breaker)."""
@@ -122,14 +80,14 @@ class _BlfObjects:
             ch, fl, dlc, cid, data = _CAN_MSG.unpack_from(stream, p)
             remote = bool(fl & 0x80)
             self.rows.append(
-                (t, cid & 0x1FFFFFFF, bool(cid & _MSG_EXT), dlc if remote else min(dlc, 8),
+                (pos, t, cid & 0x1FFFFFFF, bool(cid & _MSG_EXT), dlc if remote else min(dlc, 8),
                  data[:dlc], False, remote, 0, ch - 1)
             )  # fmt: skip
         elif otype == _CAN_ERROR_EXT:
             m = _CAN_ERR_EXT.unpack_from(stream, p)
             dlc = min(m[5], 8)
             self.rows.append(
-                (t, m[7] & 0x1FFFFFFF, bool(m[7] & _MSG_EXT), dlc, m[9][:dlc], True, False,
+                (pos, t, m[7] & 0x1FFFFFFF, bool(m[7] & _MSG_EXT), dlc, m[9][:dlc], True, False,
                  0, m[0] - 1)
             )  # fmt: skip
         elif otype == _CAN_FD_MESSAGE:
@@ -137,8 +95,8 @@ class _BlfObjects:
             remote = bool(fl & 0x80)
             n = min(valid, 64)
             self.rows.append(
-                (t, cid & 0x1FFFFFFF, bool(cid & _MSG_EXT), _DLC2LEN[dlc & 15] if remote else n,
-                 data[:n], False, remote, fdf & 7, ch - 1)
+                (pos, t, cid & 0x1FFFFFFF, bool(cid & _MSG_EXT),
+                 _DLC2LEN[dlc & 15] if remote else n, data[:n], False, remote, fdf & 7, ch - 1)
             )  # fmt: skip
         elif otype == _CAN_FD_MESSAGE_64:
             m = _CAN_FD64.unpack_from(stream, p)
@@ -149,14 +107,74 @@ class _BlfObjects:
             data = stream[start : start + max(length, 0)].ljust(min(valid, 64), b"\0")
             remote = bool(fdf & 0x10)
             self.rows.append(
-                (t, cid & 0x1FFFFFFF, bool(cid & _MSG_EXT),
+                (pos, t, cid & 0x1FFFFFFF, bool(cid & _MSG_EXT),
                  _DLC2LEN[dlc & 15] if remote else len(data), data, False, remote,
                  (fdf >> 12) & 7, ch - 1)
             )  # fmt: skip
 
-    def result(self) -> FrameArray:
-        self.flush_rows()
-        return FrameArray.concat(self.parts)
+    def result(self, arr: NDArray[np.uint8]) -> FrameArray:
+        """The frames in stream order (``arr``: the stream the positions index)."""
+        runs, rows = self._run_columns(arr), self._row_columns()
+        if rows is None:
+            return _blf_part(*runs[1:]) if runs is not None else FrameArray.empty()
+        if runs is None:
+            return _blf_part(*rows[1:])
+        order = np.argsort(np.concatenate([runs[0], rows[0]]), kind="stable")
+        width = max(runs[5].shape[1], rows[5].shape[1])
+        cols: list[Any] = []
+        for a, b in zip(runs[1:], rows[1:], strict=True):
+            if a.ndim == 2 and a.shape[1] < width:
+                a = np.pad(a, ((0, 0), (0, width - a.shape[1])))
+            if b.ndim == 2 and b.shape[1] < width:
+                b = np.pad(b, ((0, 0), (0, width - b.shape[1])))
+            cols.append(np.concatenate([a, b])[order])
+        return _blf_part(*cols)
+
+    def _run_columns(self, arr: NDArray[np.uint8]) -> tuple[NDArray[Any], ...] | None:
+        """Positions and columns of every object of the runs, gathered in one pass."""
+        if not self.runs:
+            return None
+        first, count, size, head_size = (
+            np.array(c, np.int64) for c in zip(*self.runs, strict=True)
+        )
+        run = np.repeat(np.arange(first.size), count)
+        offset = np.cumsum(count) - count
+        pos = first[run] + (np.arange(run.size) - offset[run]) * size[run]
+        words = np.ndarray((arr.size - 7,), "<u8", arr, 0, (1,))  # 8 bytes at every offset
+        flags = words[pos + 16] & _u64(0xFFFFFFFF)
+        ts = words[pos + 24]
+        t = np.where(flags == 1, ts / 1e5, ts / 1e9) + self.start
+        head = words[pos + head_size[run]]  # channel (2 bytes), flags, dlc, ID (4)
+        can_id = head >> _u64(32)
+        dlc = ((head >> _u64(24)) & _u64(0xFF)).astype(np.uint8)
+        n = np.minimum(dlc, 8)
+        data = words[pos + head_size[run] + 8] & _LOW_BYTES[n]
+        remote = (head & _u64(0x800000)) != 0
+        zeros = np.zeros(pos.size, np.bool_)
+        return (
+            pos, t, can_id & _u64(0x1FFFFFFF), (can_id & _u64(_MSG_EXT)) != 0,
+            np.where(remote, dlc, n).astype(np.uint8), data.view(np.uint8).reshape(-1, 8),
+            zeros, remote, np.zeros(pos.size, np.uint8),
+            (head & _u64(0xFFFF)).astype(np.int64) - 1,
+        )  # fmt: skip
+
+    def _row_columns(self) -> tuple[NDArray[Any], ...] | None:
+        """Positions and columns of the single objects."""
+        if not self.rows:
+            return None
+        n = len(self.rows)
+        width = 64 if any(len(r[5]) > 8 for r in self.rows) else 8
+        data = np.frombuffer(
+            b"".join(r[5].ljust(width, b"\0")[:width] for r in self.rows), np.uint8
+        ).reshape(n, width)
+        cols = list(zip(*self.rows, strict=True))
+        return (
+            np.array(cols[0], np.int64), np.array(cols[1], np.float64),
+            np.array(cols[2], np.uint32), np.array(cols[3], np.bool_),
+            np.array(cols[4], np.uint8), data, np.array(cols[6], np.bool_),
+            np.array(cols[7], np.bool_), np.array(cols[8], np.uint8),
+            np.array(cols[9], np.int64),
+        )  # fmt: skip
 
 
 def _blf_part(
@@ -170,7 +188,7 @@ def _blf_part(
     fd_flags: NDArray[np.uint8],
     chan: NDArray[np.int64],
 ) -> FrameArray:
-    names, codes = np.unique(chan, return_inverse=True)
+    names, codes = _channel_codes(chan)
     fd = (fd_flags & _EDL) != 0
     return FrameArray(
         t=t.astype(np.float64),
@@ -183,9 +201,22 @@ def _blf_part(
         fd=fd,
         brs=fd & ((fd_flags & _BRS) != 0),
         esi=fd & ((fd_flags & _ESI) != 0),
-        channel=codes.reshape(-1).astype(np.uint16),
-        channels=tuple(str(int(c)) for c in names),
+        channel=codes,
+        channels=tuple(str(c) for c in names),
     )
+
+
+def _channel_codes(chan: NDArray[np.int64]) -> tuple[list[int], NDArray[np.uint16]]:
+    """The distinct channel numbers, ascending, and each frame's index among them."""
+    lo = int(chan.min())
+    span = int(chan.max()) - lo + 1
+    if span > 4096:
+        names, codes = np.unique(chan, return_inverse=True)
+        return names.tolist(), codes.reshape(-1).astype(np.uint16)
+    seen = np.flatnonzero(np.bincount(chan - lo, minlength=span))
+    lut = np.zeros(span, np.uint16)
+    lut[seen] = np.arange(seen.size, dtype=np.uint16)
+    return (seen + lo).tolist(), lut[chan - lo]
 
 
 def _blf_objects(stream: bytes, objs: _BlfObjects, base: int, resync: bool = False) -> int:
@@ -193,7 +224,6 @@ def _blf_objects(stream: bytes, objs: _BlfObjects, base: int, resync: bool = Fal
 
     Raises _BlfDamageError with the stream offset (plus ``base``) of a corrupt object.
     """
-    arr = np.frombuffer(stream, np.uint8)
     size = len(stream)
     pos = 0
     if resync:  # after a skipped container: the stream may start inside an object
@@ -217,11 +247,11 @@ def _blf_objects(stream: bytes, objs: _BlfObjects, base: int, resync: bool = Fal
         if pos + osize > size:
             return pos
         if otype in (_CAN_MESSAGE, _CAN_MESSAGE2) and osize == hsize + 16 and osize % 4 == 0:
-            m = (size - pos) // osize
-            block = arr[pos : pos + m * osize].reshape(m, osize)
-            same = np.all(block[:, :16] == block[0, :16], axis=1)
-            k = int(m if same.all() else np.argmin(same))
-            objs.run(block[:k], version)
+            m = (size - pos) // osize  # the run: the objects with this one's header
+            head = np.ndarray((m, 2), "<u8", stream, pos, (osize, 8))
+            same = (head[:, 0] == head[0, 0]) & (head[:, 1] == head[0, 1])
+            k = int(np.argmin(same)) or m  # same[0] is true: 0 means all are
+            objs.run(pos, k, osize, version)
             pos += k * osize
             continue
         try:
@@ -377,7 +407,7 @@ def _blf_stream(
             bad = None
         except _BlfDamageError as exc:
             used, bad = len(stream), exc
-        part, invalid = _checked_part(objs.result())
+        part, invalid = _checked_part(objs.result(np.frombuffer(stream, np.uint8)))
         stats.frames += len(part)
         if len(part):
             yield part

@@ -2,12 +2,16 @@
 
 The reader parses 8 MiB chunks as numpy byte arrays: lines of a sampled plain layout go
 through a fixed-column SWAR path, the rest through a general parser; both give the same
-frames (checked in the tests). A malformed line is damage at its line number.
+frames (checked in the tests). A malformed line, or one whose time is over
+MAX_TIMESTAMP_S (replay/io/checks.py), is damage at its line number.
 """
 
 from __future__ import annotations
 
+import functools
+import itertools
 import os
+import re
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,7 +21,7 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
-from tiremu.replay.io.checks import MAX_LINE_BYTES
+from tiremu.replay.io.checks import MAX_LINE_BYTES, MAX_TIMESTAMP_S, frame_problem
 from tiremu.replay.io.frames import COLUMNS, FrameArray, LogError, ReadStats
 
 __all__ = ["CANFD_BRS", "CANFD_ESI", "CAN_ERR_FLAG", "candump_line", "read_arrays", "write"]
@@ -88,6 +92,7 @@ class _Parsed:
     frames: FrameArray
     line: NDArray[np.int64]  # line number of every frame
     bad: NDArray[np.int64]  # line numbers of malformed lines
+    lines: int = 0  # lines parsed
 
 
 def _channel_codes(cbytes: NDArray[np.uint8]) -> tuple[NDArray[np.intp], tuple[str, ...]]:
@@ -163,6 +168,7 @@ def _parse_general(buf: NDArray[np.uint8], line_numbers: NDArray[np.int64]) -> _
     frac = _digits(_gather(win, sp1 - 10, 9), nf, _DEC, 10, ok)  # the 9 bytes before ")"
     scale = _POW10[nf]
     t = (whole.astype(np.int64) * scale + frac.astype(np.int64)).astype(np.float64) / scale
+    ok &= t <= MAX_TIMESTAMP_S  # a later time is damage (replay/io/checks.py)
     # channel name
     clen = sp2 - sp1 - 1
     ok &= (clen >= 1) & (clen <= 16)
@@ -275,27 +281,53 @@ _LANE32: Final = _u64(0xFFFFFFFF)
 _KEEP: Final = np.array([(1 << (8 * min(max(k, 0), 8))) - 1 for k in range(-8, 17)], np.uint64)
 
 
+def _bytes(value: int) -> np.uint64:
+    """A word with ``value`` in each of its 8 bytes."""
+    return _BYTES_01 * _u64(value)
+
+
+_B80: Final = _bytes(0x80)
+
+
 def _swar_decimal(words: NDArray[np.uint64]) -> tuple[NDArray[np.uint64], NDArray[np.uint64]]:
     """Values of 8 ASCII decimal digits per little-endian word (first digit in the low byte),
-    and a word that is non-zero where one of the 8 is not a digit."""
-    x = words ^ (_BYTES_01 * _u64(0x30))
-    bad = ((x + _BYTES_01 * _u64(0x76)) | x) & (_BYTES_01 * _u64(0x80))
-    x = (x * _u64(10) + (x >> _u64(8))) & _LANE8
-    x = (x * _u64(100) + (x >> _u64(16))) & _LANE16
-    x = (x * _u64(10000) + (x >> _u64(32))) & _LANE32
+    and a word that is non-zero where one of the 8 is not a digit (in place where it can:
+    each temporary is a pass over memory)."""
+    x = words ^ _bytes(0x30)
+    bad = x + _bytes(0x76)
+    bad |= x
+    bad &= _B80
+    t = x >> _u64(8)
+    for shift, factor, lane in ((8, 10, _LANE8), (16, 100, _LANE16), (32, 10000, _LANE32)):
+        np.right_shift(x, _u64(shift), out=t)
+        x *= _u64(factor)
+        x += t
+        x &= lane
     return x, bad
 
 
 def _swar_hex(words: NDArray[np.uint64]) -> tuple[NDArray[np.uint64], NDArray[np.uint64]]:
     """Nibbles of 8 ASCII hex digits per word, and a word non-zero where one is not hex."""
-    b80 = _BYTES_01 * _u64(0x80)
-    low = words & ~b80  # bytes below 0x80: the comparisons below cannot carry
-    lower = low | (_BYTES_01 * _u64(0x20))
-    digit = (low + _BYTES_01 * _u64(0x50)) & ~(low + _BYTES_01 * _u64(0x46))
-    letter = (lower + _BYTES_01 * _u64(0x1F)) & ~(lower + _BYTES_01 * _u64(0x19))
-    bad = (words | ~(digit | letter)) & b80
-    nib = (words & (_BYTES_01 * _u64(0x0F))) + _u64(9) * ((words >> _u64(6)) & _BYTES_01)
-    return nib, bad
+    low = words & ~_B80  # bytes below 0x80: the comparisons below cannot carry
+    t = low + _bytes(0x46)
+    np.invert(t, out=t)
+    digit = low + _bytes(0x50)
+    digit &= t  # 0x30-0x39
+    low |= _bytes(0x20)  # lower case
+    np.add(low, _bytes(0x19), out=t)
+    np.invert(t, out=t)
+    low += _bytes(0x1F)
+    low &= t  # 0x61-0x66
+    digit |= low
+    np.invert(digit, out=digit)
+    digit |= words
+    digit &= _B80  # bad
+    nib = words & _bytes(0x0F)
+    np.right_shift(words, _u64(6), out=t)
+    t &= _BYTES_01
+    t *= _u64(9)
+    nib += t
+    return nib, digit
 
 
 def _swar_hex_bytes(nibbles: NDArray[np.uint64]) -> NDArray[np.uint64]:
@@ -321,16 +353,20 @@ def _parse_fixed(
     clen = lay.sp2 - lay.close - 2
     ok = (rows[:, 0] == 40) & (rows[:, lay.dot] == 46) & (rows[:, lay.close] == 41)
     ok &= (rows[:, lay.close + 1] == 32) & (rows[:, lay.sp2] == 32) & (rows[:, lay.hash] == 35)
-    dig = np.full((m, 32), 48, np.uint8)
-    dig[:, 16 - ni : 16] = rows[:, 1 : lay.dot]
-    dig[:, 32 - nf :] = rows[:, lay.dot + 1 : lay.close]
+    # the time's digits without the ".", right aligned: the integer whole * 10**nf + frac
+    nd = ni + nf
+    width = 8 * ((nd + 7) // 8)
+    dig = np.full((m, width), 48, np.uint8)
+    dig[:, width - nd : width - nf] = rows[:, 1 : lay.dot]
+    dig[:, width - nf :] = rows[:, lay.dot + 1 : lay.close]
     values, bad = _swar_decimal(dig.view("<u8"))
-    ok &= (bad[:, 0] | bad[:, 1] | bad[:, 2] | bad[:, 3]) == 0
+    ok &= functools.reduce(np.bitwise_or, bad.T) == 0  # columns: a reduce over rows is slow
     v = values.astype(np.int64)
-    whole = v[:, 0] * 10**8 + v[:, 1]
-    frac = v[:, 2] * 10**8 + v[:, 3]
-    scale = 10**nf
-    t = (whole * scale + frac).astype(np.float64) / float(scale)
+    ticks = v[:, 0]
+    for k in range(1, v.shape[1]):
+        ticks = ticks * 10**8 + v[:, k]
+    t = ticks.astype(np.float64) / float(10**nf)
+    ok &= t <= MAX_TIMESTAMP_S  # a later time is damage (replay/io/checks.py)
     hx = np.full((m, 24), 48, np.uint8)
     hx[:, 8 - idlen : 8] = rows[:, lay.sp2 + 1 : lay.hash]
     avail = min(16, rows.shape[1] - lay.hash - 1)
@@ -391,14 +427,15 @@ def _merge_channels(parts: list[FrameArray]) -> tuple[list[NDArray[np.uint16]], 
 _BLOCK_ROWS: Final = 16384  # lines converted at a time: the temporaries stay in the cache
 
 
-def _parse_candump(data: bytes, line0: int) -> _Parsed:
-    """Frames of complete candump lines (``data`` ends with a newline); line0 = lines before.
+def _parse_candump(data: bytes, line0: int, end: int | None = None) -> _Parsed:
+    """Frames of the complete candump lines of ``data[:end]`` (all of it by default; it
+    ends with a newline); line0 = lines before.
 
     Lines with the layout of a sampled plain data-frame line (up to three layouts) go
     through the fixed-layout path; the rest (and lines that do not fit) through
     :func:`_parse_general`.
     """
-    buf = np.frombuffer(data, np.uint8)
+    buf = np.frombuffer(data, np.uint8, len(data) if end is None else end)
     nl = np.flatnonzero(buf == 10)
     count = nl.shape[0]
     starts = np.empty_like(nl)
@@ -431,27 +468,28 @@ def _parse_candump(data: bytes, line0: int) -> _Parsed:
             sel = todo
             rows = buf.reshape(count, -1)
         else:
-            ln = lens[todo]
-            sel = todo[(ln > lay.hash) & (ln <= width) & (starts[todo] + width <= buf.size)]
+            everything = todo.size == count  # no gathers of every line
+            ln, at = (lens, starts) if everything else (lens[todo], starts[todo])
+            fits = (ln > lay.hash) & (ln <= width) & (at + width <= buf.size)
+            sel = np.flatnonzero(fits) if everything else todo[fits]
             # not tried: lines with separators elsewhere, remote and FD frames
             at, data0 = starts[sel], lens[sel] == lay.hash + 1  # data0: no payload
             hexed = data0 | (_HEX[buf[at + lay.hash + 1]] != 255)  # at most the newline
             sel = sel[(buf[at + lay.hash] == 35) & (buf[at + lay.sp2] == 32) & hexed]
             rows = np.lib.stride_tricks.sliding_window_view(buf, width)[starts[sel]]
         nhex = lens[sel] - lay.hash - 1
-        blocks = [
-            _parse_fixed(rows[b : b + _BLOCK_ROWS], nhex[b : b + _BLOCK_ROWS], lay)
-            for b in range(0, sel.shape[0], _BLOCK_ROWS)
-        ]
-        ok = np.concatenate([k for _, k in blocks]) if blocks else np.zeros(0, np.bool_)
-        frames = FrameArray.concat([f for f, _ in blocks])
-        if not ok.all():
-            frames = frames.take(ok)
-            sel = sel[ok]
-        fast.append((frames, sel))
-        done[sel] = True
+        for b in range(0, sel.shape[0], _BLOCK_ROWS):
+            part = slice(b, b + _BLOCK_ROWS)
+            frames, ok = _parse_fixed(rows[part], nhex[part], lay)
+            lines = sel[part]
+            if not ok.all():
+                frames, lines = frames.take(ok), lines[ok]
+            fast.append((frames, lines))
+            done[lines] = True
     if not fast:
-        return _parse_general(buf, numbers)
+        parsed = _parse_general(buf, numbers)
+        parsed.lines = count
+        return parsed
     rest = np.flatnonzero(~done)
     parts = [f for f, _ in fast]
     where = [i for _, i in fast]
@@ -467,7 +505,10 @@ def _parse_candump(data: bytes, line0: int) -> _Parsed:
         bad = slow.bad
         dropped = rest[~np.isin(rest, where[-1])]
     if len(parts) == 1:
-        return _Parsed(parts[0], numbers[where[0]], bad)
+        return _Parsed(parts[0], numbers[where[0]], bad, count)
+    nonempty = [w for w in where if w.size]
+    if not rest.size and all(a[-1] < b[0] for a, b in itertools.pairwise(nonempty)):
+        return _Parsed(FrameArray.concat(parts), numbers[np.concatenate(where)], bad, count)
     codes, channels = _merge_channels(parts)
     n = count - dropped.shape[0]
     out = FrameArray.empty(max(p.data.shape[1] for p in parts))
@@ -481,11 +522,23 @@ def _parse_candump(data: bytes, line0: int) -> _Parsed:
         line[pos] = numbers[w]
         for name, col in cols.items():
             src = c if name == "channel" else getattr(p, name)
-            if name == "data":
+            if src.dtype == np.bool_ and not src.any():  # the column is zeros already
+                continue
+            if name == "data" and col.shape[1] == 8:  # rows as words: one gather
+                col.view("<u8")[pos, 0] = np.ascontiguousarray(src).view("<u8")[:, 0]
+            elif name == "data":
                 col[pos, : src.shape[1]] = src
             else:
                 col[pos] = src
-    return _Parsed(FrameArray(**cols, channels=channels), line, bad)
+    return _Parsed(FrameArray(**cols, channels=channels), line, bad, count)
+
+
+def _damage(line: bytes) -> str:
+    """Why a line the parsers refused is damage: a time over MAX_TIMESTAMP_S, or malformed."""
+    stamp = re.match(rb"\((\d+\.\d+)\) ", line)
+    if stamp is not None and float(stamp[1]) > MAX_TIMESTAMP_S:
+        return frame_problem(float(stamp[1]), 0, False, False, False, False, 0, 0) or ""
+    return f"malformed candump line {line[:60]!r}"
 
 
 def read_arrays(
@@ -513,15 +566,15 @@ def read_arrays(
                     stats.problem(f"{where}: {text}")
                 return
             cut = data.rfind(b"\n") + 1
-            data, rest = data[:cut], data[cut:]
+            rest = data[cut:]
             if len(rest) > MAX_LINE_BYTES:
-                long_line = lines_before + data.count(b"\n") + 1
+                long_line = lines_before + data.count(b"\n", 0, cut) + 1
                 what = f"line longer than {MAX_LINE_BYTES} bytes (MAX_LINE_BYTES)"
                 raise LogError(path, what, f"line {long_line}")
-            if not data:
+            if not cut:
                 continue
-            parsed = _parse_candump(data, lines_before)
-            done += len(data)
+            parsed = _parse_candump(data, lines_before, cut)  # data[:cut], not copied
+            done += cut
             if parsed.bad.size:
                 first = int(parsed.bad[0])
                 if not tolerant:
@@ -529,16 +582,16 @@ def read_arrays(
                     stats.frames += len(good)
                     if len(good):
                         yield good
-                    line = data.split(b"\n")[first - lines_before - 1]
-                    raise LogError(path, f"malformed candump line {line[:60]!r}", f"line {first}")
+                    line = data[:cut].split(b"\n")[first - lines_before - 1]
+                    raise LogError(path, _damage(line), f"line {first}")
                 for b in parsed.bad:
                     line = (
-                        data.split(b"\n")[int(b) - lines_before - 1]
+                        data[:cut].split(b"\n")[int(b) - lines_before - 1]
                         if len(stats.errors) < 5
                         else b""
                     )
-                    stats.problem(f"line {int(b)}: malformed candump line {line[:60]!r}")
-            lines_before += data.count(b"\n")
+                    stats.problem(f"line {int(b)}: {_damage(line)}")
+            lines_before += parsed.lines
             stats.frames += len(parsed.frames)
             if progress is not None:
                 progress(done, size)
