@@ -13,7 +13,7 @@ from typing import Any, Final
 
 import numpy as np
 
-from tiremu.common.exit_codes import FAILED, OK, UsageError
+from tiremu.common.exit_codes import FAILED, OK, CommandError, UsageError
 from tiremu.common.outputs import add_force_argument, check_output
 from tiremu.daemon.config import ServiceConfig
 from tiremu.daemon.schema import ConfigError
@@ -346,6 +346,8 @@ _CSV_ROWS: Final = 1 << 16  # rows converted to Python values at a time
 
 
 def _write(path: Path, columns: dict[str, dict[str, np.ndarray]]) -> None:
+    """Write ``path`` through ``PATH.part``, renamed when complete; a failed write (a full
+    disk) removes the ``.part`` file and is one line, exit status FAILED."""
     part = path.with_name(path.name + ".part")
     try:
         if path.suffix == ".csv":
@@ -366,7 +368,7 @@ def _write(path: Path, columns: dict[str, dict[str, np.ndarray]]) -> None:
         part.replace(path)
     except OSError as err:
         part.unlink(missing_ok=True)
-        raise UsageError(f"{path}: {err.strerror or err}") from None
+        raise CommandError(f"{path}: {err.strerror or err}") from None
 
 
 def _write_mcap(path: Path, columns: dict[str, dict[str, np.ndarray]]) -> None:

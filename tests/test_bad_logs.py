@@ -5,10 +5,15 @@ Each test failed before its fix (docs/fuzzing.md lists what each one guards).
 
 from __future__ import annotations
 
+import csv
 import logging
 import os
 import re
 import struct
+import subprocess
+import sys
+import tempfile
+import time
 import tracemalloc
 import zlib
 from pathlib import Path
@@ -17,6 +22,7 @@ import can
 import numpy as np
 import pytest
 
+from tests.brush_frames import Point, wheel_frames
 from tiremu.cli import main
 from tiremu.daemon.config import DEFAULT_CONFIG, load_config
 from tiremu.daemon.schema import ConfigError
@@ -25,7 +31,7 @@ from tiremu.replay import offline
 from tiremu.replay.decode import Decoder
 from tiremu.replay.feed import FeedOptions, simulate
 from tiremu.replay.io import FrameArray, LogError, LogFrame, ReadStats, read_log, write_log
-from tiremu.replay.io.checks import MAX_LINE_BYTES
+from tiremu.replay.io.checks import MAX_BLF_OBJECT_BYTES, MAX_FRAMES_PER_S, MAX_LINE_BYTES
 from tiremu.replay.offline import output_period_ticks, replay_log
 from tiremu.replay.record import CandumpWriter
 from tiremu.replay.replayer import Replayer
@@ -90,6 +96,97 @@ def test_skipped_ticks_leave_the_output_the_service_would_have_sent(
     assert fast.sent == every.sent[:i] + every.sent[i + n_skipped :]
     kept = {(r.t_ns, r.wheel) for r in fast.rows}
     assert [r for r in every.rows if (r.t_ns, r.wheel) in kept] == fast.rows
+
+
+ROOT = Path(__file__).resolve().parents[1]
+J_LOG = "(0.000000) vcan0 101#0A80FCCDF1270100\n(9999999999.000000) vcan0 101#0A80FCCDF1270100\n"
+
+
+def _bounded(argv: list[str], timeout: float) -> tuple[int, str, int]:
+    """``tiremu ARGV`` in a child: its exit status, stderr and peak RSS in kB; a run
+    over ``timeout`` seconds (a hang) is killed and fails the test."""
+    with tempfile.TemporaryFile() as err:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "tiremu", *argv], stdout=subprocess.DEVNULL, stderr=err,
+            cwd=ROOT,
+        )  # fmt: skip
+        deadline = time.monotonic() + timeout
+        while True:
+            pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+            if pid:
+                break
+            if time.monotonic() > deadline:
+                proc.kill()
+                os.wait4(proc.pid, 0)
+                pytest.fail(f"tiremu {' '.join(argv)}: still running after {timeout} s")
+            time.sleep(0.02)
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        err.seek(0)
+        text = err.read().decode()
+    assert "Traceback" not in text, text
+    return proc.returncode, text, usage.ru_maxrss
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_the_issues_j_log_through_the_command_ends_at_once_with_one_line(
+    tmp_path: Path,
+) -> None:
+    """The issue's example, as a command: the 9,999,999,999 s timestamp is over
+    MAX_TIMESTAMP_S, an error at its line; the first frame is estimated (one tick)."""
+    log, out = tmp_path / "j.log", tmp_path / "j.csv"
+    log.write_text(J_LOG)
+    ref, ref_out = tmp_path / "one.log", tmp_path / "one.csv"
+    ref.write_text(J_LOG.splitlines(keepends=True)[0])  # the same without the jump
+    code, err, peak = _bounded(["estimate", str(log), "-o", str(out), "-q"], 60)
+    ref_code, _, ref_peak = _bounded(["estimate", str(ref), "-o", str(ref_out), "-q"], 60)
+    assert ref_code == 0
+    assert peak < ref_peak + 100_000  # kB: the hang grew by about 20 MB/s
+    errors = [line for line in err.splitlines() if ": error: " in line]
+    assert code == 1 and errors == [
+        f"tiremu estimate: error: {log}: timestamp 9999999999.0 s outside [0, 9.2e+09] "
+        "(MAX_TIMESTAMP_S) at line 2"
+    ], err
+    assert "RuntimeWarning" not in err
+    [row] = _rows(out)  # the tick after the first frame: nothing known yet
+    assert row["t_s"] == "0.01" and row["quality"] == "INITIALISING" and row["mu"] == ""
+    assert "mu=NOT_AVAILABLE" in row["codes"]
+    assert _rows(out) == _rows(ref_out)
+
+
+def test_a_forward_jump_within_the_limits_runs_and_resumes(tmp_path: Path) -> None:
+    """1.5 s of a steady drive, a jump of 1,000,000 s, 1.5 s more: done quickly, with
+    the timeout after the first part, nothing for the skipped ticks, VALID again after."""
+    p = Point(5.0, 1.05)
+    msgs = []
+    for start in (0.0, 1_000_000.0):
+        for k in range(1, 751):
+            for m in wheel_frames("FR", p, k * 0.002):
+                m.timestamp = start + k * 0.002
+                msgs.append(m)
+    log, out = tmp_path / "gap.log", tmp_path / "gap.csv"
+    write_log(log, msgs, channel="vcan0")
+    code, err, _ = _bounded(["estimate", str(log), "-o", str(out), "-q"], 60)
+    assert code == 0, err
+    assert f"{len(msgs)} frames" in err and "ticks of repeated output in 1 gaps" in err
+    rows = _rows(out)
+    t = np.array([float(r["t_s"]) for r in rows])
+    assert np.all(np.diff(t) > 0) and len(rows) < 2000  # of 10**8 ticks
+    before = [r for r, ti in zip(rows, t, strict=True) if ti < 1e6]
+    after = [r for r, ti in zip(rows, t, strict=True) if ti >= 1e6]
+    assert before[0]["quality"] == "INITIALISING" and "VALID" in {r["quality"] for r in before}
+    quality = [r["quality"] for r in before]
+    held = quality.index("HELD_INPUT_TIMEOUT")  # the inputs timed out after 1.5 s
+    assert 1.5 < t[held] < 1.6 and "VALID" not in quality[held:]
+    assert quality[-1] == "NOT_AVAILABLE" and before[-1]["mu"] == ""
+    assert "mu=NOT_AVAILABLE" in before[-1]["codes"]
+    assert 1e6 - 1 < float(before[-1]["t_s"]) < 1e6  # the last period before the next frame
+    valid = next(float(r["t_s"]) for r in after if r["quality"] == "VALID")
+    assert valid < 1e6 + 0.05 and after[-1]["quality"] == "VALID"  # within a few ticks
+    assert float(after[-1]["mu"]) == pytest.approx(1.05, abs=0.005)
 
 
 # --------------------------------------------------------------------------- IDs, lengths
@@ -263,6 +360,27 @@ def test_csv_timestamps_must_be_finite_and_plausible(
     assert code == 1 and "nan" not in (tmp_path / "d.csv").read_text()
 
 
+@pytest.mark.parametrize(
+    "line",
+    [
+        "0.28,0x101,0,0,00,8,AQIBggOATYE=",  # two lines run together by a deletion
+        "0.28,0x101,0,0,2,8,AQIBggOATYE=",  # a flag python-can reads as 0
+        "0.28,0x101,0,0,0,8,AQIB*ggOATYE=",  # a character b64decode passes over
+        "0.28,0x101,0,0,0, 8,AQIBggOATYE=",
+        "0.28,101,0,0,0,8,AQIBggOATYE=",
+    ],
+)
+def test_a_csv_frame_line_not_as_python_can_writes_it_is_damage(tmp_path: Path, line: str) -> None:
+    path = tmp_path / "x.csv"
+    write_log(path, [can.Message(timestamp=1.0, arbitration_id=0x101, is_extended_id=False,
+                                 data=bytes(8))] * 2)  # fmt: skip
+    lines = path.read_text().splitlines(keepends=True)
+    path.write_text("".join([*lines[:2], line + "\n", lines[2]]))
+    err = _error(path)
+    assert err.position == "line 3" and "not a whole frame line" in err.what
+    assert len(list(read_log(path, tolerant=True))) == 2
+
+
 @pytest.mark.parametrize("ext", [".log", ".asc", ".csv", ".trc"])
 def test_a_line_over_the_limit_is_an_error_naming_it(tmp_path: Path, ext: str) -> None:
     path = tmp_path / f"x{ext}"
@@ -274,6 +392,135 @@ def test_a_line_over_the_limit_is_an_error_naming_it(tmp_path: Path, ext: str) -
     path.write_bytes(b"".join(lines))
     err = _error(path)
     assert "MAX_LINE_BYTES" in err.what and err.position == f"line {len(lines) - 1}"
+
+
+# --------------------------------------------------------------------------- explicit limits
+
+INPUT = "can0 101#0A80FCCDF1270100"  # WFT_F_FR of the reference DBC
+
+
+def _dense_second(tmp_path: Path, n: int) -> Path:
+    """Two input frames, ``n`` frames in the second 1 s of log time, one at 2 s."""
+    path = tmp_path / f"dense{n}.log"
+    with path.open("w") as f:
+        f.write(f"(0.000000) {INPUT}\n(0.010000) {INPUT}\n")
+        f.write("(1.500000) can0 7FF#\n" * n)
+        f.write(f"(2.000000) {INPUT}\n")
+    return path
+
+
+def _csv_column(path: Path, name: str) -> list[float]:
+    lines = path.read_text().splitlines()
+    col = [c.strip('"') for c in lines[0].split(",")].index(name)
+    return [float(line.split(",")[col]) for line in lines[1:]]
+
+
+@pytest.mark.slow
+def test_more_frames_per_second_than_the_limit_is_an_error_naming_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """MAX_FRAMES_PER_S in one second passes; one more is one error line at that frame,
+    after the frames before it were decoded and estimated."""
+    for n, over in ((MAX_FRAMES_PER_S, False), (MAX_FRAMES_PER_S + 1, True)):
+        log = _dense_second(tmp_path, n)
+        decoded, estimated = tmp_path / f"d{n}.csv", tmp_path / f"e{n}.csv"
+        for argv, out in (
+            (["decode", str(log), "--dbc", "reference", "-o", str(decoded)], decoded),
+            (["estimate", str(log), "-o", str(estimated), "-q"], estimated),
+        ):
+            code, err = _run(capsys, *argv)
+            errors = [line for line in err.splitlines() if ": error: " in line]
+            assert out.is_file(), err
+            if not over:
+                assert code == 0 and errors == [], err
+                continue
+            assert code == 1
+            assert errors == [
+                f"tiremu {argv[0]}: error: {log}: more than 1,000,000 frames in the second 1 s "
+                f"of log time (MAX_FRAMES_PER_S) at frame {n + 2}"
+            ]
+        times = sorted(set(_csv_column(decoded, "t")))
+        assert times == ([0.0, 0.01] if over else [0.0, 0.01, 2.0])
+        ticks = _csv_column(estimated, "t_s")
+        assert ticks[0] == pytest.approx(0.01)
+        assert ticks[-1] == (pytest.approx(1.5, abs=0.011) if over else pytest.approx(2.0))
+
+
+_LIMIT_CASES = ("container inflating to", "object of")
+
+
+def _blf_around_the_object_limit(tmp_path: Path, case: str, size: int) -> tuple[Path, int]:
+    """A BLF log: a container of two frames, then a log container whose data inflates to
+    ``size`` bytes (a filler object and two more frames), or a skipped object of ``size``
+    bytes (a sparse file) and a container of the two frames; and the crafted object's
+    byte offset."""
+    path = tmp_path / f"big{size}.blf"
+    msgs = [
+        can.Message(timestamp=1.0 + i / 100, arbitration_id=0x101, is_extended_id=False,
+                    data=bytes([i] * 8))
+        for i in range(4)
+    ]  # fmt: skip
+    write_log(path, msgs)
+    raw = path.read_bytes()
+    pos = struct.unpack_from("<L", raw, 4)[0]  # the file header's size: the first object
+    osize = struct.unpack_from("<L", raw, pos + 8)[0]
+    stream = zlib.decompress(raw[pos + 32 : pos + osize])
+    half = 2 * struct.unpack_from("<L", stream, 8)[0]  # equal CAN_MESSAGE objects
+
+    def obj(otype: int, body: bytes, size: int | None = None, header: int = 16) -> bytes:
+        n = 16 + len(body) if size is None else size
+        return struct.pack("<4sHHLL", b"LOBJ", header, 1, n, otype) + body + b"\0" * (n % 4)
+
+    def container(data: bytes) -> bytes:
+        return obj(10, struct.pack("<H6xL4x", 2, len(data)) + zlib.compress(data, 9))
+
+    def filler(n: int) -> bytes:  # an object of a type no reader takes (skipped)
+        return obj(65, struct.pack("<LHHQ", 2, 0, 0, 0) + bytes(n - 32), header=32)
+
+    with path.open("wb") as f:
+        f.write(raw[:pos] + container(stream[:half]))
+        at = f.tell()
+        if case == "container inflating to":
+            f.write(container(filler(size - (len(stream) - half)) + stream[half:]))
+        else:
+            f.write(obj(65, b"", size))
+            f.seek(at + size + size % 4)
+            f.write(container(stream[half:]))
+    return path, at
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", _LIMIT_CASES)
+def test_a_blf_object_over_the_limit_is_an_error_naming_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], case: str
+) -> None:
+    """MAX_BLF_OBJECT_BYTES passes (every frame read); four bytes more is one error line
+    naming the limit at the object's byte offset, after the frames before it."""
+    for size in (MAX_BLF_OBJECT_BYTES, MAX_BLF_OBJECT_BYTES + 4):
+        log, at = _blf_around_the_object_limit(tmp_path, case, size)
+        over = size > MAX_BLF_OBJECT_BYTES
+        decoded, estimated = tmp_path / f"d{size}.csv", tmp_path / f"e{size}.csv"
+        for argv in (
+            ["decode", str(log), "--dbc", "reference", "-o", str(decoded)],
+            ["estimate", str(log), "-o", str(estimated), "-q"],
+        ):
+            code, err = _run(capsys, *argv)
+            errors = [line for line in err.splitlines() if ": error: " in line]
+            if not over:
+                assert code == 0 and errors == [], err
+                continue
+            what = (
+                f"corrupt log container: inflates to more than {MAX_BLF_OBJECT_BYTES} bytes"
+                if case == "container inflating to"
+                else f"BLF object of {size} bytes (MAX_BLF_OBJECT_BYTES {MAX_BLF_OBJECT_BYTES})"
+            )
+            assert code == 1 and len(errors) == 1, err
+            assert errors[0].startswith(f"tiremu {argv[0]}: error: {log}: {what}"), errors
+            assert "MAX_BLF_OBJECT_BYTES" in errors[0]
+            assert errors[0].endswith(f" at byte offset {at}"), errors
+        times = sorted(set(_csv_column(decoded, "t")))  # the log's times start at 0
+        assert times == pytest.approx([0.0, 0.01] if over else [0.0, 0.01, 0.02, 0.03])
+        assert _csv_column(estimated, "t_s")[-1] == pytest.approx(0.01 if over else 0.03)
 
 
 def _traced_peak(path: Path) -> tuple[int, str]:

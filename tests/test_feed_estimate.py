@@ -400,29 +400,6 @@ def test_feed_writes_wall_clock_times_from_start(tmp_path, capsys):
     assert exit_.value.code == 2 and "--start: 'soon': expected" in capsys.readouterr().err
 
 
-def test_feed_onto_a_full_disk_leaves_no_truncated_log(tmp_path):
-    """A file-size limit (RLIMIT_FSIZE, SIGXFSZ ignored) makes writing fail part way:
-    one error line, exit status 1, and neither the log nor a temporary file is left."""
-    script = (
-        "import resource, signal, sys\n"
-        "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
-        "resource.setrlimit(resource.RLIMIT_FSIZE, (20000, 20000))\n"
-        "from tiremu.cli import main\n"
-        "sys.exit(main(sys.argv[1:]))\n"
-    )
-    for name in ("d.log", "d.blf"):
-        log = tmp_path / name
-        r = subprocess.run(
-            [sys.executable, "-c", script, "feed", "-o", str(log), "--duration", "1"],
-            capture_output=True, text=True, cwd=ROOT, timeout=120,
-        )  # fmt: skip
-        assert r.returncode == 1, r.stderr
-        last = r.stderr.strip().splitlines()
-        assert last[-1].startswith(f"tiremu feed: error: {log}: cannot write: "), last
-        assert "Traceback" not in r.stderr
-        assert sorted(p.name for p in tmp_path.iterdir()) == [], list(tmp_path.iterdir())
-
-
 def test_estimate_gate_column_is_the_status_frames_first_failing_gate(tmp_path):
     """Each page-1 status frame the service sent (sent.log) names the first failing gate
     of the tick whose estimate frame it follows: the estimate table's ``gate`` there."""

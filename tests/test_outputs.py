@@ -1,13 +1,9 @@
 """One output policy for every command that writes a file (tiremu.common.outputs): an existing
-output only with --force, an input never; and a full disk is one line, leaving nothing."""
+output only with --force, an input never (a full disk: tests/test_full_disk.py)."""
 
 from __future__ import annotations
 
 import os
-import resource
-import signal
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -114,49 +110,3 @@ def test_record_refuses_an_existing_output_and_an_unfinished_one(tmp_path, capsy
     (tmp_path / "r.log.part").write_text("")
     _refused([*argv, "--force"], capsys, "an unfinished recording")
     assert out.read_text() == "keep me"
-
-
-# -- a full disk: a real file-size limit in a child process ------------------------------
-
-
-def _limited(argv: list[str], limit: int) -> subprocess.CompletedProcess[str]:
-    """``tiremu ARGV`` with files limited to ``limit`` bytes (writes beyond fail, EFBIG)."""
-
-    def setup() -> None:
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
-
-    return subprocess.run(
-        [sys.executable, "-m", "tiremu", *argv],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        cwd=ROOT,
-        preexec_fn=setup,
-    )
-
-
-def _one_line(r: subprocess.CompletedProcess[str]) -> str:
-    lines = r.stderr.strip().splitlines()
-    assert "Traceback" not in r.stderr, r.stderr
-    return lines[-1]
-
-
-def test_estimate_on_a_full_disk_is_one_line_and_leaves_no_part_file(tmp_path, capsys):
-    log = _feed_log(tmp_path, capsys)
-    out = tmp_path / "out" / "est.csv"
-    out.parent.mkdir()
-    r = _limited(["estimate", str(log), "-o", str(out)], 1024)
-    assert r.returncode == 2
-    assert str(out) in _one_line(r) and "too large" in _one_line(r)
-    assert list(out.parent.iterdir()) == []
-
-
-def test_recover_on_a_full_disk_is_one_line_and_leaves_nothing(tmp_path, capsys):
-    log = _feed_log(tmp_path, capsys)
-    out = tmp_path / "out" / "fixed.mcap"
-    out.parent.mkdir()
-    r = _limited(["recover", str(log), "-o", str(out)], 4096)
-    assert r.returncode == 1
-    assert str(out) in _one_line(r) and "too large" in _one_line(r)
-    assert list(out.parent.iterdir()) == []

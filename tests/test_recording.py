@@ -276,43 +276,6 @@ def test_rotation_by_time(tmp_path: Path) -> None:
     assert sum(len(list(read_records(p))) for p in rec.segments) == i
 
 
-def test_disk_full_stops_the_recording_without_raising(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    original = SegmentFile.write
-    budget = {"bytes": 40_000}
-
-    def write(self: SegmentFile, data: bytes | memoryview) -> int:
-        budget["bytes"] -= len(data)
-        if budget["bytes"] < 0:
-            raise OSError(errno.ENOSPC, "No space left on device")
-        return original(self, data)
-
-    monkeypatch.setattr(SegmentFile, "write", write)
-    rec = Recorder(tmp_path, chunk_size=4096)
-    assert rec.start() is RecordingState.ON
-    for i in range(20000):
-        rec.frame("can0", _msg(i, data=os.urandom(8)), i, i)  # never raises
-        if i % 1000 == 0:
-            time.sleep(0.01)
-    _wait_until(lambda: rec.state is not RecordingState.ON)
-    assert rec.state is RecordingState.STOPPED_DISK_FULL
-    assert rec.error is not None and ".mcap.part" in rec.error and "No space" in rec.error
-    before = rec.dropped
-    rec.frame("can0", _msg(0), 1, 1)
-    rec.tick(1, 1, 0)
-    assert rec.dropped == before + 2
-    rec.close()  # no exception, nothing renamed
-    assert rec.state is RecordingState.STOPPED_DISK_FULL
-    assert rec.segments == []
-    [part] = tmp_path.iterdir()
-    assert part.name.endswith(".mcap.part")
-    # what reached the disk is still there
-    kept = list(read_records(part, tolerant=True))
-    assert 0 < len(kept) < 20000
-    assert len(kept) + rec.dropped <= 20000
-
-
 def test_other_write_errors_and_a_bad_directory_give_stopped_error(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -128,8 +128,9 @@ class RateLimit:
         if s[0] == self.second:  # the first run continues the last batch's second
             count[: starts[1] if starts.size > 1 else s.size] += self.count
         over = np.flatnonzero(count > MAX_FRAMES_PER_S)
-        self.second, self.count = int(s[-1]), int(count[-1])
-        return int(over[0]) if over.size else None
+        k = int(over[0]) if over.size else s.size - 1  # text() names the second over
+        self.second, self.count = int(s[k]), int(count[k])
+        return k if over.size else None
 
     def text(self) -> str:
         """The error text for the second counted last."""
