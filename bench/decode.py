@@ -216,10 +216,11 @@ def main() -> int:
         "Goals: >= 20x python-can+cantools per frame for candump, >= 10x for BLF, and faster "
         "than asammdf: " + _goals(rows_out) + ".",
         "",
-        "Where the time goes (per 1M frames, quiet machine): candump parsing ~0.15-0.3 s "
-        "(fixed-layout SWAR path; the newline scan, row gathers and the general parser for "
-        "the odd lines of the mixed log), BLF ~0.3-0.5 s, decoding ~0.1 s, and writing the "
-        "long table (~3M rows of t, value and three dictionary columns) ~0.2-0.3 s, which "
+        "Where the time goes (CPU time per 1M frames, in-process, phase by phase; measured "
+        "2026-12-17 on a loaded machine): reading candump 0.23 s (regular) to 0.29-0.34 s "
+        "(mixed: the fixed-layout SWAR path, the newline scan, row gathers and the general "
+        "parser for the odd lines), BLF 0.26-0.35 s (zlib about 0.1 s of it), decoding "
+        "0.06-0.12 s, the long columns 0.04-0.08 s and the Parquet write 0.16-0.19 s, which "
         "the writer thread overlaps with reading only as far as the 2 cores and the GIL "
         "allow. The long table's size (t repeated per signal) bounds what is left.",
     ]
