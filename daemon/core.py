@@ -143,6 +143,7 @@ class Core:
                 self._by_bus[inp.bus][(inp.frame_id, inp.extended)] = state
                 states.append(state)
             self.wheels.append(WheelProcessor(wheel, config, states, start_ns))
+        self._filtered = [s for group in self._groups.values() for s in group.members]
         self.screens = {
             b: Screen({k: s.config for k, s in states.items()}, config.buses[b].fd)
             for b, states in self._by_bus.items()
@@ -318,12 +319,19 @@ class Core:
         begun: list[list[TickState | None]] = []
         status_in: list[_StatusInputs] = []
         inputs_at: list[dict[str, dict[str, float | None]] | None] = []
-        for k, t_ns in enumerate(times):
-            if rows is not None:
-                self.receive(rows[k])
-            begun.append(self._begin(t_ns, 0 if missed is None else missed[k]))
-            status_in.append(self._status_inputs())
-            inputs_at.append(self.wheel_inputs() if keep and n > 1 else None)
+        planned = self._filtered if rows is not None and n > 1 else []
+        for state in planned:  # the transient tests may run ahead over the run's ticks
+            state.plan(np.asarray(rows, dtype=np.int64))
+        try:
+            for k, t_ns in enumerate(times):
+                if rows is not None:
+                    self.receive(rows[k])
+                begun.append(self._begin(t_ns, 0 if missed is None else missed[k]))
+                status_in.append(self._status_inputs())
+                inputs_at.append(self.wheel_inputs() if keep and n > 1 else None)
+        finally:
+            for state in planned:
+                state.plan(None)
         # per wheel over its ticks: the input chain, the noise estimate (vectorised)
         xs: list[list[EstimatorInputs | None]] = [[None] * len(self.wheels) for _ in times]
         for w, wheel in enumerate(self.wheels):

@@ -42,6 +42,10 @@ SETTLING_FLOORS = {"fy": 1.0, "fz": 1.0, "mz": 0.01, "alpha": 0.005}
 _CHAIN_ROLES = ("fx", "fy", "fz", "mx", "my", "mz")
 _ESTIMATOR_ROLES = (*_CHAIN_ROLES, "speed", "alpha")  # RawInputs' values, in its order
 FloatArray = NDArray[np.float64]
+# the transient test's ticks computed ahead in a run (Core.ticks): first after a restart,
+# doubling while none drops them
+AHEAD_TICKS = 16
+MAX_AHEAD_TICKS = 4096
 
 
 @functools.lru_cache(maxsize=256)
@@ -78,7 +82,10 @@ class RateGroup:
         return member
 
     def flush(self) -> None:
-        """Filter every member's samples since the last tick; each keeps its latest output."""
+        """Filter every member's samples since the last tick; each keeps its latest output
+        and whether it has settled. The transient test runs ahead like the filter, over the
+        ticks of the run that the member's samples already reach (InputState.plan), and
+        each tick takes its flags."""
         pending = [m for m, s in enumerate(self.members) if s.has_pending()]
         if not pending:
             return
@@ -87,10 +94,19 @@ class RateGroup:
         if ahead:
             for m, y in self.filter.process(ahead).items():
                 self.members[m].filtered(y)
-        last = {m: self.members[m].filtered_last() for m in pending}
-        settled = self.settling.update({m: (self.members[m].pending(), last[m]) for m in pending})
+        runs = {m: self.members[m].settling_run() for m in pending}
+        due = {m: run for m, run in runs.items() if run is not None}
+        once: dict[int, bool] = {}  # the flags of runs of this tick alone (the service)
+        if due:
+            for m, flags in self.settling.update(due).items():
+                if flags.shape[0] == 1:
+                    once[m] = self.members[m].settled_once(flags[0])
+                else:
+                    self.members[m].settled_ahead(due[m][1], flags)
         for m in pending:
-            self.members[m].take(last[m], settled[m])
+            state = self.members[m]
+            flag = once.get(m)
+            state.take(state.filtered_last(), state.settled_now() if flag is None else flag)
 
     def restart(self, member: int) -> None:
         self.filter.reset(member)
@@ -126,7 +142,14 @@ class InputState:
         self.value: list[float] | None = None  # per role, the value the tick takes
         self.value_t_ns = 0
         # the transient gate (docs/excitation.md): whether each filtered role has settled
-        self.settled: np.ndarray | None = None
+        self.settled: bool | None = None  # None: no value
+        # the run's tick ends (Core.ticks: the pending end at each tick, None: one tick) and
+        # the transient test's flags computed ahead: their ends (batch indexes) and the next
+        self._plan: NDArray[np.intp] | None = None
+        self._ahead_ends: list[int] = []
+        self._ahead_flags: list[bool] = []
+        self._ahead_next = 0
+        self._ahead_ticks = AHEAD_TICKS
         self._settling_index = [k for k, r in enumerate(self.roles) if r in SETTLING_FLOORS]
         self._member = -1 if group is None else group.join(self)
 
@@ -160,6 +183,7 @@ class InputState:
         self._y_start, self._y_end = 0, max(self._y_end - c, 0)
         self._s = samples
         self._c, self._e, self._bad = 0, carried, 0
+        self._ahead_ends, self._ahead_next = [], 0  # indexes of the last batch
 
     def receive(self, row: int) -> None:
         """The batch's frames before ``row`` have arrived."""
@@ -179,9 +203,59 @@ class InputState:
     def has_pending(self) -> bool:
         return self._e > self._c
 
-    def pending(self) -> np.ndarray:
-        """The pending samples' values (rows: samples, columns: roles)."""
-        return self._s.values[self._c : self._e]
+    def plan(self, rows: NDArray[np.int64] | None) -> None:
+        """The rows up to which the batch is received at each tick of a run (None: the run
+        is over): the transient test may run ahead to those ticks' ends."""
+        self._plan = None if rows is None else np.searchsorted(self._s.ok_rows, rows)
+
+    def settling_run(self) -> tuple[FloatArray, NDArray[np.intp], FloatArray] | None:
+        """For the transient test (estimator.settling), when this tick's flags are not
+        computed yet: the raw samples from the first pending one, the ends of the ticks
+        from this one on that the plan and the filtered outputs reach (at most
+        ``_ahead_ticks``, doubling while no restart drops them), and the filter's output at
+        each end."""
+        if (
+            self._ahead_next < len(self._ahead_ends)
+            and self._ahead_ends[self._ahead_next] == self._e
+        ):
+            return None
+        c, e = self._c, self._e
+        if self._plan is None:  # one tick (the service)
+            y = self._y[e - 1 - self._y_start : e - self._y_start]
+            return self._s.values[c:e], np.array([e - c]), y
+        later = self._plan[(self._plan > e) & (self._plan <= self._y_end)]
+        ends = np.concatenate([np.array([e]), np.unique(later)[: self._ahead_ticks - 1]])
+        self._ahead_ticks = min(2 * self._ahead_ticks, MAX_AHEAD_TICKS)
+        return self._s.values[c : ends[-1]], ends - c, self._y[ends - 1 - self._y_start]
+
+    def settled_ahead(self, ends: NDArray[np.intp], flags: NDArray[np.bool_]) -> None:
+        """The transient test's flags (T, roles) at the ticks ending at ``ends`` (relative
+        to the first pending sample): per tick whether every role in SETTLING_FLOORS has
+        settled."""
+        self._ahead_ends = (ends + self._c).tolist()
+        self._ahead_flags = np.asarray(flags[:, self._settling_index].all(axis=1)).tolist()
+        self._ahead_next = 0
+
+    def settled_once(self, flags: NDArray[np.bool_]) -> bool:
+        """:meth:`settled_ahead` and :meth:`settled_now` for a run of this tick alone
+        (flags (roles,)): whether every role in SETTLING_FLOORS has settled."""
+        self._ahead_ends, self._ahead_next = [], 0  # nothing ahead
+        row = flags.tolist()
+        return all([row[k] for k in self._settling_index])
+
+    def settled_now(self) -> bool:
+        """This tick's flag (computed ahead)."""
+        k = self._ahead_next
+        if k >= len(self._ahead_ends) or self._ahead_ends[k] != self._e:
+            raise AssertionError("the transient test did not reach this tick")
+        self._ahead_next = k + 1
+        return self._ahead_flags[k]
+
+    def _drop_ahead(self) -> None:
+        """The flags computed ahead no longer hold (a restart, a dropped tick, a batch)."""
+        self._ahead_ends = []
+        self._ahead_next = 0
+        self._ahead_ticks = AHEAD_TICKS
 
     def unfiltered(self) -> np.ndarray:
         """The samples to filter ahead: from the first not filtered to the batch's end,
@@ -205,6 +279,7 @@ class InputState:
     def drop_pending(self) -> None:
         """Forget the pending samples (a failed tick)."""
         self._c = self._e
+        self._drop_ahead()
 
     def restart_deadline(self, t_ns: int) -> None:
         """The bus was (re)created: the deadline counts from now (section 3)."""
@@ -223,7 +298,7 @@ class InputState:
         if self.has_pending():
             self.take(self._s.values[self._e - 1], None)
 
-    def take(self, value: np.ndarray, settled: np.ndarray | None) -> None:
+    def take(self, value: np.ndarray, settled: bool | None) -> None:
         """The (filtered) value at the last pending sample: the pending samples are taken."""
         self.value = value.tolist()
         self.settled = settled
@@ -234,10 +309,7 @@ class InputState:
         """Its filtered values of the roles in SETTLING_FLOORS are no mixture of two states."""
         if self.group is None or not self._settling_index:
             return True
-        if self.settled is None:
-            return False
-        flags = self.settled.tolist()
-        return all(flags[k] for k in self._settling_index)
+        return self.settled is True
 
     def restart(self) -> None:
         """Forget the value and the filter state: a stale input is never held; the outputs
@@ -246,6 +318,7 @@ class InputState:
         self.settled = None
         self._y = self._y[:0]
         self._y_start = self._y_end = self._c
+        self._drop_ahead()
         if self.group is not None:
             self.group.restart(self._member)
 
@@ -574,10 +647,11 @@ class WheelProcessor:
         if self.config.combined_slip:
             mz = self._pure_slip_moment(mz, fx, fy, pressures)
         a = self._contact_half_length(pressures, fz).tolist()
+        noises = self._input_noise([ticks[k].t_ns for k in which], fy, mz, fz)
         fxs, fys, fzs, mzs = fx.tolist(), fy.tolist(), fz.tolist(), mz.tolist()
         for j, k in enumerate(which):
             x = raw[j]
-            noise = self._input_noise(ticks[k].t_ns, fys[j], mzs[j], fzs[j])
+            noise = noises[j]
             out[k] = EstimatorInputs(
                 fxs[j],
                 fys[j],
@@ -633,24 +707,36 @@ class WheelProcessor:
             gate = Gate.PLAUSIBILITY
         return fresh, gate
 
-    def _input_noise(self, t_ns: int, fy: float, mz: float, fz: float) -> SensorNoise | None:
-        """The noise of this tick's contact-frame (Fy, Mz, Fz), estimated online from their
+    def _input_noise(
+        self, times: list[int], fy: FloatArray, mz: FloatArray, fz: FloatArray
+    ) -> list[SensorNoise | None]:
+        """The noise of each tick's contact-frame (Fy, Mz, Fz), estimated online from their
         tick series (estimator.noise; docs/mu-std.md), each sigma at least the configured
         floor; the conservative prior (daemon.config.NOISE_PRIOR) while fewer than about a
-        second of ticks were seen; None (the configured values) when the noise is fixed."""
+        second of ticks were seen; None (the configured values) when the noise is fixed.
+        A tick more than 1.5 ticks after the last row fed is a gap (a skipped tick or a
+        restart never enters a difference); a row with a non-finite value is not fed."""
         if self.service.noise_estimation.mode == "fixed":
-            return None
-        if t_ns - self._noise_t_ns > 1.5 * self.service.tick_s * NS:
-            self.noise.gap()  # a skipped tick or a restart never enters a difference
-        if math.isfinite(fy) and math.isfinite(mz) and math.isfinite(fz):
-            self.noise.update((fy, mz, fz))
-            self._noise_t_ns = t_ns
-        cov = self.noise.covariance()  # the same array until it is recomputed
-        if cov is None:
-            return NOISE_PRIOR
-        if self._noise_of is None or self._noise_of[0] is not cov:
-            self._noise_of = (cov, SensorNoise.from_covariance(cov, self.service.noise))
-        return self._noise_of[1]
+            return [None] * len(times)
+        rows = np.array([fy, mz, fz]).T
+        fed: NDArray[np.bool_] = np.isfinite(rows).all(axis=1)
+        gap: list[bool] = []
+        limit, last = 1.5 * self.service.tick_s * NS, self._noise_t_ns
+        for t_ns, ok in zip(times, fed.tolist(), strict=True):
+            gap.append(t_ns - last > limit)
+            if ok:
+                last = t_ns
+        self._noise_t_ns = last
+        gaps = np.array(gap, dtype=np.bool_)
+        out: list[SensorNoise | None] = []
+        for cov in self.noise.run(rows, fed, gaps):  # the same array until recomputed
+            if cov is None:
+                out.append(NOISE_PRIOR)
+                continue
+            if self._noise_of is None or self._noise_of[0] is not cov:
+                self._noise_of = (cov, SensorNoise.from_covariance(cov, self.service.noise))
+            out.append(self._noise_of[1])
+        return out
 
     def _pure_slip_moment(
         self, mz: FloatArray, fx: FloatArray, fy: FloatArray, pressure: list[float | None]

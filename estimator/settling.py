@@ -26,13 +26,19 @@ therefore settled only when every residual of the last 4 tau_g (the filter's set
 time) passed. No clock is read here: the caller feeds samples in order.
 
 :class:`SettlingGroup` runs the test for every input at one rate (one filter design, so
-one window and hold) in a few numpy calls per tick for the whole group, like
-estimator.filters.FilterGroup; a member's result does not depend on the other members.
+one window and hold) over a run of ticks at once: the windows' means, the residuals, the
+robust scales and the count of passed samples are array operations over the run's ticks
+and the group's members (the service's run is one tick, ``tiremu estimate``'s thousands);
+a member's result depends neither on the other members nor on how its ticks are cut into
+runs.
 """
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import ArrayLike, NDArray
 
 from tiremu.estimator.noise import MAD_TO_SIGMA
@@ -43,13 +49,13 @@ FloatArray = NDArray[np.float64]
 class SettlingGroup:
     """The transient test of several members (inputs) at one rate and filter delay.
 
-    A member has a fixed number of signals (columns). :meth:`update` takes, per member, the
-    raw samples of one tick (rows: samples, columns: signals) and the filter's output at
-    the last of them, and returns per signal whether it has settled. Like the filter
-    (which starts in its steady state for the first sample), the test takes the past
-    before a member's first sample to equal it: a steady start is settled at once.
-    :meth:`reset` forgets a member's past (its filter restarted). The buffers are
-    preallocated rings shared by the members.
+    A member has a fixed number of signals (columns). :meth:`update` takes, per member, a
+    run of ticks: the raw samples from its first new one to the last tick's last (rows:
+    samples, columns: signals), where each tick's samples end, and the filter's output at
+    each tick's last sample; it returns per tick and signal whether the signal has settled
+    there. Like the filter (which starts in its steady state for the first sample), the
+    test takes the past before a member's first sample to equal it: a steady start is
+    settled at once. :meth:`reset` forgets a member's past (its filter restarted).
     """
 
     def __init__(
@@ -68,98 +74,203 @@ class SettlingGroup:
         self.hold = max(1, round(4.0 * group_delay_s * rate_hz))  # samples that must pass
         self.k, self.rel = k, rel
         self._history = history
-        self._refresh = refresh  # updates between two computations of the robust scale
-        self._raw = np.zeros((self.window, 0))  # each member's last `window` samples, rings
-        self._residuals = np.zeros((history, 0))  # each member's last residuals, rings
-        self._passed = np.zeros(0, dtype=np.int64)  # samples since the last failure
-        self._floor = np.zeros(0)
-        self._scale = np.zeros(0)  # no history yet: the relative bound alone
-        self._columns: list[NDArray[np.intp]] = []
-        self._n_raw: list[int] = []  # samples seen since the member's start (0: not started)
-        self._n_res: list[int] = []  # residuals seen since then
-        self._layouts: dict[tuple[int, ...], tuple[NDArray[np.intp], list[int]]] = {}
+        self._refresh = refresh  # residuals between two computations of the robust scale
+        self._rows = np.arange(self.window)[:, None]  # the ring's rows
+        # for one tick ending at the sample counted N: ring row r of the last `window`
+        # samples (time order) is their row (r - N) mod window, _rotations[N % window][r]
+        self._rotations = (np.arange(self.window) - self._rows) % self.window
+        self._floor: list[FloatArray] = []
+        self._floors: dict[tuple[int, ...], FloatArray] = {}  # members' floors, side by side
+        # per member: its last `window` samples in time order (None: not started) and the
+        # count of samples since its start; the window is a ring (the sample counted n in
+        # row n % window) whose mean adds the rows in ring order
+        self._past: list[FloatArray | None] = []
+        self._n_raw: list[int] = []
+        self._residuals: list[FloatArray] = []  # its last `history` residuals, in time order
+        self._n_res: list[int] = []  # residuals since its start
+        self._passed: list[NDArray[np.int64]] = []  # samples since the last failure
+        self._scale: list[FloatArray] = []  # 0: no history yet, the relative bound alone
 
     def add(self, floor: ArrayLike) -> int:
         """A new member, one column per entry of ``floor`` (the residual that always passes,
         in the signal's unit; 0: a noise-free signal must match its window to rounding)."""
-        f = np.asarray(floor, dtype=np.float64).reshape(-1)
-        start, n = self._floor.size, f.size
-        self._raw = np.concatenate([self._raw, np.zeros((self.window, n))], axis=1)
-        self._residuals = np.concatenate([self._residuals, np.zeros((self._history, n))], axis=1)
-        self._passed = np.concatenate([self._passed, np.zeros(n, dtype=np.int64)])
-        self._floor = np.concatenate([self._floor, f])
-        self._scale = np.concatenate([self._scale, np.zeros(n)])
-        self._columns.append(np.arange(start, start + n))
+        self._floor.append(np.asarray(floor, dtype=np.float64).reshape(-1))
+        self._past.append(None)
         self._n_raw.append(0)
+        self._residuals.append(np.zeros((0, self._floor[-1].size)))
         self._n_res.append(0)
-        return len(self._columns) - 1
+        self._passed.append(np.zeros(self._floor[-1].size, dtype=np.int64))
+        self._scale.append(np.zeros(self._floor[-1].size))
+        return len(self._floor) - 1
 
     def reset(self, member: int) -> None:
         """Forget a member's past: its next sample is a new start."""
-        cols = self._columns[member]
+        width = self._floor[member].size
+        self._past[member] = None
         self._n_raw[member] = 0
+        self._residuals[member] = np.zeros((0, width))
         self._n_res[member] = 0
-        self._passed[cols] = 0
-        self._scale[cols] = 0.0
+        self._passed[member] = np.zeros(width, dtype=np.int64)
+        self._scale[member] = np.zeros(width)
 
     def update(
-        self, blocks: dict[int, tuple[FloatArray, FloatArray]]
+        self, blocks: dict[int, tuple[FloatArray, NDArray[np.intp], FloatArray]]
     ) -> dict[int, NDArray[np.bool_]]:
-        """Per member (raw samples of this tick, filter output at the last of them): whether
-        each of its signals has settled at that sample."""
-        w, history = self.window, self._history
+        """Per member (raw samples (S, C), the ends of its T ticks in them (increasing, the
+        last S), the filter's output at each tick's last sample (T, C)): per tick and
+        signal whether it has settled there, (T, C)."""
+        w = self.window
         members = list(blocks)
-        by_tail: dict[int, list[int]] = {}  # the raw windows, one write per tail length
+        windows: list[FloatArray] = []  # per member (w, T * C): each tick's ring, row by row
         for m in members:
-            raw = blocks[m][0]
-            if self._n_raw[m] == 0:  # the filter's start: the past equals the first sample
-                cols = self._columns[m]
-                self._raw[:, cols] = raw[0]
-                self._n_raw[m] = w
-                self._passed[cols] = self.hold
-            by_tail.setdefault(min(raw.shape[0], w), []).append(m)
-        for length, group in by_tail.items():
-            firsts = [self._n_raw[m] + blocks[m][0].shape[0] - length for m in group]
-            ring_rows = (np.array(firsts)[:, None] + np.arange(length)) % w  # (members, tail)
-            widths = [self._columns[m].size for m in group]
-            cols = np.concatenate([self._columns[m] for m in group])
-            tails = np.concatenate([blocks[m][0][-w:] for m in group], axis=1)
-            self._raw[np.repeat(ring_rows, widths, axis=0).T, cols] = tails
-            for m in group:
-                self._n_raw[m] += blocks[m][0].shape[0]
-        # the robust scale from each member's past residuals, one call per residual count
-        due: dict[int, list[int]] = {}
+            raw, ends, _ = blocks[m]
+            past, n0 = self._past[m], self._n_raw[m]
+            if past is None:  # the filter's start: the past equals the first sample
+                past, n0 = np.repeat(raw[:1], w, axis=0), w
+                self._passed[m] = np.full(raw.shape[1], self.hold, dtype=np.int64)
+            x = np.concatenate([past, raw])  # x[j]: the sample counted n0 - w + j
+            last = x[-w:]
+            # tick t (N_t = n0 + ends[t] samples counted): ring row r holds the sample
+            # counted N_t - w + ((r - N_t) mod w), which is x's row ends[t] + ((r - N_t) mod w)
+            if ends.size == 1:  # one tick: its ring is the last w samples, rotated
+                windows.append(last[self._rotations[(n0 + int(ends[0])) % w]])
+            else:
+                rows = (self._rows - (n0 + ends)) % w + ends
+                windows.append(x[rows].reshape(w, -1))
+            self._past[m], self._n_raw[m] = last, n0 + raw.shape[0]
+        window = windows[0] if len(windows) == 1 else np.concatenate(windows, axis=1)
+        one_tick = all(len(blocks[m][1]) == 1 for m in members)
+        y = (
+            np.concatenate([blocks[m][2] for m in members], axis=1)[0]
+            if one_tick
+            else np.concatenate([blocks[m][2].ravel() for m in members])
+        )
+        # the ring's rows added in order (a cumulative sum is sequential), as numpy's mean of
+        # a ring of several columns does, whatever the number of columns
+        r = y - np.cumsum(window, axis=0)[-1] / w  # every member's and tick's residual
+        scale: list[FloatArray] = []
+        start = 0
+        single: dict[int, list[tuple[int, FloatArray]]] = {}  # one tick due: by history size
         for m in members:
-            n_res = self._n_res[m]
-            if n_res >= 8 and (n_res < 2 * self._refresh or n_res % self._refresh == 0):
-                due.setdefault(n_res, []).append(m)
-        for n_res, group in due.items():
-            cols = np.concatenate([self._columns[m] for m in group])
-            past = self._residuals[: min(n_res, history), cols]
-            self._scale[cols] = MAD_TO_SIGMA * np.median(
-                np.abs(past - np.median(past, axis=0)), axis=0
+            shape = blocks[m][2].shape
+            size = shape[0] * shape[1]
+            mine = r[None, start : start + size] if shape[0] == 1 else r[start : start + size]
+            start += size
+            n0, past = self._n_res[m], self._residuals[m]
+            if shape[0] == 1:  # one tick: if due, computed below with the others due
+                if self._due(n0):
+                    single.setdefault(past.shape[0], []).append((len(scale), past))
+                self._residuals[m] = np.concatenate([past, mine])[-self._history :]
+                self._n_res[m] = n0 + 1
+                scale.append(self._scale[m])
+            else:
+                scale.append(self._scales(m, mine.reshape(shape)))
+        for group in single.values():  # one call per history size (the service's tick)
+            scales = _robust_scale(np.concatenate([past for _, past in group], axis=1), axis=0)
+            at = 0
+            for j, past in group:
+                scale[j] = self._scale[members[j]] = scales[at : at + past.shape[1]]
+                at += past.shape[1]
+        floor = self._floors.get(tuple(members)) if one_tick else None
+        if floor is None:  # the members of a one-tick update repeat from tick to tick: cached
+            floor = np.concatenate(
+                [
+                    self._floor[m]
+                    if len(blocks[m][1]) == 1
+                    else np.tile(self._floor[m], len(blocks[m][1]))
+                    for m in members
+                ]
             )
-        key = tuple(members)
-        layout = self._layouts.get(key)
-        if layout is None:  # the members of a tick repeat from tick to tick: cached
-            widths = [self._columns[m].size for m in members]
-            layout = (np.concatenate([self._columns[m] for m in members]), widths)
-            self._layouts[key] = layout
-        cols, widths = layout
-        y = np.concatenate([blocks[m][1] for m in members])
-        n = np.repeat([blocks[m][0].shape[0] for m in members], widths)
-        r = y - self._raw[:, cols].mean(axis=0)
-        rows = np.repeat([self._n_res[m] % history for m in members], widths)
-        self._residuals[rows, cols] = r
-        for m in members:
-            self._n_res[m] += 1
-        floor = np.maximum(self._floor[cols], 1e-9 * (1.0 + np.abs(y)))  # and rounding
-        limit = np.maximum(np.maximum(self.k * self._scale[cols], self.rel * np.abs(y)), floor)
-        passed = np.where(np.abs(r) <= limit, self._passed[cols] + n, 0)
-        self._passed[cols] = passed
-        settled = passed >= self.hold
+            if one_tick:
+                self._floors[tuple(members)] = floor
+        magnitude = np.abs(y)
+        floor = np.maximum(floor, 1e-9 * (1.0 + magnitude))  # and rounding
+        bound = np.maximum(self.k * np.concatenate(scale), self.rel * magnitude)
+        ok = np.abs(r) <= np.maximum(bound, floor)
         out, start = {}, 0
-        for m, width in zip(members, widths, strict=True):
-            out[m] = settled[start : start + width]
-            start += width
+        one: list[tuple[int, int, int]] = []  # members with one tick: (member, start, width)
+        for m in members:
+            ends, shape = blocks[m][1], blocks[m][2].shape
+            if ends.size == 1:
+                one.append((m, start, shape[1]))
+            else:
+                passed = self._passed_run(
+                    m, ok[start : start + ends.size * shape[1]].reshape(shape), ends
+                )
+                out[m] = passed >= self.hold
+            start += ends.size * shape[1]
+        if one:  # a tick's samples add to the count when its residual passes, else 0
+            mine = (
+                ok
+                if one_tick
+                else ok[np.concatenate([np.arange(a, a + width) for _, a, width in one])]
+            )
+            added = np.repeat([int(blocks[m][1][0]) for m, _, _ in one], [c for *_, c in one])
+            passed = np.where(mine, np.concatenate([self._passed[m] for m, *_ in one]) + added, 0)
+            settled = passed >= self.hold
+            at = 0
+            for m, _, width in one:
+                self._passed[m] = passed[at : at + width]
+                out[m] = settled[None, at : at + width]
+                at += width
         return out
+
+    def _due(self, count: Any) -> Any:
+        """Whether the robust scale is recomputed with ``count`` residuals since the start
+        (an int or an array of them): at the 8th to the ``2 refresh``-th, then at every
+        ``refresh``-th."""
+        refresh = self._refresh
+        return (count >= 8) & ((count < 2 * refresh) | (count % refresh == 0))
+
+    def _scales(self, m: int, r: FloatArray) -> FloatArray:
+        """Member ``m``'s robust scale at each tick of the run ((T, C)), from the residuals
+        before it: 1.4826 MAD of the last ``history``, recomputed at the 8th to the
+        ``2 refresh``-th residual since the start and then at every ``refresh``-th; the
+        run's residuals ``r`` (T, C) are appended to its history."""
+        ticks, history = r.shape[0], self._history
+        n0, past, before = self._n_res[m], self._residuals[m], self._scale[m]
+        count = n0 + np.arange(ticks)  # residuals before each tick
+        due = np.flatnonzero(self._due(count))
+        self._n_res[m] = n0 + ticks
+        if not due.size:
+            self._residuals[m] = past if ticks == 0 else np.concatenate([past, r])[-history:]
+            return np.broadcast_to(self._scale[m], r.shape).ravel()
+        res = np.concatenate([past, r])  # res[past rows + t]: tick t's residual
+        ends = past.shape[0] + due  # each due tick's history: res[end - size : end]
+        sizes = np.minimum(count[due], history)
+        scales = np.empty((due.size, r.shape[1]))
+        full = sizes == history
+        if full.any():  # one sliding window over the run
+            views = sliding_window_view(res, history, axis=0)[ends[full] - history]
+            scales[full] = _robust_scale(views, axis=2)
+        for j in np.flatnonzero(~full).tolist():
+            scales[j] = _robust_scale(res[ends[j] - sizes[j] : ends[j]], axis=0)
+        self._residuals[m] = res[-history:]
+        self._scale[m] = scales[-1]
+        # each tick's scale: the last computed at or before it, else the one carried in
+        last = np.searchsorted(due, np.arange(ticks), side="right") - 1
+        return np.where(last[:, None] >= 0, scales[np.maximum(last, 0)], before).ravel()
+
+    def _passed_run(
+        self, m: int, ok: NDArray[np.bool_], ends: NDArray[np.intp]
+    ) -> NDArray[np.int64]:
+        """Samples since the last failure at each tick (T, C): a tick's samples add to the
+        count when its residual passes, else it restarts at 0."""
+        n = np.diff(ends, prepend=0)
+        total = np.cumsum(n)  # samples up to each tick's end
+        ticks = np.arange(ends.size)[:, None]
+        failed = np.maximum.accumulate(np.where(ok, -1, ticks), axis=0)  # last failure
+        since = np.where(
+            failed >= 0,
+            total[:, None] - total[np.maximum(failed, 0)],
+            self._passed[m] + total[:, None],
+        )
+        passed = np.where(ok, since, 0)
+        self._passed[m] = passed[-1]
+        return passed
+
+
+def _robust_scale(x: FloatArray, axis: int) -> FloatArray:
+    """1.4826 MAD along ``axis``: the sigma of Gaussian residuals, robust to outliers."""
+    centre = np.median(x, axis=axis, keepdims=True)
+    return np.asarray(MAD_TO_SIGMA * np.median(np.abs(x - centre), axis=axis))

@@ -56,6 +56,12 @@ MODELS = {k: NoiseModel.named(k) for k in NOISE_TYPES} | {
 }
 
 
+def feed(est: NoiseEstimator, rows: np.ndarray) -> list[np.ndarray | None]:
+    """Every row fed, one per tick, no gap: the covariance at each tick."""
+    n = rows.shape[0]
+    return est.run(rows, np.ones(n, dtype=np.bool_), np.zeros(n, dtype=np.bool_))
+
+
 def _filtered_ticks(x: np.ndarray) -> np.ndarray:
     """What the daemon's estimator sees: the low-pass output at the last sample of a tick."""
     y = StreamingLowPass(CUTOFF, FS).process(x)
@@ -99,8 +105,7 @@ def test_estimate_matches_the_filtered_noise(kind):
     est = NoiseEstimator(3, lags=LAGS, window=1000)
     ratios, rhos = [], []
     for k in range(1000, noisy.shape[0] + 1, 1000):
-        est.update(noisy[k - 1000 : k])
-        cov = est.covariance()
+        cov = feed(est, noisy[k - 1000 : k])[-1]
         assert cov is not None
         sigma, rho = _sigma_rho(cov)
         ratios.append(sigma / ref_sigma)
@@ -121,8 +126,7 @@ def test_white_noise_against_the_filter_gain():
     assert 0.2 < gain < 0.22  # about 2 * 10 Hz * 1.11 / 500 Hz of the variance
     noisy, _ = _noisy_run(NoiseModel.named("white"), 100.0, seed=3)
     est = NoiseEstimator(3, lags=LAGS, window=5000)
-    est.update(noisy[100:])
-    cov = est.covariance()
+    cov = feed(est, noisy[100:])[-1]
     assert cov is not None
     expected = gain * np.array([LEVEL[k] for k in CHANNELS])
     np.testing.assert_allclose(np.sqrt(np.diag(cov)), expected, rtol=0.08)
@@ -141,8 +145,7 @@ def test_coloured_noise_passes_the_filter_and_a_sample_differencer_misses_it():
     white_guess = np.median(np.abs(np.diff(raw))) * 1.4826 / np.sqrt(2.0) * 0.21
     assert white_guess < ref[0] / 10.0
     est = NoiseEstimator(3, lags=LAGS, window=5000)
-    est.update(noisy[100:])
-    cov = est.covariance()
+    cov = feed(est, noisy[100:])[-1]
     assert cov is not None
     ratio = np.sqrt(np.diag(cov)) / ref
     assert np.all((ratio > 0.93) & (ratio < 1.05)), ratio
@@ -171,8 +174,7 @@ def test_ar1_noise_against_its_analytic_filtered_sigma(corner_hz):
     est = NoiseEstimator(1, lags=LAGS, window=1000)
     ratios = []
     for k in range(1000, ticks.size + 1, 1000):
-        est.update(ticks[k - 1000 : k, None])
-        cov = est.covariance()
+        cov = feed(est, ticks[k - 1000 : k, None])[-1]
         assert cov is not None
         ratios.append(float(np.sqrt(cov[0, 0])) / true_sigma)
     ratio = np.array(ratios)
@@ -194,30 +196,46 @@ def test_the_long_lag_unless_a_signal_leaked_into_it():
     np.testing.assert_allclose(cov[0, 1] / (sigma[0] * sigma[1]), 0.5)
 
 
-def test_blocks_or_rows_give_the_same_state():
+def test_runs_cut_anywhere_give_the_tick_by_tick_covariances():
+    """The same ticks (rows, rows not fed, gaps) as one run, as runs of random lengths and
+    tick by tick: the same covariance at every tick, recomputed at the same ticks."""
     noisy, _ = _noisy_run(NoiseModel.named("correlated"), 10.0, seed=2)
-    whole = NoiseEstimator(3, lags=LAGS, window=300, refresh=1)
-    whole.update(noisy)
-    rows = NoiseEstimator(3, lags=LAGS, window=300, refresh=1)
-    for r in np.array_split(noisy, 37):
-        rows.update(r)
-    np.testing.assert_allclose(rows.covariance(), whole.covariance(), rtol=1e-12)
+    rng = np.random.default_rng(2)
+    fed = rng.random(noisy.shape[0]) > 0.05
+    gaps = rng.random(noisy.shape[0]) < 0.01
+    outs = []
+    for cuts in ([noisy.shape[0]], rng.integers(1, 200, 40), [1] * noisy.shape[0]):
+        est = NoiseEstimator(3, lags=LAGS, window=300, refresh=7)
+        got, start = [], 0
+        for n in cuts:
+            got += est.run(
+                noisy[start : start + n], fed[start : start + n], gaps[start : start + n]
+            )
+            start += n
+        got += est.run(noisy[start:], fed[start:], gaps[start:])
+        outs.append(got)
+    whole, pieces, ticks = outs
+    assert len(whole) == noisy.shape[0] and whole[-1] is not None
+    changes = [[k for k in range(1, len(o)) if o[k] is not o[k - 1]] for o in outs]
+    assert changes[0] == changes[1] == changes[2] and len(changes[0]) > 10
+    for a, b, c in zip(whole, pieces, ticks, strict=True):
+        assert (a is None) == (b is None) == (c is None)
+        if a is not None:
+            np.testing.assert_array_equal(a, b)
+            np.testing.assert_array_equal(a, c)
 
 
 def test_warm_up_gap_and_transient():
     est = NoiseEstimator(1, lags=(5,), order=3, window=1000, min_count=20)
     rng = np.random.default_rng(1)
-    est.update(rng.normal(0.0, 1.0, (34, 1)))
-    assert est.covariance() is None  # 34 - 3 * 5 = 19 differences
+    assert feed(est, rng.normal(0.0, 1.0, (34, 1)))[-1] is None  # 34 - 3 * 5 = 19 differences
     est.gap()
-    est.update(rng.normal(0.0, 1.0, (10, 1)))  # a new run: still no difference across it
-    assert est.count == 19 and est.covariance() is None
-    est.update(rng.normal(0.0, 1.0, (1000, 1)))
-    before = est.covariance()
+    # a new run: still no difference across it
+    assert feed(est, rng.normal(0.0, 1.0, (10, 1)))[-1] is None and est.count == 19
+    before = feed(est, rng.normal(0.0, 1.0, (1000, 1)))[-1]
     assert before is not None and 0.85 < float(before[0, 0]) < 1.15
     # a step of 500 sigma: 15 differences of the window's 1000 see it, winsorised
-    est.update(np.full((100, 1), 500.0) + rng.normal(0.0, 1.0, (100, 1)))
-    after = est.covariance()
+    after = feed(est, np.full((100, 1), 500.0) + rng.normal(0.0, 1.0, (100, 1)))[-1]
     assert after is not None and float(after[0, 0]) < 1.15 * float(before[0, 0])
 
 

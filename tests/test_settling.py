@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from statistics import NormalDist
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -14,6 +16,13 @@ RATE = 500.0
 TICK = 5  # samples per 10 ms tick
 
 
+def tick(test: SettlingGroup, m: int, raw: np.ndarray, y_last: np.ndarray) -> bool:
+    """One tick of one member: its samples and the filter's output at the last."""
+    flags = test.update({m: (raw, np.array([raw.shape[0]]), y_last[None, :])})[m]
+    assert flags.shape == (1, raw.shape[1])
+    return bool(flags[0].all())
+
+
 def run(signal: np.ndarray) -> np.ndarray:
     """Settled-or-not per tick for a 1-signal input filtered as the daemon filters it."""
     lp = StreamingLowPass(10.0, RATE, 2)
@@ -23,7 +32,7 @@ def run(signal: np.ndarray) -> np.ndarray:
     for start in range(0, signal.size, TICK):
         block = signal[start : start + TICK, None]
         y = lp.process(block)
-        out.append(bool(test.update({member: (block, y[-1])})[member][0]))
+        out.append(tick(test, member, block, y[-1]))
     return np.asarray(out)
 
 
@@ -61,12 +70,12 @@ def test_a_steady_start_is_settled_and_a_restart_forgets_the_past():
     test = SettlingGroup(RATE, lp.group_delay_s)
     m = test.add([0.0])
     block = np.full((TICK, 1), 3.0)
-    assert test.update({m: (block, lp.process(block)[-1])})[m][0]  # steady at once
+    assert tick(test, m, block, lp.process(block)[-1])  # steady at once
     step = np.full((TICK, 1), 9.0)
-    assert not test.update({m: (step, lp.process(step)[-1])})[m][0]
+    assert not tick(test, m, step, lp.process(step)[-1])
     test.reset(m)
     lp.reset()
-    assert test.update({m: (step, lp.process(step)[-1])})[m][0]  # a new start at the new value
+    assert tick(test, m, step, lp.process(step)[-1])  # a new start at the new value
 
 
 @settings(max_examples=30, deadline=None)
@@ -92,7 +101,8 @@ def test_a_member_does_not_depend_on_the_other_members(schedule):
             if (k + tick) % 4 == 0:
                 continue  # idle this tick
             raw = level[: widths[k]] + rng.normal(size=(n if k == who else 5, widths[k]))
-            blocks[k] = (raw, raw[-1] + 0.5 * rng.normal(size=widths[k]))
+            y = raw[-1] + 0.5 * rng.normal(size=widths[k])
+            blocks[k] = (raw, np.array([raw.shape[0]]), y[None, :])
         if not blocks:
             continue
         together = joint.update({members[k]: b for k, b in blocks.items()})
@@ -100,3 +110,69 @@ def test_a_member_does_not_depend_on_the_other_members(schedule):
             np.testing.assert_array_equal(
                 together[members[k]], alone[k].update({singles[k]: b})[singles[k]]
             )
+
+
+def reference(
+    test: SettlingGroup, floor: float, ticks: list[np.ndarray], ys: list[float]
+) -> tuple[list[bool], float]:
+    """The rule of the module docstring for one signal, written out sample by sample: the
+    window's mean of the last W samples (the first sample before the start), the robust
+    scale of the past residuals (a Gaussian's sigma from their MAD; at the 8th to the 40th,
+    then every 20th), samples since the last failure. Returns the flags and the last scale."""
+    samples: list[float] = []
+    residuals: list[float] = []
+    scale, passed, out = 0.0, test.hold, []
+    for raw, y in zip(ticks, ys, strict=True):
+        samples += raw.tolist()
+        window = ([samples[0]] * test.window + samples)[-test.window :]
+        n = len(residuals)
+        if n >= 8 and (n < 40 or n % 20 == 0):
+            past = np.array(residuals[-200:])
+            scale = float(np.median(np.abs(past - np.median(past)))) / NormalDist().inv_cdf(0.75)
+        r = y - sum(window) / len(window)
+        residuals.append(r)
+        limit = max(test.k * scale, test.rel * abs(y), floor, 1e-9 * (1 + abs(y)))
+        passed = passed + raw.size if abs(r) <= limit else 0
+        out.append(passed >= test.hold)
+    return out, scale
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.lists(st.integers(1, 9), min_size=60, max_size=400),
+    st.lists(st.integers(1, 300), min_size=1, max_size=10),
+    st.floats(0.0, 3.0),
+)
+def test_runs_of_ticks_give_the_tick_by_tick_flags_and_the_rule(sizes, cuts, noise):
+    """The same samples as one tick per call, as runs of ticks cut anywhere, and as the rule
+    written out (reference): the same flags."""
+    rng = np.random.default_rng(len(sizes))
+    lp = StreamingLowPass(10.0, RATE, 2)
+    x = np.concatenate(
+        [rng.normal(10.0 * (k // 60 % 2), noise + 0.01, n) for k, n in enumerate(sizes)]
+    )
+    y = lp.process(x[:, None])[:, 0]
+    ends = np.cumsum(sizes)
+    ticks = np.split(x, ends[:-1])
+    one, runs = SettlingGroup(RATE, lp.group_delay_s), SettlingGroup(RATE, lp.group_delay_s)
+    m, m2 = one.add([0.05]), runs.add([0.05])
+    by_tick = [tick(one, m, t[:, None], y[e - 1 : e]) for t, e in zip(ticks, ends, strict=True)]
+    got: list[bool] = []
+    start = 0
+    for cut in [*cuts, len(sizes)]:
+        stop = min(start + cut, len(sizes))
+        if stop <= start:
+            continue
+        base = 0 if start == 0 else ends[start - 1]
+        block = (
+            x[base : ends[stop - 1], None],
+            ends[start:stop] - base,
+            y[ends[start:stop] - 1, None],
+        )
+        got += runs.update({m2: block})[m2][:, 0].tolist()
+        start = stop
+    assert got == by_tick
+    flags, scale = reference(one, 0.05, ticks, y[ends - 1].tolist())
+    assert by_tick == flags
+    # the scale carried to the next tick (a median of the same residuals, however summed)
+    assert one._scale[m][0] == runs._scale[m2][0] == pytest.approx(scale, rel=1e-12)
