@@ -449,7 +449,10 @@ def test_run_subprocess_stops_on_sigterm_and_leaves_a_finished_recording(tmp_pat
     t0 = time.monotonic()
     proc.send_signal(signal.SIGTERM)
     proc.wait(10)
-    assert time.monotonic() - t0 < 1.0
+    # SIGTERM wakes the loop at once; what is left is finishing the recording. Bound: well
+    # inside systemd's stop timeout (90 s by default), not a speed goal (a loaded machine
+    # took 1.1 s here)
+    assert time.monotonic() - t0 < 5.0
     assert proc.returncode == 0, proc.stderr.read() if proc.stderr else ""
     files = list((tmp_path / "rec").glob("*.mcap"))
     assert len(files) == 1 and not list((tmp_path / "rec").glob("*.part"))
