@@ -28,7 +28,7 @@ test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
-	$(BIN)/pytest -m "not socketcan" --hypothesis-profile=ci
+	TIREMU_REQUIRE_TMPFS=1 $(BIN)/pytest -m "not socketcan" --hypothesis-profile=ci
 	$(MAKE) --no-print-directory test-socketcan
 	$(MAKE) --no-print-directory test-systemd
 

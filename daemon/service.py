@@ -5,10 +5,10 @@ deadlines (docs/can-interface.md section 1); a stall is not made up with a burst
 ticks are counted and the next tick is the next one on the grid. Between ticks the loop
 only sleeps to the next deadline (frames arriving do not wake it); at the tick it takes
 every event the bus readers queued up to the tick time and hands them to the core in the
-order they were read, then ticks. The core gets each frame's kernel receive instant
-(daemon.supervisor), so ages and deadlines count from when the frame arrived, not from
-when it was read. The systemd watchdog is pinged from this loop after each completed
-tick, never from another thread.
+order they were queued (each bus's frames in the order read), then ticks. The core gets
+each frame's kernel receive instant (daemon.supervisor), so ages and deadlines count from
+when the frame arrived, not from when it was read. The systemd watchdog is pinged from
+this loop after each completed tick, never from another thread.
 """
 
 from __future__ import annotations
@@ -44,7 +44,8 @@ from tiremu.dbc.quality import RecordingState
 log = logging.getLogger("tiremu.service")
 STATUS_LINE_S = 1.0
 SWITCH_INTERVAL_S = 0.001
-"""CPython's GIL switch interval while the service runs (default 5 ms): the longest a
+"""CPython's GIL switch interval while the service runs (default 5 ms; a setting of the
+whole process, set by ``run`` and restored when it returns): the longest a
 thread that holds the GIL keeps a waiting one out, so the lateness a busy thread can add
 to a tick. Measured at 16,000 frames/s (BENCHMARKS.md "Daemon pipeline"): lower tick
 lateness with another busy thread in the process, no difference with the bus reader
@@ -181,8 +182,8 @@ class Service:
 
     def _take(self) -> tuple[int, list[Event]]:
         """The tick time and every event queued before it: read under the lock the readers
-        stamp and queue under (daemon.supervisor), so none read before the tick is left out
-        and none read after it is taken."""
+        queue under (daemon.supervisor), so none queued before the tick is left out and none
+        queued after it is taken."""
         events = []
         with self._stamp_lock:
             t_tick = self.clock()

@@ -43,15 +43,13 @@ QUEUE_ENTRIES = 256
 
 
 class Frames(NamedTuple):
-    """The frames a reader took from its bus in one read, in order.
+    """The frames a reader took from its bus in one go, in the order it read them.
 
-    ``t_read_ns`` (monotonic) is when it queued them: it decides the tick they belong to.
     ``t_ns`` and ``t_wall_ns`` are each frame's kernel receive instant on the monotonic and
-    the wall clock (``t_ns[i] <= t_read_ns``).
+    the wall clock (:func:`receive_instant`), taken as the frame was read.
     """
 
     bus: str
-    t_read_ns: int
     t_ns: list[int]
     t_wall_ns: list[int]
     messages: list[Any]  # can.Message
@@ -180,12 +178,11 @@ class BusSupervisor:
             self._put_event("closed", error=why)
 
     def _put(self, make: Callable[[int, int], Event]) -> None:
-        """Stamp an event with its read time and queue it in one step, under the lock the
-        service loop holds while it reads its tick time and takes the queue: every event read
-        before a tick is in the queue then (a tick uses exactly the frames read before it).
-        ``make(read_ns, wall_ns)`` builds the event from the read's instant on both clocks.
-        A full queue makes the reader wait (bounded memory); the event is stamped again when
-        it gets in, which changes its frames' read time but not their receive instants."""
+        """Queue an event, under the lock the service loop holds while it reads its tick time
+        and takes the queue: a tick takes exactly the events queued before it. A batch being
+        gathered when the tick comes (at most ``MAX_BATCH`` frames read without waiting) goes
+        to the next tick. ``make(read_ns, wall_ns)`` builds the event from the instant it is
+        queued, on both clocks. A full queue makes the reader wait (bounded memory)."""
         while not self._stop.is_set():
             with self.stamp_lock:
                 try:
@@ -200,8 +197,7 @@ class BusSupervisor:
         self._put(lambda read_ns, wall_ns: BusEvent(kind, read_ns, name, wall_ns, error))
 
     def _put_frames(self, frames: Frames) -> None:
-        """Queue a batch read up to now (its read time is the queueing's)."""
-        self._put(lambda read_ns, _: frames._replace(t_read_ns=read_ns))
+        self._put(lambda _read_ns, _wall_ns: frames)
 
     def _read(self, msg: Any, batch: Frames) -> None:
         """Add a frame just read to ``batch``, stamped with its kernel receive instant."""
@@ -249,7 +245,7 @@ class BusSupervisor:
                 self._put_event("opened")
                 self.recreations += 1
                 log.info("bus %s: open (%s %s)", name, self.config.interface, self.config.channel)
-            batch = Frames(name, 0, [], [], [])
+            batch = Frames(name, [], [], [])
             try:
                 msg = self.bus.recv(timeout=RECV_TIMEOUT_S)
                 while msg is not None:

@@ -214,10 +214,9 @@ class InputState:
         from this one on that the plan and the filtered outputs reach (at most
         ``_ahead_ticks``, doubling while no restart drops them), and the filter's output at
         each end."""
-        if (
-            self._ahead_next < len(self._ahead_ends)
-            and self._ahead_ends[self._ahead_next] == self._e
-        ):
+        if self._ahead_next < len(self._ahead_ends):
+            if self._ahead_ends[self._ahead_next] != self._e:  # the group moved past _c
+                raise AssertionError("flags computed ahead for other tick ends")
             return None
         c, e = self._c, self._e
         if self._plan is None:  # one tick (the service)

@@ -147,7 +147,7 @@ class NoiseEstimator:
             return [self._one(rows, bool(fed[0]), bool(gaps[0]))]
         fresh, added = [], np.zeros(ticks, dtype=np.int64)  # the run's differences, in order
         history = self._history
-        cuts = [0, ticks] if ticks == 1 else [0, *np.flatnonzero(gaps).tolist(), ticks]
+        cuts = [0, *np.flatnonzero(gaps).tolist(), ticks]
         for a, b in itertools.pairwise(cuts):
             if a == b:
                 continue

@@ -157,6 +157,24 @@ def test_the_issues_j_log_through_the_command_ends_at_once_with_one_line(
     assert _rows(out) == _rows(ref_out)
 
 
+@pytest.mark.parametrize(
+    "stamp",
+    ["9999999999.999999999", "9300000000.000000000", "9200000001.000000000"],
+)
+@pytest.mark.parametrize("frame", ["123#1122", "123#R"])  # the fixed layout, the general parser
+def test_a_candump_time_past_the_limit_never_wraps_into_a_frame(
+    tmp_path: Path, stamp: str, frame: str
+) -> None:
+    """Times over MAX_TIMESTAMP_S with 9 decimals are past int64 nanoseconds: damage at their
+    line, named by the limit, after the frame before them; never a frame at a wrapped time."""
+    log = tmp_path / "late.log"
+    log.write_text(f"(1.000000) can0 {frame}\n({stamp}) can0 {frame}\n")
+    got = []
+    with pytest.raises(LogError, match=r"\(MAX_TIMESTAMP_S\) at line 2$"):
+        got.extend(read_log(log))
+    assert [f.t_s for f in got] == [1.0]
+
+
 def test_a_forward_jump_within_the_limits_runs_and_resumes(tmp_path: Path) -> None:
     """1.5 s of a steady drive, a jump of 1,000,000 s, 1.5 s more: done quickly, with
     the timeout after the first part, nothing for the skipped ticks, VALID again after."""

@@ -82,9 +82,12 @@ def _cannot_mount() -> str | None:
 
 def on_tmpfs(tmp_path: Path, size: int, argv: list[str]) -> DiskRun:
     """Run ``argv`` (cwd: the project) with a tmpfs of ``size`` bytes at ``tmp_path/disk``;
-    skips the test if a tmpfs cannot be mounted."""
+    skips the test if a tmpfs cannot be mounted, fails it under ``make test``
+    (TIREMU_REQUIRE_TMPFS=1: CI's machine can)."""
     reason = _cannot_mount()
     if reason is not None:
+        if os.environ.get("TIREMU_REQUIRE_TMPFS") == "1":
+            pytest.fail(reason)
         pytest.skip(reason)
     disk, after = tmp_path / "disk", tmp_path / "after"
     disk.mkdir()

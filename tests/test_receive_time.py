@@ -89,14 +89,16 @@ def test_a_timestamp_on_another_base_is_clamped_and_said(
     sup = BusSupervisor(
         cfg.buses["meas"], [], events, lambda c, f: OneFrameBus(), max_backlog_s=cfg.max_backlog_s
     )
+    before = time.monotonic_ns()
     sup.start()
     try:
         got = [events.get(timeout=10), events.get(timeout=10)]
     finally:
+        after = time.monotonic_ns()
         sup.stop()
     frames = next(e for e in got if isinstance(e, Frames))
-    (t_ns,) = frames.t_ns  # its read (just before the batch was queued) minus the clamp
-    assert frames.t_read_ns - NS // 4 - NS // 10 < t_ns <= frames.t_read_ns - NS // 4
+    (t_ns,) = frames.t_ns  # its read minus the clamp
+    assert before - NS // 4 <= t_ns <= after - NS // 4
     assert "read 0.25 s or more after its kernel timestamp" in caplog.text
 
 

@@ -41,10 +41,6 @@ _DLC2LEN: Final = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
 _LOW_BYTES: Final = np.array([(1 << 8 * k) - 1 for k in range(9)], np.uint64)  # [k]: k bytes
 
 
-def _u64(value: int) -> np.uint64:
-    return np.uint64(value)
-
-
 class _BlfDamageError(Exception):
     def __init__(self, offset: int, what: str) -> None:
         super().__init__(what)
@@ -141,21 +137,21 @@ class _BlfObjects:
         offset = np.cumsum(count) - count
         pos = first[run] + (np.arange(run.size) - offset[run]) * size[run]
         words = np.ndarray((arr.size - 7,), "<u8", arr, 0, (1,))  # 8 bytes at every offset
-        flags = words[pos + 16] & _u64(0xFFFFFFFF)
+        flags = words[pos + 16] & np.uint64(0xFFFFFFFF)
         ts = words[pos + 24]
         t = np.where(flags == 1, ts / 1e5, ts / 1e9) + self.start
         head = words[pos + head_size[run]]  # channel (2 bytes), flags, dlc, ID (4)
-        can_id = head >> _u64(32)
-        dlc = ((head >> _u64(24)) & _u64(0xFF)).astype(np.uint8)
+        can_id = head >> np.uint64(32)
+        dlc = ((head >> np.uint64(24)) & np.uint64(0xFF)).astype(np.uint8)
         n = np.minimum(dlc, 8)
         data = words[pos + head_size[run] + 8] & _LOW_BYTES[n]
-        remote = (head & _u64(0x800000)) != 0
+        remote = (head & np.uint64(0x800000)) != 0
         zeros = np.zeros(pos.size, np.bool_)
         return (
-            pos, t, can_id & _u64(0x1FFFFFFF), (can_id & _u64(_MSG_EXT)) != 0,
+            pos, t, can_id & np.uint64(0x1FFFFFFF), (can_id & np.uint64(_MSG_EXT)) != 0,
             np.where(remote, dlc, n).astype(np.uint8), data.view(np.uint8).reshape(-1, 8),
             zeros, remote, np.zeros(pos.size, np.uint8),
-            (head & _u64(0xFFFF)).astype(np.int64) - 1,
+            (head & np.uint64(0xFFFF)).astype(np.int64) - 1,
         )  # fmt: skip
 
     def _row_columns(self) -> tuple[NDArray[Any], ...] | None:

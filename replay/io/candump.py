@@ -167,8 +167,10 @@ def _parse_general(buf: NDArray[np.uint8], line_numbers: NDArray[np.int64]) -> _
     whole = _digits(_gather(win, dot - 10, 10), ni, _DEC, 10, ok)
     frac = _digits(_gather(win, sp1 - 10, 9), nf, _DEC, 10, ok)  # the 9 bytes before ")"
     scale = _POW10[nf]
+    ok &= whole <= MAX_TIMESTAMP_S  # a later time is damage (replay/io/checks.py); below it
+    # whole * 10**9 + frac fits int64 (9.2e18 < 2**63), above it the product would wrap
     t = (whole.astype(np.int64) * scale + frac.astype(np.int64)).astype(np.float64) / scale
-    ok &= t <= MAX_TIMESTAMP_S  # a later time is damage (replay/io/checks.py)
+    ok &= t <= MAX_TIMESTAMP_S
     # channel name
     clen = sp2 - sp1 - 1
     ok &= (clen >= 1) & (clen <= 16)
@@ -361,10 +363,9 @@ def _parse_fixed(
     dig[:, width - nf :] = rows[:, lay.dot + 1 : lay.close]
     values, bad = _swar_decimal(dig.view("<u8"))
     ok &= functools.reduce(np.bitwise_or, bad.T) == 0  # columns: a reduce over rows is slow
-    v = values.astype(np.int64)
-    ticks = v[:, 0]
-    for k in range(1, v.shape[1]):
-        ticks = ticks * 10**8 + v[:, k]
+    ticks = values[:, 0]  # unsigned: 19 digits (up to 10**19 - 1) fit, and never wrap negative
+    for k in range(1, values.shape[1]):
+        ticks = ticks * _u64(10**8) + values[:, k]
     t = ticks.astype(np.float64) / float(10**nf)
     ok &= t <= MAX_TIMESTAMP_S  # a later time is damage (replay/io/checks.py)
     hx = np.full((m, 24), 48, np.uint8)
@@ -537,7 +538,9 @@ def _damage(line: bytes) -> str:
     """Why a line the parsers refused is damage: a time over MAX_TIMESTAMP_S, or malformed."""
     stamp = re.match(rb"\((\d+\.\d+)\) ", line)
     if stamp is not None and float(stamp[1]) > MAX_TIMESTAMP_S:
-        return frame_problem(float(stamp[1]), 0, False, False, False, False, 0, 0) or ""
+        problem = frame_problem(float(stamp[1]), 0, False, False, False, False, 0, 0)
+        if problem:
+            return problem
     return f"malformed candump line {line[:60]!r}"
 
 
