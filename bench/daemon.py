@@ -180,6 +180,64 @@ BURST_S = 0.001
 """The paced feeder sends the frames due every millisecond at once, sleeping in between."""
 
 
+def _window(service: Service, seconds: float, window: list[float]) -> dict[str, Any]:
+    """Sleep through a measuring window of ``seconds`` (``window`` set to its start and
+    middle, perf_counter) and say what the service did in it: tick lateness [ms], missed
+    ticks, frames handed to the core, wall time, process CPU, and each thread's CPU share
+    (``share``: nan for a thread not alive at both ends)."""
+    first_late, missed0, frames0 = (
+        len(service.stats.tick_late_ns),
+        service.core.missed_ticks,
+        service.stats.frames,
+    )
+    cpu0, wall0, threads0 = time.process_time(), time.perf_counter(), _thread_cpu()
+    window[:] = [wall0, wall0 + seconds / 2]
+    time.sleep(seconds)
+    threads1, wall1, cpu1 = _thread_cpu(), time.perf_counter(), time.process_time()
+    wall = wall1 - wall0
+
+    def share(tid: int | None) -> float:
+        if tid not in threads0 or tid not in threads1:  # not seen at both ends: unknown
+            return float("nan")
+        return (threads1[tid] - threads0[tid]) / wall
+
+    return {
+        "late": np.array(service.stats.tick_late_ns[first_late:]) / 1e6,
+        "missed": service.core.missed_ticks - missed0,
+        "frames": service.stats.frames - frames0,
+        "wall": wall,
+        "cpu": (cpu1 - cpu0) / wall,
+        "share": share,
+        "threads": [i for i in threads1 if i in threads0],
+    }
+
+
+def _figures(
+    w: dict[str, Any], rate: float, backlog: list[int], sends: list[int], est_times: list[int]
+) -> dict[str, Any]:
+    """A paced run's figures from its window ``w`` (:func:`_window`), the backlog's largest
+    per half, and the input-to-estimate latency of every 20th sent frame (wall ns)."""
+    est = np.array(est_times)
+    lat = []
+    for s in sends[::20]:
+        i = np.searchsorted(est, s)
+        if 0 < i < est.size:  # sent in the window, an estimate after it
+            lat.append((est[i] - s) / 1e6)
+    late = w["late"]
+    return {
+        "rate": rate,
+        "received": w["frames"] / w["wall"],
+        "backlog_max": float(max(backlog)),
+        "backlog_halves": backlog,
+        "tick_late_p99_ms": float(np.percentile(late, 99)) if late.size else float("nan"),
+        "tick_late_max_ms": float(late.max()) if late.size else float("nan"),
+        "missed": float(w["missed"]),
+        "latency_median_ms": float(np.median(lat)) if lat else float("nan"),
+        "latency_p90_ms": float(np.percentile(lat, 90)) if lat else float("nan"),
+        "latency_p99_ms": float(np.percentile(lat, 99)) if lat else float("nan"),
+    }
+
+
 def paced(config_dir: Path, rate: float, seconds: float) -> dict[str, Any]:
     """A feeder thread at ``rate`` frames/s, in bursts every ``BURST_S`` (it sleeps between
     them, so it holds the GIL only while it sends); backlog, tick lateness, missed ticks and
@@ -220,17 +278,7 @@ def paced(config_dir: Path, rate: float, seconds: float) -> dict[str, Any]:
     feeder = threading.Thread(target=feed)
     feeder.start()
     time.sleep(0.2)  # the feeder's start-up is not measured
-    first_late, missed0, frames0 = (
-        len(service.stats.tick_late_ns),
-        service.core.missed_ticks,
-        service.stats.frames,
-    )
-    cpu0, wall0, threads0 = time.process_time(), time.perf_counter(), _thread_cpu()
-    window[:] = [wall0, wall0 + seconds / 2]
-    time.sleep(seconds)
-    threads1, wall1, cpu1 = _thread_cpu(), time.perf_counter(), time.process_time()
-    late = np.array(service.stats.tick_late_ns[first_late:]) / 1e6
-    missed, frames = service.core.missed_ticks - missed0, service.stats.frames - frames0
+    w = _window(service, seconds, window)
     stop.set()
     feeder.join()
     service.stop()
@@ -240,37 +288,15 @@ def paced(config_dir: Path, rate: float, seconds: float) -> dict[str, Any]:
         if m.arbitration_id == 0x301:
             est_times.append(round(m.timestamp * 1e9))  # the virtual bus stamps the send
     sender.shutdown()
-    est = np.array(est_times)
-    lat = []
-    for s in sends[::20]:
-        i = np.searchsorted(est, s)
-        if 0 < i < est.size:  # sent in the window, an estimate after it
-            lat.append((est[i] - s) / 1e6)
-    wall = wall1 - wall0
-
-    def share(tid: int | None) -> float:
-        if tid not in threads0 or tid not in threads1:  # not seen at both ends: unknown
-            return float("nan")
-        return (threads1[tid] - threads0[tid]) / wall
-
+    share = w["share"]
     main_tid = threading.main_thread().native_id
     named = {svc.native_id, feeder.native_id, main_tid}
-    others = sum(share(i) for i in threads1 if i not in named and i in threads0)
     return {
-        "cpu_process": (cpu1 - cpu0) / wall,
+        "cpu_process": w["cpu"],
         "cpu_service": share(svc.native_id),
-        "cpu_bus_threads": others,
+        "cpu_bus_threads": sum(share(i) for i in w["threads"] if i not in named),
         "cpu_harness": share(feeder.native_id) + share(main_tid),
-        "rate": rate,
-        "received": frames / wall,
-        "backlog_max": float(max(backlog)),
-        "backlog_halves": backlog,
-        "tick_late_p99_ms": float(np.percentile(late, 99)) if late.size else float("nan"),
-        "tick_late_max_ms": float(late.max()) if late.size else float("nan"),
-        "missed": float(missed),
-        "latency_median_ms": float(np.median(lat)) if lat else float("nan"),
-        "latency_p90_ms": float(np.percentile(lat, 90)) if lat else float("nan"),
-        "latency_p99_ms": float(np.percentile(lat, 99)) if lat else float("nan"),
+        **_figures(w, rate, backlog, sends, est_times),
     }
 
 
@@ -316,50 +342,19 @@ def paced_process(config_dir: Path, rate: float, seconds: float) -> dict[str, An
     time.sleep(0.5)
     here.send(seconds + 0.2)
     time.sleep(0.2)  # the feeder's start-up is not measured
-    first_late, missed0, frames0 = (
-        len(service.stats.tick_late_ns),
-        service.core.missed_ticks,
-        service.stats.frames,
-    )
-    cpu0, wall0, threads0 = time.process_time(), time.perf_counter(), _thread_cpu()
-    window[:] = [wall0, wall0 + seconds / 2]
-    time.sleep(seconds)
-    threads1, wall1, cpu1 = _thread_cpu(), time.perf_counter(), time.process_time()
-    late = np.array(service.stats.tick_late_ns[first_late:]) / 1e6
-    missed, received = service.core.missed_ticks - missed0, service.stats.frames - frames0
+    w = _window(service, seconds, window)
     _, sends, est_times, feeder_cpu = here.recv()
     feeder.join(10)
     service.stop()
     svc.join(10)
-    est = np.array(est_times)
-    lat = []
-    for s in sends[::20]:
-        i = np.searchsorted(est, s)
-        if 0 < i < est.size:
-            lat.append((est[i] - s) / 1e6)
-    wall = wall1 - wall0
-
-    def share(tid: int | None) -> float:
-        if tid not in threads0 or tid not in threads1:
-            return float("nan")
-        return (threads1[tid] - threads0[tid]) / wall
-
-    others = sum(share(i) for i in threads1 if i != svc.native_id and i in threads0)
+    share = w["share"]
+    others = sum(share(i) for i in w["threads"] if i != svc.native_id)
     return {
-        "cpu_process": (cpu1 - cpu0) / wall,
+        "cpu_process": w["cpu"],
         "cpu_service": share(svc.native_id),
         "cpu_bus_threads": others - share(threading.main_thread().native_id),
         "cpu_harness": feeder_cpu / (seconds + 0.2),
-        "rate": rate,
-        "received": received / wall,
-        "backlog_max": float(max(backlog)),
-        "backlog_halves": backlog,
-        "tick_late_p99_ms": float(np.percentile(late, 99)) if late.size else float("nan"),
-        "tick_late_max_ms": float(late.max()) if late.size else float("nan"),
-        "missed": float(missed),
-        "latency_median_ms": float(np.median(lat)) if lat else float("nan"),
-        "latency_p90_ms": float(np.percentile(lat, 90)) if lat else float("nan"),
-        "latency_p99_ms": float(np.percentile(lat, 99)) if lat else float("nan"),
+        **_figures(w, rate, backlog, sends, est_times),
     }
 
 
@@ -393,7 +388,7 @@ def paced_in(
         _PACED_HARNESS
         + f"udp_can = types.ModuleType('bench.udp_can')\nexec({shim!r}, udp_can.__dict__)\n"
         + "sys.modules['bench.udp_can'] = udp_can\n"
-        + "".join(inspect.getsource(f) for f in (_frames, _thread_cpu))
+        + "".join(inspect.getsource(f) for f in (_frames, _thread_cpu, _window, _figures))
         + f"BURST_S = {BURST_S}\n"
         + inspect.getsource(paced)
         + inspect.getsource(paced_process)
