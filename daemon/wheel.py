@@ -232,14 +232,17 @@ class InputState:
         to the first pending sample): per tick whether every role in SETTLING_FLOORS has
         settled."""
         self._ahead_ends = (ends + self._c).tolist()
-        self._ahead_flags = np.asarray(flags[:, self._settling_index].all(axis=1)).tolist()
+        self._ahead_flags = [self._all_settled(row) for row in flags.tolist()]
         self._ahead_next = 0
 
     def settled_once(self, flags: NDArray[np.bool_]) -> bool:
         """:meth:`settled_ahead` and :meth:`settled_now` for a run of this tick alone
         (flags (roles,)): whether every role in SETTLING_FLOORS has settled."""
         self._ahead_ends, self._ahead_next = [], 0  # nothing ahead
-        row = flags.tolist()
+        return self._all_settled(flags.tolist())
+
+    def _all_settled(self, row: list[bool]) -> bool:
+        """One tick's flags (per role): every role in SETTLING_FLOORS has settled."""
         return all([row[k] for k in self._settling_index])
 
     def settled_now(self) -> bool:
