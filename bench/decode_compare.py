@@ -478,10 +478,25 @@ def same_parquet(wholes: dict[str, Path], tool: str) -> tuple[str, bool]:
 # --------------------------------------------------------------------------- main
 
 
-def _fmt_rate(fps: float) -> str:
-    if fps <= 0:
+def _fmt_rate(per_frame: float) -> str:
+    """Frames per second from a time per frame; a difference at or below zero is noise."""
+    if per_frame <= 0:
         return "n/a (below noise)"
+    fps = 1 / per_frame
     return f"{fps / 1e6:.2f} M" if fps >= 1e6 else f"{fps / 1e3:,.0f} k"
+
+
+def _ratio(num: float, den: float, digits: int = 1) -> str:
+    """num / den as "N.Nx", or "n/a" when either per-frame difference is noise (<= 0)."""
+    return f"{num / den:.{digits}f}x" if num > 0 and den > 0 else "n/a"
+
+
+def _goal(theirs: float, mine: float, ext: str, goal: int) -> str:
+    """The loop's time per frame over tiremu's, against the goal ratio."""
+    if mine <= 0 or theirs <= 0:
+        return f"n/a on {ext} (goal {goal}x: not measurable, the logs are too small)"
+    met = "met" if theirs >= goal * mine else "NOT met"
+    return f"{theirs / mine:.1f}x on {ext} (goal {goal}x: {met})"
 
 
 def main() -> int:
@@ -566,7 +581,7 @@ def main() -> int:
         for tool, r in results[name]["table"].items():
             _log(
                 f"{name} {tool} [{r['frames']}]: {r['wall']:.2f} s, start-up {r['startup']:.2f} s,"
-                f" {1 / r['per_frame']:,.0f} frames/s, peak {r['rss']:.0f} MiB; "
+                f" {_fmt_rate(r['per_frame'])} frames/s, peak {r['rss']:.0f} MiB; "
                 + results[name]["notes"][tool][0]
             )
     elapsed = time.perf_counter() - started
@@ -657,11 +672,11 @@ def report(
             ours = table[f"tiremu decode ({ext})"]["per_frame"]
             ours_cpu = table[f"tiremu decode ({ext})"]["cpu_frame"]
             mine = tool.startswith("tiremu decode (")
-            ratio = "1" if mine else f"{r['per_frame'] / ours:.1f}x"
-            cpu_ratio = "1" if mine else f"{r['cpu_frame'] / ours_cpu:.1f}x"
+            ratio = "1" if mine else _ratio(r["per_frame"], ours)
+            cpu_ratio = "1" if mine else _ratio(r["cpu_frame"], ours_cpu)
             lines.append(
                 f"| {tool} | {r['frames']:,} | {r['wall']:.2f} | {r['spread']:.0%} | "
-                f"{r['startup']:.2f} | {_fmt_rate(1 / r['per_frame'])} | {ratio} | "
+                f"{r['startup']:.2f} | {_fmt_rate(r['per_frame'])} | {ratio} | "
                 f"{r['cpu_frame'] * 1e6:.2f} ({cpu_ratio}) | "
                 f"{r['rss']:.0f} / {r['rss_sub']:.0f} | {r['cpu']:.0%} | {notes[tool][0]} |"
             )
@@ -671,28 +686,28 @@ def report(
             (e, g) for e, g in ((".log", 20), (".blf", 10)) if f"tiremu decode ({e})" in table
         ]
         ratios = [
-            f"{per[f'{loop} ({e})'] / per[f'tiremu decode ({e})']:.1f}x on {e} (goal {g}x: "
-            + ("met" if per[f"{loop} ({e})"] >= g * per[f"tiremu decode ({e})"] else "NOT met")
-            + ")"
-            for e, g in formats
+            _goal(per[f"{loop} ({e})"], per[f"tiremu decode ({e})"], e, g) for e, g in formats
         ]
         whole = [  # the same frames, start-up and imports included
-            f"{table[f'{loop} ({e})']['wall_sub'] / table[f'tiremu decode ({e})']['wall_sub']:.1f}x"
-            f" on {e}"
+            _ratio(table[f"{loop} ({e})"]["wall_sub"], table[f"tiremu decode ({e})"]["wall_sub"])
+            + f" on {e}"
             for e, _ in formats
         ]
         cpu = {tool: r["cpu_frame"] for tool, r in table.items()}
         in_cpu = [
-            f"{cpu[f'{loop} ({e})'] / cpu[f'tiremu decode ({e})']:.1f}x on {e}" for e, _ in formats
+            _ratio(cpu[f"{loop} ({e})"], cpu[f"tiremu decode ({e})"]) + f" on {e}"
+            for e, _ in formats
         ]
         whole_cpu = [
-            f"{table[f'{loop} ({e})']['cpu_sub'] / table[f'tiremu decode ({e})']['cpu_sub']:.1f}x"
-            f" on {e}"
+            _ratio(table[f"{loop} ({e})"]["cpu_sub"], table[f"tiremu decode ({e})"]["cpu_sub"])
+            + f" on {e}"
             for e, _ in formats
         ]
         base = [
-            f"{per[f'{BASE} ({e})'] / per[f'tiremu decode ({e})']:.2f}x on {e} (CPU time: "
-            f"{cpu[f'{BASE} ({e})'] / cpu[f'tiremu decode ({e})']:.2f}x)"
+            _ratio(per[f"{BASE} ({e})"], per[f"tiremu decode ({e})"], 2)
+            + f" on {e} (CPU time: "
+            + _ratio(cpu[f"{BASE} ({e})"], cpu[f"tiremu decode ({e})"], 2)
+            + ")"
             for e, _ in formats
             if f"{BASE} ({e})" in per
         ]

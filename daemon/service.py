@@ -70,11 +70,14 @@ class Recording(Protocol):
 
 @dataclass
 class LoopStats:
+    """Counts since the loop began; ``longest_tick_ns`` since the last status line."""
+
     ticks: int = 0
     frames: int = 0
     sent: int = 0
     send_failures: int = 0
-    max_tick_late_ns: int = 0
+    longest_tick_ns: int = 0
+    """The longest tick's work: from taking its events to its last frame sent."""
     tick_late_ns: list[int] = field(default_factory=list)
 
 
@@ -171,6 +174,7 @@ class Service:
                 if t_tick - last_status >= STATUS_LINE_S * 1e9:
                     last_status = t_tick
                     self.notifier.status(self.status_line())
+                    self.stats.longest_tick_ns = 0
         finally:
             sys.setswitchinterval(switch_interval)
             self.notifier.stopping()
@@ -215,7 +219,6 @@ class Service:
 
     def _tick(self, t_tick: int, missed: int, late_ns: int) -> None:
         self.stats.ticks += 1
-        self.stats.max_tick_late_ns = max(self.stats.max_tick_late_ns, late_ns)
         if self._keep_lateness:
             self.stats.tick_late_ns.append(late_ns)
         wall = self.wall_clock()
@@ -229,6 +232,7 @@ class Service:
         # else nothing can be sent; the wheels report BUS_FAULT (bus not open)
         if self.recorder is not None:
             self._follow_recorder(t_tick)
+        self.stats.longest_tick_ns = max(self.stats.longest_tick_ns, self.clock() - t_tick)
 
     def _send(self, out: list[OutFrame], t_tick: int, wall: int) -> None:
         sup = self.supervisors[self.config.output_bus]
@@ -274,6 +278,8 @@ class Service:
             self.recorder.event(fmt.RECORDING_STATE, t_ns, self.wall_clock(), state=state.name)
 
     def status_line(self) -> str:
+        """The wheels' qualities, the buses, the counts, and the longest tick's work (taking
+        its events to its last frame sent) since the previous status line."""
         parts = []
         for w in self.core.wheels:
             parts.append(f"{w.config.position} {w.report.quality.name}")
@@ -283,5 +289,6 @@ class Service:
         )
         return (
             f"{'; '.join(parts)}; buses: {buses}; {self.stats.frames} frames in, "
-            f"{rejected} rejected, {self.core.missed_ticks} ticks missed"
+            f"{rejected} rejected, {self.core.missed_ticks} ticks missed, "
+            f"longest tick {self.stats.longest_tick_ns / 1e6 / self.speed:.1f} ms"
         )

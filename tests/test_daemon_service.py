@@ -235,9 +235,52 @@ def test_the_ticks_before_the_loop_began_are_not_missed_ones(tmp_path):
     assert missed < 10  # counted from the core's start it would be 30 or more
 
 
+def test_a_stall_is_counted_as_missed_ticks_not_made_up_with_a_burst(tmp_path):
+    """The clock jumps 3.5 ticks during a tick (a stall): the next tick counts the slots it
+    passed as missed and takes the latest one; no slot is taken a tick or more late (a
+    burst making them up would). The status line reports the longest tick's work."""
+    cfg = load_config(write_config(tmp_path))
+    tick_ns = int(cfg.tick_s * 1e9)
+    jump = [0]
+    statuses: list[str] = []
+
+    class Statuses(Notifier):
+        def status(self, text: str) -> bool:
+            statuses.append(text)
+            return True
+
+    service = Service(
+        cfg,
+        bus_factory=lambda c, f: QueuedBus(0),
+        clock=lambda: time.monotonic_ns() + jump[0],
+        notifier=Statuses(None),
+    )
+    taken: list[tuple[int, int]] = []  # (tick time, missed before it)
+    original = service.core.tick
+
+    def tick(t_ns: int, missed: int = 0):  # type: ignore[no-untyped-def]
+        taken.append((t_ns, missed))
+        if len(taken) == 5:
+            jump[0] += 7 * tick_ns // 2
+        return original(t_ns, missed)
+
+    service.core.tick = tick  # type: ignore[method-assign]
+    service.run(duration_s=1.5)
+    assert taken[5][1] >= 2, taken[:8]  # the stall's slots counted as missed
+    slot = service.start_ns + (taken[0][0] - service.start_ns) // tick_ns * tick_ns
+    for k, (t_ns, missed) in enumerate(taken):
+        if k:
+            slot += (1 + missed) * tick_ns
+        assert slot <= t_ns < slot + tick_ns, (k, (t_ns - slot) / tick_ns)
+    assert service.core.missed_ticks == sum(m for _, m in taken)
+    # the jump happened inside a tick: that tick's work took 3.5 ticks
+    longest = [float(s.rsplit("longest tick ", 1)[1].split()[0]) for s in statuses]
+    assert max(longest) >= 3.5 * tick_ns / 1e6, statuses
+
+
 class QueuedBus:
     """A bus holding ``n`` frames already received (frame k carries k, stamped by the
-    kernel half a second before the bus was made), then only waits."""
+    kernel half a second before the bus was made), then only waits; sends go nowhere."""
 
     def __init__(self, n: int) -> None:
         stamp = time.time() - 0.5
@@ -251,6 +294,9 @@ class QueuedBus:
             return self.frames.pop(0)
         time.sleep(timeout or 0)
         return None
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        pass
 
     def shutdown(self) -> None:
         pass

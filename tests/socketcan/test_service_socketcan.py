@@ -9,9 +9,11 @@ from __future__ import annotations
 import itertools
 import math
 import os
+import re
 import statistics
 import subprocess
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -336,6 +338,17 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def _longest_tick_ms(statuses: Sequence[tuple[float, str]], m0: float, m1: float) -> float:
+    """The longest tick's work the service's status lines received in [m0, m1] report."""
+    found = [
+        float(m.group(1))
+        for t, s in statuses
+        if m0 <= t <= m1 and (m := re.search(r"longest tick ([0-9.]+) ms", s))
+    ]
+    assert found, statuses[-3:]
+    return max(found)
+
+
 def test_flood_of_other_ids(fed: Service, tmp_path: Path) -> None:
     """cangen -g 0 of other IDs: no crash, memory bounded, the output cycle kept (every tick
     sent or counted as missed, no burst); reports the jitter."""
@@ -343,7 +356,7 @@ def test_flood_of_other_ids(fed: Service, tmp_path: Path) -> None:
     with h.Candump(tmp_path / "out.log", "300:7F0,310:7FF") as cap:
         time.sleep(3.0)
         rss0, cpu0, tx0 = d.rss_kb(), _cpu_s(d.pid), _tx_packets()
-        t0 = time.time()
+        t0, m0 = time.time(), time.monotonic()
         # the generator at the lowest priority: the flood is other ECUs' traffic, not a fight
         # for this machine's CPU (in the 2-CPU VM a busy loop would starve everything)
         flood = subprocess.Popen(
@@ -352,10 +365,13 @@ def test_flood_of_other_ids(fed: Service, tmp_path: Path) -> None:
         time.sleep(8.0)
         flood.terminate()
         flood.wait(timeout=10)
-        t1 = time.time()
+        t1, m1 = time.time(), time.monotonic()
         rss1, cpu1, tx1 = d.rss_kb(), _cpu_s(d.pid), _tx_packets()
         time.sleep(2.0)
         frames = cap.stop()
+    # each status line covers the second before it: those up to 1.5 s after the window
+    # cover it all (a superset: the bound below can only be looser)
+    longest = _longest_tick_ms(d.notify.statuses, m0, m1 + 1.5)
     assert d.alive()
     assert rss1 - rss0 < 30_000, (rss0, rss1)  # kB: the kernel filters drop the flood
     window = [f for f in frames if t0 + 0.5 <= f.t <= t1]
@@ -369,9 +385,10 @@ def test_flood_of_other_ids(fed: Service, tmp_path: Path) -> None:
     d_missed = (int(missed[-1]["MissedTicks"]) - int(missed[0]["MissedTicks"])) % 4096
     # no burst: a stall is not made up. A late frame followed by an on-time one is jitter,
     # not a burst (its interval is short); a burst sends more frames than ticks passed.
-    # u = how far frame i runs ahead of the tick grid; between any earlier and later frame
-    # it grows by at most one tick's lateness (a skipped tick lowers it), by n ticks in a
-    # burst of n
+    # u = how far frame i runs ahead of the tick grid. The loop takes the tick of slot s in
+    # [s, s + TICK) (a later one counts s as missed) and sends its frame a tick's work C
+    # later, so from any earlier frame to a later one u grows by less than TICK + C (a
+    # skipped tick lowers it); a burst making up n stalled ticks raises it by n ticks
     u = [k * h.TICK_MS - (f.t - est[0].t) * 1000 for k, f in enumerate(est)]
     ahead = max(b - low for b, low in zip(u[1:], itertools.accumulate(u, min), strict=False))
     print(
@@ -379,13 +396,15 @@ def test_flood_of_other_ids(fed: Service, tmp_path: Path) -> None:
         f"{len(est)} estimate frames in {span:.1f} s (grid {expected:.0f}; {d_missed} ticks "
         f"counted missed); interval mean {statistics.mean(iv):.2f} ms, jitter |dt-"
         f"{h.TICK_MS:g} ms| median {statistics.median(dev):.2f}, p99 {p99:.2f}, max "
-        f"{dev[-1]:.2f} ms; ahead of the grid at most {ahead:.1f} ms; "
+        f"{dev[-1]:.2f} ms; ahead of the grid at most {ahead:.1f} ms (longest tick "
+        f"{longest:.1f} ms); "
         f"service CPU {100 * (cpu1 - cpu0) / (t1 - t0):.0f} %; VmRSS "
         f"{rss0} -> {rss1} kB"
     )
     # every tick of the grid was sent or counted as missed
     assert len(est) + d_missed >= 0.9 * expected, (len(est), d_missed, expected)
-    assert ahead <= 1.5 * h.TICK_MS, (ahead, iv)
+    # + 2 ms: the status line's rounding, the kernel's delivery to candump
+    assert ahead < h.TICK_MS + longest + 2.0, (ahead, longest, iv)
     q = _qualities([f for f in frames if f.t > t0 + 0.5])
     assert q.count("VALID") >= 0.9 * len(q), _runs(q)
     _check_e2e(h.of_id(frames, h.EST_FR), h.EST_FR)
