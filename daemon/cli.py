@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import sys
 from pathlib import Path
 
 from tiremu.common.exit_codes import OK, UsageError
@@ -68,7 +67,6 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run_service(args: argparse.Namespace) -> int:
     configure_logging(logging.DEBUG if args.verbose else logging.INFO)
-    _import_can_without_mf4()  # before load_config: cantools imports can
     try:
         config = load_config(args.config)
     except ConfigError as err:
@@ -92,22 +90,6 @@ def run_service(args: argparse.Namespace) -> int:
         stats.send_failures,
     )
     return OK
-
-
-def _import_can_without_mf4() -> None:
-    """Import python-can with asammdf hidden: the service reads no MF4 files.
-
-    python-can 4.6 imports every log format at ``import can``, MF4 through asammdf (and
-    pandas) when it is installed: about a second of the service's start-up. Hidden, its
-    MF4 classes say "asammdf not installed" in this process only; nothing else changes.
-    """
-    if "can" in sys.modules or "asammdf" in sys.modules:
-        return
-    sys.modules["asammdf"] = None  # type: ignore[assignment]  # import asammdf: ImportError
-    try:
-        import can  # noqa: F401
-    finally:
-        del sys.modules["asammdf"]
 
 
 def _override(config: ServiceConfig, args: argparse.Namespace) -> ServiceConfig:

@@ -1,4 +1,5 @@
-"""The service's import path: python-can without asammdf and pandas (start-up time)."""
+"""Every command's import path: python-can without asammdf and pandas (start-up time), and
+python-can's MF4 reader still there for the one reader that needs it."""
 
 from __future__ import annotations
 
@@ -9,31 +10,78 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+DBC = ROOT / "dbc" / "tiremu.dbc"
 
 
-def test_service_imports_no_mf4_stack() -> None:
-    """`tiremu run`'s imports leave asammdf and pandas out, and asammdf importable after."""
+def _python(code: str) -> list[str]:
+    return subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True
+    ).stdout.splitlines()
+
+
+def test_commands_import_no_mf4_stack() -> None:
+    """The service's and the log tools' imports leave asammdf and pandas out, and asammdf
+    importable after."""
     pytest.importorskip("asammdf")
     code = (
         "import sys\n"
-        "from tiremu.daemon.cli import _import_can_without_mf4\n"
-        "_import_can_without_mf4()\n"
+        "from tiremu.common.python_can import import_can_without_asammdf\n"
+        "import_can_without_asammdf()\n"
         "import tiremu.daemon.runner, tiremu.daemon.config, cantools.database\n"
+        "import tiremu.replay.decode, tiremu.replay.estimate_cli, tiremu.replay.feed_cli\n"
         "print(sorted(m for m in ('asammdf', 'pandas') if m in sys.modules))\n"
         "import asammdf\n"
         "print('asammdf ok')\n"
     )
-    out = subprocess.run(
-        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True
-    ).stdout.splitlines()
-    assert out == ["[]", "asammdf ok"]
+    assert _python(code) == ["[]", "asammdf ok"]
+
+
+def test_the_tiremu_command_imports_no_asammdf_for_a_candump_log(tmp_path: Path) -> None:
+    """`tiremu decode` of a candump log, in-process as the console script runs it (pandas
+    may come in: pyarrow imports it, where installed, at its first ``pa.array``)."""
+    pytest.importorskip("asammdf")
+    log = tmp_path / "x.log"
+    log.write_text("(1700000000.000000) can0 100#0011223344556677\n")
+    code = (
+        "import sys\n"
+        "from tiremu.cli import main\n"
+        f"rc = main(['decode', {str(log)!r}, '--dbc', {str(DBC)!r}, '-o', "
+        f"{str(tmp_path / 'x.csv')!r}, '-q'])\n"
+        "print(rc, 'asammdf' in sys.modules)\n"
+    )
+    assert _python(code)[-1] == "0 False"
+
+
+def test_mf4_is_read_after_can_was_imported_without_asammdf(tmp_path: Path) -> None:
+    """python-can's MF4 reader, imported without asammdf, is re-imported with it: an MF4
+    file written by python-can decodes through the `tiremu` command, every frame."""
+    pytest.importorskip("asammdf")
+    import can
+
+    path = tmp_path / "x.mf4"
+    with can.Logger(str(path)) as writer:
+        for k in range(30):
+            writer.on_message_received(
+                can.Message(
+                    timestamp=1.7e9 + k * 0.01,
+                    arbitration_id=0x100 + k % 3,
+                    data=bytes([k] * 8),
+                    is_extended_id=False,
+                )
+            )
+    out = tmp_path / "x.csv"
+    r = subprocess.run(
+        [sys.executable, "-m", "tiremu", "decode", str(path), "--dbc", str(DBC), "-o", str(out)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "decoded 30 of 30 frames" in r.stderr, r.stderr
 
 
 def test_plain_import_can_pulls_asammdf() -> None:
     """The reason for the above: python-can imports asammdf (and pandas) at `import can`."""
     pytest.importorskip("asammdf")
-    code = "import sys, can\nprint('asammdf' in sys.modules)\n"
-    out = subprocess.run(
-        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True
-    ).stdout.strip()
-    assert out == "True"
+    assert _python("import sys, can\nprint('asammdf' in sys.modules)\n") == ["True"]

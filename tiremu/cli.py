@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from typing import NamedTuple
 
 from tiremu.common.exit_codes import INTERRUPTED, OK, USAGE, CommandError
+from tiremu.common.python_can import import_can_without_asammdf
 from tiremu.common.version import __version__
 
 
@@ -139,6 +140,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``tiremu`` console script; returns the exit status
     (tiremu.common.exit_codes)."""
     args_list = list(sys.argv[1:] if argv is None else argv)
+    import_can_without_asammdf()  # before a subcommand's module imports it
     args, chosen = parse(args_list)
     if chosen is None:
         _build_parser(args_list)[0].print_help()

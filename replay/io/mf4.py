@@ -14,6 +14,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from tiremu.common.python_can import mf4_module
 from tiremu.replay.io.frames import LogError, LogFrame, ReadStats
 from tiremu.replay.io.mf4_blocks import check_blocks
 from tiremu.replay.io.pycan import checked_frame
@@ -25,7 +26,7 @@ def read_log_frames(path: Path, tolerant: bool, stats: ReadStats) -> Iterator[Lo
     """The checked frames of an MF4 file, in file order."""
     if importlib.util.find_spec("asammdf") is None:
         raise LogError(path, "reading MF4 needs asammdf (pip install 'tiremu[mf4]')", "frame 0")
-    from can.io.mf4 import MF4Reader
+    reader_cls = mf4_module().MF4Reader
 
     try:
         check_blocks(path)
@@ -35,7 +36,7 @@ def read_log_frames(path: Path, tolerant: bool, stats: ReadStats) -> Iterator[Lo
         stats.problem(f"{exc.position}: {exc.what}")
         return
     with _quiet_asammdf():
-        yield from _mf4_messages(MF4Reader, path, tolerant, stats)
+        yield from _mf4_messages(reader_cls, path, tolerant, stats)
 
 
 @contextlib.contextmanager
