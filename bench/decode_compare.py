@@ -486,6 +486,11 @@ def _fmt_rate(per_frame: float) -> str:
     return f"{fps / 1e6:.2f} M" if fps >= 1e6 else f"{fps / 1e3:,.0f} k"
 
 
+def _fmt_us(per_frame: float) -> str:
+    """A time per frame in microseconds; a difference at or below zero is noise."""
+    return f"{per_frame * 1e6:.2f}" if per_frame > 0 else "n/a"
+
+
 def _ratio(num: float, den: float, digits: int = 1) -> str:
     """num / den as "N.Nx", or "n/a" when either per-frame difference is noise (<= 0)."""
     return f"{num / den:.{digits}f}x" if num > 0 and den > 0 else "n/a"
@@ -518,6 +523,8 @@ def main() -> int:
     sub = 5_000 if args.quick else args.sub
     tiny = 500 if args.quick else 1_000
     runs = 1 if args.quick else args.runs
+    if not tiny < sub < n:
+        ap.error(f"--sub must lie between {tiny:,} and {n:,} frames (the start-up log, the log)")
     inputs = make_inputs(n, sub, tiny)
     results: dict[str, dict[str, Any]] = {}
     started = time.perf_counter()
@@ -677,7 +684,7 @@ def report(
             lines.append(
                 f"| {tool} | {r['frames']:,} | {r['wall']:.2f} | {r['spread']:.0%} | "
                 f"{r['startup']:.2f} | {_fmt_rate(r['per_frame'])} | {ratio} | "
-                f"{r['cpu_frame'] * 1e6:.2f} ({cpu_ratio}) | "
+                f"{_fmt_us(r['cpu_frame'])} ({cpu_ratio}) | "
                 f"{r['rss']:.0f} / {r['rss_sub']:.0f} | {r['cpu']:.0%} | {notes[tool][0]} |"
             )
         loop = "python-can + cantools loop"

@@ -4,8 +4,8 @@
 ``NOTIFY_SOCKET`` that this script binds; the time from exec to the READY=1 datagram (wall)
 and the CPU time the process had used by then (user + system, from /proc; less sensitive
 to other load on the machine). Compared with the same command with asammdf imported first,
-as python-can's ``import can`` does when asammdf is installed and the service did not hide
-it (daemon/cli.py): that import path is what the service avoids.
+as python-can's ``import can`` does when asammdf is installed and the ``tiremu`` command did
+not hide it (tiremu/common/python_can.py): that import path is what the command avoids.
 
 Run: ``.venv/bin/python bench/startup.py`` (writes the "startup" section of BENCHMARKS.md);
 ``--quick`` (3 runs each, prints only).

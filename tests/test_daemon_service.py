@@ -238,7 +238,8 @@ def test_the_ticks_before_the_loop_began_are_not_missed_ones(tmp_path):
 def test_a_stall_is_counted_as_missed_ticks_not_made_up_with_a_burst(tmp_path):
     """The clock jumps 3.5 ticks during a tick (a stall): the next tick counts the slots it
     passed as missed and takes the latest one; no slot is taken a tick or more late (a
-    burst making them up would). The status line reports the longest tick's work."""
+    burst making them up would). The status line reports the longest tick's work since
+    the line before it."""
     cfg = load_config(write_config(tmp_path))
     tick_ns = int(cfg.tick_s * 1e9)
     jump = [0]
@@ -265,7 +266,7 @@ def test_a_stall_is_counted_as_missed_ticks_not_made_up_with_a_burst(tmp_path):
         return original(t_ns, missed)
 
     service.core.tick = tick  # type: ignore[method-assign]
-    service.run(duration_s=1.5)
+    service.run(duration_s=2.5)
     assert taken[5][1] >= 2, taken[:8]  # the stall's slots counted as missed
     slot = service.start_ns + (taken[0][0] - service.start_ns) // tick_ns * tick_ns
     for k, (t_ns, missed) in enumerate(taken):
@@ -273,9 +274,11 @@ def test_a_stall_is_counted_as_missed_ticks_not_made_up_with_a_burst(tmp_path):
             slot += (1 + missed) * tick_ns
         assert slot <= t_ns < slot + tick_ns, (k, (t_ns - slot) / tick_ns)
     assert service.core.missed_ticks == sum(m for _, m in taken)
-    # the jump happened inside a tick: that tick's work took 3.5 ticks
+    # the jump happened inside a tick of the first status line's second: that tick's work
+    # took 3.5 ticks; the next line covers only the ticks after it
+    assert len(statuses) >= 2, statuses
     longest = [float(s.rsplit("longest tick ", 1)[1].split()[0]) for s in statuses]
-    assert max(longest) >= 3.5 * tick_ns / 1e6, statuses
+    assert longest[0] >= 3.5 * tick_ns / 1e6 > longest[1], statuses
 
 
 class QueuedBus:

@@ -26,6 +26,8 @@ class Subcommand(NamedTuple):
     help: str
     add_arguments: str = "add_arguments"
     run: str = "run"
+    python_can: bool = True
+    """Whether it may import python-can (then imported first, with asammdf hidden)."""
 
 
 SUBCOMMANDS: tuple[Subcommand, ...] = (
@@ -80,7 +82,12 @@ SUBCOMMANDS: tuple[Subcommand, ...] = (
         "tiremu.replay.check_axes_cli",
         "check the signs of a log's inputs (gate 9) and suggest axis overrides",
     ),
-    Subcommand("mu", "tiremu.mu_command", "estimate mu from Fy, Fz, Mz and a (values or a CSV)"),
+    Subcommand(
+        "mu",
+        "tiremu.mu_command",
+        "estimate mu from Fy, Fz, Mz and a (values or a CSV)",
+        python_can=False,
+    ),
     Subcommand(
         "sim", "tiremu.sim.cli", "TreadSim tire model: sweeps, the paper's assessment, sensitivity"
     ),
@@ -140,7 +147,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``tiremu`` console script; returns the exit status
     (tiremu.common.exit_codes)."""
     args_list = list(sys.argv[1:] if argv is None else argv)
-    import_can_without_asammdf()  # before a subcommand's module imports it
+    if any(c.name in args_list[:1] and c.python_can for c in SUBCOMMANDS):
+        import_can_without_asammdf()  # before the subcommand's module imports it
     args, chosen = parse(args_list)
     if chosen is None:
         _build_parser(args_list)[0].print_help()

@@ -13,7 +13,6 @@ import re
 import statistics
 import subprocess
 import time
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -338,12 +337,20 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def _longest_tick_ms(statuses: Sequence[tuple[float, str]], m0: float, m1: float) -> float:
-    """The longest tick's work the service's status lines received in [m0, m1] report."""
+def _longest_tick_ms(d: h.Daemon, m0: float, m1: float) -> float:
+    """The longest tick's work the service's status lines report for [m0, m1]: each line
+    covers the ticks since the line before it, so those received from m0 up to the second
+    one received after m1 (sent at least a status cycle after the first, so after m1) cover
+    it all; a superset, which can only loosen the bound it sets."""
+    statuses = d.notify.statuses
+    h.wait_for(
+        lambda: sum(t > m1 for t, _ in statuses) >= 2, 60, "two status lines after the flood"
+    )
+    after = [t for t, _ in statuses if t > m1]
     found = [
         float(m.group(1))
         for t, s in statuses
-        if m0 <= t <= m1 and (m := re.search(r"longest tick ([0-9.]+) ms", s))
+        if m0 <= t <= after[1] and (m := re.search(r"longest tick ([0-9.]+) ms", s))
     ]
     assert found, statuses[-3:]
     return max(found)
@@ -369,9 +376,7 @@ def test_flood_of_other_ids(fed: Service, tmp_path: Path) -> None:
         rss1, cpu1, tx1 = d.rss_kb(), _cpu_s(d.pid), _tx_packets()
         time.sleep(2.0)
         frames = cap.stop()
-    # each status line covers the second before it: those up to 1.5 s after the window
-    # cover it all (a superset: the bound below can only be looser)
-    longest = _longest_tick_ms(d.notify.statuses, m0, m1 + 1.5)
+    longest = _longest_tick_ms(d, m0, m1)
     assert d.alive()
     assert rss1 - rss0 < 30_000, (rss0, rss1)  # kB: the kernel filters drop the flood
     window = [f for f in frames if t0 + 0.5 <= f.t <= t1]
@@ -388,7 +393,9 @@ def test_flood_of_other_ids(fed: Service, tmp_path: Path) -> None:
     # u = how far frame i runs ahead of the tick grid. The loop takes the tick of slot s in
     # [s, s + TICK) (a later one counts s as missed) and sends its frame a tick's work C
     # later, so from any earlier frame to a later one u grows by less than TICK + C (a
-    # skipped tick lowers it); a burst making up n stalled ticks raises it by n ticks
+    # skipped tick lowers it); and by less than 2 TICK whatever C, as the next tick is taken
+    # only after the earlier frame was sent. A burst making up n stalled ticks raises it by
+    # about n ticks: caught from n = 2 while the ticks' work is short, from n = 3 otherwise
     u = [k * h.TICK_MS - (f.t - est[0].t) * 1000 for k, f in enumerate(est)]
     ahead = max(b - low for b, low in zip(u[1:], itertools.accumulate(u, min), strict=False))
     print(
@@ -404,7 +411,7 @@ def test_flood_of_other_ids(fed: Service, tmp_path: Path) -> None:
     # every tick of the grid was sent or counted as missed
     assert len(est) + d_missed >= 0.9 * expected, (len(est), d_missed, expected)
     # + 2 ms: the status line's rounding, the kernel's delivery to candump
-    assert ahead < h.TICK_MS + longest + 2.0, (ahead, longest, iv)
+    assert ahead < min(h.TICK_MS + longest, 2 * h.TICK_MS) + 2.0, (ahead, longest, iv)
     q = _qualities([f for f in frames if f.t > t0 + 0.5])
     assert q.count("VALID") >= 0.9 * len(q), _runs(q)
     _check_e2e(h.of_id(frames, h.EST_FR), h.EST_FR)

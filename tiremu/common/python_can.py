@@ -11,7 +11,10 @@ from __future__ import annotations
 
 import importlib
 import sys
+import threading
 from types import ModuleType
+
+_RELOAD = threading.Lock()
 
 
 def import_can_without_asammdf() -> None:
@@ -32,6 +35,7 @@ def mf4_module() -> ModuleType:
     it (the caller has checked that asammdf is installed)."""
     import can.io.mf4
 
-    if getattr(can.io.mf4, "asammdf", None) is None:  # imported without it
-        return importlib.reload(can.io.mf4)
-    return can.io.mf4
+    with _RELOAD:  # a second caller waits for the module, not a half-reloaded one
+        if getattr(can.io.mf4, "asammdf", None) is None:  # imported without it
+            return importlib.reload(can.io.mf4)
+        return can.io.mf4
