@@ -3,6 +3,7 @@
     nice -n 10 .venv/bin/python bench/offline.py           # writes the "offline" section
     nice -n 10 .venv/bin/python bench/offline.py --quick   # 20k frames, 1 round, no write
     nice -n 10 .venv/bin/python bench/offline.py --baseline /tmp/base  # and another tree
+    nice -n 10 .venv/bin/python bench/offline.py --hour    # one-hour log: peak memory
 
 The log: one ``tiremu feed --scenario skid_pad --wheels FL,FR,RL,RR`` drive (cached in
 bench/.cache), repeated back to back (each copy shifted by the drive's length) up to
@@ -15,6 +16,9 @@ Memory: ``tiremu estimate`` reads the log in batches (replay.io.iter_log_arrays)
 frames never are in memory at once; what it keeps grows with the ticks (the rows it
 writes at the end). Its peak RSS on a quarter of the log and on the whole log gives the
 growth per frame; the one-hour figure (25M frames) is extrapolated from those two points.
+``--hour`` measures it instead: one ``tiremu estimate`` of a one-hour candump log (25M
+frames, about 1 GB, cached), its peak RSS against the 1 GB goal (the "offline-hour"
+section).
 """
 
 from __future__ import annotations
@@ -57,9 +61,11 @@ def _drive() -> Path:
     return path
 
 
-def make_logs(frames: int) -> dict[str, Path]:
-    """The drive repeated up to ``frames`` frames, as .log, .blf and .mcap (cached)."""
-    out = {s: CACHE / f"offline-{frames}{s}" for s in (".log", ".blf", ".mcap")}
+def make_logs(
+    frames: int, suffixes: tuple[str, ...] = (".log", ".blf", ".mcap")
+) -> dict[str, Path]:
+    """The drive repeated up to ``frames`` frames, in each format of ``suffixes`` (cached)."""
+    out = {s: CACHE / f"offline-{frames}{s}" for s in suffixes}
     if all(p.is_file() for p in out.values()):
         return out
     from tiremu.replay.io import FrameArray, read_log_array, write_log
@@ -140,7 +146,10 @@ def main() -> int:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--baseline", type=Path, help="source tree of another commit")
     parser.add_argument("--baseline-frames", type=int, default=100_000)
+    parser.add_argument("--hour", action="store_true", help="measure a one-hour log's memory")
     args = parser.parse_args()
+    if args.hour:
+        return one_hour()
     frames = 20_000 if args.quick else args.frames
     rounds = 1 if args.quick else args.rounds
     with tempfile.TemporaryDirectory() as tmp:
@@ -221,6 +230,36 @@ def main() -> int:
     _log(json.dumps(result))
     if not args.quick:
         update_section("offline", text)
+    return 0
+
+
+def one_hour() -> int:
+    """One ``tiremu estimate`` of a one-hour candump log: its peak RSS, measured."""
+    log = make_logs(HOUR_FRAMES, (".log",))[".log"]
+    with tempfile.TemporaryDirectory() as tmp:
+        d = Path(tmp)
+        out = d / "est.parquet"
+        r = run([*estimate_cmd(log, _config(d), out), "--quiet"], ROOT)
+        rows = out.stat().st_size
+    met = "met" if r["rss_mb"] <= 1024 else "NOT met"
+    text = "\n".join(
+        [
+            "## Offline estimation of a one-hour log",
+            "",
+            "Command: `"
+            + nice_prefix()
+            + " ".join([".venv/bin/python bench/offline.py", *sys.argv[1:]])
+            + f"`; machine: {machine_line()}; load average {os.getloadavg()[0]:.1f} at the end. "
+            f"{HOUR_FRAMES:,} frames ({log.stat().st_size / 1e9:.2f} GB of candump) of the "
+            "4-wheel drive repeated, the four-wheel config, to Parquet; one run, a fresh process.",
+            "",
+            f"- Peak RSS **{r['rss_mb']:,.0f} MB** (goal at most 1 GB: {met}); "
+            f"{r['wall']:.0f} s wall, {r['cpu']:.0f} s CPU "
+            f"({HOUR_FRAMES / r['cpu']:,.0f} frames per CPU second); output {rows / 1e6:.0f} MB.",
+        ]
+    )
+    print(text)
+    update_section("offline-hour", text)
     return 0
 
 
