@@ -236,7 +236,7 @@ def test_the_ticks_before_the_loop_began_are_not_missed_ones(tmp_path):
 
 
 def test_a_stall_is_counted_as_missed_ticks_not_made_up_with_a_burst(tmp_path):
-    """The clock jumps 3.5 ticks during a tick (a stall): the next tick counts the slots it
+    """The clock jumps 10.5 ticks during a tick (a stall): the next tick counts the slots it
     passed as missed and takes the latest one; no slot is taken a tick or more late (a
     burst making them up would). The status line reports the longest tick's work since
     the line before it."""
@@ -262,12 +262,12 @@ def test_a_stall_is_counted_as_missed_ticks_not_made_up_with_a_burst(tmp_path):
     def tick(t_ns: int, missed: int = 0):  # type: ignore[no-untyped-def]
         taken.append((t_ns, missed))
         if len(taken) == 5:
-            jump[0] += 7 * tick_ns // 2
+            jump[0] += 21 * tick_ns // 2
         return original(t_ns, missed)
 
     service.core.tick = tick  # type: ignore[method-assign]
     service.run(duration_s=2.5)
-    assert taken[5][1] >= 2, taken[:8]  # the stall's slots counted as missed
+    assert taken[5][1] >= 9, taken[:8]  # the stall's slots counted as missed
     slot = service.start_ns + (taken[0][0] - service.start_ns) // tick_ns * tick_ns
     for k, (t_ns, missed) in enumerate(taken):
         if k:
@@ -275,10 +275,11 @@ def test_a_stall_is_counted_as_missed_ticks_not_made_up_with_a_burst(tmp_path):
         assert slot <= t_ns < slot + tick_ns, (k, (t_ns - slot) / tick_ns)
     assert service.core.missed_ticks == sum(m for _, m in taken)
     # the jump happened inside a tick of the first status line's second: that tick's work
-    # took 3.5 ticks; the next line covers only the ticks after it
+    # took 10.5 ticks (105 ms); the next line covers only the ticks after it (each under a
+    # millisecond of work here, unless the machine stalls the test for 100 ms)
     assert len(statuses) >= 2, statuses
     longest = [float(s.rsplit("longest tick ", 1)[1].split()[0]) for s in statuses]
-    assert longest[0] >= 3.5 * tick_ns / 1e6 > longest[1], statuses
+    assert longest[0] >= 10.5 * tick_ns / 1e6 > longest[1], statuses
 
 
 class QueuedBus:
