@@ -24,10 +24,10 @@ from tiremu.replay.estimate_table import (
     COLUMNS,
     Columns,
     add_log_arguments,
-    arrow_table,
     estimate_columns,
     is_recording,
     log_config,
+    write_parquet,
 )
 from tiremu.replay.io.frames import FrameArray
 from tiremu.replay.offline import OfflineResult, replay_recording
@@ -360,9 +360,7 @@ def _write(path: Path, columns: dict[str, dict[str, np.ndarray]]) -> None:
                         for row in zip(*lists, strict=True):
                             w.writerow(["" if v != v else v for v in row])  # NaN: empty
         elif path.suffix == ".parquet":
-            import pyarrow.parquet as pq
-
-            pq.write_table(arrow_table(columns), part)
+            write_parquet(columns, part)
         else:
             _write_mcap(part, columns)
         part.replace(path)

@@ -74,6 +74,27 @@ def arrow_table(columns: Columns) -> Any:
     return pa.concat_tables(tables) if tables else pa.table({})
 
 
+def write_parquet(columns: Columns, path: Path) -> None:
+    """:func:`arrow_table` written to ``path``, a wheel at a time: memory holds one wheel's
+    table beside the columns, not a copy of them all."""
+    import pyarrow.parquet as pq
+
+    if not columns:
+        pq.write_table(arrow_table(columns), path)
+        return
+    writer = None
+    try:
+        for wheel, cols in columns.items():
+            table = arrow_table({wheel: cols})
+            if writer is None:
+                writer = pq.ParquetWriter(path, table.schema)
+            writer.write_table(table)
+            del table
+    finally:
+        if writer is not None:
+            writer.close()
+
+
 def is_recording(log: Path) -> bool:
     """Whether ``log`` is a tiremu recording (an MCAP file with a start event early on)."""
     if log.suffix != ".mcap":
