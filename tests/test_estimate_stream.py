@@ -73,6 +73,25 @@ def test_segments_of_any_size_give_the_rows_of_one_run(drive, tmp_path, monkeypa
     assert len(calls) > 2 * 10 and calls.count(True) == 2  # CSV, Parquet: one start each
 
 
+def test_the_parquet_is_the_whole_table_written_a_wheel_at_a_time(drive, tmp_path):
+    """A row group per wheel, in the wheels' order, together the table of every wheel's
+    columns (estimate_table.arrow_table), so memory never holds all of it twice."""
+    from tiremu.daemon.config import load_config
+    from tiremu.replay.estimate_table import arrow_table, estimate_columns
+
+    d, config = drive
+    log = d / "log" / "drive.log"
+    written = _estimate_table(log, config, tmp_path / "e.parquet")
+    frames = ((f.t_s, f.channel, f.msg) for f in read_log(log))
+    result = offline.replay_log(frames, load_config(config))
+    assert written.equals(arrow_table(estimate_columns(result)))
+    meta = pq.ParquetFile(tmp_path / "e.parquet").metadata
+    groups = [meta.row_group(k) for k in range(meta.num_row_groups)]
+    assert [g.num_rows for g in groups] == [written.num_rows // 4] * 4
+    wheel = written.column_names.index("wheel")
+    assert [g.column(wheel).statistics.min for g in groups] == ["FL", "FR", "RL", "RR"]
+
+
 def _estimate_table(log: Path, config: Path, out: Path) -> pa.Table:
     _estimate(log, config, out)
     return pq.read_table(out)
