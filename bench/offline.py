@@ -251,7 +251,8 @@ def one_hour() -> int:
             + " ".join([".venv/bin/python bench/offline.py", *sys.argv[1:]])
             + f"`; machine: {machine_line()}; load average {os.getloadavg()[0]:.1f} at the end. "
             f"{HOUR_FRAMES:,} frames ({log.stat().st_size / 1e9:.2f} GB of candump) of the "
-            "4-wheel drive repeated, the four-wheel config, to Parquet; one run, a fresh process.",
+            "4-wheel drive repeated, the four-wheel config, to Parquet; one run, a fresh process. "
+            "Measured: it replaces the one-hour line extrapolated in the section above.",
             "",
             f"- Peak RSS **{r['rss_mb']:,.0f} MB** (goal at most 1 GB: {met}); "
             f"{r['wall']:.0f} s wall, {r['cpu']:.0f} s CPU "
