@@ -16,9 +16,9 @@ Memory: ``tiremu estimate`` reads the log in batches (replay.io.iter_log_arrays)
 frames never are in memory at once; what it keeps grows with the ticks (the rows it
 writes at the end). Its peak RSS on a quarter of the log and on the whole log gives the
 growth per frame; the one-hour figure (25M frames) is extrapolated from those two points.
-``--hour`` measures it instead: one ``tiremu estimate`` of a one-hour candump log (25M
-frames, about 1 GB, cached), its peak RSS against the 1 GB goal (the "offline-hour"
-section).
+A full run then measures it (``--hour``: only that): one ``tiremu estimate`` of a one-hour
+candump log (25M frames, about 1.2 GB, cached), its peak RSS against the 1 GB goal (the
+"offline-hour" section).
 """
 
 from __future__ import annotations
@@ -146,7 +146,7 @@ def main() -> int:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--baseline", type=Path, help="source tree of another commit")
     parser.add_argument("--baseline-frames", type=int, default=100_000)
-    parser.add_argument("--hour", action="store_true", help="measure a one-hour log's memory")
+    parser.add_argument("--hour", action="store_true", help="only the one-hour log's memory")
     args = parser.parse_args()
     if args.hour:
         return one_hour()
@@ -230,6 +230,7 @@ def main() -> int:
     _log(json.dumps(result))
     if not args.quick:
         update_section("offline", text)
+        return one_hour()
     return 0
 
 

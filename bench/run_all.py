@@ -36,7 +36,7 @@ BENCHMARKS: list[tuple[str, float, float]] = [
     ("bench/decode_compare.py", 480, 90),
     ("bench/replay.py", 180, 60),
     ("bench/daemon.py", 180, 60),
-    ("bench/offline.py", 1800, 90),  # tiremu estimate beside decode, 1M frames, 3 formats
+    ("bench/offline.py", 3600, 90),  # estimate beside decode, 1M frames; a one-hour log
     ("bench/startup.py", 240, 90),  # tiremu run: exec to READY=1
     ("bench/vm.py", 1000, 180),  # one QEMU/TCG boot (tests/vm); prints one line without it
     ("bench/batch.py", 900, 240),  # tiremu batch on a Dask LocalCluster, 1 and 2 workers
