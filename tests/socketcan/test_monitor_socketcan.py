@@ -191,8 +191,11 @@ def test_monitor_plain_lines_and_a_stopped_input(fed: Service, tmp_path: Path) -
         age = float(after[k][5][name]["age"])
         # the monitor read the last frame no earlier than the kernel received it
         assert wall >= last + timeout_s, (name, wall - last)
-        # the monitor's own view: overdue at most one interval before it said so
-        assert timeout_s <= age <= timeout_s + INTERVAL_S + 0.005, (name, age)
+        # the monitor's own view: overdue at most one of its intervals before it said so: the
+        # one since its line before, as its lines say (+ 0.1 s, their elapsed time's one
+        # decimal; + 5 ms, the age's rounding)
+        interval = elapsed - parsed[parsed.index(after[k]) - 1][2]
+        assert timeout_s <= age <= timeout_s + interval + 0.105, (name, age, interval)
         assert all(p[5][name]["state"] == "MISSING" for p in after[k:]), name
         print(
             f"\n[socketcan] monitor: {name} MISSING {wall - last:.2f} s after its last frame "
