@@ -36,15 +36,12 @@ class EstimateFields:
     lower_bound: bool
 
 
-_reserved_codes = functools.cache(reserved_codes)  # a field's codes, by its bits
-
-
 def _raw(value: Field, lsb: float, offset: float, top: int, bits: int, *, up: bool = False) -> int:
     """Physical value -> raw, saturated to 0..top; reserved codes from dbc.quality.reserved_codes.
 
     ``up``: rounded up, to at least 1 (a standard deviation is never understated, never 0).
     """
-    codes = _reserved_codes(bits)
+    codes = reserved_codes(bits)
     if value is Code.NOT_AVAILABLE:
         return codes.not_available
     if value is Code.ERROR:

@@ -6,6 +6,7 @@ These are the one list of codes: the DBC's ``VAL_`` tables are tested against th
 
 from __future__ import annotations
 
+import functools
 from enum import IntEnum
 from typing import NamedTuple
 
@@ -75,6 +76,7 @@ class ReservedCodes(NamedTuple):
     error: int
 
 
+@functools.cache  # called per encoded field: the codes of a length never change
 def reserved_codes(length: int) -> ReservedCodes:
     """Raw codes of an unsigned field of ``length`` bits: all ones = NA, all ones - 1 = error."""
     if length < 2:
