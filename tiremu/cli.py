@@ -110,7 +110,7 @@ def _parsers(
     )
     parser.add_argument("--version", action="version", version=f"tiremu {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    chosen = next((c for c in SUBCOMMANDS if c.name in argv[:1]), None)
+    chosen = _named(argv)
     chosen_parser = None
     for command in SUBCOMMANDS:
         p = sub.add_parser(command.name, help=command.help, description=command.help)
@@ -118,6 +118,11 @@ def _parsers(
             getattr(importlib.import_module(command.module), command.add_arguments)(p)
             chosen_parser = p
     return parser, chosen, chosen_parser
+
+
+def _named(argv: Sequence[str]) -> Subcommand | None:
+    """The subcommand ``argv`` starts with, if any."""
+    return next((c for c in SUBCOMMANDS if c.name in argv[:1]), None)
 
 
 def parse(argv: Sequence[str]) -> tuple[argparse.Namespace, Subcommand | None]:
@@ -147,7 +152,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``tiremu`` console script; returns the exit status
     (tiremu.common.exit_codes)."""
     args_list = list(sys.argv[1:] if argv is None else argv)
-    if any(c.name in args_list[:1] and c.python_can for c in SUBCOMMANDS):
+    named = _named(args_list)
+    if named is not None and named.python_can:
         import_can_without_asammdf()  # before the subcommand's module imports it
     args, chosen = parse(args_list)
     if chosen is None:
