@@ -14,11 +14,9 @@ imports included) with ``os.wait4`` for its CPU time and peak RSS, the tools alt
 
 Memory: ``tiremu estimate`` reads the log in batches (replay.io.iter_log_arrays), so the
 frames never are in memory at once; what it keeps grows with the ticks (the rows it
-writes at the end). Its peak RSS on a quarter of the log and on the whole log gives the
-growth per frame; the one-hour figure (25M frames) is extrapolated from those two points.
-A full run then measures it (``--hour``: only that): one ``tiremu estimate`` of a one-hour
-candump log (25M frames, about 1.2 GB, cached), its peak RSS against the 1 GB goal (the
-"offline-hour" section).
+writes at the end). A full run measures it (``--hour``: only that): one ``tiremu
+estimate`` of a one-hour candump log (25M frames, about 1.2 GB, cached), its peak RSS
+against the 1 GB goal (the "offline-hour" section).
 """
 
 from __future__ import annotations
@@ -159,8 +157,6 @@ def main() -> int:
         if args.quick:
             logs = {".log": logs[".log"]}
         runs = side_by_side(logs, config, d, rounds)
-        quarter = make_logs(frames // 4)[".log"]
-        small = run([*estimate_cmd(quarter, config, d / "q.parquet"), "--quiet", "--force"], ROOT)
         compared = None
         if args.baseline is not None:
             sub = make_logs(args.baseline_frames)[".log"]
@@ -194,25 +190,17 @@ def main() -> int:
             f"{_median(tools['decode'], 'cpu'):.1f} | {est / dec:.1f}x | {rss:.0f} |"
         )
         result[suffix] = {"estimate_s": est, "decode_s": dec, "rss_mb": rss}
-    full_rss = _median(runs[".log"]["estimate"], "rss_mb")
-    slope = (full_rss - small["rss_mb"]) / (frames - frames // 4)
-    hour = full_rss + slope * (HOUR_FRAMES - frames)
     lines += [
         "",
         f"- Goals: at least 1M input frames/s end to end on candump and BLF, wall time at most "
         f"2x decode to Parquet, peak memory at most 1 GB for a one-hour log ({HOUR_FRAMES:,} "
-        f"frames).",
-        f"- Memory: peak RSS {small['rss_mb']:.0f} MB on {frames // 4:,} frames and "
-        f"{full_rss:.0f} MB on {frames:,}: {slope * 1e6:.0f} MB per million frames (the "
-        f"per-tick rows kept for the output; the frames are streamed in batches). Extrapolated "
-        f"linearly to one hour: {hour:,.0f} MB.",
+        f"frames; measured in the next section).",
         "- Verdict in this run: "
         + "; ".join(
             f"{name} {'met' if ok else 'NOT met'}"
             for name, ok in (
                 ("1M frames/s", min(frames / r["estimate_s"] for r in _rows(result)) >= 1e6),
                 ("2x decode", max(r["estimate_s"] / r["decode_s"] for r in _rows(result)) <= 2),
-                ("1 GB for one hour", hour <= 1024),
             )
         )
         + " (candump and BLF).",
@@ -241,7 +229,7 @@ def one_hour() -> int:
         d = Path(tmp)
         out = d / "est.parquet"
         r = run([*estimate_cmd(log, _config(d), out), "--quiet"], ROOT)
-        rows = out.stat().st_size
+        out_bytes = out.stat().st_size
     met = "met" if r["rss_mb"] <= 1024 else "NOT met"
     text = "\n".join(
         [
@@ -252,12 +240,12 @@ def one_hour() -> int:
             + " ".join([".venv/bin/python bench/offline.py", *sys.argv[1:]])
             + f"`; machine: {machine_line()}; load average {os.getloadavg()[0]:.1f} at the end. "
             f"{HOUR_FRAMES:,} frames ({log.stat().st_size / 1e9:.2f} GB of candump) of the "
-            "4-wheel drive repeated, the four-wheel config, to Parquet; one run, a fresh process. "
-            "Measured: it replaces the one-hour line extrapolated in the section above.",
+            "4-wheel drive repeated, the four-wheel config, to Parquet; one run, a fresh process.",
             "",
             f"- Peak RSS **{r['rss_mb']:,.0f} MB** (goal at most 1 GB: {met}); "
             f"{r['wall']:.0f} s wall, {r['cpu']:.0f} s CPU "
-            f"({HOUR_FRAMES / r['cpu']:,.0f} frames per CPU second); output {rows / 1e6:.0f} MB.",
+            f"({HOUR_FRAMES / r['cpu']:,.0f} frames per CPU second); "
+            f"output {out_bytes / 1e6:.0f} MB.",
         ]
     )
     print(text)
