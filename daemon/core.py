@@ -320,8 +320,9 @@ class Core:
         status_in: list[_StatusInputs] = []
         inputs_at: list[dict[str, dict[str, float | None]] | None] = []
         planned = self._filtered if rows is not None and n > 1 else []
+        planned_rows = np.asarray(rows, dtype=np.int64) if planned else None
         for state in planned:  # the transient tests may run ahead over the run's ticks
-            state.plan(np.asarray(rows, dtype=np.int64))
+            state.plan(planned_rows)
         try:
             for k, t_ns in enumerate(times):
                 if rows is not None:

@@ -77,7 +77,8 @@ class LoopStats:
     sent: int = 0
     send_failures: int = 0
     longest_tick_ns: int = 0
-    """The longest tick's work: from taking its events to its last frame sent."""
+    """The longest tick's work: from taking its events to its last frame sent and the
+    recorder followed."""
     tick_late_ns: list[int] = field(default_factory=list)
 
 

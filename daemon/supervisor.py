@@ -177,16 +177,16 @@ class BusSupervisor:
                 log.debug("bus %s: shutdown failed: %s", self.config.name, err)
             self._put_event("closed", error=why)
 
-    def _put(self, make: Callable[[int, int], Event]) -> None:
+    def _put(self, make: Callable[[], Event]) -> None:
         """Queue an event, under the lock the service loop holds while it reads its tick time
         and takes the queue: a tick takes exactly the events queued before it. A batch being
         gathered when the tick comes (at most ``MAX_BATCH`` frames read without waiting) goes
-        to the next tick. ``make(read_ns, wall_ns)`` builds the event from the instant it is
-        queued, on both clocks. A full queue makes the reader wait (bounded memory)."""
+        to the next tick. ``make()`` builds the event under the lock (a bus event reads its
+        instant there). A full queue makes the reader wait (bounded memory)."""
         while not self._stop.is_set():
             with self.stamp_lock:
                 try:
-                    self.events.put_nowait(make(self.clock(), self.wall_clock()))
+                    self.events.put_nowait(make())
                     return
                 except queue.Full:
                     pass
@@ -194,10 +194,10 @@ class BusSupervisor:
 
     def _put_event(self, kind: str, error: str = "") -> None:
         name = self.config.name
-        self._put(lambda read_ns, wall_ns: BusEvent(kind, read_ns, name, wall_ns, error))
+        self._put(lambda: BusEvent(kind, self.clock(), name, self.wall_clock(), error))
 
     def _put_frames(self, frames: Frames) -> None:
-        self._put(lambda _read_ns, _wall_ns: frames)
+        self._put(lambda: frames)
 
     def _read(self, msg: Any, batch: Frames) -> None:
         """Add a frame just read to ``batch``, stamped with its kernel receive instant."""
