@@ -464,6 +464,13 @@ def suite(pytest_args: list[str]) -> int:
     return status
 
 
+def _kept_through_tmpfs() -> str:
+    """` tiremu.keep=ROOT` when the checkout lies under /tmp or /var/tmp, which the systemd
+    guest covers with a tmpfs (tests/vm/init_systemd keeps ROOT visible through it)."""
+    under = any(ROOT.is_relative_to(d) for d in (Path("/tmp"), Path("/var/tmp")))
+    return f" tiremu.keep={ROOT}" if under else ""
+
+
 def systemd(pytest_args: list[str]) -> int:
     """tests/vm/test_systemd_guest.py in a VM that boots systemd (``make test-systemd``).
 
@@ -513,7 +520,11 @@ def systemd(pytest_args: list[str]) -> int:
     # under TCG on a busy host one run took more than 25 min (the suite's default timeout)
     timeout_s = float(os.environ.get("TIREMU_VM_TIMEOUT", "3600"))
     status, out = run_vm(
-        script, timeout_s=timeout_s, out=out, systemd=True, cmdline=f"tiremu.udev={udev}"
+        script,
+        timeout_s=timeout_s,
+        out=out,
+        systemd=True,
+        cmdline=f"tiremu.udev={udev}{_kept_through_tmpfs()}",
     )
     if junit.is_file():
         shutil.copy(junit, SYSTEMD_JUNIT)
