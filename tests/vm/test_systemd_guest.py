@@ -38,6 +38,7 @@ import itertools
 import json
 import os
 import re
+import shlex
 import signal
 import statistics
 import subprocess
@@ -620,7 +621,10 @@ def test_stop_leaves_a_finished_recording_for_operators(feeder: h.Feeder) -> Non
     owned = sh(f"find {UPPER} -user tiremu").stdout.split()
     outside = [p for p in owned if not p.startswith(f"{UPPER}{STATE}")]
     assert not outside, outside
-    assert not sh("find /tmp /var/tmp -name '*.mcap'").stdout.split()
+    # (the checkout under test, when it lies under /tmp: tiremu.keep=, tests/vm/init_systemd)
+    keep = re.search(r"tiremu\.keep=(\S+)", Path("/proc/cmdline").read_text())
+    prune = f"-path {shlex.quote(keep[1])} -prune -o " if keep else ""
+    assert not sh(f"find /tmp /var/tmp {prune}-name '*.mcap' -print").stdout.split()
     checked(
         f"systemctl stop in {took:.1f} s (limit {timeout_s:.0f} s), Result=success; "
         f"{last.name}: finished MCAP, {summary.statistics.message_count} messages, 0640 in a "
