@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from tiremu.common import arrow
 from tiremu.common.exit_codes import UsageError
 from tiremu.daemon import mcap_format as fmt
 from tiremu.replay.decode import Decoder, DecodeResult, MessageTable
@@ -132,38 +133,21 @@ def _arrow_table(c: dict[str, Any], mono: bool = False) -> Any:
     ``mono``: with ``t_mono_ns`` (null in rows without one)."""
     import pyarrow as pa
 
-    def dictionary(codes: Any, names: list[str], mask: Any = None) -> Any:
-        return pa.DictionaryArray.from_arrays(
-            pa.array(codes, mask=mask), pa.array(names or [""], pa.string())
-        )
-
-    columns = {"t": pa.array(c["t"])}
+    columns = {"t": arrow.array(c["t"])}
     if mono:
         n = c["t"].shape[0]
         columns["t_mono_ns"] = (
-            pa.nulls(n, pa.int64()) if c["t_mono"] is None else pa.array(c["t_mono"])
+            pa.nulls(n, pa.int64()) if c["t_mono"] is None else arrow.array(c["t_mono"])
         )
     columns |= {
-        "channel": dictionary(c["channel"], c["channels"]),
-        "message": dictionary(c["message"], c["messages"]),
-        "signal": dictionary(c["signal"], c["signals"]),
-        "value": _values(c["value"], c["null"]),
+        "channel": arrow.dictionary(c["channel"], c["channels"]),
+        "message": arrow.dictionary(c["message"], c["messages"]),
+        "signal": arrow.dictionary(c["signal"], c["signals"]),
+        "value": arrow.array(c["value"], c["null"]),
     }
     if c["label"] is not None:
-        columns["label"] = dictionary(c["label"], c["labels"], c["label"] < 0)
+        columns["label"] = arrow.dictionary(c["label"], c["labels"], c["label"] < 0)
     return pa.table(columns)
-
-
-def _values(values: NDArray[np.float64], null: NDArray[np.bool_] | None) -> Any:
-    """A float64 Arrow array, null where ``null`` (its validity bitmap packed directly:
-    a third of ``pa.array(..., mask=...)``'s time)."""
-    import pyarrow as pa
-
-    if null is None:
-        return pa.array(values)
-    valid = np.packbits(~null, bitorder="little")
-    buffers = [pa.py_buffer(valid), pa.py_buffer(np.ascontiguousarray(values))]
-    return pa.Array.from_buffers(pa.float64(), values.shape[0], buffers, int(null.sum()))
 
 
 class _ParquetSink(_Sink):

@@ -31,6 +31,7 @@ from typing import Any, Final
 import numpy as np
 from numpy.typing import NDArray
 
+from tiremu.common import arrow
 from tiremu.dbc.signals import SignalSpec
 from tiremu.replay.decode import Decoder, DecodeResult, MessageTable
 
@@ -143,12 +144,6 @@ def long_signals_metadata(decoder: Decoder) -> dict[str, str]:
     }
 
 
-def _number_column(values: NDArray[np.float64], missing: NDArray[np.bool_] | None) -> Any:
-    import pyarrow as pa
-
-    return pa.array(values, mask=missing)
-
-
 def _missing(table: MessageTable, name: str) -> NDArray[np.bool_] | None:
     """Rows of ``table`` without a number for ``name`` (unselected, or a reserved code)."""
     present = table.present.get(name)
@@ -169,9 +164,7 @@ def _label_column(table: MessageTable, name: str) -> Any:
     present = table.present.get(name)
     if present is not None:
         missing |= ~present
-    return pa.DictionaryArray.from_arrays(
-        pa.array(codes, mask=missing), pa.array(list(texts) or [""], pa.string())
-    ).cast(pa.string())
+    return arrow.dictionary(codes, list(texts), missing).cast(pa.string())
 
 
 class PerMessageSink:
@@ -203,7 +196,7 @@ class PerMessageSink:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        channels = np.array(result.channels or ("",), dtype=object)
+        channels = list(result.channels)
         for table in result.tables:
             schema = self._schema(table)
             writer = self.writers.get(table.name)
@@ -213,13 +206,15 @@ class PerMessageSink:
                     schema,
                     compression=self.options.compression,
                 )
-            arrays = [pa.array(table.t)]
+            arrays = [arrow.array(table.t)]
             if self.options.mono:
                 mono = table.t_mono
-                arrays.append(pa.nulls(len(table), pa.int64()) if mono is None else pa.array(mono))
-            arrays.append(pa.array(channels[table.channel], pa.string()))
+                arrays.append(
+                    pa.nulls(len(table), pa.int64()) if mono is None else arrow.array(mono)
+                )
+            arrays.append(arrow.dictionary(table.channel, channels).cast(pa.string()))
             for name, values in table.columns.items():
-                arrays.append(_number_column(values, _missing(table, name)))
+                arrays.append(arrow.array(values, _missing(table, name)))
                 if self.options.choices and self.columns[(table.name, name)].spec.choices:
                     arrays.append(_label_column(table, name))
             writer.write_table(pa.Table.from_arrays(arrays, schema=schema))
@@ -321,7 +316,7 @@ class WideSink:
         import pyarrow as pa
 
         table = pa.Table.from_arrays(
-            [pa.array(a, mask=m) for a, m in zip(arrays, masks, strict=True)], schema=self.schema
+            [arrow.array(a, m) for a, m in zip(arrays, masks, strict=True)], schema=self.schema
         )
         if self.csv:
             import pyarrow.csv as pacsv

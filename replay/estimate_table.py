@@ -19,6 +19,7 @@ from typing import Any, Final
 
 import numpy as np
 
+from tiremu.common import arrow
 from tiremu.daemon.config import DEFAULT_CONFIG, ServiceConfig, load_config
 from tiremu.daemon.mcap_format import VALUE_FIELDS
 from tiremu.replay.offline import NS, OfflineResult
@@ -67,8 +68,9 @@ def arrow_table(columns: Columns) -> Any:
 
     def column(name: str, values: np.ndarray) -> Any:
         if name in VALUE_FIELDS:
-            return pa.array(values.astype(np.float64), mask=np.isnan(values.astype(np.float64)))
-        return pa.array(values)
+            floats = values.astype(np.float64)
+            return arrow.array(floats, np.isnan(floats))
+        return arrow.array(values)
 
     tables = [pa.table({c: column(c, cols[c]) for c in COLUMNS}) for cols in columns.values()]
     return pa.concat_tables(tables) if tables else pa.table({})

@@ -36,20 +36,29 @@ def test_commands_import_no_mf4_stack() -> None:
     assert _python(code) == ["[]", "asammdf ok"]
 
 
-def test_the_tiremu_command_imports_no_asammdf_for_a_candump_log(tmp_path: Path) -> None:
-    """`tiremu decode` of a candump log, in-process as the console script runs it (pandas
-    may come in: pyarrow imports it, where installed, at its first ``pa.array``)."""
+@pytest.mark.parametrize("command", ["decode", "estimate"])
+def test_the_tiremu_command_imports_no_asammdf_or_pandas_writing_parquet(
+    tmp_path: Path, command: str
+) -> None:
+    """`tiremu decode` and `tiremu estimate` of a candump log to Parquet, in-process as the
+    console script runs it: neither asammdf nor pandas is imported (pyarrow's ``pa.array``
+    would import pandas; the columns are built from their buffers, tiremu/common/arrow.py)."""
     pytest.importorskip("asammdf")
+    pytest.importorskip("pandas")
     log = tmp_path / "x.log"
     log.write_text("(1700000000.000000) can0 100#0011223344556677\n")
+    out = str(tmp_path / "x.parquet")
+    args = ["decode", str(log), "--dbc", str(DBC)] if command == "decode" else [command, str(log)]
     code = (
         "import sys\n"
         "from tiremu.cli import main\n"
-        f"rc = main(['decode', {str(log)!r}, '--dbc', {str(DBC)!r}, '-o', "
-        f"{str(tmp_path / 'x.csv')!r}, '-q'])\n"
-        "print(rc, 'asammdf' in sys.modules)\n"
+        f"rc = main({[*args, '-o', out, '-q']!r})\n"
+        "print(rc, sorted(m for m in ('asammdf', 'pandas') if m in sys.modules))\n"
     )
-    assert _python(code)[-1] == "0 False"
+    assert _python(code)[-1] == "0 []"
+    import pyarrow.parquet as pq
+
+    assert pq.read_table(out).num_rows > 0
 
 
 def test_mf4_is_read_after_can_was_imported_without_asammdf(tmp_path: Path) -> None:
