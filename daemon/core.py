@@ -78,6 +78,7 @@ class OutFrame:
     kind: str  # "estimate" or "status"
     wheel: str | None = None
     fields: EstimateFields | None = None  # what an estimate frame carries, for recordings
+    gate: Gate | None = None  # the wheel's first failing gate at the tick, for recordings
 
 
 class BatchError(Exception):
@@ -441,7 +442,8 @@ class Core:
                 log.exception("wheel %s: encoding failed at t=%d ns", wheel.config.position, t_ns)
                 fields = wheel.error_fields()
                 data = encode_estimate(fields, self.counters.get(fid, 0), wheel.config.data_id)
-            out.append(OutFrame(fid, data, "estimate", wheel.config.position, fields))
+            position = wheel.config.position
+            out.append(OutFrame(fid, data, "estimate", position, fields, wheel.report.gate))
         if t_ns >= self._next_status_ns:
             cycle = round(self.config.status_cycle_s * NS)
             self._next_status_ns += cycle

@@ -42,9 +42,9 @@ import can
 from tiremu.common.version import __version__
 from tiremu.daemon.frames import Code, EstimateFields
 from tiremu.dbc import WHEELS
-from tiremu.dbc.quality import Quality, RecordingState
+from tiremu.dbc.quality import Gate, Quality, RecordingState
 
-SCHEMA_VERSION: Final = 3
+SCHEMA_VERSION: Final = 4
 FORMAT_VERSION: Final = f"tiremu-mcap/{SCHEMA_VERSION}"
 MESSAGE_ENCODING: Final = "json"
 SCHEMA_ENCODING: Final = "jsonschema"
@@ -158,6 +158,19 @@ ESTIMATE_SCHEMA: Final[dict[str, Any]] = {
         "age": {**_OPT_NUMBER, "description": "age of the information in mu, s"},
         "slip_angle": {**_OPT_NUMBER, "description": "filtered slip angle, deg (ISO 8855)"},
         "lower_bound": {"type": "boolean", "description": "mu came from full sliding"},
+        "gate": {
+            "type": "string",
+            "enum": [g.name for g in Gate],
+            "description": "the tick's first failing gate (NONE: every gate passed)",
+        },
+        "inputs": {
+            "type": "object",
+            "description": (
+                "tiremu estimate --inputs: the filtered inputs of the tick, internal axes "
+                "after the axis map (docs/input-chain.md); null where an input had none"
+            ),
+            "additionalProperties": _OPT_NUMBER,
+        },
         "codes": {
             "type": "object",
             "description": "the reserved code of each null value field",
@@ -523,7 +536,7 @@ def _value(v: object) -> tuple[float | None, str | None]:
 
 
 def estimate_json(wheel: str, t_mono_ns: int, fields: Mapping[str, Any]) -> bytes:
-    """The ``tiremu.Estimate`` JSON (schema version 2) of an estimate record.
+    """The ``tiremu.Estimate`` JSON (schema version 4) of an estimate record.
 
     The quality may be given as enum, code or name; a value field as a number, or as a
     reserved code (``Code``, its name) or a non-finite float, which become null with the

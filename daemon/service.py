@@ -261,6 +261,8 @@ class Service:
                 )
             if frame.fields is not None and frame.wheel is not None:
                 record = fmt.estimate_record(frame.fields)
+                if frame.gate is not None:
+                    record["gate"] = frame.gate.name
                 self.recorder.estimate(frame.wheel, t_tick, wall, record)
 
     def _follow_recorder(self, t_ns: int) -> None:

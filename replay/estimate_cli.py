@@ -21,9 +21,10 @@ from tiremu.replay import truth as truth_io
 from tiremu.replay import unmatched
 from tiremu.replay.accuracy import band_errors
 from tiremu.replay.estimate_table import (
-    COLUMNS,
+    INPUT_COLUMNS,
     Columns,
     add_log_arguments,
+    column_names,
     estimate_columns,
     is_recording,
     log_config,
@@ -53,6 +54,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="estimates per tick and wheel: .csv, .parquet or .mcap",
     )
     add_force_argument(parser)
+    parser.add_argument(
+        "--inputs",
+        action="store_true",
+        help="also the filtered inputs of each tick, internal axes after the axis map: "
+        + ", ".join(INPUT_COLUMNS.values())
+        + " (empty or null where an input had no value; MCAP: an inputs object)",
+    )
     parser.add_argument("--plot", type=Path, metavar="PNG", help="figure against time and slip")
     parser.add_argument(
         "--truth", type=Path, help="ground-truth CSV (default: LOG's .truth.csv or /truth topics)"
@@ -88,10 +96,10 @@ def run(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory() as tmp, Progress(enabled=not args.quiet) as progress:
         result, columns, config, error = _run_core(
             log, args.config, Path(tmp), args.tolerant, truth, seen, progress, notes,
-            keep_inputs=args.compare_model is not None,
+            keep_inputs=args.compare_model is not None, input_columns=args.inputs,
         )  # fmt: skip
         progress.phase("writing")
-        _write(args.output, columns)
+        _write(args.output, columns, column_names(args.inputs))
     for note in notes:
         print(note, file=sys.stderr)
     if args.truth is not None:
@@ -160,20 +168,24 @@ def _run_core(
     notes: list[str],
     *,
     keep_inputs: bool = False,
+    input_columns: bool = False,
 ) -> tuple[OfflineResult, Columns, ServiceConfig, str | None]:
     """Run the core; a damaged log gives the result up to the damage and the error line.
 
     Returns the run's counts (its rows, and its inputs unless ``keep_inputs``, left out:
     they are the columns), the estimate columns (:func:`estimate_table.estimate_columns`;
     a recording's ticks on its wall clock, any other log's times are wall time already),
-    the config and the error. ``seen`` gets a log's frames by (bus, ID, extended), as the
-    core takes them; ``notes`` the lines to print after the progress display. A log runs
-    in segments (:data:`SEGMENT_FRAMES`): memory grows with the compact columns only. A
-    recording is read record by record, none kept, but its one replay_recording call
-    keeps its rows until the end."""
+    the config and the error. ``input_columns``: the columns hold the filtered inputs.
+    ``seen`` gets a log's frames by (bus, ID, extended), as the core takes them; ``notes``
+    the lines to print after the progress display. A log runs in segments
+    (:data:`SEGMENT_FRAMES`): memory grows with the compact columns only. A recording is
+    read record by record, none kept, but its one replay_recording call keeps its rows
+    until the end."""
     config = _config(config_path, log, tmp)
     if is_recording(log):
-        result, columns, error = _run_recording(log, config, tolerant, truth, progress, keep_inputs)
+        result, columns, error = _run_recording(
+            log, config, tolerant, truth, progress, _Rows(keep_inputs, input_columns)
+        )
         return result, columns, config, error
     from tiremu.replay.io import LogError, iter_log_arrays
     from tiremu.replay.offline import finish, replay_arrays
@@ -197,7 +209,7 @@ def _run_core(
         except LogError as err:
             failed.append(str(err))
 
-    rows = _Rows(keep_inputs)
+    rows = _Rows(keep_inputs, input_columns)
     state = None
     for segment in _segments(parts(), SEGMENT_FRAMES):  # each from the last one's state
         result, state = replay_arrays(segment, config, state)
@@ -222,10 +234,10 @@ def _run_recording(
     tolerant: bool,
     truth: truth_io.Truth,
     progress: Progress,
-    keep_inputs: bool,
+    out: _Rows,
 ) -> tuple[OfflineResult, Columns, str | None]:
     """A tiremu recording replayed in one pass over its records (none kept but the
-    ticks' and events' for the wall clock); damage ends the records."""
+    ticks' and events' for the wall clock) into ``out``; damage ends the records."""
     from tiremu.daemon import mcap_format as fmt
     from tiremu.replay.mcap_reader import RecordingError, read_records
 
@@ -246,7 +258,6 @@ def _run_recording(
     progress.phase("estimating", unit="records")
     result = replay_recording(progress.count(records()), config)
     truth.update(rows.truth())
-    out = _Rows(keep_inputs)
     out.add(result, WallClock.from_records(timed))
     out.result.sent, out.result.recorded_tx = result.sent, result.recorded_tx
     return out.result, out.columns(), failed[0] if failed else None
@@ -269,11 +280,14 @@ def _segments(parts: Iterable[FrameArray], frames: int) -> Iterator[list[FrameAr
 
 class _Rows:
     """The output of consecutive runs of the core: their counts in one OfflineResult
-    (without rows and sent frames) and their rows as compact columns per wheel."""
+    (without rows and sent frames) and their rows as compact columns per wheel
+    (``input_columns``: with the filtered inputs; ``keep_inputs``: the result keeps them
+    as the core gave them, too)."""
 
-    def __init__(self, keep_inputs: bool) -> None:
+    def __init__(self, keep_inputs: bool, input_columns: bool = False) -> None:
         self.result = OfflineResult()
         self.keep_inputs = keep_inputs
+        self.input_columns = input_columns
         self.parts: dict[str, list[dict[str, np.ndarray]]] = {}
         self.names: dict[str, str] = {}  # one str object per distinct text
 
@@ -288,7 +302,7 @@ class _Rows:
         total.dropped_records += result.dropped_records
         if self.keep_inputs:
             total.inputs.extend(result.inputs)
-        for wheel, cols in estimate_columns(result, clock).items():
+        for wheel, cols in estimate_columns(result, clock, self.input_columns).items():
             compact = {c: self._compact(v) for c, v in cols.items()}
             self.parts.setdefault(wheel, []).append(compact)
 
@@ -304,7 +318,7 @@ class _Rows:
         out: Columns = {}
         for wheel in list(self.parts):
             parts = self.parts.pop(wheel)
-            out[wheel] = {c: np.concatenate([p[c] for p in parts]) for c in COLUMNS}
+            out[wheel] = {c: np.concatenate([p[c] for p in parts]) for c in parts[0]}
         return out
 
 
@@ -345,18 +359,19 @@ def _truth_from_mcap(log: Path) -> tuple[truth_io.Truth, str | None]:
 _CSV_ROWS: Final = 1 << 16  # rows converted to Python values at a time
 
 
-def _write(path: Path, columns: dict[str, dict[str, np.ndarray]]) -> None:
-    """Write ``path`` through ``PATH.part``, renamed when complete; a failed write (a full
-    disk) removes the ``.part`` file and is one line, exit status FAILED."""
+def _write(path: Path, columns: Columns, names: tuple[str, ...]) -> None:
+    """Write the ``names`` columns to ``path`` through ``PATH.part``, renamed when
+    complete; a failed write (a full disk) removes the ``.part`` file and is one line,
+    exit status FAILED."""
     part = path.with_name(path.name + ".part")
     try:
         if path.suffix == ".csv":
             with part.open("w", newline="") as f:
                 w = csv.writer(f, lineterminator="\n")
-                w.writerow(COLUMNS)
+                w.writerow(names)
                 for cols in columns.values():
                     for k in range(0, cols["t_s"].size, _CSV_ROWS):  # bounded lists
-                        lists = [cols[c][k : k + _CSV_ROWS].tolist() for c in COLUMNS]
+                        lists = [cols[c][k : k + _CSV_ROWS].tolist() for c in names]
                         for row in zip(*lists, strict=True):
                             w.writerow(["" if v != v else v for v in row])  # NaN: empty
         elif path.suffix == ".parquet":
@@ -369,7 +384,9 @@ def _write(path: Path, columns: dict[str, dict[str, np.ndarray]]) -> None:
         raise CommandError(f"{path}: {err.strerror or err}") from None
 
 
-def _write_mcap(path: Path, columns: dict[str, dict[str, np.ndarray]]) -> None:
+def _write_mcap(path: Path, columns: Columns) -> None:
+    """The ``tiremu.Estimate`` records of the columns, a topic per wheel; the gate and, if
+    the columns have them, the filtered inputs (an ``inputs`` object) included."""
     from tiremu.daemon import mcap_format as fmt
     from tiremu.daemon.mcap_writer import McapWriter
 
@@ -379,15 +396,15 @@ def _write_mcap(path: Path, columns: dict[str, dict[str, np.ndarray]]) -> None:
         for wheel, cols in columns.items():
             topic = fmt.estimate_topic(wheel)
             writer.channel(topic)  # also for a wheel without rows
+            inputs = [c for c in INPUT_COLUMNS.values() if c in cols]
             for i in range(cols["t_s"].size):
                 seq += 1
                 t = round(float(cols["t_s"][i]) * 1e9)
                 codes = dict(c.split("=") for c in str(cols["codes"][i]).split(";") if c)
-                fields = {
-                    c: codes.get(c, _plain(cols[c][i]))
-                    for c in COLUMNS
-                    if c not in ("t_s", "t_mono_ns", "wheel", "gate", "codes")
-                }
+                fields = {c: codes.get(c, _plain(cols[c][i])) for c in _RECORD_FIELDS}
+                if inputs:
+                    values = {c: float(cols[c][i]) for c in inputs}
+                    fields["inputs"] = {c: v if v == v else None for c, v in values.items()}
                 writer.message(
                     topic,
                     log_time=t,
@@ -395,6 +412,9 @@ def _write_mcap(path: Path, columns: dict[str, dict[str, np.ndarray]]) -> None:
                     data=fmt.estimate_json(wheel, int(cols["t_mono_ns"][i]), fields),
                 )
         writer.finish()
+
+
+_RECORD_FIELDS: Final = ("mu", "quality", "mu_std", "age", "slip_angle", "lower_bound", "gate")
 
 
 def _plain(v: Any) -> Any:

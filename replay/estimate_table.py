@@ -29,17 +29,38 @@ COLUMNS: Final = (
     "t_s", "t_mono_ns", "wheel", "mu", "quality", "mu_std", "age", "slip_angle",
     "lower_bound", "gate", "codes",
 )  # fmt: skip
+# ``--inputs``: the filtered inputs each tick used, internal axes after the axis map
+# (docs/input-chain.md): role -> column; NaN (null) where the input had no value
+INPUT_COLUMNS: Final = {
+    "fx": "in_fx_N", "fy": "in_fy_N", "fz": "in_fz_N", "mz": "in_mz_Nm",
+    "alpha": "in_alpha_deg", "speed": "in_speed_mps", "pressure": "in_pressure_bar",
+}  # fmt: skip
 Columns = dict[str, dict[str, np.ndarray]]  # wheel -> column -> values
 
 
-def estimate_columns(result: OfflineResult, clock: WallClock | None = None) -> Columns:
+def column_names(inputs: bool = False) -> tuple[str, ...]:
+    """The output columns, in order; ``inputs``: with the filtered inputs."""
+    return COLUMNS + tuple(INPUT_COLUMNS.values()) if inputs else COLUMNS
+
+
+def estimate_columns(
+    result: OfflineResult, clock: WallClock | None = None, inputs: bool = False
+) -> Columns:
     """Per wheel: arrays of every output column (NaN where a field has a reserved code).
 
     ``clock``: a recording's wall clock; None: the ticks' times are the log's own, wall
-    time already."""
+    time already. ``inputs``: also the filtered inputs of each row's tick and wheel
+    (``result.inputs``, :data:`INPUT_COLUMNS`)."""
+    names = column_names(inputs)
     per: dict[str, dict[str, list[Any]]] = {}
+    at_tick = dict(result.inputs) if inputs else {}
     for row in result.rows:
-        cols = per.setdefault(row.wheel, {c: [] for c in COLUMNS if c != "t_s"})
+        cols = per.setdefault(row.wheel, {c: [] for c in names if c != "t_s"})
+        if inputs:
+            filtered = at_tick.get(row.t_ns, {}).get(row.wheel, {})
+            for role, name in INPUT_COLUMNS.items():
+                value = filtered.get(role)
+                cols[name].append(np.nan if value is None else value)
         cols["t_mono_ns"].append(row.t_ns)
         cols["wheel"].append(row.wheel)
         cols["gate"].append(row.gate)
@@ -57,22 +78,22 @@ def estimate_columns(result: OfflineResult, clock: WallClock | None = None) -> C
         wall = mono if clock is None else clock.wall_ns(mono)
         arrays["t_mono_ns"] = mono
         out[wheel] = {"t_s": wall / NS, **arrays}
-        out[wheel] = {c: out[wheel][c] for c in COLUMNS}
+        out[wheel] = {c: out[wheel][c] for c in names}
     return out
 
 
 def arrow_table(columns: Columns) -> Any:
     """The Parquet table ``tiremu estimate -o X.parquet`` writes (a ``pyarrow.Table``):
-    the value fields' NaN (a reserved code) are nulls."""
+    NaN in a value field (a reserved code) or an input (none) is a null."""
     import pyarrow as pa
 
     def column(name: str, values: np.ndarray) -> Any:
-        if name in VALUE_FIELDS:
+        if name in VALUE_FIELDS or name in INPUT_COLUMNS.values():
             floats = values.astype(np.float64)
             return arrow.array(floats, np.isnan(floats))
         return arrow.array(values)
 
-    tables = [pa.table({c: column(c, cols[c]) for c in COLUMNS}) for cols in columns.values()]
+    tables = [pa.table({c: column(c, v) for c, v in cols.items()}) for cols in columns.values()]
     return pa.concat_tables(tables) if tables else pa.table({})
 
 

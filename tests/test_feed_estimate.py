@@ -494,3 +494,43 @@ def test_decode_reads_stdin_and_writes_csv_to_stdout(tmp_path):
     r = subprocess.run(args, input=bad, capture_output=True, timeout=120, cwd=ROOT)
     last = r.stderr.decode().strip().splitlines()[-1]
     assert r.returncode == 1 and last.startswith("tiremu decode: error: <stdin>: ")
+
+
+def test_estimate_inputs_are_the_filtered_inputs_of_each_rows_tick(tmp_path):
+    """``--inputs``: each row gets the filtered inputs of its tick and wheel. The estimate
+    frame's slip angle is the filtered slip angle (0.02 deg steps), so the input column
+    lines up with it row by row; a timed-out input is empty (null). The three formats
+    hold the same values, and the MCAP records carry the gate."""
+    import json
+
+    import pyarrow.parquet as pq
+    from mcap.reader import make_reader
+
+    from tiremu.replay.estimate_table import COLUMNS, INPUT_COLUMNS
+
+    outs = {s: tmp_path / f"est{s}" for s in (".csv", ".parquet", ".mcap")}
+    for out in outs.values():
+        assert main(["estimate", str(GOLDEN), "-o", str(out), "--inputs", "-q"]) == 0
+    with outs[".csv"].open() as f:
+        assert next(csv.reader(f)) == [*COLUMNS, *INPUT_COLUMNS.values()]
+    rows = _read_csv(outs[".csv"])
+    with_slip = [r for r in rows if r["slip_angle"]]
+    assert len(with_slip) > 100
+    for r in with_slip:
+        assert abs(float(r["slip_angle"]) - float(r["in_alpha_deg"])) <= 0.0101, r
+    timed_out = [r for r in rows if r["quality"] == "HELD_INPUT_TIMEOUT"]
+    assert timed_out and all(any(r[c] == "" for c in INPUT_COLUMNS.values()) for r in timed_out)
+    assert all(float(r["in_fz_N"]) > 0 for r in rows if r["quality"] == "VALID")
+
+    def number(text: str) -> float | None:
+        return float(text) if text else None
+
+    table = pq.read_table(outs[".parquet"]).to_pydict()
+    with outs[".mcap"].open("rb") as f:
+        records = [json.loads(m.data) for _, _, m in make_reader(f).iter_messages()]
+    assert len(records) == len(rows) == len(table["wheel"])
+    for c in INPUT_COLUMNS.values():
+        expected = [number(r[c]) for r in rows]
+        assert table[c] == expected
+        assert [d["inputs"][c] for d in records] == expected
+    assert [d["gate"] for d in records] == [r["gate"] for r in rows]

@@ -24,7 +24,7 @@ from tiremu.daemon.notify import Notifier
 from tiremu.daemon.recording import Recorder
 from tiremu.daemon.service import Service
 from tiremu.dbc import WHEELS
-from tiremu.dbc.quality import Quality
+from tiremu.dbc.quality import Gate, Quality
 from tiremu.replay.foxglove_live import FoxgloveLive, parse_address
 from tiremu.replay.io import read_log
 from tiremu.replay.mcap_reader import metadata, read_records
@@ -78,9 +78,9 @@ def recording(tmp_path_factory):
     return config, segment
 
 
-def test_the_recording_has_schema_version_3_and_plottable_estimates(recording):
+def test_the_recording_has_schema_version_4_and_plottable_estimates(recording):
     _, segment = recording
-    assert metadata(segment)["tiremu"]["schema_version"] == str(fmt.SCHEMA_VERSION) == "3"
+    assert metadata(segment)["tiremu"]["schema_version"] == str(fmt.SCHEMA_VERSION) == "4"
     estimates = [r.data for r in read_records(segment) if r.topic.startswith("/tiremu/est")]
     assert estimates
     for e in estimates:
@@ -88,6 +88,9 @@ def test_the_recording_has_schema_version_3_and_plottable_estimates(recording):
             assert e[key] is None or isinstance(e[key], float)
         assert e["quality_code"] == int(Quality[e["quality"]])
         assert e["available"] is (e["mu"] is not None)
+        assert e["gate"] in Gate.__members__  # why a tick is not VALID
+        if e["quality"] == "VALID":
+            assert e["gate"] == "NONE"
     logs = [r.data for r in read_records(segment) if r.topic == fmt.LOG_TOPIC]
     assert any(g["message"].startswith("start") and g["level"] == 2 for g in logs)
 
