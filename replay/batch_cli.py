@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from tiremu.common.exit_codes import FAILED, OK, UsageError
-from tiremu.replay.progress import add_quiet_argument
+from tiremu.common.progress import add_quiet_argument
 
 BAR_WIDTH = 24
 

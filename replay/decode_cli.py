@@ -54,6 +54,7 @@ from typing import Any
 
 from tiremu.common.exit_codes import FAILED, OK, UsageError
 from tiremu.common.outputs import add_force_argument, check_output
+from tiremu.common.progress import Progress, add_quiet_argument
 from tiremu.dbc import dbc_path
 from tiremu.dbc.load import load_dbc_files
 from tiremu.replay import unmatched
@@ -68,7 +69,6 @@ from tiremu.replay.decode_tables import (
     parse_raster,
 )
 from tiremu.replay.io import SUPPORTED, LogError, ReadStats, iter_log_arrays
-from tiremu.replay.progress import Progress, add_quiet_argument
 from tiremu.replay.timebase import is_relative, relative_note
 
 OUTPUTS = (".csv", ".parquet", ".mcap")

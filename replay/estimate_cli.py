@@ -15,6 +15,7 @@ import numpy as np
 
 from tiremu.common.exit_codes import FAILED, OK, CommandError, UsageError
 from tiremu.common.outputs import add_force_argument, check_output
+from tiremu.common.progress import Progress, add_quiet_argument
 from tiremu.daemon.config import ServiceConfig
 from tiremu.daemon.schema import ConfigError
 from tiremu.replay import truth as truth_io
@@ -32,7 +33,6 @@ from tiremu.replay.estimate_table import (
 )
 from tiremu.replay.io.frames import FrameArray
 from tiremu.replay.offline import OfflineResult, replay_recording
-from tiremu.replay.progress import Progress, add_quiet_argument
 from tiremu.replay.timebase import WallClock, is_relative, relative_note
 
 FRESH = ("VALID", "FULL_SLIDING")

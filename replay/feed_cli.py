@@ -14,11 +14,11 @@ from pathlib import Path
 
 from tiremu.common.exit_codes import OK, CommandError, UsageError
 from tiremu.common.outputs import add_force_argument, check_output
+from tiremu.common.progress import Progress, add_quiet_argument
 from tiremu.daemon.bus import open_bus
 from tiremu.replay import truth as truth_io
 from tiremu.replay.bus_options import add_bus_arguments, bus_settings
 from tiremu.replay.feed import Drive, FeedOptions, simulate
-from tiremu.replay.progress import Progress, add_quiet_argument
 from tiremu.sim.errors import ConvergenceError
 from tiremu.sim.presets import load_preset
 from tiremu.sim.scenarios import SCENARIOS, Setup, params, scenario

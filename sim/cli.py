@@ -17,6 +17,7 @@ import numpy as np
 
 from tiremu.common.exit_codes import OK, UsageError
 from tiremu.common.outputs import add_force_argument, check_output
+from tiremu.common.progress import Progress, add_quiet_argument
 from tiremu.sim.errors import ConvergenceError, ParameterError
 from tiremu.sim.presets import Preset, load_preset, parse_wear, preset_names
 
@@ -45,15 +46,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     sw.add_argument("--format", choices=("csv", "parquet"), default=None, help="default: by suffix")
     sw.add_argument("-o", "--output", default="-", help="output file, '-' for CSV on stdout")
     add_force_argument(sw)
+    add_quiet_argument(sw)
     asm = sub.add_parser("assess", help="the paper's assessment: figures, summary.json, report.md")
     asm.add_argument("--preset", default="paper", help="preset name or TOML file")
     asm.add_argument("-o", "--output", required=True, help="output directory")
     asm.add_argument("--no-figures", action="store_true", help="only summary.json and report.md")
+    add_quiet_argument(asm)
     sen = sub.add_parser(
         "sensitivity", help="estimation error versus slip when input-chain parameters are wrong"
     )
     sen.add_argument("-o", "--output", required=True, help="output directory")
     sen.add_argument("--no-figures", action="store_true", help="only summary.json")
+    add_quiet_argument(sen)
     env = sub.add_parser(
         "envelope",
         help="the operating envelope through the service's core: coverage and error heat maps, "
@@ -63,6 +67,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     env.add_argument("--quick", action="store_true", help="a small sub-grid (about a minute)")
     env.add_argument("--workers", type=int, default=None, help="processes (default: up to 2)")
     env.add_argument("--no-figures", action="store_true", help="only summary.json and report.md")
+    add_quiet_argument(env)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -103,9 +108,6 @@ def _check_inputs(args: argparse.Namespace) -> None:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from tiremu.sim.sweep import cases_of, run_sweep
-    from tiremu.sim.table import sweep_columns
-
     _check_inputs(args)
     if args.output != "-":
         presets_read = [Path(p) for p in args.preset if Path(p).is_file()]
@@ -114,8 +116,25 @@ def _sweep(args: argparse.Namespace) -> int:
     wears = [w if w in ("new", "worn") else parse_wear(w) for w in args.wear]
     presets: list[Preset] = [load_preset(p) for p in args.preset]
     tables = []
-    for preset in presets:
-        sweep = run_sweep(
+    with Progress(enabled=not args.quiet) as progress:
+        progress.phase("sweeping", total=len(presets), unit="presets")
+        for k, preset in enumerate(presets):
+            tables.append(_one_sweep(args, preset, alpha, wears))
+            progress.update(k + 1, len(presets))
+    columns = {k: np.concatenate([t[k] for t in tables]) for k in tables[0]}
+    fmt = args.format or ("parquet" if str(args.output).endswith(".parquet") else "csv")
+    _write_table(columns, args.output, fmt)
+    return OK
+
+
+def _one_sweep(
+    args: argparse.Namespace, preset: Preset, alpha: np.ndarray, wears: list[Any]
+) -> dict[str, np.ndarray]:
+    from tiremu.sim.sweep import cases_of, run_sweep
+    from tiremu.sim.table import sweep_columns
+
+    return sweep_columns(
+        run_sweep(
             preset,
             cases_of(args.pressure, wears),
             alpha,
@@ -124,11 +143,7 @@ def _sweep(args: argparse.Namespace) -> int:
             mu0=args.mu0,
             extrapolate=args.extrapolate,
         )
-        tables.append(sweep_columns(sweep))
-    columns = {k: np.concatenate([t[k] for t in tables]) for k in tables[0]}
-    fmt = args.format or ("parquet" if str(args.output).endswith(".parquet") else "csv")
-    _write_table(columns, args.output, fmt)
-    return OK
+    )
 
 
 def _write_table(columns: dict[str, np.ndarray], output: str, fmt: str) -> None:
@@ -174,12 +189,15 @@ def _sensitivity(args: argparse.Namespace) -> int:
     from tiremu.sim.sensitivity import run_sensitivity, summary
 
     out = _output_dir(args.output)
-    report = run_sensitivity()
-    if not args.no_figures:
-        from tiremu.sim.sensitivity_figures import figures
+    with Progress(enabled=not args.quiet) as progress:
+        progress.phase("sweeping the faults and the acceptance scenario", unit="")
+        report = run_sensitivity()
+        if not args.no_figures:
+            from tiremu.sim.sensitivity_figures import figures
 
-        for file, _caption, fig in figures(report):
-            fig.savefig(out / file, dpi=110)
+            progress.phase("figures", unit="")
+            for file, _caption, fig in figures(report):
+                fig.savefig(out / file, dpi=110)
     data = summary(report)
     (out / "summary.json").write_text(json.dumps(data, indent=2) + "\n")
     must_fail = [c["name"] for c in data["checks"] if not c["pass"]]
@@ -197,15 +215,19 @@ def _assess(args: argparse.Namespace) -> int:
 
     preset = load_preset(args.preset)
     out = _output_dir(args.output)
-    result = assess(preset)
     figures: list[tuple[str, str]] = []
-    if not args.no_figures:
-        from tiremu.sim.figures import FIGURES
+    with Progress(enabled=not args.quiet) as progress:
+        progress.phase("sweeping and estimating the Table 1 cases", unit="")
+        result = assess(preset)
+        if not args.no_figures:
+            from tiremu.sim.figures import FIGURES
 
-        for file, caption, make in FIGURES:
-            fig = make(result.evaluation)
-            fig.savefig(out / file, dpi=110)
-            figures.append((file, caption))
+            progress.phase("figures", total=len(FIGURES), unit="figures")
+            for k, (file, caption, make) in enumerate(FIGURES):
+                fig = make(result.evaluation)
+                fig.savefig(out / file, dpi=110)
+                figures.append((file, caption))
+                progress.update(k + 1, len(FIGURES))
     data = summary(result)
     (out / "summary.json").write_text(json.dumps(data, indent=2) + "\n")
     (out / "report.md").write_text(report_markdown(data, figures) + "\n")
@@ -226,23 +248,32 @@ def _envelope(args: argparse.Namespace) -> int:
     out = _output_dir(args.output)
     start = time.monotonic()
     grid = quick_grid() if args.quick else full_grid()
-    print("tiremu sim envelope: solving the grid's steady states...", file=sys.stderr)
-    jobs = build_jobs(grid) + ([] if args.quick else scenario_jobs())
-
-    def progress(done: int, total: int) -> None:
-        if done == total or done % max(total // 20, 1) == 0:
-            print(f"  {done}/{total} drives through the core", file=sys.stderr)
-
-    runs = run_jobs(jobs, args.workers, progress)
-    data = summary(runs, args.quick)
-    data["runtime_s"] = round(time.monotonic() - start, 1)
     figures: list[tuple[str, str]] = []
-    if not args.no_figures:
-        from tiremu.sim.envelope_figures import figures as make_figures
+    with Progress(enabled=not args.quiet) as progress:
+        # a log (no terminal) gets a line every 5 % of a run that takes up to an hour
+        lines = not progress.enabled and not args.quiet
+        if lines:
+            print("tiremu sim envelope: solving the grid's steady states...", file=sys.stderr)
+        progress.phase("solving the grid's steady states", unit="")
+        jobs = build_jobs(grid) + ([] if args.quick else scenario_jobs())
+        progress.phase("drives through the core", total=len(jobs), unit="drives")
 
-        for file, caption, fig in make_figures(runs, data):
-            fig.savefig(out / file, dpi=110)
-            figures.append((file, caption))
+        def done_so_far(done: int, total: int) -> None:
+            progress.update(done, total)
+            if lines and (done == total or done % max(total // 20, 1) == 0):
+                print(f"  {done}/{total} drives through the core", file=sys.stderr)
+
+        runs = run_jobs(jobs, args.workers, done_so_far)
+        progress.phase("checks", unit="")
+        data = summary(runs, args.quick)
+        data["runtime_s"] = round(time.monotonic() - start, 1)
+        if not args.no_figures:
+            from tiremu.sim.envelope_figures import figures as make_figures
+
+            progress.phase("figures", unit="")
+            for file, caption, fig in make_figures(runs, data):
+                fig.savefig(out / file, dpi=110)
+                figures.append((file, caption))
     (out / "summary.json").write_text(json.dumps(data, indent=2) + "\n")
     (out / "report.md").write_text(report_markdown(data, figures) + "\n")
     failed = [c["name"] for c in data["checks"] if not c["pass"]]

@@ -164,3 +164,17 @@ def test_assess_writes_summary_report_and_figures(tmp_path: Path) -> None:
     for name in pngs:
         assert f"]({name})" in report
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_sim_progress_at_a_terminal_only_and_quiet_silences_it(tmp_path):
+    """The sim sweeps draw their phase at a terminal (tiremu/common/progress.py) and keep
+    their output; --quiet leaves none."""
+    from tests.test_feed_estimate import _stderr_at_a_tty
+
+    sweep = ["sim", "sweep", "--preset", "faithful", "paper", "--pressure", "2.4",
+             "--wear", "new", "--alpha-step", "1", "-o", "s.csv"]  # fmt: skip
+    rc, err = _stderr_at_a_tty(sweep, tmp_path)
+    assert rc == 0 and "sweeping" in err and "presets" in err and "ETA" in err
+    assert len((tmp_path / "s.csv").read_text().splitlines()) == 1 + 2 * 16
+    rc, err = _stderr_at_a_tty([*sweep, "--force", "--quiet"], tmp_path)
+    assert rc == 0 and "sweeping" not in err and "ETA" not in err

@@ -1,5 +1,6 @@
-"""Progress of long commands on stderr (decode, estimate, feed -o): the phase (reading,
-decoding, estimating, writing), how far, the rate and the time left, drawn by rich.
+"""Progress of long commands on stderr (decode, estimate, feed -o, the sim sweeps): the
+phase (reading, decoding, estimating, writing, ...), how far, the rate and the time left,
+drawn by rich.
 
 On only when stderr is a terminal and ``--quiet`` is not given (and rich is installed:
 ``pip install 'tiremu[monitor]'``); otherwise every call is a no-op, so piped output and
