@@ -16,11 +16,14 @@ from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from enum import Enum
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from tiremu.daemon.config import ServiceConfig, WheelConfig
 from tiremu.estimator.axes import AxisMap
 from tiremu.estimator.plausibility import Finding
-from tiremu.replay.offline import OfflineResult
+
+if TYPE_CHECKING:  # the engine (scipy.signal) is imported by a run, not by --help
+    from tiremu.replay.offline import OfflineResult
 
 ROLES = ("fy", "mz", "alpha")  # the signs the rule can tell apart
 MIN_VALID_S = 0.5  # VALID estimates needed to call a wheel consistent

@@ -9,7 +9,7 @@ import tempfile
 from collections import Counter
 from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import Any, Final
+from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 
@@ -32,8 +32,10 @@ from tiremu.replay.estimate_table import (
     write_parquet,
 )
 from tiremu.replay.io.frames import FrameArray
-from tiremu.replay.offline import OfflineResult, replay_recording
 from tiremu.replay.timebase import WallClock, is_relative, relative_note
+
+if TYPE_CHECKING:  # the engine (scipy.signal) is imported by a run, not by --help
+    from tiremu.replay.offline import OfflineResult
 
 FRESH = ("VALID", "FULL_SLIDING")
 
@@ -188,7 +190,7 @@ def _run_core(
         )
         return result, columns, config, error
     from tiremu.replay.io import LogError, iter_log_arrays
-    from tiremu.replay.offline import finish, replay_arrays
+    from tiremu.replay.offline import OfflineResult, finish, replay_arrays
 
     failed: list[str] = []
     first: list[float] = []
@@ -256,6 +258,8 @@ def _run_recording(
             failed.append(str(err))
 
     progress.phase("estimating", unit="records")
+    from tiremu.replay.offline import replay_recording
+
     result = replay_recording(progress.count(records()), config)
     truth.update(rows.truth())
     out.add(result, WallClock.from_records(timed))
@@ -285,6 +289,8 @@ class _Rows:
     as the core gave them, too)."""
 
     def __init__(self, keep_inputs: bool, input_columns: bool = False) -> None:
+        from tiremu.replay.offline import OfflineResult
+
         self.result = OfflineResult()
         self.keep_inputs = keep_inputs
         self.input_columns = input_columns

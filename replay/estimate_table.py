@@ -15,15 +15,17 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any, Final
+from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 
 from tiremu.common import arrow
 from tiremu.daemon.config import DEFAULT_CONFIG, ServiceConfig, load_config
 from tiremu.daemon.mcap_format import VALUE_FIELDS
-from tiremu.replay.offline import NS, OfflineResult
 from tiremu.replay.timebase import WallClock
+
+if TYPE_CHECKING:  # the engine (scipy.signal) is imported by a run, not by --help
+    from tiremu.replay.offline import OfflineResult
 
 COLUMNS: Final = (
     "t_s", "t_mono_ns", "wheel", "mu", "quality", "mu_std", "age", "slip_angle",
@@ -51,6 +53,8 @@ def estimate_columns(
     ``clock``: a recording's wall clock; None: the ticks' times are the log's own, wall
     time already. ``inputs``: also the filtered inputs of each row's tick and wheel
     (``result.inputs``, :data:`INPUT_COLUMNS`)."""
+    from tiremu.replay.offline import NS
+
     names = column_names(inputs)
     per: dict[str, dict[str, list[Any]]] = {}
     at_tick = dict(result.inputs) if inputs else {}

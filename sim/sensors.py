@@ -13,7 +13,6 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import signal
 
 FloatArray = NDArray[np.float64]
 
@@ -127,6 +126,8 @@ def _unit_noise(
         if a in z and b in z:
             z[b] = rho * z[a] + np.sqrt(1.0 - rho * rho) * z[b]
     if model.ar1_corner_hz is not None:
+        from scipy import signal  # here: --help and white noise do not pay for scipy.signal
+
         p = float(np.exp(-2.0 * np.pi * model.ar1_corner_hz / rate_hz))
         gain = np.sqrt(1.0 - p * p)
         for k, v in z.items():

@@ -94,3 +94,27 @@ def test_plain_import_can_pulls_asammdf() -> None:
     """The reason for the above: python-can imports asammdf (and pandas) at `import can`."""
     pytest.importorskip("asammdf")
     assert _python("import sys, can\nprint('asammdf' in sys.modules)\n") == ["True"]
+
+
+def test_every_subcommands_help_imports_no_heavy_library() -> None:
+    """``tiremu X --help`` builds only X's parser: no scipy (the filters, the simulator),
+    pandas, asammdf or matplotlib, which a run imports when it needs them."""
+    from tiremu.cli import SUBCOMMANDS
+
+    heavy = ("scipy", "pandas", "asammdf", "matplotlib")
+    code = (
+        "import sys\n"
+        "from tiremu.cli import main\n"
+        "for name in sys.argv[1:]:\n"
+        "    try:\n"
+        "        main([name, '--help'])\n"
+        "    except SystemExit:\n"
+        "        pass\n"
+        f"    print(name, sorted(m for m in {heavy!r} if m in sys.modules), file=sys.stderr)\n"
+    )
+    for sub in SUBCOMMANDS:  # one process each: what one --help imports is its own
+        r = subprocess.run(
+            [sys.executable, "-c", code, sub.name], cwd=ROOT, capture_output=True, text=True
+        )
+        assert r.returncode == 0, r.stderr
+        assert r.stderr.strip().splitlines()[-1] == f"{sub.name} []"
