@@ -15,8 +15,8 @@ Topics:
   (``tiremu.Event``: bus state changes, send failures, recording drops, the start);
 - ``/tiremu/log``: each event again as ``foxglove.Log`` (for Foxglove's Log panel; an
   output, never read back);
-- ``/tiremu/estimate/<wheel>``: the decoded estimate frame (``tiremu.Estimate``: numbers or
-  null, ``quality``/``quality_code``/``available``; an output, never read back);
+- ``/tiremu/estimate/<wheel>``: the estimate frame's content (``tiremu.Estimate``: numbers
+  or null, ``quality``/``quality_code``/``available``, ``gate``; an output, never read back);
 - ``/decoded/<message>``: the DBC signals of one frame (``tiremu.decoded.<message>``,
   written by ``tiremu record --dbc`` and ``tiremu decode -o X.mcap``; an output).
 
@@ -143,8 +143,10 @@ ESTIMATE_SCHEMA: Final[dict[str, Any]] = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",
     "title": ESTIMATE_SCHEMA_NAME,
     "description": (
-        "The decoded estimate frame of one wheel; a field holding a reserved raw code is "
-        "null, and codes names the code."
+        "The estimate of one wheel at one tick: its estimate frame's content, in full "
+        "precision in recordings and tiremu estimate's output (the frame rounds mu to 0.001 "
+        "and mu_std up to 0.002), decoded from the frame in tiremu monitor's live view; a "
+        "field the frame holds as a reserved raw code is null, and codes names the code."
     ),
     "type": "object",
     "properties": {
@@ -272,7 +274,7 @@ def can_topic(bus: str, tx: bool = False) -> str:
 
 
 def estimate_topic(wheel: str) -> str:
-    """Topic of the decoded estimate frames of ``wheel`` (FL, FR, RL or RR)."""
+    """Topic of the estimates of ``wheel`` (FL, FR, RL or RR)."""
     if wheel not in WHEELS:
         raise ValueError(f"wheel must be one of {', '.join(WHEELS)}, got {wheel!r}")
     return ESTIMATE_PREFIX + wheel

@@ -270,7 +270,8 @@ class Recorder:
     def estimate(
         self, wheel: str, t_mono_ns: int, t_wall_ns: int, fields: Mapping[str, Any]
     ) -> None:
-        """Record the decoded estimate frame of ``wheel`` (mu, quality, mu_std, age, ...)."""
+        """Record the content of ``wheel``'s estimate frame (mu, quality, mu_std, age, ...,
+        gate) before encoding."""
         topic = self._estimate_topics.get(wheel)
         if topic is None:
             try:
