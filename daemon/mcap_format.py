@@ -423,6 +423,19 @@ def frame_record(bus: str, msg: can.Message, t_mono_ns: int | None) -> dict[str,
     return record
 
 
+_FRAME_FIELDS: Final = (
+    ("bus", str),
+    ("id", int),
+    ("extended", bool),
+    ("fd", bool),
+    ("remote", bool),
+    ("error", bool),
+    ("dlc", int),
+    ("data", str),
+)  # the required fields of a tiremu.CanFrame and their kinds
+_FRAME_TYPES: Final = tuple(kind for _, kind in _FRAME_FIELDS)
+
+
 def frame_from_record(
     record: Mapping[str, Any], log_time_ns: int, tx: bool = False
 ) -> tuple[can.Message, int | None]:
@@ -431,19 +444,13 @@ def frame_from_record(
     ``msg.timestamp`` is the wall-clock time ``log_time_ns`` in seconds and ``msg.channel``
     the bus name. Raises ``ValueError`` naming the first bad field.
     """
-    for key, kind in (
-        ("bus", str),
-        ("id", int),
-        ("extended", bool),
-        ("fd", bool),
-        ("remote", bool),
-        ("error", bool),
-        ("dlc", int),
-        ("data", str),
-    ):
-        value = record.get(key)
-        if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
-            raise ValueError(f"CanFrame field {key!r} must be {kind.__name__}, got {value!r}")
+    if tuple(type(record.get(key)) for key, _ in _FRAME_FIELDS) != _FRAME_TYPES:
+        # a usual record has exactly these types (one comparison); any other: the first
+        # field that is not of its kind raises (a subclass of the kind passes, as before)
+        for key, kind in _FRAME_FIELDS:
+            value = record.get(key)
+            if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+                raise ValueError(f"CanFrame field {key!r} must be {kind.__name__}, got {value!r}")
     for key in ("brs", "esi"):  # optional: absent in older recordings and classic frames
         if not isinstance(record.get(key, False), bool):
             raise ValueError(f"CanFrame field {key!r} must be bool, got {record[key]!r}")

@@ -40,7 +40,7 @@ from mcap.records import (
     Metadata,
     Schema,
 )
-from mcap.stream_reader import breakup_chunk
+from mcap.stream_reader import breakup_chunk, get_chunk_data_stream
 
 from tiremu.daemon import mcap_format as fmt
 from tiremu.daemon.mcap_writer import McapWriter
@@ -151,10 +151,40 @@ def _decode_chunk(body: bytes, offset: int) -> list[Any]:
             raise ValueError(f"unsupported compression {chunk.compression!r}")
         if chunk.uncompressed_size > _MAX_UNCOMPRESSED:
             raise ValueError(f"implausible uncompressed size {chunk.uncompressed_size}")
-        records = breakup_chunk(chunk, validate_crc=True)
+        records = _chunk_records(chunk)
     except Exception as exc:
         raise _DamageError("chunk", offset, f"{type(exc).__name__}: {exc}") from None
-    return list(records)
+    return records
+
+
+_MESSAGE_HEAD: Final = struct.Struct("<BQHIQQ")  # opcode, length, channel, sequence, 2 times
+_MESSAGE_FIELDS: Final = 22  # the bytes of a message record before its data
+
+
+def _chunk_records(chunk: Chunk) -> list[Any]:
+    """The records of a chunk as mcap's ``breakup_chunk(chunk, validate_crc=True)`` gives
+    them. Its complete message records (nearly every record of a recording) are parsed
+    here, one struct each; from the first other record on (a channel, a schema, an
+    unknown, short or truncated record) the rest goes to ``breakup_chunk`` itself, so what
+    it accepts and how it fails stay mcap's."""
+    stream, size = get_chunk_data_stream(chunk, validate_crc=True)
+    data = stream.read(size)
+    records: list[Any] = []
+    at = 0
+    head = _MESSAGE_HEAD.size
+    while at + head <= size:
+        opcode, length, channel, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(
+            data, at
+        )
+        end = at + 9 + length
+        if opcode != Opcode.MESSAGE or length < _MESSAGE_FIELDS or end > size:
+            break
+        records.append(Message(channel, log_time, data[at + head : end], publish_time, sequence))
+        at = end
+    if at < size:
+        rest = Chunk("", data[at:], 0, 0, 0, size - at)
+        records.extend(breakup_chunk(rest))
+    return records
 
 
 def _attachment(body: bytes, offset: int) -> Attachment:

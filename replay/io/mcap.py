@@ -35,8 +35,11 @@ def _frames(records: Iterable[Record], include_tx: bool) -> Iterator[tuple[Recor
     or why it holds no valid frame."""
     from tiremu.daemon import mcap_format as fmt
 
+    topics: dict[str, tuple[str, bool] | None] = {}  # a file's channels: parsed once each
     for record in records:
-        parsed = fmt.parse_can_topic(record.topic)
+        if record.topic not in topics:
+            topics[record.topic] = fmt.parse_can_topic(record.topic)
+        parsed = topics[record.topic]
         if parsed is None or (parsed[1] and not include_tx):
             continue
         try:
