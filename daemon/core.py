@@ -24,13 +24,11 @@ does not depend on the batch sizes (tests/test_engine_equivalence.py).
 from __future__ import annotations
 
 import copy
-import functools
 import logging
 from bisect import bisect_left
 from collections import Counter
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, NamedTuple, TypeVar
+from typing import TYPE_CHECKING, NamedTuple, ParamSpec, TypeVar
 
 import numpy as np
 
@@ -66,11 +64,11 @@ if TYPE_CHECKING:
 log = logging.getLogger("tiremu.core")
 
 T = TypeVar("T")
+P = ParamSpec("P")
 SEND_FAULT_S = 1.0  # BUS_FAULT while the service's own send failed less than this ago
 
 
-@dataclass(frozen=True)
-class OutFrame:
+class OutFrame(NamedTuple):
     """A frame the core asks the service to send on the output bus."""
 
     arbitration_id: int
@@ -86,8 +84,7 @@ class BatchError(Exception):
     part way; the caller repeats the ticks one by one from its state before the run."""
 
 
-@dataclass(frozen=True)
-class TickOutput:
+class TickOutput(NamedTuple):
     """One tick's frames, and what offline analysis keeps of it (:meth:`Core.ticks`)."""
 
     t_ns: int
@@ -160,6 +157,11 @@ class Core:
         self._rows: list[BusRows] = []
         self._cursor: list[tuple[int, int]] = []  # per bus: error and rejected rows reached
         self._strict = False  # a run of several ticks: a failing step raises (Core.ticks)
+        # per wheel: the buses it needs (its inputs' and the output bus), its position
+        self._needed = [
+            sorted({i.config.bus for i in w.inputs} | {config.output_bus}) for w in self.wheels
+        ]
+        self._positions = [w.config.position for w in self.wheels]
 
     # -- events ---------------------------------------------------------------------------
     def frame(self, t_ns: int, bus: str, frame: Frame) -> None:
@@ -341,8 +343,7 @@ class Core:
             states = [tick for _, tick in mine if tick is not None]
             if not states:
                 continue
-            step = functools.partial(wheel.estimator_inputs, states)
-            got = self._guarded(wheel, states[0].t_ns, step)
+            got = self._guarded(wheel, states[0].t_ns, wheel.estimator_inputs, states)
             if got is None:  # one tick (the service): the wheel failed
                 wheel.abandon(states[0])
                 begun[mine[0][0]][w] = None
@@ -373,7 +374,7 @@ class Core:
                     self.send_result(t_ns, f.arbitration_id, True)
             inputs = inputs_at[k] if n > 1 else self.wheel_inputs() if keep else None
             status = self._status_from(status_in[k]) if keep and k >= n - 2 else None
-            gates = {w.config.position: w.report.gate for w in self.wheels}
+            gates = {p: w.report.gate for p, w in zip(self._positions, self.wheels, strict=True)}
             out.append(TickOutput(t_ns, frames, gates, inputs, status))
         return out
 
@@ -398,20 +399,19 @@ class Core:
             log.exception("input filters failed at t=%d ns", t_ns)
             filtered = False
         begun: list[TickState | None] = []
-        for wheel in self.wheels:
-            if not filtered:
+        if not filtered:
+            for wheel in self.wheels:
                 wheel.fail()
                 begun.append(None)
-                continue
-            needed = {i.config.bus for i in wheel.inputs} | {self.config.output_bus}
-            bus_fault = send_fault or any(
-                not self.bus_open[b]
-                or self.bus_state[b] in (BusState.BUS_OFF, BusState.ERROR_PASSIVE)
-                for b in needed
-            )
-            begun.append(
-                self._guarded(wheel, t_ns, functools.partial(wheel.begin, t_ns, bus_fault))
-            )
+            return begun
+        faulty = {
+            b: not self.bus_open[b]
+            or self.bus_state[b] in (BusState.BUS_OFF, BusState.ERROR_PASSIVE)
+            for b in self._bus_names
+        }
+        for wheel, needed in zip(self.wheels, self._needed, strict=True):
+            bus_fault = send_fault or any([faulty[b] for b in needed])
+            begun.append(self._guarded(wheel, t_ns, wheel.begin, t_ns, bus_fault))
         return begun
 
     def _finish(
@@ -430,8 +430,8 @@ class Core:
             tick = begun[w]
             fields = None
             if tick is not None:
-                finish = functools.partial(wheel.finish, tick, xs[w], estimates.get((k, w)))
-                fields = self._guarded(wheel, t_ns, finish)
+                e = estimates.get((k, w))
+                fields = self._guarded(wheel, t_ns, wheel.finish, tick, xs[w], e)
             if fields is None:
                 fields = wheel.error_fields()
             try:
@@ -460,12 +460,19 @@ class Core:
             out.append(OutFrame(fid, data, "status"))
         return out
 
-    def _guarded(self, wheel: WheelProcessor, t_ns: int, step: Callable[[], T]) -> T | None:
-        """One step of a wheel's tick; an exception is logged and puts the wheel in ERROR
-        (section 3: the held value dropped, the filters restarted): None. In a run of
-        several ticks it propagates (:meth:`ticks`)."""
+    def _guarded(
+        self,
+        wheel: WheelProcessor,
+        t_ns: int,
+        step: Callable[P, T],
+        *args: P.args,
+        **kwargs: P.kwargs,
+    ) -> T | None:
+        """One step of a wheel's tick, ``step(*args, **kwargs)``; an exception is logged and
+        puts the wheel in ERROR (section 3: the held value dropped, the filters restarted):
+        None. In a run of several ticks it propagates (:meth:`ticks`)."""
         try:
-            return step()
+            return step(*args, **kwargs)
         except Exception:
             if self._strict:
                 raise
@@ -476,7 +483,10 @@ class Core:
     def wheel_inputs(self) -> dict[str, dict[str, float | None]]:
         """Each wheel's latest filtered inputs (internal convention), for offline analysis."""
         roles = ("fx", "fy", "fz", "mz", "alpha", "speed", "pressure")
-        return {w.config.position: {r: w.latest(r) for r in roles} for w in self.wheels}
+        return {
+            p: dict(zip(roles, w.latest(roles), strict=True))
+            for p, w in zip(self._positions, self.wheels, strict=True)
+        }
 
     def _status_inputs(self) -> _StatusInputs:
         """What the status takes of the buses and counters (the wheels: their reports)."""

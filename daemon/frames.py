@@ -9,6 +9,7 @@ import functools
 import math
 from dataclasses import dataclass
 from enum import Enum
+from typing import NamedTuple
 
 from tiremu.dbc.e2e import E2EMode, protect
 from tiremu.dbc.quality import BusState, Gate, Quality, RecordingState, ServiceState, reserved_codes
@@ -24,9 +25,9 @@ class Code(Enum):
 Field = float | Code
 
 
-@dataclass(frozen=True)
-class EstimateFields:
-    """The content of one estimate frame, in physical units."""
+class EstimateFields(NamedTuple):
+    """The content of one estimate frame, in physical units (a named tuple: built and
+    hashed, for :func:`estimate_payload`'s cache, at every tick of every wheel)."""
 
     mu: Field
     quality: Quality

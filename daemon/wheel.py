@@ -13,6 +13,7 @@ import logging
 import math
 from bisect import bisect_left
 from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -55,6 +56,21 @@ def _table1(pressure: float, wear: Wear, extrapolate: bool) -> float:
     return float(contact_half_length(pressure, wear, extrapolate=extrapolate))
 
 
+def _latest(sources: list[list[tuple[InputState, int]]]) -> list[float | None]:
+    """Per role (its inputs in config order, with the role's column): the value of the
+    first input that has one, else None."""
+    out: list[float | None] = []
+    for role in sources:
+        found = None
+        for i, column in role:
+            value = i.value
+            if value is not None:
+                found = value[column]
+                break
+        out.append(found)
+    return out
+
+
 class RateGroup:
     """The low-pass filters and transient tests of every filtered input at one rate: a few
     ``sosfilt`` and numpy calls per tick for all of them (estimator.filters,
@@ -86,27 +102,29 @@ class RateGroup:
         and whether it has settled. The transient test runs ahead like the filter, over the
         ticks of the run that the member's samples already reach (InputState.plan), and
         each tick takes its flags."""
-        pending = [m for m, s in enumerate(self.members) if s.has_pending()]
+        members = self.members
+        pending = [m for m, s in enumerate(members) if s.has_pending()]
         if not pending:
             return
-        ahead = {m: self.members[m].unfiltered() for m in pending}
-        ahead = {m: block for m, block in ahead.items() if block.shape[0]}
+        ahead: dict[int, FloatArray] = {}
+        for m in pending:
+            block = members[m].unfiltered()
+            if block is not None:
+                ahead[m] = block
         if ahead:
             for m, y in self.filter.process(ahead).items():
-                self.members[m].filtered(y)
-        runs = {m: self.members[m].settling_run() for m in pending}
-        due = {m: run for m, run in runs.items() if run is not None}
-        once: dict[int, bool] = {}  # the flags of runs of this tick alone (the service)
+                members[m].filtered(y)
+        due: dict[int, tuple[FloatArray, NDArray[np.intp], FloatArray]] = {}
+        for m in pending:
+            run = members[m].settling_run()
+            if run is not None:
+                due[m] = run
         if due:
             for m, flags in self.settling.update(due).items():
-                if flags.shape[0] == 1:
-                    once[m] = self.members[m].settled_once(flags[0])
-                else:
-                    self.members[m].settled_ahead(due[m][1], flags)
+                _, ends, y = due[m]
+                members[m].settled_ahead(ends, flags, y)
         for m in pending:
-            state = self.members[m]
-            flag = once.get(m)
-            state.take(state.filtered_last(), state.settled_now() if flag is None else flag)
+            members[m].take_ahead()
 
     def restart(self, member: int) -> None:
         self.filter.reset(member)
@@ -144,10 +162,12 @@ class InputState:
         # the transient gate (docs/excitation.md): whether each filtered role has settled
         self.settled: bool | None = None  # None: no value
         # the run's tick ends (Core.ticks: the pending end at each tick, None: one tick) and
-        # the transient test's flags computed ahead: their ends (batch indexes) and the next
+        # the ticks the transient test ran ahead to: their ends (batch indexes), flags and
+        # filtered values, and the next
         self._plan: NDArray[np.intp] | None = None
         self._ahead_ends: list[int] = []
         self._ahead_flags: list[bool] = []
+        self._ahead_values: list[list[float]] = []
         self._ahead_next = 0
         self._ahead_ticks = AHEAD_TICKS
         self._settling_index = [k for k, r in enumerate(self.roles) if r in SETTLING_FLOORS]
@@ -188,17 +208,18 @@ class InputState:
     def receive(self, row: int) -> None:
         """The batch's frames before ``row`` have arrived."""
         s = self._s
-        e = bisect_left(s.ok_rows, row, lo=self._e)
-        if e > self._e:
+        e = self._e
+        if e < len(s.ok_rows) and s.ok_rows[e] < row:  # a valid sample has arrived
+            e = bisect_left(s.ok_rows, row, lo=e + 1)
             # receive instants are clamped per frame (docs/can-interface.md section 1), so
             # one may precede the frame before it: the deadline counts from the latest
             t = s.t_max[e - 1]
             self.last_ok_ns = t if self.last_ok_ns is None else max(self.last_ok_ns, t)
             self._e = e
-        bad = bisect_left(s.bad_rows, row, lo=self._bad)
-        if bad > self._bad:
+        bad = self._bad
+        if bad < len(s.bad_rows) and s.bad_rows[bad] < row:  # an invalid one
             self.invalid_since_tick = True
-            self._bad = bad
+            self._bad = bisect_left(s.bad_rows, row, lo=bad + 1)
 
     def has_pending(self) -> bool:
         return self._e > self._c
@@ -227,43 +248,39 @@ class InputState:
         self._ahead_ticks = min(2 * self._ahead_ticks, MAX_AHEAD_TICKS)
         return self._s.values[c : ends[-1]], ends - c, self._y[ends - 1 - self._y_start]
 
-    def settled_ahead(self, ends: NDArray[np.intp], flags: NDArray[np.bool_]) -> None:
+    def settled_ahead(
+        self, ends: NDArray[np.intp], flags: NDArray[np.bool_], y: FloatArray
+    ) -> None:
         """The transient test's flags (T, roles) at the ticks ending at ``ends`` (relative
-        to the first pending sample): per tick whether every role in SETTLING_FLOORS has
-        settled."""
+        to the first pending sample), with the filter's outputs there (T, roles): per tick
+        whether every role in SETTLING_FLOORS has settled, and what it takes
+        (:meth:`take_ahead`)."""
         self._ahead_ends = (ends + self._c).tolist()
-        self._ahead_flags = [self._all_settled(row) for row in flags.tolist()]
+        self._ahead_flags = [all([row[k] for k in self._settling_index]) for row in flags.tolist()]
+        self._ahead_values = y.tolist()
         self._ahead_next = 0
 
-    def settled_once(self, flags: NDArray[np.bool_]) -> bool:
-        """:meth:`settled_ahead` and :meth:`settled_now` for a run of this tick alone
-        (flags (roles,)): whether every role in SETTLING_FLOORS has settled."""
-        self._ahead_ends, self._ahead_next = [], 0  # nothing ahead
-        return self._all_settled(flags.tolist())
-
-    def _all_settled(self, row: list[bool]) -> bool:
-        """One tick's flags (per role): every role in SETTLING_FLOORS has settled."""
-        return all([row[k] for k in self._settling_index])
-
-    def settled_now(self) -> bool:
-        """This tick's flag (computed ahead)."""
+    def take_ahead(self) -> None:
+        """This tick's filtered value and transient flag (computed ahead) taken."""
         k = self._ahead_next
         if k >= len(self._ahead_ends) or self._ahead_ends[k] != self._e:
             raise AssertionError("the transient test did not reach this tick")
         self._ahead_next = k + 1
-        return self._ahead_flags[k]
+        e = self._e
+        self.take(self._ahead_values[k], self._ahead_flags[k], int(self._s.t_ns[e - 1]))
 
     def _drop_ahead(self) -> None:
         """The flags computed ahead no longer hold (a restart, a dropped tick, a batch)."""
         self._ahead_ends = []
         self._ahead_next = 0
         self._ahead_ticks = AHEAD_TICKS
+        self._ahead_values, self._ahead_flags = [], []
 
-    def unfiltered(self) -> np.ndarray:
+    def unfiltered(self) -> FloatArray | None:
         """The samples to filter ahead: from the first not filtered to the batch's end,
-        when a pending one is not filtered yet (else none)."""
+        when a pending one is not filtered yet (else None)."""
         if self._y_end >= self._e:
-            return self._s.values[:0]
+            return None
         return self._s.values[self._y_end :]
 
     def filtered(self, y: np.ndarray) -> None:
@@ -272,11 +289,6 @@ class InputState:
         self._y = y if not kept.shape[0] else np.concatenate([kept, y])
         self._y_start = self._c
         self._y_end = self._c + self._y.shape[0]
-
-    def filtered_last(self) -> np.ndarray:
-        """The filter's output at the last pending sample."""
-        last: np.ndarray = self._y[self._e - 1 - self._y_start]
-        return last
 
     def drop_pending(self) -> None:
         """Forget the pending samples (a failed tick)."""
@@ -298,13 +310,15 @@ class InputState:
     def flush_unfiltered(self) -> None:
         """An input without a filter: its latest sample since the last tick is its value."""
         if self.has_pending():
-            self.take(self._s.values[self._e - 1], None)
+            e = self._e
+            self.take(self._s.values[e - 1].tolist(), None, int(self._s.t_ns[e - 1]))
 
-    def take(self, value: np.ndarray, settled: bool | None) -> None:
-        """The (filtered) value at the last pending sample: the pending samples are taken."""
-        self.value = value.tolist()
+    def take(self, value: list[float], settled: bool | None, t_ns: int) -> None:
+        """The (filtered) value at the last pending sample, its receive time: the pending
+        samples are taken."""
+        self.value = value
         self.settled = settled
-        self.value_t_ns = int(self._s.t_ns[self._e - 1])
+        self.value_t_ns = t_ns
         self._c = self._e
 
     def has_settled(self) -> bool:
@@ -325,8 +339,7 @@ class InputState:
             self.group.restart(self._member)
 
 
-@dataclass(frozen=True)
-class EstimatorInputs:
+class EstimatorInputs(NamedTuple):
     """One wheel's estimator inputs at a tick: contact frame, road axes, internal convention."""
 
     fx: float
@@ -339,8 +352,7 @@ class EstimatorInputs:
     noise: SensorNoise  # of (Fy, Mz, Fz) as the estimator gets them
 
 
-@dataclass(frozen=True)
-class EstimateAt:
+class EstimateAt(NamedTuple):
     """The estimator's result for one wheel at one tick."""
 
     mu: float
@@ -349,8 +361,7 @@ class EstimateAt:
     status: Status
 
 
-@dataclass(frozen=True)
-class RawInputs:
+class RawInputs(NamedTuple):
     """One wheel's filtered role values at a tick, before the input chain (transducer axes
     after the axis map); pressure and camber None when their input has no value."""
 
@@ -366,8 +377,7 @@ class RawInputs:
     camber: float | None
 
 
-@dataclass(frozen=True)
-class TickState:
+class TickState(NamedTuple):
     """What :meth:`WheelProcessor.begin` found, for :meth:`WheelProcessor.finish`: what the
     rest of the rule reads of the inputs is taken here, so that the inputs may move on to
     later ticks before this one is finished (Core.ticks)."""
@@ -415,8 +425,7 @@ class Held:
     t_info_ns: int  # the oldest required sample time minus the filter's group delay
 
 
-@dataclass(frozen=True)
-class WheelReport:
+class WheelReport(NamedTuple):
     """What the status frame needs of a wheel after a tick."""
 
     quality: Quality
@@ -469,21 +478,28 @@ class WheelProcessor:
         )
         self.finding = Finding.NOT_EVALUABLE
         self.report = WheelReport(Quality.INITIALISING, Gate.NONE, False, False, True, True)
-        self._wft = [i for i in inputs if set(i.roles) & {"fx", "fy", "fz", "mx", "my", "mz"}]
-        self._slip = [i for i in inputs if set(i.roles) & {"alpha", "speed"}]
-        self._slip_angle_input = next((i for i in self._slip if "alpha" in i.roles), None)
+        # the inputs by their index in ``inputs``, for the rule's per-tick flags (begin)
+        self._required_at = [k for k, i in enumerate(inputs) if i.config.required]
+        self._optional_at = [k for k, i in enumerate(inputs) if not i.config.required]
+        self._wft_at = [k for k, i in enumerate(inputs) if set(i.roles) & set(_CHAIN_ROLES)]
+        self._slip_at = [k for k, i in enumerate(inputs) if set(i.roles) & {"alpha", "speed"}]
+        alpha = [
+            (k, inputs[k].roles.index("alpha")) for k in self._slip_at if "alpha" in inputs[k].roles
+        ]
+        self._slip_angle_at = alpha[0] if alpha else None  # (input, column) of the slip angle
         # role -> the inputs that carry it, in config order, with its column
         self._sources: dict[str, list[tuple[InputState, int]]] = {}
         for i in inputs:
             for column, role in enumerate(i.roles):
                 self._sources.setdefault(role, []).append((i, column))
+        self._begin_sources = self._sources_of((*_ESTIMATOR_ROLES, "pressure", "camber"))
 
-    def latest(self, role: str) -> float | None:
-        """The latest filtered value of a role, None when its input has none (timed out)."""
-        for i, column in self._sources.get(role, ()):
-            if i.value is not None:
-                return i.value[column]
-        return None
+    def _sources_of(self, roles: tuple[str, ...]) -> list[list[tuple[InputState, int]]]:
+        return [self._sources.get(r, []) for r in roles]
+
+    def latest(self, roles: tuple[str, ...]) -> list[float | None]:
+        """The latest filtered value of each role, None when its input has none (timed out)."""
+        return _latest(self._sources_of(roles))
 
     def fail(self) -> None:
         """This tick's processing failed (section 3): ERROR, the held value dropped and the
@@ -502,21 +518,23 @@ class WheelProcessor:
     def begin(self, t_ns: int, bus_fault: bool) -> TickState:
         """The state rule at ``t_ns`` up to the estimator: deadlines, validity, start-up and
         the filtered role values; the inputs' samples are already filtered (Core.ticks)."""
-        timed_out = {id(i) for i in self.inputs if i.timed_out(t_ns)}
-        invalid = {id(i) for i in self.inputs if i.invalid_since_tick}
-        for i in self.inputs:
+        inputs = self.inputs
+        timed_out = [i.timed_out(t_ns) for i in inputs]
+        invalid = [i.invalid_since_tick for i in inputs]
+        for i in inputs:
             i.invalid_since_tick = False
-        req_timeout = any(id(i) in timed_out for i in self.required)
-        req_invalid = any(id(i) in invalid for i in self.required)
+        required = self._required_at
+        req_timeout = any([timed_out[k] for k in required])
+        req_invalid = any([invalid[k] for k in required])
         if req_timeout:
             # section 3: filters restart (the slip-angle hysteresis resets in finish)
-            for i in self.inputs:
+            for i in inputs:
                 i.restart()
-        for i in self.inputs:
-            if id(i) in timed_out and not i.config.required:
-                i.value = None  # optional inputs fall back to their nominal value
-        healthy = {id(i) for i in self.inputs if id(i) not in timed_out and id(i) not in invalid}
-        all_healthy = all(id(i) in healthy for i in self.required)
+        for k in self._optional_at:
+            if timed_out[k]:
+                inputs[k].value = None  # optional inputs fall back to their nominal value
+        healthy = [not (late or bad) for late, bad in zip(timed_out, invalid, strict=True)]
+        all_healthy = all([healthy[k] for k in required])
         if not self.initialised:
             if all_healthy:
                 if self.healthy_since_ns is None:
@@ -525,14 +543,21 @@ class WheelProcessor:
                     self.initialised = True
             else:
                 self.healthy_since_ns = None
-        pressure, camber = self.latest("pressure"), self.latest("camber")
-        raw = self._raw_inputs(pressure, camber) if all_healthy else None
-        slip_input = self._slip_angle_input
+        # this tick's filtered role values (RawInputs' order), None while a role has none
+        *found, pressure, camber = _latest(self._begin_sources)
+        values = [v for v in found if v is not None]
+        raw = None
+        if all_healthy and len(values) == len(found):
+            fx, fy, fz, mx, my, mz, speed, alpha = values
+            raw = RawInputs(fx, fy, fz, mx, my, mz, speed, alpha, pressure, camber)
         slip: float | Code = Code.NOT_AVAILABLE
-        if slip_input is not None and id(slip_input) in invalid:
-            slip = Code.ERROR
-        elif slip_input is not None and id(slip_input) in healthy and slip_input.value is not None:
-            slip = slip_input.value[slip_input.roles.index("alpha")]
+        if self._slip_angle_at is not None:
+            k, column = self._slip_angle_at
+            value = inputs[k].value
+            if invalid[k]:
+                slip = Code.ERROR
+            elif healthy[k] and value is not None:
+                slip = value[column]
         return TickState(
             t_ns,
             bus_fault,
@@ -542,21 +567,12 @@ class WheelProcessor:
             pressure,
             camber,
             raw,
-            min(i.value_t_ns for i in self.required) - self.group_delay_ns,
+            min([inputs[k].value_t_ns for k in required]) - self.group_delay_ns,
             raw is not None and self._settled(),
             slip,
-            all(id(i) in healthy for i in self._wft),
-            all(id(i) in healthy for i in self._slip),
+            all([healthy[k] for k in self._wft_at]),
+            all([healthy[k] for k in self._slip_at]),
         )
-
-    def _raw_inputs(self, pressure: float | None, camber: float | None) -> RawInputs | None:
-        """This tick's filtered role values, None while a role has no value."""
-        found = [self.latest(r) for r in _ESTIMATOR_ROLES]
-        values = [v for v in found if v is not None]
-        if len(values) < len(found):
-            return None
-        fx, fy, fz, mx, my, mz, speed, alpha = values
-        return RawInputs(fx, fy, fz, mx, my, mz, speed, alpha, pressure, camber)
 
     def abandon(self, tick: TickState) -> None:
         """A begun tick that is not finished (a later step failed): what :meth:`finish`
@@ -768,7 +784,7 @@ class WheelProcessor:
 
     def _settled(self) -> bool:
         """Every role the estimate is built from has settled (the transient gate)."""
-        return all(i.has_settled() for i in self.required)
+        return all([i.has_settled() for i in self.required])
 
     def _first_failing_gate(
         self,
@@ -785,18 +801,26 @@ class WheelProcessor:
         """The gates of section 3 in their order; the slip-angle gate has hysteresis."""
         g = self.gates
         hysteresis = g.alpha_hysteresis_deg if self.alpha_passed else 0.0
-        self.alpha_passed = abs(alpha) >= max(g.alpha_min_deg - hysteresis, 0.0)
+        self.alpha_passed = passed = abs(alpha) >= max(g.alpha_min_deg - hysteresis, 0.0)
+        # each check as "not ok", so that a NaN fails it
+        if not speed >= g.v_min:
+            return Gate.SPEED
+        if not fz >= g.fz_min:
+            return Gate.FZ
         # the relative Fx gate: mu_hat is this tick's estimate, or |Fy|/Fz while it has none
         mu_hat = mu if math.isfinite(mu) else abs(fy) / fz if fz > 0.0 else math.inf
-        checks = (
-            (Gate.SPEED, speed >= g.v_min),
-            (Gate.FZ, fz >= g.fz_min),
-            (Gate.FX, abs(fx) <= g.fx_max * fz and abs(fx) <= g.fx_rel * mu_hat * fz),
-            (Gate.FY, abs(fy) >= g.fy_min * fz),
-            (Gate.SLIP_ANGLE, self.alpha_passed),
-            (Gate.TRANSIENT, settled),
-            (Gate.CONDITIONING, x_pa <= g.x_max),
-            (Gate.MU_STD, math.isfinite(mu_std) and mu_std <= g.std_max),
-            (Gate.MU_MAX, math.isfinite(mu) and mu <= g.mu_max),
-        )
-        return next((gate for gate, ok in checks if not ok), Gate.NONE)
+        if not (abs(fx) <= g.fx_max * fz and abs(fx) <= g.fx_rel * mu_hat * fz):
+            return Gate.FX
+        if not abs(fy) >= g.fy_min * fz:
+            return Gate.FY
+        if not passed:
+            return Gate.SLIP_ANGLE
+        if not settled:
+            return Gate.TRANSIENT
+        if not x_pa <= g.x_max:
+            return Gate.CONDITIONING
+        if not (math.isfinite(mu_std) and mu_std <= g.std_max):
+            return Gate.MU_STD
+        if not (math.isfinite(mu) and mu <= g.mu_max):
+            return Gate.MU_MAX
+        return Gate.NONE

@@ -128,9 +128,9 @@ class NoiseEstimator:
 
     def _covariance_of(self, d: FloatArray) -> FloatArray:
         """The noise covariance from the differences ``d`` (..., rows, lags, n) of a ring
-        (or a stack of rings, ring by ring)."""
-        order = np.argsort(self.lags)  # from the shortest lag to the longest
-        return least_contaminated([robust_covariance(d[..., li, :]) / self._gain for li in order])
+        (or a stack of rings, ring by ring); every lag's robust covariance in one call."""
+        covs = robust_covariance(np.moveaxis(d, -2, 0)) / self._gain  # (lags, ..., n, n)
+        return least_contaminated([covs[li] for li in np.argsort(self.lags)])
 
     def run(
         self, rows: FloatArray, fed: NDArray[np.bool_], gaps: NDArray[np.bool_]
@@ -272,16 +272,36 @@ def _psd(cov: FloatArray) -> FloatArray:
     )
 
 
-def _winsorised_variance(x: FloatArray) -> FloatArray:
-    """Per column (of each matrix of a stack): the mean of x^2 with |x| clipped at CLIP
-    times the median-based sigma, divided by that clipping's factor for Gaussian x
-    (docs/mu-std.md section 3).
+def _winsorised_variance(cols: FloatArray, in_order: bool) -> FloatArray:
+    """Per column (of each matrix of a stack; ``cols`` (..., n, rows), each column's rows
+    contiguous): the mean of x^2 with |x| clipped at CLIP times the median-based sigma,
+    divided by that clipping's factor for Gaussian x (docs/mu-std.md section 3).
 
     The median sets the clip (robust: a burst of a fraction e of the rows moves the result
     by at most about CLIP^2 e), the clipped mean of squares is the estimate (near the
-    efficiency of the plain variance, where the median alone has 37 %)."""
-    clip = CLIP * MAD_TO_SIGMA * np.median(np.abs(x), axis=-2, keepdims=True)
-    return np.asarray(np.mean(np.minimum(x * x, clip * clip), axis=-2) / CLIP_FACTOR)
+    efficiency of the plain variance, where the median alone has 37 %). The mean's sum
+    adds the rows in order (``in_order``: a cumulative sum is sequential) or pairwise
+    (numpy's sum along contiguous values): :func:`robust_covariance` says which."""
+    clip = CLIP * MAD_TO_SIGMA * median_in_place(np.abs(cols))
+    squares = np.minimum(cols * cols, (clip * clip)[..., None])
+    total = np.cumsum(squares, axis=-1)[..., -1] if in_order else np.add.reduce(squares, axis=-1)
+    return np.asarray(total / cols.shape[-1] / CLIP_FACTOR)
+
+
+def median_in_place(a: FloatArray) -> FloatArray:
+    """``np.median(a, axis=-1)``, ``a`` partitioned in place: the middle order statistic
+    by one partition, the one below it (even counts) as the largest of the lower part,
+    their mean as numpy takes it ((a + b) / 2), NaN where a row has one (it sorts last):
+    the same numbers (but maybe a zero's sign), faster."""
+    m = a.shape[-1]
+    h = m // 2
+    a.partition(h, axis=-1)
+    mid = a[..., h]
+    median = mid if m % 2 else (a[..., :h].max(axis=-1) + mid) / 2
+    nan = np.isnan(a[..., h:].max(axis=-1))
+    if nan.any():
+        median = np.where(nan, np.nan, median)
+    return np.asarray(median)
 
 
 def robust_covariance(d: FloatArray) -> FloatArray:
@@ -295,15 +315,18 @@ def robust_covariance(d: FloatArray) -> FloatArray:
     """
     n = d.shape[-1]
     pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
-    sigma = np.sqrt(_winsorised_variance(d))  # (..., n)
-    z = d / np.where(sigma > 0.0, sigma, 1.0)[..., None, :]
+    # each column's rows contiguous; sigma's sums add the rows in order and the pairs'
+    # sums pairwise: the orders the golden recording's estimates hold (tests/data/golden)
+    cols = np.ascontiguousarray(np.swapaxes(d, -1, -2))  # (..., n, rows)
+    sigma = np.sqrt(_winsorised_variance(cols, in_order=True))  # (..., n)
+    z = cols / np.where(sigma > 0.0, sigma, 1.0)[..., None]
     diagonal = np.arange(n)
     cov = np.zeros((*sigma.shape, n))
     cov[..., diagonal, diagonal] = sigma * sigma
     if pairs:
         i, j = (np.array(k) for k in zip(*pairs, strict=True))
-        both = np.concatenate([z[..., i] + z[..., j], z[..., i] - z[..., j]], axis=-1)
-        v = _winsorised_variance(both)
+        zi, zj = z[..., i, :], z[..., j, :]
+        v = _winsorised_variance(np.concatenate([zi + zj, zi - zj], axis=-2), in_order=False)
         plus, minus = v[..., : len(pairs)], v[..., len(pairs) :]
         total = plus + minus
         rho = np.divide(plus - minus, total, out=np.zeros_like(total), where=total > 0.0)

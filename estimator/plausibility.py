@@ -45,7 +45,7 @@ class Finding(Enum):
 
     @property
     def contradiction(self) -> bool:
-        return self in (Finding.FY, Finding.MZ, Finding.ALPHA)
+        return self is Finding.FY or self is Finding.MZ or self is Finding.ALPHA
 
 
 class State(IntEnum):
@@ -89,23 +89,33 @@ class TickInputs(NamedTuple):
 
 def judge(x: TickInputs, config: PlausibilityConfig) -> Finding:
     """The finding of one tick (docs/plausibility.md, "The rule"); never raises."""
-    values = (x.fx, x.fy, x.fz, x.mz, x.alpha_deg, x.a, x.sigma_mz)
-    if not all(math.isfinite(v) for v in values) or x.fz <= 0 or x.a <= 0:
+    fx, fy, fz, mz, alpha_deg, a, sigma_mz = x
+    isfinite = math.isfinite
+    finite = (
+        isfinite(fx)
+        and isfinite(fy)
+        and isfinite(fz)
+        and isfinite(mz)
+        and isfinite(alpha_deg)
+        and isfinite(a)
+        and isfinite(sigma_mz)
+    )
+    if not finite or fz <= 0 or a <= 0:
         return Finding.NOT_EVALUABLE
-    mz_floor = 3 * x.sigma_mz + config.mz_offset_uncertainty_nm
-    mz_floor += config.lever_uncertainty_m * abs(x.fx)
-    if abs(x.alpha_deg) < ALPHA_MIN_DEG or abs(x.fy) < FY_MIN * x.fz or abs(x.mz) < mz_floor:
+    mz_floor = 3 * sigma_mz + config.mz_offset_uncertainty_nm
+    mz_floor += config.lever_uncertainty_m * abs(fx)
+    if abs(alpha_deg) < ALPHA_MIN_DEG or abs(fy) < FY_MIN * fz or abs(mz) < mz_floor:
         return Finding.NOT_EVALUABLE
-    x_pa = -x.mz / (x.a * x.fy)  # paper eq 3, sign-aware whatever the estimator's trail form
-    if not math.isfinite(x_pa):
+    x_pa = -mz / (a * fy)  # paper eq 3, sign-aware whatever the estimator's trail form
+    if not isfinite(x_pa):
         return Finding.NOT_EVALUABLE
-    if (x.fy > 0) == (x.alpha_deg > 0):  # ISO: alpha > 0 gives Fy < 0
+    if (fy > 0) == (alpha_deg > 0):  # ISO: alpha > 0 gives Fy < 0
         # Mz agrees with the slip angle (x_pa > 0 needs sign(Mz) = sign(alpha)): Fy is wrong
         return Finding.FY if x_pa < 0 else Finding.ALPHA
     if x_pa <= X_CONTRADICTION:
         return Finding.MZ
-    tan_alpha = math.tan(math.radians(abs(x.alpha_deg)))
-    if x_pa <= 0 and tan_alpha < SLIDING_MARGIN * abs(x.fy) / config.c_max:
+    tan_alpha = math.tan(math.radians(abs(alpha_deg)))
+    if x_pa <= 0 and tan_alpha < SLIDING_MARGIN * abs(fy) / config.c_max:
         return Finding.MZ  # full sliding at a slip angle no tyre slides at
     if x_pa >= -X_CONTRADICTION:
         return Finding.CONSISTENT
@@ -133,6 +143,10 @@ class Plausibility:
     _against_ns: int = 0  # evaluable time of contradicting ticks since the last consistent
     _for_ns: int = 0  # evaluable time of consistent ticks since the last contradiction
     _culprits: dict[Finding, int] = field(default_factory=dict)
+    _detection_ns: int = field(init=False)
+
+    def __post_init__(self) -> None:
+        self._detection_ns = round(self.config.detection_time_s * NS)
 
     def update(self, t_ns: int, finding: Finding) -> Confirmation | None:
         """Advance to this tick; the confirmation, once, at the tick that confirms."""
@@ -150,7 +164,7 @@ class Plausibility:
         ):
             self._against_ns = 0
             self._for_ns += dt
-        detection_ns = round(self.config.detection_time_s * NS)
+        detection_ns = self._detection_ns
         if self.state is not State.CLEAR and self._for_ns >= detection_ns:
             self.state = State.CLEAR
             self.suspected_since_ns = None

@@ -41,7 +41,7 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import ArrayLike, NDArray
 
-from tiremu.estimator.noise import MAD_TO_SIGMA
+from tiremu.estimator.noise import MAD_TO_SIGMA, median_in_place
 
 FloatArray = NDArray[np.float64]
 
@@ -272,5 +272,6 @@ class SettlingGroup:
 
 def _robust_scale(x: FloatArray, axis: int) -> FloatArray:
     """1.4826 MAD along ``axis``: the sigma of Gaussian residuals, robust to outliers."""
-    centre = np.median(x, axis=axis, keepdims=True)
-    return np.asarray(MAD_TO_SIGMA * np.median(np.abs(x - centre), axis=axis))
+    values = np.moveaxis(x, axis, -1).copy()  # C order, partitioned below
+    centre = median_in_place(values)  # (the order of values does not change a median)
+    return np.asarray(MAD_TO_SIGMA * median_in_place(np.abs(values - centre[..., None])))
