@@ -534,3 +534,24 @@ def test_estimate_inputs_are_the_filtered_inputs_of_each_rows_tick(tmp_path):
         assert table[c] == expected
         assert [d["inputs"][c] for d in records] == expected
     assert [d["gate"] for d in records] == [r["gate"] for r in rows]
+
+
+def test_estimate_collects_garbage_rarely_and_restores_the_thresholds(tmp_path, monkeypatch):
+    """The core runs with the young generation's threshold raised (replay/estimate_cli.py
+    ``_rare_collections``); the process's own thresholds are back after the command."""
+    import gc
+
+    from tiremu.replay import estimate_cli
+
+    seen = []
+    run_core = estimate_cli._run_core
+
+    def spy(*args, **kwargs):  # type: ignore[no-untyped-def]
+        seen.append(gc.get_threshold())
+        return run_core(*args, **kwargs)
+
+    monkeypatch.setattr(estimate_cli, "_run_core", spy)
+    before = gc.get_threshold()
+    assert main(["estimate", str(GOLDEN), "-o", str(tmp_path / "e.csv"), "-q"]) == 0
+    assert gc.get_threshold() == before
+    assert seen and seen[0][0] >= 100 * before[0]
