@@ -89,7 +89,6 @@ class TickOutput(NamedTuple):
 
     t_ns: int
     frames: list[OutFrame]
-    gates: dict[str, Gate]  # each wheel's first failing gate
     inputs: dict[str, dict[str, float | None]] | None  # Core.wheel_inputs at the tick
     status: StatusFields | None  # the status fields at the tick
 
@@ -374,8 +373,7 @@ class Core:
                     self.send_result(t_ns, f.arbitration_id, True)
             inputs = inputs_at[k] if n > 1 else self.wheel_inputs() if keep else None
             status = self._status_from(status_in[k]) if keep and k >= n - 2 else None
-            gates = {p: w.report.gate for p, w in zip(self._positions, self.wheels, strict=True)}
-            out.append(TickOutput(t_ns, frames, gates, inputs, status))
+            out.append(TickOutput(t_ns, frames, inputs, status))
         return out
 
     def _begin(self, t_ns: int, missed: int) -> list[TickState | None]:
@@ -481,10 +479,12 @@ class Core:
             return None
 
     def wheel_inputs(self) -> dict[str, dict[str, float | None]]:
-        """Each wheel's latest filtered inputs (internal convention), for offline analysis."""
+        """Each wheel's filtered inputs at the tick (internal convention), None where an
+        input had none or was not healthy (:meth:`WheelProcessor.used`), for offline
+        analysis."""
         roles = ("fx", "fy", "fz", "mz", "alpha", "speed", "pressure")
         return {
-            p: dict(zip(roles, w.latest(roles), strict=True))
+            p: dict(zip(roles, w.used(roles), strict=True))
             for p, w in zip(self._positions, self.wheels, strict=True)
         }
 

@@ -163,13 +163,17 @@ ESTIMATE_SCHEMA: Final[dict[str, Any]] = {
         "gate": {
             "type": "string",
             "enum": [g.name for g in Gate],
-            "description": "the tick's first failing gate (NONE: every gate passed)",
+            "description": (
+                "the tick's first failing gate (NONE: none failed, or none was evaluated "
+                "because the tick had no estimate); recordings and tiremu estimate only"
+            ),
         },
         "inputs": {
             "type": "object",
             "description": (
                 "tiremu estimate --inputs: the filtered inputs of the tick, internal axes "
-                "after the axis map (docs/input-chain.md); null where an input had none"
+                "after the axis map (docs/input-chain.md); null where an input had none or was "
+                "not healthy at the tick"
             ),
             "additionalProperties": _OPT_NUMBER,
         },

@@ -56,16 +56,20 @@ def _table1(pressure: float, wear: Wear, extrapolate: bool) -> float:
     return float(contact_half_length(pressure, wear, extrapolate=extrapolate))
 
 
-def _latest(sources: list[list[tuple[InputState, int]]]) -> list[float | None]:
+def _latest(
+    sources: list[list[tuple[InputState, int]]], healthy_only: bool = False
+) -> list[float | None]:
     """Per role (its inputs in config order, with the role's column): the value of the
-    first input that has one, else None."""
+    first input that has one, else None; ``healthy_only``: None also when that input was
+    not healthy at the last tick."""
     out: list[float | None] = []
     for role in sources:
         found = None
         for i, column in role:
             value = i.value
             if value is not None:
-                found = value[column]
+                if not healthy_only or i.healthy:
+                    found = value[column]
                 break
         out.append(found)
     return out
@@ -154,6 +158,7 @@ class InputState:
         self._y = np.empty((0, len(self.roles)))
         self._y_start = self._y_end = 0
         self.invalid_since_tick = False
+        self.healthy = False  # at the last tick: in time, no invalid sample since the one before
         self.last_ok_ns: int | None = None  # receive time of the last valid sample
         self.deadline_ref_ns = start_ns
         self.timeout_ns = round(self.config.timeout_s * NS)
@@ -497,9 +502,11 @@ class WheelProcessor:
     def _sources_of(self, roles: tuple[str, ...]) -> list[list[tuple[InputState, int]]]:
         return [self._sources.get(r, []) for r in roles]
 
-    def latest(self, roles: tuple[str, ...]) -> list[float | None]:
-        """The latest filtered value of each role, None when its input has none (timed out)."""
-        return _latest(self._sources_of(roles))
+    def used(self, roles: tuple[str, ...]) -> list[float | None]:
+        """Each role's filtered value as the last tick had it (:func:`_latest`), None when
+        its input has none or was not healthy at that tick (timed out, or an invalid
+        sample since the tick before): what the tick could use, for offline analysis."""
+        return _latest(self._sources_of(roles), healthy_only=True)
 
     def fail(self) -> None:
         """This tick's processing failed (section 3): ERROR, the held value dropped and the
@@ -534,6 +541,8 @@ class WheelProcessor:
             if timed_out[k]:
                 inputs[k].value = None  # optional inputs fall back to their nominal value
         healthy = [not (late or bad) for late, bad in zip(timed_out, invalid, strict=True)]
+        for i, ok in zip(inputs, healthy, strict=True):
+            i.healthy = ok
         all_healthy = all([healthy[k] for k in required])
         if not self.initialised:
             if all_healthy:

@@ -26,7 +26,7 @@ Output by the extension of OUT:
 buses; a log whose times are relative gets a note saying so (docs/can-interface.md
 section 1). LOG ``-`` reads a candump log from stdin, ``-o -`` writes the long table as
 CSV to stdout. Progress (phase, rate, ETA) goes to stderr at a terminal (``--quiet``:
-none; :mod:`replay.progress`).
+none; :mod:`tiremu.common.progress`).
 
 A reserved raw code (NOT_AVAILABLE, ERROR: docs/can-interface.md section 2) is never
 written as a number: it is a Parquet null, an empty CSV cell, a JSON null. A NaN float

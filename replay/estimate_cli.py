@@ -24,6 +24,7 @@ from tiremu.replay import truth as truth_io
 from tiremu.replay import unmatched
 from tiremu.replay.accuracy import band_errors
 from tiremu.replay.estimate_table import (
+    COLUMNS,
     INPUT_COLUMNS,
     Columns,
     add_log_arguments,
@@ -63,7 +64,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="also the filtered inputs of each tick, internal axes after the axis map: "
         + ", ".join(INPUT_COLUMNS.values())
-        + " (empty or null where an input had no value; MCAP: an inputs object)",
+        + " (empty or null where an input had none or was not healthy at the tick: timed out or "
+        "invalid; MCAP: an inputs object)",
     )
     parser.add_argument("--plot", type=Path, metavar="PNG", help="figure against time and slip")
     parser.add_argument(
@@ -97,11 +99,7 @@ def run(args: argparse.Namespace) -> int:
     truth: truth_io.Truth = {}
     seen: Counter[tuple[str, int, bool]] = Counter()  # frames by (bus, ID, extended)
     notes: list[str] = []
-    with (
-        tempfile.TemporaryDirectory() as tmp,
-        Progress(enabled=not args.quiet) as progress,
-        _rare_collections(),
-    ):
+    with tempfile.TemporaryDirectory() as tmp, Progress(enabled=not args.quiet) as progress:
         result, columns, config, error = _run_core(
             log, args.config, Path(tmp), args.tolerant, truth, seen, progress, notes,
             keep_inputs=args.compare_model is not None, input_columns=args.inputs,
@@ -139,11 +137,14 @@ def run(args: argparse.Namespace) -> int:
 @contextmanager
 def _rare_collections() -> Iterator[None]:
     """The cyclic garbage collector's young generation collected a hundred times less
-    often while the core runs (the thresholds restored after). The per-tick objects die
-    by reference counting, and the default threshold (700) made the collector's passes
-    about a tenth of the run's CPU (0.5 of 5 s on 250,000 frames; 0.1 s so)."""
+    often while the core runs over a log's segments, and the caller collects everything
+    after each segment; the thresholds are restored after. The per-tick objects die by
+    reference counting, and with the default threshold (700) the collector's passes were
+    a fifth of the CPU: 2.9 of 14.0 s on 1M frames, 2,827 passes; so 0.6 of 9.1 s, 15
+    passes, peak memory 457 MB against 436 (without the collection after each segment
+    the cyclic garbage stays: 535 MB, and 2.1 GB on one hour)."""
     before = gc.get_threshold()
-    gc.set_threshold(100_000, 50, 1000)
+    gc.set_threshold(100_000, *before[1:])
     try:
         yield
     finally:
@@ -233,10 +234,12 @@ def _run_core(
 
     rows = _Rows(keep_inputs, input_columns)
     state = None
-    for segment in _segments(parts(), SEGMENT_FRAMES):  # each from the last one's state
-        result, state = replay_arrays(segment, config, state)
-        rows.add(result, None)
-        del result  # its rows are columns now
+    with _rare_collections():
+        for segment in _segments(parts(), SEGMENT_FRAMES):  # each from the last one's state
+            result, state = replay_arrays(segment, config, state)
+            rows.add(result, None)
+            del result  # its rows are columns now
+            gc.collect()  # the segment's cyclic garbage, all generations
     result = OfflineResult()
     finish(result, state)
     rows.add(result, None)
@@ -440,7 +443,8 @@ def _write_mcap(path: Path, columns: Columns) -> None:
         writer.finish()
 
 
-_RECORD_FIELDS: Final = ("mu", "quality", "mu_std", "age", "slip_angle", "lower_bound", "gate")
+# the columns that are fields of the tiremu.Estimate record (daemon/mcap_format.py)
+_RECORD_FIELDS: Final = tuple(c for c in COLUMNS if c not in ("t_s", "t_mono_ns", "wheel", "codes"))
 
 
 def _plain(v: Any) -> Any:

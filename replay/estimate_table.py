@@ -32,7 +32,8 @@ COLUMNS: Final = (
     "lower_bound", "gate", "codes",
 )  # fmt: skip
 # ``--inputs``: the filtered inputs each tick used, internal axes after the axis map
-# (docs/input-chain.md): role -> column; NaN (null) where the input had no value
+# (docs/input-chain.md): role -> column; NaN (null) where the input had no value or was
+# not healthy at the tick (timed out, or it sent an invalid sample: daemon/wheel.py `used`)
 INPUT_COLUMNS: Final = {
     "fx": "in_fx_N", "fy": "in_fy_N", "fz": "in_fz_N", "mz": "in_mz_Nm",
     "alpha": "in_alpha_deg", "speed": "in_speed_mps", "pressure": "in_pressure_bar",

@@ -83,7 +83,8 @@ def _collect(result: OfflineResult, tick: TickOutput) -> None:
     for f in tick.frames:
         if f.fields is not None and f.wheel is not None:
             record = fmt.estimate_record(f.fields)
-            result.rows.append(EstimateRow(tick.t_ns, f.wheel, record, tick.gates[f.wheel].name))
+            assert f.gate is not None  # an estimate frame carries its wheel's gate
+            result.rows.append(EstimateRow(tick.t_ns, f.wheel, record, f.gate.name))
 
 
 def replay_recording(records: Iterable[Record], config: ServiceConfig) -> OfflineResult:

@@ -40,13 +40,19 @@ def test_nan_stays_a_number_and_null_is_null() -> None:
     assert np.isnan(got[1].as_py()) and got[2].as_py() is None
 
 
-@given(st.lists(st.text(max_size=12), max_size=50))
-def test_texts_of_any_characters(texts: list[str]) -> None:
-    null = np.array([hash(t) % 3 == 0 for t in texts], np.bool_)
+@given(st.lists(st.tuples(st.text(max_size=12), st.booleans()), max_size=50))
+def test_texts_of_any_characters(drawn: list[tuple[str, bool]]) -> None:
+    texts = [t for t, _ in drawn]
+    null = np.array([n for _, n in drawn], np.bool_)
     for column in (np.array(texts, dtype=object), texts):
         _same(arrow.strings(column, null), pa.array(texts, pa.string(), mask=null))
     if texts and not any(t.endswith("\0") for t in texts):  # numpy "U" drops a trailing NUL
         _same(arrow.array(np.array(texts)), pa.array(texts, pa.string()))
+
+
+def test_none_among_objects_is_null() -> None:
+    column = np.array(["a", None, "é"], dtype=object)
+    _same(arrow.array(column), pa.array(column.tolist(), pa.string()))
 
 
 def test_dictionary_of_codes() -> None:
@@ -56,6 +62,16 @@ def test_dictionary_of_codes() -> None:
     assert arrow.dictionary(np.zeros(2, np.int32), []).to_pylist() == ["", ""]
 
 
-def test_other_kinds_are_refused() -> None:
+def test_what_it_cannot_write_faithfully_is_refused() -> None:
+    """Never a silently wrong column: other kinds, a foreign byte order, more than one
+    dimension, a mask of another length, an object that is not a text."""
     with pytest.raises(ValueError, match="no Arrow column for numpy dtype"):
         arrow.array(np.array([1, 2], "datetime64[s]"))
+    with pytest.raises(ValueError, match="1-d >f8"):
+        arrow.array(np.array([1.0, 2.5], ">f8"))
+    with pytest.raises(ValueError, match="2-d"):
+        arrow.array(np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="null mask of shape"):
+        arrow.array(np.arange(3.0), np.zeros(2, np.bool_))
+    with pytest.raises(ValueError, match="sequence item 1"):
+        arrow.array(np.array(["a", 1], dtype=object))

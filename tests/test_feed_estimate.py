@@ -499,7 +499,7 @@ def test_decode_reads_stdin_and_writes_csv_to_stdout(tmp_path):
 def test_estimate_inputs_are_the_filtered_inputs_of_each_rows_tick(tmp_path):
     """``--inputs``: each row gets the filtered inputs of its tick and wheel. The estimate
     frame's slip angle is the filtered slip angle (0.02 deg steps), so the input column
-    lines up with it row by row; a timed-out input is empty (null). The three formats
+    lines up with it row by row; a timed-out or invalid input is empty (null). The three formats
     hold the same values, and the MCAP records carry the gate."""
     import json
 
@@ -518,8 +518,10 @@ def test_estimate_inputs_are_the_filtered_inputs_of_each_rows_tick(tmp_path):
     assert len(with_slip) > 100
     for r in with_slip:
         assert abs(float(r["slip_angle"]) - float(r["in_alpha_deg"])) <= 0.0101, r
-    timed_out = [r for r in rows if r["quality"] == "HELD_INPUT_TIMEOUT"]
-    assert timed_out and all(any(r[c] == "" for c in INPUT_COLUMNS.values()) for r in timed_out)
+    # a timed-out input, or one that sent a reserved code (invalid), gives no number
+    for quality in ("HELD_INPUT_TIMEOUT", "HELD_INPUT_INVALID"):
+        held = [r for r in rows if r["quality"] == quality]
+        assert held and all(any(r[c] == "" for c in INPUT_COLUMNS.values()) for r in held)
     assert all(float(r["in_fz_N"]) > 0 for r in rows if r["quality"] == "VALID")
 
     def number(text: str) -> float | None:
@@ -537,21 +539,26 @@ def test_estimate_inputs_are_the_filtered_inputs_of_each_rows_tick(tmp_path):
 
 
 def test_estimate_collects_garbage_rarely_and_restores_the_thresholds(tmp_path, monkeypatch):
-    """The core runs with the young generation's threshold raised (replay/estimate_cli.py
-    ``_rare_collections``); the process's own thresholds are back after the command."""
+    """A log's segments run with the young generation's threshold raised and everything
+    collected after each (replay/estimate_cli.py ``_rare_collections``); the process's
+    own thresholds are back after the command."""
     import gc
 
-    from tiremu.replay import estimate_cli
+    from tiremu.replay import offline
 
-    seen = []
-    run_core = estimate_cli._run_core
+    log = tmp_path / "d.log"
+    assert main(["feed", "-o", str(log), "--duration", "1", "-q"]) == 0
+    seen, collected = [], []
+    replay_arrays, collect = offline.replay_arrays, gc.collect
 
     def spy(*args, **kwargs):  # type: ignore[no-untyped-def]
         seen.append(gc.get_threshold())
-        return run_core(*args, **kwargs)
+        return replay_arrays(*args, **kwargs)
 
-    monkeypatch.setattr(estimate_cli, "_run_core", spy)
+    monkeypatch.setattr(offline, "replay_arrays", spy)
+    monkeypatch.setattr(gc, "collect", lambda *a: collected.append(a) or collect(*a))
     before = gc.get_threshold()
-    assert main(["estimate", str(GOLDEN), "-o", str(tmp_path / "e.csv"), "-q"]) == 0
+    assert main(["estimate", str(log), "-o", str(tmp_path / "e.csv"), "-q"]) == 0
     assert gc.get_threshold() == before
-    assert seen and seen[0][0] >= 100 * before[0]
+    assert seen and all(t == (100_000, *before[1:]) for t in seen)
+    assert len(collected) >= len(seen)  # every generation, after each segment

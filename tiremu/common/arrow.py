@@ -18,15 +18,20 @@ _MAX_TEXT = 2**31 - 1  # Arrow's string type: 32-bit offsets
 
 
 def array(values: NDArray[Any], null: NDArray[np.bool_] | None = None) -> Any:
-    """``values`` (1-d: bool, integer, float or str) as an Arrow array of the matching type
-    (str: ``string``), null where ``null`` is true. Raises ValueError for other kinds."""
+    """``values`` (1-d, native byte order: bool, integer, float, str, or objects that are
+    str or None) as an Arrow array of the matching type (str: ``string``), null where
+    ``null`` is true (and where an object is None). Raises ValueError for anything else."""
     import pyarrow as pa
 
+    if values.ndim != 1 or not values.dtype.isnative:
+        raise ValueError(f"no Arrow column for a {values.ndim}-d {values.dtype.str} array")
     n = values.shape[0]
+    if null is not None and null.shape != (n,):
+        raise ValueError(f"a null mask of shape {null.shape} for {n} values")
     validity, nulls = _validity(null)
     kind = values.dtype.kind
     if kind in "UO":
-        return strings(values.tolist() if kind == "O" else values, null)
+        return strings(values, null)
     if kind == "b":
         bits = np.packbits(values, bitorder="little")
         return pa.Array.from_buffers(pa.bool_(), n, [validity, pa.py_buffer(bits)], nulls)
@@ -37,12 +42,20 @@ def array(values: NDArray[Any], null: NDArray[np.bool_] | None = None) -> Any:
     return pa.Array.from_buffers(kind_type, n, [validity, pa.py_buffer(data)], nulls)
 
 
-def strings(texts: Sequence[str] | NDArray[np.str_], null: NDArray[np.bool_] | None = None) -> Any:
-    """``texts`` as an Arrow ``string`` array (UTF-8), null where ``null`` is true."""
+def strings(
+    texts: Sequence[str | None] | NDArray[np.str_], null: NDArray[np.bool_] | None = None
+) -> Any:
+    """``texts`` as an Arrow ``string`` array (UTF-8), null where ``null`` is true or a
+    text is None. Raises ValueError for an item that is neither str nor None."""
     import pyarrow as pa
 
+    items = texts.tolist() if isinstance(texts, np.ndarray) else list(texts)
+    if None in items:
+        none = np.fromiter((t is None for t in items), np.bool_, len(items))
+        null = none if null is None else null | none
+        items = ["" if t is None else t for t in items]
     validity, nulls = _validity(null)
-    offsets, data = _utf8(texts)
+    offsets, data = _utf8(items)
     buffers = [validity, pa.py_buffer(offsets), pa.py_buffer(data)]
     return pa.Array.from_buffers(pa.string(), offsets.shape[0] - 1, buffers, nulls)
 
@@ -69,10 +82,13 @@ def _validity(null: NDArray[np.bool_] | None) -> tuple[Any, int]:
     return pa.py_buffer(np.packbits(~null, bitorder="little")), nulls
 
 
-def _utf8(texts: Sequence[str] | NDArray[np.str_]) -> tuple[NDArray[np.int32], bytes]:
-    """Arrow's 32-bit offsets and the UTF-8 bytes of ``texts``."""
-    items = texts.tolist() if isinstance(texts, np.ndarray) else list(texts)
-    joined = "".join(items)
+def _utf8(items: list[Any]) -> tuple[NDArray[np.int32], bytes]:
+    """Arrow's 32-bit offsets and the UTF-8 bytes of ``items``; ValueError if one is not a
+    str."""
+    try:
+        joined = "".join(items)
+    except TypeError as exc:  # names the item: "sequence item 3: expected str instance, ..."
+        raise ValueError(f"no Arrow string column: {exc}") from None
     if joined.isascii():  # one character a byte: the lengths are the texts' own
         return _offsets(np.fromiter(map(len, items), np.int64, len(items))), joined.encode()
     encoded = [t.encode() for t in items]

@@ -27,7 +27,10 @@ def add_quiet_argument(parser: Any) -> None:
 class Progress:
     """One task of a command, in phases; ``with Progress(...) as p: p.phase(...)``.
 
-    ``unit``: ``bytes`` (of the input) or ``frames``; ``total`` None: unknown (no ETA).
+    ``unit``: what is counted (bytes of the input, frames, records, drives, ...; "" for a
+    phase without a count); ``total`` None: unknown (no ETA). The display is drawn by the
+    calls, not by a thread of its own, so a command may fork worker processes meanwhile
+    (a thread holding stderr's lock at the fork would block the child's writes).
     """
 
     def __init__(self, enabled: bool) -> None:
@@ -61,6 +64,7 @@ class Progress:
                 TimeRemainingColumn(),
                 console=Console(stderr=True),
                 transient=True,
+                auto_refresh=False,  # no refresh thread: drawn by phase() and update()
             )
 
     @property
@@ -102,6 +106,7 @@ class Progress:
         elapsed = max(now - self._started, 1e-9)
         rate = f"{_si(done / elapsed)}/s"
         self._bar.update(self._task, completed=done, total=total, rate=rate)
+        self._bar.refresh()
 
     def callback(self, done: int, total: int) -> None:
         """``update`` as a ``progress(done, total)`` callback of the log readers."""
