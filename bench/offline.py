@@ -205,6 +205,15 @@ def main() -> int:
         )
         + " (candump and BLF).",
     ]
+    if ".mcap" in runs and ".log" in runs:  # the goal set for MCAP logs (BENCHMARKS.md)
+        ratio = _median(runs[".mcap"]["estimate"], "cpu") / _median(runs[".log"]["estimate"], "cpu")
+        lines.append(
+            "- MCAP (one JSON record per frame): goal at most 2x the candump estimate's CPU "
+            "time on the same frames, i.e. reading the records may cost as much as the core "
+            "itself; the reading is record by record in the mcap library and json (about 18 us "
+            f"of CPU a frame, 1.45x faster since 2026-12-18). This run: {ratio:.1f}x, "
+            + ("met." if ratio <= 2 else "NOT met.")
+        )
     if compared is not None:
         b, t = compared["baseline"], compared["this tree"]
         lines.append(
