@@ -57,18 +57,18 @@ def _table1(pressure: float, wear: Wear, extrapolate: bool) -> float:
 
 
 def _latest(
-    sources: list[list[tuple[InputState, int]]], healthy_only: bool = False
+    sources: list[list[tuple[InputState, int]]], healthy: set[int] | None = None
 ) -> list[float | None]:
     """Per role (its inputs in config order, with the role's column): the value of the
-    first input that has one, else None; ``healthy_only``: None also when that input was
-    not healthy at the last tick."""
+    first input that has one, else None; ``healthy``: the ``id`` of every input that was
+    healthy at the last tick (None: all count), None also when that input is not one."""
     out: list[float | None] = []
     for role in sources:
         found = None
         for i, column in role:
             value = i.value
             if value is not None:
-                if not healthy_only or i.healthy:
+                if healthy is None or id(i) in healthy:
                     found = value[column]
                 break
         out.append(found)
@@ -158,7 +158,6 @@ class InputState:
         self._y = np.empty((0, len(self.roles)))
         self._y_start = self._y_end = 0
         self.invalid_since_tick = False
-        self.healthy = False  # at the last tick: in time, no invalid sample since the one before
         self.last_ok_ns: int | None = None  # receive time of the last valid sample
         self.deadline_ref_ns = start_ns
         self.timeout_ns = round(self.config.timeout_s * NS)
@@ -475,6 +474,7 @@ class WheelProcessor:
         self.group_delay_ns = max(i.group_delay_ns for i in self.required)
         self.initialised = False
         self.healthy_since_ns: int | None = None
+        self._healthy = [False] * len(self.inputs)  # per input, at the last tick (begin)
         self.alpha_passed = False
         self.held: Held | None = None
         # gate 9 (docs/plausibility.md): this tick's finding, set by _estimate, and the state
@@ -506,7 +506,8 @@ class WheelProcessor:
         """Each role's filtered value as the last tick had it (:func:`_latest`), None when
         its input has none or was not healthy at that tick (timed out, or an invalid
         sample since the tick before): what the tick could use, for offline analysis."""
-        return _latest(self._sources_of(roles), healthy_only=True)
+        healthy = {id(i) for i, ok in zip(self.inputs, self._healthy, strict=True) if ok}
+        return _latest(self._sources_of(roles), healthy)
 
     def fail(self) -> None:
         """This tick's processing failed (section 3): ERROR, the held value dropped and the
@@ -541,8 +542,7 @@ class WheelProcessor:
             if timed_out[k]:
                 inputs[k].value = None  # optional inputs fall back to their nominal value
         healthy = [not (late or bad) for late, bad in zip(timed_out, invalid, strict=True)]
-        for i, ok in zip(inputs, healthy, strict=True):
-            i.healthy = ok
+        self._healthy = healthy  # for used(): offline analysis
         all_healthy = all([healthy[k] for k in required])
         if not self.initialised:
             if all_healthy:
