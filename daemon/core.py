@@ -156,11 +156,10 @@ class Core:
         self._rows: list[BusRows] = []
         self._cursor: list[tuple[int, int]] = []  # per bus: error and rejected rows reached
         self._strict = False  # a run of several ticks: a failing step raises (Core.ticks)
-        # per wheel: the buses it needs (its inputs' and the output bus), its position
+        # per wheel: the buses it needs (its inputs' and the output bus)
         self._needed = [
             sorted({i.config.bus for i in w.inputs} | {config.output_bus}) for w in self.wheels
         ]
-        self._positions = [w.config.position for w in self.wheels]
 
     # -- events ---------------------------------------------------------------------------
     def frame(self, t_ns: int, bus: str, frame: Frame) -> None:
@@ -484,8 +483,7 @@ class Core:
         analysis."""
         roles = ("fx", "fy", "fz", "mz", "alpha", "speed", "pressure")
         return {
-            p: dict(zip(roles, w.used(roles), strict=True))
-            for p, w in zip(self._positions, self.wheels, strict=True)
+            w.config.position: dict(zip(roles, w.used(roles), strict=True)) for w in self.wheels
         }
 
     def _status_inputs(self) -> _StatusInputs:
