@@ -221,8 +221,16 @@ FEED_MU = 0.9
 
 def feed_tol_mu(mu: float) -> float:
     """The estimator's accuracy bound on the faithful preset, feed's default (E2 of
-    docs/envelope.md): the truth is the friction at the actual sliding speed."""
+    docs/envelope.md, a p99 over the VALID ticks): the truth is the friction at the actual
+    sliding speed."""
     return max(0.02, 0.05 * mu)
+
+
+# E2's bound is a p99: offline, this drive slowed 10x through the VM config (12 seeds,
+# 35,894 VALID ticks) put 0.43 % of the ticks beyond it, so some of a few dozen monitor lines
+# may be (two CI runs failed so: 0.910 and 0.921 against 0.876). A line is judged by the
+# bound plus the noise it says it carries (its mu_std, E4); the lines' median by the bound.
+FEED_LINE_SIGMAS = 3.0
 
 
 def test_monitor_plain_on_tiremu_feed(fed: Service, tmp_path: Path) -> None:
@@ -282,8 +290,12 @@ def test_monitor_plain_on_tiremu_feed(fed: Service, tmp_path: Path) -> None:
     parsed = [(t, wall, *_parts(line)) for t, wall, line in mon.lines[1:]]
     valid = [p for p in parsed if p[0] < t_pause and p[3]["q"] == "VALID"]
     assert len(valid) >= 5, mon.lines
+    bound = feed_tol_mu(mu_true)
+    errors = [float(w["mu"]) - mu_true for *_, w, _, _ in valid]
+    assert abs(statistics.median(errors)) <= bound, (errors, mu_true)
     for *_, w, s, _ in valid:
-        assert abs(float(w["mu"]) - mu_true) <= feed_tol_mu(mu_true), (w, mu_true)
+        line_bound = bound + FEED_LINE_SIGMAS * float(w["std"])
+        assert abs(float(w["mu"]) - mu_true) <= line_bound, (w, mu_true, line_bound)
         assert (w["lost"], w["seq"], w["crc"]) == ("0", "0", "0"), w
         assert s["service"] == "RUNNING" and s["crc"] == "0", s
     # input rates as candump saw them over the VALID lines' span
