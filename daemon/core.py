@@ -231,7 +231,7 @@ class Core:
         """A deep copy, to repeat ticks from (:class:`BatchError`); what no event changes
         is shared: the config, the decoders and the received batch with its samples."""
         shared: list[object] = [self.config, self._batch, *self._rows, *self._decoders]
-        shared += [s.samples for states in self._states for s in states]
+        shared += [x for states in self._states for s in states for x in s.unchanging()]
         memo: dict[int, object] = {id(x): x for x in shared}
         return copy.deepcopy(self, memo)
 
@@ -282,7 +282,8 @@ class Core:
         missed: Sequence[int] | None = None,
         *,
         all_sent: bool = False,
-        keep: bool = False,
+        inputs: bool = False,
+        status: bool = False,
     ) -> list[TickOutput]:
         """Process consecutive ticks at ``times``, before each the batch's frames up to
         ``rows[k]`` received (:meth:`receive`), ``missed[k]`` ticks skipped before it.
@@ -295,12 +296,12 @@ class Core:
         and the frames. One tick is the service's tick (a failing step puts its wheel in
         ERROR); with several, a failing step raises :class:`BatchError` (the caller repeats
         them one by one from its state before). ``all_sent``: every frame is sent (the
-        counters advance after each tick; offline). ``keep``: each output also holds the
-        wheels' inputs, and the last two the status (offline analysis).
+        counters advance after each tick; offline). ``inputs``: each output also holds the
+        wheels' inputs; ``status``: the last two the status (offline analysis).
         """
         self._strict = len(times) > 1
         try:
-            return self._ticks(times, rows, missed, all_sent, keep)
+            return self._ticks(times, rows, missed, all_sent, inputs, status)
         except Exception as err:
             if self._strict:
                 raise BatchError(str(err)) from err
@@ -314,7 +315,8 @@ class Core:
         rows: Sequence[int] | None,
         missed: Sequence[int] | None,
         all_sent: bool,
-        keep: bool,
+        keep_inputs: bool,
+        keep_status: bool,
     ) -> list[TickOutput]:
         n = len(times)
         begun: list[list[TickState | None]] = []
@@ -330,7 +332,7 @@ class Core:
                     self.receive(rows[k])
                 begun.append(self._begin(t_ns, 0 if missed is None else missed[k]))
                 status_in.append(self._status_inputs())
-                inputs_at.append(self.wheel_inputs() if keep and n > 1 else None)
+                inputs_at.append(self.wheel_inputs() if keep_inputs and n > 1 else None)
         finally:
             for state in planned:
                 state.plan(None)
@@ -370,8 +372,8 @@ class Core:
             if all_sent:
                 for f in frames:
                     self.send_result(t_ns, f.arbitration_id, True)
-            inputs = inputs_at[k] if n > 1 else self.wheel_inputs() if keep else None
-            status = self._status_from(status_in[k]) if keep and k >= n - 2 else None
+            inputs = inputs_at[k] if n > 1 else self.wheel_inputs() if keep_inputs else None
+            status = self._status_from(status_in[k]) if keep_status and k >= n - 2 else None
             out.append(TickOutput(t_ns, frames, inputs, status))
         return out
 

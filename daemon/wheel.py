@@ -182,6 +182,12 @@ class InputState:
         """The attached batch's samples (never changed once attached)."""
         return self._s
 
+    def unchanging(self) -> list[object]:
+        """What is only ever replaced, never changed in place: the batch's samples and the
+        run's flags and values computed ahead (thousands of Python numbers). A copy of the
+        state may share them (Core.copy: deep-copying them cost 90 ms per copy)."""
+        return [self._s, self._ahead_ends, self._ahead_flags, self._ahead_values]
+
     @staticmethod
     def is_slow(roles: tuple[str, ...]) -> bool:
         """Slow optional inputs (pressure, camber only) are not filtered."""

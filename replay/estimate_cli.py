@@ -236,12 +236,12 @@ def _run_core(
     state = None
     with _rare_collections():
         for segment in _segments(parts(), SEGMENT_FRAMES):  # each from the last one's state
-            result, state = replay_arrays(segment, config, state)
+            result, state = replay_arrays(segment, config, state, inputs=rows.inputs)
             rows.add(result, None)
             del result  # its rows are columns now
             gc.collect()  # the segment's cyclic garbage, all generations
     result = OfflineResult()
-    finish(result, state)
+    finish(result, state, inputs=rows.inputs)
     rows.add(result, None)
     if log.suffix == ".mcap":
         found, problem = _truth_from_mcap(log)
@@ -283,7 +283,7 @@ def _run_recording(
     progress.phase("estimating", unit="records")
     from tiremu.replay.offline import replay_recording
 
-    result = replay_recording(progress.count(records()), config)
+    result = replay_recording(progress.count(records()), config, inputs=out.inputs)
     truth.update(rows.truth())
     out.add(result, WallClock.from_records(timed))
     out.result.sent, out.result.recorded_tx = result.sent, result.recorded_tx
@@ -317,6 +317,7 @@ class _Rows:
         self.result = OfflineResult()
         self.keep_inputs = keep_inputs
         self.input_columns = input_columns
+        self.inputs = keep_inputs or input_columns  # whether the runs must give the inputs
         self.parts: dict[str, list[dict[str, np.ndarray]]] = {}
         self.names: dict[str, str] = {}  # one str object per distinct text
 

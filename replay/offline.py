@@ -78,8 +78,8 @@ class OfflineResult:
 
 
 def _collect(result: OfflineResult, tick: TickOutput) -> None:
-    assert tick.inputs is not None
-    result.inputs.append((tick.t_ns, tick.inputs))
+    if tick.inputs is not None:
+        result.inputs.append((tick.t_ns, tick.inputs))
     for f in tick.frames:
         if f.fields is not None and f.wheel is not None:
             record = fmt.estimate_record(f.fields)
@@ -87,8 +87,11 @@ def _collect(result: OfflineResult, tick: TickOutput) -> None:
             result.rows.append(EstimateRow(tick.t_ns, f.wheel, record, f.gate.name))
 
 
-def replay_recording(records: Iterable[Record], config: ServiceConfig) -> OfflineResult:
-    """Feed a tiremu recording's records to a fresh core, in sequence order."""
+def replay_recording(
+    records: Iterable[Record], config: ServiceConfig, *, inputs: bool = False
+) -> OfflineResult:
+    """Feed a tiremu recording's records to a fresh core, in sequence order (``inputs``:
+    the result keeps each tick's filtered inputs)."""
     it = iter(records)
     result = OfflineResult()
     core: Core | None = None
@@ -120,7 +123,7 @@ def replay_recording(records: Iterable[Record], config: ServiceConfig) -> Offlin
             else:
                 result.unknown_bus_frames += 1
         elif rec.topic == fmt.TICK_TOPIC:
-            (tick,) = core.ticks([t], missed=[int(data.get("missed", 0))], keep=True)
+            (tick,) = core.ticks([t], missed=[int(data.get("missed", 0))], inputs=inputs)
             pending = list(tick.frames)
             result.ticks += 1
             _collect(result, tick)
@@ -188,11 +191,15 @@ class _Gap:
 
 
 def replay_log(
-    frames: Iterable[tuple[float, str | None, can.Message]], config: ServiceConfig
+    frames: Iterable[tuple[float, str | None, can.Message]],
+    config: ServiceConfig,
+    *,
+    inputs: bool = False,
 ) -> OfflineResult:
-    """Feed (time [s], channel, message) from any log; the log's times are the time base."""
-    result, state = replay_segment(frames, config, None)
-    finish(result, state)
+    """Feed (time [s], channel, message) from any log; the log's times are the time base
+    (``inputs``: the result keeps each tick's filtered inputs)."""
+    result, state = replay_segment(frames, config, None, inputs=inputs)
+    finish(result, state, inputs=inputs)
     return result
 
 
@@ -214,30 +221,40 @@ def replay_segment(
     frames: Iterable[tuple[float, str | None, can.Message]],
     config: ServiceConfig,
     start: Checkpoint | None,
+    *,
+    inputs: bool = False,
 ) -> tuple[OfflineResult, Checkpoint | None]:
     """Feed one segment of (time [s], channel, message) from ``start`` (None: the log's
     beginning), as arrays of ``message_arrays`` (replay/io/frames.py) to :func:`replay_arrays`.
 
     Returns the segment's result and the checkpoint after its last frame (None: no frame
-    yet); ``start`` is not changed, so a retried segment gives the same output. After a
-    log's last segment, :func:`finish` runs the final tick. :func:`replay_log` is one
-    segment from the beginning, then :func:`finish`.
+    yet); ``start`` is not changed (a copy goes on), so a retried segment gives the same
+    output. After a log's last segment, :func:`finish` runs the final tick. :func:`replay_log`
+    is one segment from the beginning, then :func:`finish`.
     """
     messages = (LogFrame(t_s, channel, msg) for t_s, channel, msg in frames)
-    return replay_arrays(message_arrays(messages), config, start)
+    return replay_arrays(message_arrays(messages), config, copy.deepcopy(start), inputs=inputs)
 
 
 def replay_arrays(
-    parts: Iterable[FrameArray], config: ServiceConfig, start: Checkpoint | None
+    parts: Iterable[FrameArray],
+    config: ServiceConfig,
+    state: Checkpoint | None,
+    *,
+    inputs: bool = False,
 ) -> tuple[OfflineResult, Checkpoint | None]:
-    """:func:`replay_segment` for frames as columns (a log read by replay.io.iter_log_arrays):
+    """:func:`replay_segment` for frames as columns (a log read by replay.io.iter_log_arrays),
+    going on from ``state`` in place (None: the log's beginning; the checkpoint returned
+    is that object then): each part is one batch of the core (daemon.samples), screened,
+    decoded and filtered in a few array calls, and its ticks run in runs of up to
+    :data:`RUN_TICKS` (Core.ticks), each output with its wheels' filtered inputs when
+    ``inputs``.
     each part is one batch of the core (daemon.samples), screened, decoded and filtered in
     a few array calls, and its ticks run in runs of up to :data:`RUN_TICKS` (Core.ticks).
     The ticks and the frames each tick sees are those of feeding the frames one by one: a
     tick runs before a frame whose time is later than it, so a tick sees the frames whose
     times (running maximum) are not later than it. Ticks that may be skipped as repeated
     output in a gap (module docstring) run one at a time."""
-    state = copy.deepcopy(start)
     result = OfflineResult()
     tick_ns = round(config.tick_s * NS)
     buses = list(config.buses)
@@ -256,7 +273,7 @@ def replay_arrays(
             state = Checkpoint(core, t0 + tick_ns, gap)
         state.core.batch(_batch(part, t, buses))
         latest = np.maximum.accumulate(t)
-        _run_part(state, latest, tick_ns, result)
+        _run_part(state, latest, tick_ns, result, inputs)
         result.frames += n
         state.frames += n
     return result, state
@@ -265,7 +282,9 @@ def replay_arrays(
 RUN_TICKS = 4096  # ticks per call of Core.ticks (bounds the memory of a run)
 
 
-def _run_part(state: Checkpoint, latest: NDArray[np.int64], tick_ns: int, r: OfflineResult) -> None:
+def _run_part(
+    state: Checkpoint, latest: NDArray[np.int64], tick_ns: int, r: OfflineResult, inputs: bool
+) -> None:
     """The ticks before the part's last frame (``latest``: the running maximum of its
     frame times), then the rest of its frames received."""
     gap, last = state.gap, int(latest[-1])
@@ -278,7 +297,7 @@ def _run_part(state: Checkpoint, latest: NDArray[np.int64], tick_ns: int, r: Off
         in_gap = times - np.maximum(seen, gap.last_frame_ns) > gap.steady_ns
         run = int(np.argmax(in_gap)) if in_gap.any() else count
         if run:  # no tick of the run can be skipped (_skip needs a gap of steady_ns)
-            _run(state, times[:run].tolist(), rows[:run].tolist(), received, latest, r)
+            _run(state, times[:run].tolist(), rows[:run].tolist(), received, latest, r, inputs)
             received = int(rows[run - 1])
             state.next_tick_ns = int(times[run - 1]) + tick_ns
             continue
@@ -287,7 +306,7 @@ def _run_part(state: Checkpoint, latest: NDArray[np.int64], tick_ns: int, r: Off
         t_next = int(latest[received])
         state.next_tick_ns += _skip(gap, state.next_tick_ns, t_next, tick_ns, r)
         if t_next > state.next_tick_ns:
-            _run(state, [state.next_tick_ns], [received], received, latest, r)
+            _run(state, [state.next_tick_ns], [received], received, latest, r, inputs)
             state.next_tick_ns += tick_ns
     _receive(state, len(latest), received, latest)
 
@@ -309,19 +328,20 @@ def _run(
     received: int,
     latest: NDArray[np.int64],
     result: OfflineResult,
+    inputs: bool,
 ) -> None:
     """Ticks at ``times``, each after the part's frames before ``rows[k]`` (None: no more
-    frames); every frame sent. A run that fails part way (Core.BatchError) is repeated
-    tick by tick from a copy."""
+    frames); every frame sent (``inputs``: with the wheels' filtered inputs). A run that
+    fails part way (Core.BatchError) is repeated tick by tick from a copy."""
     saved = state.core.copy() if len(times) > 1 else None
     try:
-        outs = state.core.ticks(times, rows, all_sent=True, keep=True)
+        outs = state.core.ticks(times, rows, all_sent=True, inputs=inputs, status=True)
     except BatchError:
         assert saved is not None and rows is not None
         state.core = saved
         for t, row in zip(times, rows, strict=True):
             received = _receive(state, row, received, latest)
-            _run(state, [t], [row], received, latest, result)
+            _run(state, [t], [row], received, latest, result, inputs)
         return
     gap = state.gap
     rows = rows or [received] * len(times)
@@ -360,10 +380,11 @@ def _batch(part: FrameArray, t_ns: NDArray[np.int64], buses: list[str]) -> Frame
     )
 
 
-def finish(result: OfflineResult, state: Checkpoint | None) -> None:
-    """The end of the log after its last segment: the final tick, into ``result``."""
+def finish(result: OfflineResult, state: Checkpoint | None, *, inputs: bool = False) -> None:
+    """The end of the log after its last segment: the final tick, into ``result``
+    (``inputs``: with the wheels' filtered inputs)."""
     if state is not None:
-        _run(state, [state.next_tick_ns], None, 0, np.zeros(0, np.int64), result)
+        _run(state, [state.next_tick_ns], None, 0, np.zeros(0, np.int64), result, inputs)
 
 
 def _skip(gap: _Gap, next_tick: int, t: int, tick_ns: int, result: OfflineResult) -> int:

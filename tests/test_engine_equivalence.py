@@ -265,8 +265,8 @@ def test_a_log_in_parts_of_any_size_gives_the_same_estimates(
     bounds = np.cumsum([0] + [cut[k % len(cut)] for k in range(len(whole))])
     bounds = [*bounds[bounds < len(whole)].tolist(), len(whole)]
     parts = (whole.take(slice(a, b)) for a, b in itertools.pairwise(bounds))
-    one, _ = replay_arrays(singles, config, None)
-    many, _ = replay_arrays(parts, config, None)
+    one, _ = replay_arrays(singles, config, None, inputs=True)
+    many, _ = replay_arrays(parts, config, None, inputs=True)
     counts = [(r.frames, r.ticks, r.skipped_ticks) for r in (one, many)]
     assert counts[0] == counts[1]
     assert one.sent == many.sent
@@ -294,8 +294,8 @@ def test_a_step_failing_in_a_run_of_ticks_gives_the_service_frames(tmp_path, mon
     monkeypatch.setattr(WheelProcessor, "finish", failing)
     whole = FrameArray.from_messages(frames)
     singles = (whole.take(slice(i, i + 1)) for i in range(len(whole)))
-    one, _ = replay_arrays(singles, config, None)
-    many, _ = replay_arrays([whole], config, None)
+    one, _ = replay_arrays(singles, config, None, inputs=True)
+    many, _ = replay_arrays([whole], config, None, inputs=True)
     failed = [r for r in one.rows if r.t_ns == fail_at and r.wheel == "FR"]
     assert [r.fields["quality"] for r in failed] == ["ERROR"]
     assert one.sent == many.sent
@@ -316,8 +316,8 @@ def test_with_an_input_chain_a_log_in_one_part_gives_the_service_estimates(tmp_p
     assert config.calibration is not None
     whole = FrameArray.from_messages(_steady(4.0, ("FR",), seed=11))
     singles = (whole.take(slice(i, i + 1)) for i in range(len(whole)))
-    one, _ = replay_arrays(singles, config, None)
-    many, _ = replay_arrays([whole], config, None)
+    one, _ = replay_arrays(singles, config, None, inputs=True)
+    many, _ = replay_arrays([whole], config, None, inputs=True)
     late = [r for r in one.rows if r.t_ns > 2 * NS]  # past the noise prior (daemon.wheel)
     assert late and all(r.fields["quality"] == "VALID" for r in late)
     assert one.sent == many.sent

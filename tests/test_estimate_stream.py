@@ -63,9 +63,9 @@ def test_segments_of_any_size_give_the_rows_of_one_run(drive, tmp_path, monkeypa
     calls = []
     replay = offline.replay_arrays
 
-    def counted(parts, config, start):  # the segments run: a fresh core only for the first
+    def counted(parts, config, start, *, inputs):  # the segments run: a fresh core only first
         calls.append(start is None)
-        return replay(parts, config, start)
+        return replay(parts, config, start, inputs=inputs)
 
     monkeypatch.setattr(offline, "replay_arrays", counted)
     assert _estimate(log, config, tmp_path / "cut.csv") == whole
