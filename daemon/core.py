@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, NamedTuple, ParamSpec, TypeVar
 
 import numpy as np
 
+from tiremu.common.units import NS
 from tiremu.common.version import __version__
 from tiremu.daemon.config import ServiceConfig
 from tiremu.daemon.frames import EstimateFields, StatusFields, encode_estimate, encode_status
@@ -45,7 +46,6 @@ from tiremu.daemon.inputs import (
 )
 from tiremu.daemon.samples import BusRows, FrameBatch, split
 from tiremu.daemon.wheel import (
-    NS,
     EstimateAt,
     EstimatorInputs,
     InputState,

@@ -18,6 +18,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from tiremu.common.units import NS
 from tiremu.daemon.config import NOISE_PRIOR, GateConfig, InputConfig, ServiceConfig, WheelConfig
 from tiremu.daemon.frames import Code, EstimateFields
 from tiremu.daemon.inputs import InputDecoder
@@ -34,7 +35,6 @@ from tiremu.estimator.noise import NoiseEstimator, lags_for
 from tiremu.estimator.plausibility import Finding, Plausibility, State, TickInputs, judge, message
 from tiremu.estimator.settling import SettlingGroup
 
-NS = 1_000_000_000
 log = logging.getLogger("tiremu.core")
 # The transient gate (docs/excitation.md) waits for what the estimate is built from, each
 # with the residual that always passes (N, Nm, deg): below the noise a good sensor has after

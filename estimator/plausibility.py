@@ -21,7 +21,8 @@ from dataclasses import dataclass, field
 from enum import Enum, IntEnum
 from typing import NamedTuple
 
-NS = 1_000_000_000
+from tiremu.common.units import NS
+
 ALPHA_MIN_DEG = 0.5  # the criterion is judged only above this |slip angle|
 FY_MIN = 0.05  # ... and above this |Fy|/Fz
 X_CONTRADICTION = -0.1  # x_pa at or below this contradicts the brush model

@@ -29,12 +29,13 @@ from typing import Any, Final, Literal
 
 import numpy as np
 
+from tiremu.common.units import NS
 from tiremu.daemon.config import ServiceConfig
 from tiremu.replay import dataset
 from tiremu.replay.estimate_table import arrow_table, estimate_columns, is_recording, log_config
 from tiremu.replay.io import SUPPORTED
 from tiremu.replay.manifest import Manifest, VehicleEntry
-from tiremu.replay.offline import NS, Checkpoint, OfflineResult, finish, replay_segment
+from tiremu.replay.offline import Checkpoint, OfflineResult, finish, replay_segment
 from tiremu.replay.timebase import EPOCH_MIN_S, WallClock
 
 DEFAULT_SEGMENT_FRAMES: Final = 500_000  # a few minutes of a 4-wheel drive

@@ -54,7 +54,7 @@ def estimate_columns(
     ``clock``: a recording's wall clock; None: the ticks' times are the log's own, wall
     time already. ``inputs``: also the filtered inputs of each row's tick and wheel
     (``result.inputs``, :data:`INPUT_COLUMNS`)."""
-    from tiremu.replay.offline import NS
+    from tiremu.common.units import NS
 
     names = column_names(inputs)
     per: dict[str, dict[str, list[Any]]] = {}

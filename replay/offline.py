@@ -29,6 +29,7 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
+from tiremu.common.units import NS
 from tiremu.daemon import mcap_format as fmt
 from tiremu.daemon.config import ServiceConfig, load_databases
 from tiremu.daemon.core import SEND_FAULT_S, BatchError, Core, OutFrame, TickOutput
@@ -36,8 +37,6 @@ from tiremu.daemon.samples import FrameBatch
 from tiremu.dbc.e2e import COUNTER_MAX
 from tiremu.replay.io.frames import FrameArray, LogFrame, message_arrays
 from tiremu.replay.mcap_reader import Record
-
-NS = 1_000_000_000
 
 
 @dataclass

@@ -20,10 +20,10 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
+from tiremu.common.units import NS
 from tiremu.daemon.config import DEFAULT_CONFIG, ServiceConfig, load_config, load_databases
 from tiremu.daemon.core import Core
 from tiremu.daemon.frames import Code, Field
-from tiremu.daemon.wheel import NS
 from tiremu.dbc import load_reference
 from tiremu.dbc.quality import Quality
 from tiremu.sim.vehicle_frames import merge, scenario_blocks

@@ -22,6 +22,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tests.daemon_configs import config_text
+from tiremu.common.units import NS
 from tiremu.daemon import mcap_format as fmt
 from tiremu.daemon.config import (
     DEFAULT_CONFIG,
@@ -38,7 +39,6 @@ from tiremu.dbc.quality import RecordingState
 from tiremu.replay.io import read_log
 
 BASES = (DEFAULT_CONFIG.read_text(), config_text(wheels=("FR", "RL")))
-NS = 1_000_000_000
 WALL_NS = 1_797_000_000 * NS  # the recording's wall clock: 2026-12-12
 
 EDGE_FLOATS = [0.0, -0.0, -1.0, 1e-300, 5e-324, 1e308, -1e308, math.inf, -math.inf, math.nan]

@@ -25,6 +25,7 @@ from hypothesis import strategies as st
 from tests.brush_frames import Point, wheel_frames
 from tests.daemon_configs import config_text, write_config
 from tests.test_daemon_chain import CALIBRATION
+from tiremu.common.units import NS
 from tiremu.daemon.config import ServiceConfig, load_config, load_databases
 from tiremu.daemon.core import Core
 from tiremu.daemon.samples import FrameBatch
@@ -34,7 +35,6 @@ from tiremu.replay.io.frames import FrameArray, LogFrame
 from tiremu.replay.offline import replay_arrays
 
 MS = 1_000_000
-NS = 1_000_000_000
 STEP = 2 * MS
 TICK = 10 * MS
 

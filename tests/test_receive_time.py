@@ -19,6 +19,7 @@ import pytest
 
 from tests.brush_frames import Point, wheel_frames
 from tests.daemon_configs import write_config
+from tiremu.common.units import NS
 from tiremu.daemon.config import BusConfig, ConfigError, load_config
 from tiremu.daemon.core import OutFrame
 from tiremu.daemon.frames import Code, EstimateFields
@@ -27,7 +28,6 @@ from tiremu.daemon.service import Service
 from tiremu.daemon.supervisor import BusSupervisor, Event, Frames, receive_instant
 from tiremu.dbc.quality import Quality
 
-NS = 1_000_000_000
 EPOCH_NS = 1_700_000_000 * NS  # the wall clock reads monotonic + this (+ any step)
 HOUR_NS = 3600 * NS
 PERIOD_NS = 2_000_000  # the reference schedule's grid (tests.brush_frames)
