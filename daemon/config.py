@@ -37,6 +37,8 @@ ROLES: dict[str, str] = {
     "speed": "m/s", "wheel_speed": "rad/s", "pressure": "bar", "camber": "deg",
 }  # fmt: skip
 REQUIRED_ROLES = ("fx", "fy", "fz", "mx", "my", "mz", "speed", "alpha")
+# the filtered inputs offline analysis reports per wheel and tick (Core.wheel_inputs)
+ANALYSED_ROLES = ("fx", "fy", "fz", "mz", "alpha", "speed", "pressure")
 DEFAULT_CONFIG = Path(__file__).with_name("configs") / "tiremu.toml"
 
 

@@ -34,7 +34,7 @@ import numpy as np
 
 from tiremu.common.units import NS
 from tiremu.common.version import __version__
-from tiremu.daemon.config import ServiceConfig
+from tiremu.daemon.config import ANALYSED_ROLES, ServiceConfig
 from tiremu.daemon.frames import EstimateFields, StatusFields, encode_estimate, encode_status
 from tiremu.daemon.inputs import (
     REJECTS,
@@ -483,7 +483,7 @@ class Core:
         """Each wheel's filtered inputs at the tick (internal convention), None where an
         input had none or was not healthy (:meth:`WheelProcessor.used`), for offline
         analysis."""
-        roles = ("fx", "fy", "fz", "mz", "alpha", "speed", "pressure")
+        roles = ANALYSED_ROLES
         return {
             w.config.position: dict(zip(roles, w.used(roles), strict=True)) for w in self.wheels
         }

@@ -20,7 +20,13 @@ from typing import TYPE_CHECKING, Any, Final
 import numpy as np
 
 from tiremu.common import arrow
-from tiremu.daemon.config import DEFAULT_CONFIG, ServiceConfig, load_config
+from tiremu.daemon.config import (
+    ANALYSED_ROLES,
+    DEFAULT_CONFIG,
+    ROLES,
+    ServiceConfig,
+    load_config,
+)
 from tiremu.daemon.mcap_format import VALUE_FIELDS
 from tiremu.replay.timebase import WallClock
 
@@ -35,9 +41,8 @@ COLUMNS: Final = (
 # (docs/input-chain.md): role -> column; NaN (null) where the input had no value or was
 # not healthy at the tick (timed out, or it sent an invalid sample: daemon/wheel.py `used`)
 INPUT_COLUMNS: Final = {
-    "fx": "in_fx_N", "fy": "in_fy_N", "fz": "in_fz_N", "mz": "in_mz_Nm",
-    "alpha": "in_alpha_deg", "speed": "in_speed_mps", "pressure": "in_pressure_bar",
-}  # fmt: skip
+    role: f"in_{role}_{ROLES[role].replace('/', 'p')}" for role in ANALYSED_ROLES
+}  # in_fx_N ... in_speed_mps, in_pressure_bar: the role and its unit (daemon.config.ROLES)
 Columns = dict[str, dict[str, np.ndarray]]  # wheel -> column -> values
 
 
