@@ -10,6 +10,7 @@ import tempfile
 from collections import Counter
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
@@ -32,10 +33,11 @@ from tiremu.replay.estimate_table import (
     estimate_columns,
     is_recording,
     log_config,
+    tick_times_s,
     write_parquet,
 )
 from tiremu.replay.io.frames import FrameArray
-from tiremu.replay.timebase import WallClock, is_relative, relative_note
+from tiremu.replay.timebase import ClockPairs, WallClock, is_relative, relative_note
 
 if TYPE_CHECKING:  # the engine (scipy.signal) is imported by a run, not by --help
     from tiremu.replay.offline import OfflineResult
@@ -100,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
     seen: Counter[tuple[str, int, bool]] = Counter()  # frames by (bus, ID, extended)
     notes: list[str] = []
     with tempfile.TemporaryDirectory() as tmp, Progress(enabled=not args.quiet) as progress:
-        result, columns, config, error = _run_core(
+        rows, columns, config, error = _run_core(
             log, args.config, Path(tmp), args.tolerant, truth, seen, progress, notes,
             keep_inputs=args.compare_model is not None, input_columns=args.inputs,
         )  # fmt: skip
@@ -115,7 +117,8 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(str(err)) from None
     elif not truth and truth_io.sibling_csv(log).is_file():
         truth = truth_io.read_csv(truth_io.sibling_csv(log))
-    _report(result, columns, truth)
+    result = rows.result
+    _report(result, columns, truth, rows.sent)
     if args.plot is not None or args.compare_model is not None:
         try:
             import matplotlib  # noqa: F401
@@ -192,7 +195,7 @@ def _run_core(
     *,
     keep_inputs: bool = False,
     input_columns: bool = False,
-) -> tuple[OfflineResult, Columns, ServiceConfig, str | None]:
+) -> tuple[_Rows, Columns, ServiceConfig, str | None]:
     """Run the core; a damaged log gives the result up to the damage and the error line.
 
     Returns the run's counts (its rows, and its inputs unless ``keep_inputs``, left out:
@@ -206,10 +209,9 @@ def _run_core(
     until the end."""
     config = _config(config_path, log, tmp)
     if is_recording(log):
-        result, columns, error = _run_recording(
-            log, config, tolerant, truth, progress, _Rows(keep_inputs, input_columns)
-        )
-        return result, columns, config, error
+        out_rows = _Rows(keep_inputs, input_columns)
+        columns, error = _run_recording(log, config, tolerant, truth, progress, out_rows)
+        return out_rows, columns, config, error
     from tiremu.replay.io import LogError, iter_log_arrays
     from tiremu.replay.offline import OfflineResult, finish, replay_arrays
 
@@ -237,12 +239,12 @@ def _run_core(
     with _rare_collections():
         for segment in _segments(parts(), SEGMENT_FRAMES):  # each from the last one's state
             result, state = replay_arrays(segment, config, state, inputs=rows.inputs)
-            rows.add(result, None)
+            rows.add(result)
             del result  # its rows are columns now
             gc.collect()  # the segment's cyclic garbage, all generations
     result = OfflineResult()
     finish(result, state, inputs=rows.inputs)
-    rows.add(result, None)
+    rows.add(result)
     if log.suffix == ".mcap":
         found, problem = _truth_from_mcap(log)
         truth.update(found)
@@ -250,7 +252,7 @@ def _run_core(
             failed.append(problem)
     if first and is_relative(first[0]):
         notes.append(relative_note("estimate", log, first[0]))
-    return rows.result, rows.columns(), config, failed[0] if failed else None
+    return rows, rows.columns(), config, failed[0] if failed else None
 
 
 def _run_recording(
@@ -260,34 +262,34 @@ def _run_recording(
     truth: truth_io.Truth,
     progress: Progress,
     out: _Rows,
-) -> tuple[OfflineResult, Columns, str | None]:
-    """A tiremu recording replayed in one pass over its records (none kept but the
-    ticks' and events' for the wall clock) into ``out``; damage ends the records."""
-    from tiremu.daemon import mcap_format as fmt
+) -> tuple[Columns, str | None]:
+    """A tiremu recording replayed in one pass over its records into ``out``, a part of
+    its ticks at a time (replay.offline.iter_recording; no record kept, only the clock's
+    pairs), so memory is bounded as for any other log; damage ends the records."""
     from tiremu.replay.mcap_reader import RecordingError, read_records
 
     failed: list[str] = []
-    timed: list[Any] = []  # the records WallClock.from_records reads
+    pairs = ClockPairs()
     rows = truth_io.TruthRows()
 
     def records() -> Iterator[Any]:
         try:
             for rec in read_records(log, tolerant=tolerant):
                 rows.add(rec.topic, rec.log_time, rec.data)
-                if rec.topic in (fmt.TICK_TOPIC, fmt.EVENTS_TOPIC):
-                    timed.append(rec)
+                pairs.add(rec)
                 yield rec
         except RecordingError as err:
             failed.append(str(err))
 
     progress.phase("estimating", unit="records")
-    from tiremu.replay.offline import replay_recording
+    from tiremu.replay.offline import iter_recording
 
-    result = replay_recording(progress.count(records()), config, inputs=out.inputs)
+    for part in iter_recording(progress.count(records()), config, inputs=out.inputs):
+        out.add(part)  # its times on the recording's wall clock once it is read (columns)
+        out.compare_sent(part)
+        del part
     truth.update(rows.truth())
-    out.add(result, WallClock.from_records(timed))
-    out.result.sent, out.result.recorded_tx = result.sent, result.recorded_tx
-    return out.result, out.columns(), failed[0] if failed else None
+    return out.columns(pairs.clock()), failed[0] if failed else None
 
 
 def _segments(parts: Iterable[FrameArray], frames: int) -> Iterator[list[FrameArray]]:
@@ -305,36 +307,48 @@ def _segments(parts: Iterable[FrameArray], frames: int) -> Iterator[list[FrameAr
         yield segment
 
 
+@dataclass
+class _Sent:
+    """A recording's frames: those the core built against those the service sent (its tx
+    records), compared a part of the run at a time."""
+
+    built: int = 0
+    recorded: int = 0
+    same: bool = True
+
+
 class _Rows:
-    """The output of consecutive runs of the core: their counts in one OfflineResult
-    (without rows and sent frames) and their rows as compact columns per wheel
-    (``input_columns``: with the filtered inputs; ``keep_inputs``: the result keeps them
-    as the core gave them, too)."""
+    """The output of consecutive runs (or parts of a run) of the core: their counts in one
+    OfflineResult (without rows and sent frames), the sent frames compared (:class:`_Sent`)
+    and their rows as compact columns per wheel (``input_columns``: with the filtered
+    inputs; ``keep_inputs``: the result keeps them as the core gave them, too)."""
 
     def __init__(self, keep_inputs: bool, input_columns: bool = False) -> None:
         from tiremu.replay.offline import OfflineResult
 
         self.result = OfflineResult()
+        self.sent = _Sent()
         self.keep_inputs = keep_inputs
         self.input_columns = input_columns
         self.inputs = keep_inputs or input_columns  # whether the runs must give the inputs
         self.parts: dict[str, list[dict[str, np.ndarray]]] = {}
         self.names: dict[str, str] = {}  # one str object per distinct text
 
-    def add(self, result: OfflineResult, clock: WallClock | None) -> None:
-        """One run's result (its rows then dropped by the caller)."""
-        total = self.result
-        total.frames += result.frames
-        total.ticks += result.ticks
-        total.skipped_ticks += result.skipped_ticks
-        total.gaps += result.gaps
-        total.unknown_bus_frames += result.unknown_bus_frames
-        total.dropped_records += result.dropped_records
+    def add(self, result: OfflineResult) -> None:
+        """One run's result (its rows then dropped by the caller), times as the core had
+        them (:meth:`columns` puts them on a recording's wall clock)."""
+        self.result.add_counts(result)
         if self.keep_inputs:
-            total.inputs.extend(result.inputs)
-        for wheel, cols in estimate_columns(result, clock, self.input_columns).items():
+            self.result.inputs.extend(result.inputs)
+        for wheel, cols in estimate_columns(result, None, self.input_columns).items():
             compact = {c: self._compact(v) for c, v in cols.items()}
             self.parts.setdefault(wheel, []).append(compact)
+
+    def compare_sent(self, result: OfflineResult) -> None:
+        """A part's frames built against those the service sent (a recording's)."""
+        self.sent.built += len(result.sent)
+        self.sent.recorded += len(result.recorded_tx)
+        self.sent.same &= result.sent == result.recorded_tx
 
     def _compact(self, values: np.ndarray) -> np.ndarray:
         """Text columns as objects of shared strings (8 bytes a row, not 4 a character)."""
@@ -343,12 +357,16 @@ class _Rows:
         names = self.names
         return np.array([names.setdefault(v, v) for v in values.tolist()], dtype=object)
 
-    def columns(self) -> Columns:
-        """Every run's columns joined, per wheel (in the order the wheels first appear)."""
+    def columns(self, clock: WallClock | None = None) -> Columns:
+        """Every run's columns joined, per wheel (in the order the wheels first appear);
+        ``clock``: a recording's, for ``t_s`` (None: the times are wall time already)."""
         out: Columns = {}
         for wheel in list(self.parts):
             parts = self.parts.pop(wheel)
-            out[wheel] = {c: np.concatenate([p[c] for p in parts]) for c in parts[0]}
+            cols = {c: np.concatenate([p[c] for p in parts]) for c in parts[0]}
+            if clock is not None:
+                cols["t_s"] = tick_times_s(cols["t_mono_ns"], clock)
+            out[wheel] = cols
         return out
 
 
@@ -454,7 +472,10 @@ def _plain(v: Any) -> Any:
 
 
 def _report(
-    result: OfflineResult, columns: dict[str, dict[str, np.ndarray]], truth: truth_io.Truth
+    result: OfflineResult,
+    columns: dict[str, dict[str, np.ndarray]],
+    truth: truth_io.Truth,
+    sent: _Sent,
 ) -> None:
     err = sys.stderr
     print(f"tiremu estimate: {result.frames} frames, {result.ticks} ticks", file=err)
@@ -470,10 +491,10 @@ def _report(
             f"{result.gaps} gaps not run and not written (docs/fuzzing.md, Gaps)",
             file=err,
         )
-    if result.reproduced is not None:
-        same = "identical to" if result.reproduced else "DIFFERENT from"
+    if sent.recorded:
+        same = "identical to" if sent.same else "DIFFERENT from"
         print(
-            f"output frames: {len(result.sent)}, {same} the {len(result.recorded_tx)} the "
+            f"output frames: {sent.built}, {same} the {sent.recorded} the "
             f"service sent (recording gaps: {result.dropped_records} records)",
             file=err,
         )

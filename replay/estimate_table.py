@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any, Final
 import numpy as np
 
 from tiremu.common import arrow
+from tiremu.common.units import NS
 from tiremu.daemon.config import (
     ANALYSED_ROLES,
     DEFAULT_CONFIG,
@@ -59,8 +60,6 @@ def estimate_columns(
     ``clock``: a recording's wall clock; None: the ticks' times are the log's own, wall
     time already. ``inputs``: also the filtered inputs of each row's tick and wheel
     (``result.inputs``, :data:`INPUT_COLUMNS`)."""
-    from tiremu.common.units import NS
-
     names = column_names(inputs)
     per: dict[str, dict[str, list[Any]]] = {}
     at_tick = dict(result.inputs) if inputs else {}
@@ -85,11 +84,16 @@ def estimate_columns(
     for wheel, cols in per.items():
         arrays = {c: np.asarray(v) for c, v in cols.items()}
         mono = arrays["t_mono_ns"].astype(np.int64)
-        wall = mono if clock is None else clock.wall_ns(mono)
         arrays["t_mono_ns"] = mono
-        out[wheel] = {"t_s": wall / NS, **arrays}
+        out[wheel] = {"t_s": tick_times_s(mono, clock), **arrays}
         out[wheel] = {c: out[wheel][c] for c in names}
     return out
+
+
+def tick_times_s(mono_ns: np.ndarray, clock: WallClock | None) -> np.ndarray:
+    """``t_s`` of ticks at monotonic ``mono_ns``: wall time [s] on a recording's clock
+    (None: the log's own times, wall time already; docs/can-interface.md section 1)."""
+    return (mono_ns if clock is None else clock.wall_ns(mono_ns)) / NS
 
 
 def arrow_table(columns: Columns) -> Any:

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -37,6 +37,9 @@ from tiremu.daemon.samples import FrameBatch
 from tiremu.dbc.e2e import COUNTER_MAX
 from tiremu.replay.io.frames import FrameArray, LogFrame, message_arrays
 from tiremu.replay.mcap_reader import Record
+
+# ticks per call of Core.ticks, and per part of iter_recording (bounds the memory of a run)
+RUN_TICKS = 4096
 
 
 @dataclass
@@ -75,6 +78,23 @@ class OfflineResult:
         """Whether the recording dropped nothing (only then must it be reproduced)."""
         return self.dropped_records == 0 and self.unknown_bus_frames == 0
 
+    def add_counts(self, other: OfflineResult) -> None:
+        """The counts of a later part of the same run added to these."""
+        self.frames += other.frames
+        self.ticks += other.ticks
+        self.skipped_ticks += other.skipped_ticks
+        self.gaps += other.gaps
+        self.unknown_bus_frames += other.unknown_bus_frames
+        self.dropped_records += other.dropped_records
+
+    def add(self, other: OfflineResult) -> None:
+        """A later part of the same run appended: its rows, frames, inputs and counts."""
+        self.add_counts(other)
+        self.rows.extend(other.rows)
+        self.sent.extend(other.sent)
+        self.recorded_tx.extend(other.recorded_tx)
+        self.inputs.extend(other.inputs)
+
 
 def _collect(result: OfflineResult, tick: TickOutput) -> None:
     if tick.inputs is not None:
@@ -90,14 +110,29 @@ def replay_recording(
     records: Iterable[Record], config: ServiceConfig, *, inputs: bool = False
 ) -> OfflineResult:
     """Feed a tiremu recording's records to a fresh core, in sequence order (``inputs``:
-    the result keeps each tick's filtered inputs)."""
-    it = iter(records)
+    the result keeps each tick's filtered inputs): :func:`iter_recording`'s parts joined."""
+    total = OfflineResult()
+    for part in iter_recording(records, config, inputs=inputs):
+        total.add(part)
+    return total
+
+
+def iter_recording(
+    records: Iterable[Record],
+    config: ServiceConfig,
+    *,
+    inputs: bool = False,
+    part_ticks: int = RUN_TICKS,
+) -> Iterator[OfflineResult]:
+    """:func:`replay_recording` in parts, so that what a caller keeps of a long recording
+    is bounded: the result of each ``part_ticks`` ticks (their rows, inputs and frames,
+    and the counts of the records up to the last of them), then the rest's."""
     result = OfflineResult()
     core: Core | None = None
     pending: list[OutFrame] = []
     last_seq: int | None = None
     databases = load_databases(config.buses)
-    for rec in it:
+    for rec in records:
         if last_seq is not None and rec.sequence != last_seq + 1:
             result.dropped_records += rec.sequence - last_seq - 1
         last_seq = rec.sequence
@@ -122,6 +157,9 @@ def replay_recording(
             else:
                 result.unknown_bus_frames += 1
         elif rec.topic == fmt.TICK_TOPIC:
+            if result.ticks >= part_ticks:
+                yield result
+                result = OfflineResult()
             (tick,) = core.ticks([t], missed=[int(data.get("missed", 0))], inputs=inputs)
             pending = list(tick.frames)
             result.ticks += 1
@@ -130,7 +168,7 @@ def replay_recording(
             if data.get("kind") == fmt.RECORDING_DROPS:
                 result.dropped_records += int(data.get("count", 0))
             _event(core, pending, data, t)
-    return result
+    yield result
 
 
 def _match_send(core: Core, pending: list[OutFrame], fid: int, t: int, ok: bool) -> OutFrame | None:
@@ -247,13 +285,10 @@ def replay_arrays(
     is that object then): each part is one batch of the core (daemon.samples), screened,
     decoded and filtered in a few array calls, and its ticks run in runs of up to
     :data:`RUN_TICKS` (Core.ticks), each output with its wheels' filtered inputs when
-    ``inputs``.
-    each part is one batch of the core (daemon.samples), screened, decoded and filtered in
-    a few array calls, and its ticks run in runs of up to :data:`RUN_TICKS` (Core.ticks).
-    The ticks and the frames each tick sees are those of feeding the frames one by one: a
-    tick runs before a frame whose time is later than it, so a tick sees the frames whose
-    times (running maximum) are not later than it. Ticks that may be skipped as repeated
-    output in a gap (module docstring) run one at a time."""
+    ``inputs``. The ticks and the frames each tick sees are those of feeding the frames
+    one by one: a tick runs before a frame whose time is later than it, so a tick sees the
+    frames whose times (running maximum) are not later than it. Ticks that may be skipped
+    as repeated output in a gap (module docstring) run one at a time."""
     result = OfflineResult()
     tick_ns = round(config.tick_s * NS)
     buses = list(config.buses)
@@ -276,9 +311,6 @@ def replay_arrays(
         result.frames += n
         state.frames += n
     return result, state
-
-
-RUN_TICKS = 4096  # ticks per call of Core.ticks (bounds the memory of a run)
 
 
 def _run_part(

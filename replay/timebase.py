@@ -49,14 +49,11 @@ class WallClock:
     @classmethod
     def from_records(cls, records: Iterable[Any]) -> WallClock:
         """The pairs of a recording's ticks (``replay.mcap_reader.Record``), the instants
-        of the estimates; of its events if it has no tick."""
-        from tiremu.daemon import mcap_format as fmt
-
-        pairs: dict[str, list[tuple[int, int]]] = {fmt.TICK_TOPIC: [], fmt.EVENTS_TOPIC: []}
+        of the estimates; of its events if it has no tick (:class:`ClockPairs`)."""
+        pairs = ClockPairs()
         for r in records:
-            if r.topic in pairs and "t_mono_ns" in r.data:
-                pairs[r.topic].append((int(r.data["t_mono_ns"]), int(r.log_time)))
-        return cls(pairs[fmt.TICK_TOPIC] or pairs[fmt.EVENTS_TOPIC])
+            pairs.add(r)
+        return pairs.clock()
 
     def __bool__(self) -> bool:
         return bool(self._mono.size)
@@ -68,3 +65,25 @@ class WallClock:
             return mono.copy()
         k = np.clip(np.searchsorted(self._mono, mono, side="right") - 1, 0, None)
         return mono + self._offset[k]
+
+
+class ClockPairs:
+    """A recording's (t_mono_ns, log_time) pairs gathered record by record as it is read
+    (only the pairs are kept): its ticks', and its events' for a recording without ticks."""
+
+    def __init__(self) -> None:
+        from tiremu.daemon import mcap_format as fmt
+
+        self._pairs: dict[str, list[tuple[int, int]]] = {fmt.TICK_TOPIC: [], fmt.EVENTS_TOPIC: []}
+        self._ticks = self._pairs[fmt.TICK_TOPIC]
+        self._events = self._pairs[fmt.EVENTS_TOPIC]
+
+    def add(self, record: Any) -> None:
+        """A record (``replay.mcap_reader.Record``); only ticks and events count."""
+        pairs = self._pairs.get(record.topic)
+        if pairs is not None and "t_mono_ns" in record.data:
+            pairs.append((int(record.data["t_mono_ns"]), int(record.log_time)))
+
+    def clock(self) -> WallClock:
+        """The recording's wall clock from the pairs gathered so far."""
+        return WallClock(self._ticks or self._events)

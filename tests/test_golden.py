@@ -15,7 +15,7 @@ import pytest
 from tiremu.cli import main
 from tiremu.daemon.config import load_config
 from tiremu.replay.mcap_reader import attachments, read_records
-from tiremu.replay.offline import replay_recording
+from tiremu.replay.offline import iter_recording, replay_recording
 
 GOLDEN = Path(__file__).parent / "data" / "golden"
 RECORDING = GOLDEN / "golden.mcap"
@@ -52,6 +52,26 @@ def test_offline_estimation_reproduces_the_golden_frames(tmp_path):
     assert result.dropped_records == 0
     assert result.recorded_tx == expected
     assert result.sent == expected
+
+
+@pytest.mark.parametrize("part_ticks", [1, 7, 100])
+def test_the_recording_replayed_in_parts_is_the_whole(tmp_path, part_ticks):
+    """iter_recording's parts (what tiremu estimate keeps of a recording at a time), joined,
+    are the golden run: its rows, inputs, frames and counts."""
+    for a in attachments(RECORDING):
+        (tmp_path / Path(a.name).name).write_bytes(a.data)
+    (config_path,) = tmp_path.glob("*.toml")
+    config = load_config(config_path, check_permissions=False)
+    whole = replay_recording(read_records(RECORDING), config, inputs=True)
+    parts = list(
+        iter_recording(read_records(RECORDING), config, inputs=True, part_ticks=part_ticks)
+    )
+    assert len(parts) == -(-whole.ticks // part_ticks)
+    assert all(p.ticks == part_ticks for p in parts[:-1])
+    assert [r for p in parts for r in p.rows] == whole.rows
+    assert [i for p in parts for i in p.inputs] == whole.inputs and whole.inputs
+    assert [f for p in parts for f in p.sent] == whole.sent == _sent()
+    assert sum(p.frames for p in parts) == whole.frames > 0
 
 
 def test_tiremu_estimate_says_the_golden_frames_are_identical(tmp_path, capsys):
