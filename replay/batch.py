@@ -32,11 +32,18 @@ import numpy as np
 from tiremu.common.units import NS
 from tiremu.daemon.config import ServiceConfig
 from tiremu.replay import dataset
-from tiremu.replay.estimate_table import arrow_table, estimate_columns, is_recording, log_config
+from tiremu.replay.estimate_table import (
+    Columns,
+    EstimateRows,
+    arrow_table,
+    estimate_columns,
+    is_recording,
+    log_config,
+)
 from tiremu.replay.io import SUPPORTED
 from tiremu.replay.manifest import Manifest, VehicleEntry
 from tiremu.replay.offline import Checkpoint, OfflineResult, finish, replay_segment
-from tiremu.replay.timebase import EPOCH_MIN_S, WallClock
+from tiremu.replay.timebase import EPOCH_MIN_S, ClockPairs
 
 DEFAULT_SEGMENT_FRAMES: Final = 500_000  # a few minutes of a 4-wheel drive
 # The local cluster's workers: no statistical profiler (it samples the task's stack every
@@ -229,53 +236,65 @@ def _log_segment(job: LogJob, index: int, previous: SegmentOutcome | None) -> Se
             out.date = _date(out.wall_origin_s + t0)
     out.checkpoint = state if more else None
     out.t_last_s = out.t_first_s if state is None else state.gap.last_frame_ns / NS
-    _write_estimates(out, result)
+    _write_estimates(out, estimate_columns(result), result, recording=False)
     out.status = "more" if more else "done"
     return out
 
 
 def _recording(job: LogJob) -> SegmentOutcome:
-    """A tiremu recording in one task, exactly as ``tiremu estimate`` replays it."""
+    """A tiremu recording in one task, exactly as ``tiremu estimate`` replays it: a part
+    of its ticks at a time (replay.offline.iter_recording), no record kept."""
     from tiremu.daemon import mcap_format as fmt
     from tiremu.replay.mcap_reader import read_records
-    from tiremu.replay.offline import replay_recording
+    from tiremu.replay.offline import iter_recording
 
     with tempfile.TemporaryDirectory() as tmp:
         attached = None if job.entry.config else log_config(None, job.path, Path(tmp))
         config = job.entry.service_config(attached)
         out = _first_outcome(job, config)
-        if out.status == "skipped":
-            return out
-        records = list(read_records(job.path))
-    start = next(
-        (r for r in records if r.topic == fmt.EVENTS_TOPIC and r.data.get("kind") == fmt.START),
-        None,
+    if out.status == "skipped":
+        return out
+    pairs = ClockPairs()
+    starts: list[Any] = []
+
+    def records() -> Iterator[Any]:
+        for r in read_records(job.path):
+            pairs.add(r)
+            if not starts and r.topic == fmt.EVENTS_TOPIC and r.data.get("kind") == fmt.START:
+                starts.append(r)
+            yield r
+
+    rows = EstimateRows(keep_inputs=False)
+    for part in iter_recording(records(), config):
+        rows.add(part)
+    if starts:
+        out.wall_origin_s = (starts[0].log_time - int(starts[0].data["t_mono_ns"])) / NS
+    columns = rows.columns(pairs.clock())
+    mono = [c["t_mono_ns"] for c in columns.values()]
+    times = np.concatenate(mono) / NS if mono else np.zeros(0)
+    out.t_first_s, out.t_last_s = (
+        (float(times.min()), float(times.max())) if times.size else (0.0, 0.0)
     )
-    if start is not None:
-        out.wall_origin_s = (start.log_time - int(start.data["t_mono_ns"])) / NS
-    result = replay_recording(records, config)
-    times = [r.t_ns / NS for r in result.rows]
-    out.t_first_s, out.t_last_s = (min(times), max(times)) if times else (0.0, 0.0)
     out.date = _date(out.wall_origin_s + out.t_first_s)
-    _write_estimates(out, result, WallClock.from_records(records))
+    _write_estimates(out, columns, rows.result, recording=True)
     out.status = "done"
     return out
 
 
 def _write_estimates(
-    out: SegmentOutcome, result: OfflineResult, clock: WallClock | None = None
+    out: SegmentOutcome, columns: Columns, counts: OfflineResult, *, recording: bool
 ) -> None:
     """The segment's rows as part ``out.index``: the estimate table plus wall time (no
-    part for no rows: a file without columns would break a reader's schema). ``clock``:
-    a recording's (its ``t_s`` is wall time already)."""
+    part for no rows: a file without columns would break a reader's schema). A
+    ``recording``'s ``t_s`` is wall time already; ``counts``: the run's frames and ticks."""
     import pyarrow as pa
 
-    table = arrow_table(estimate_columns(result, clock))
-    out.frames, out.ticks, out.rows = result.frames, result.ticks, table.num_rows
+    table = arrow_table(columns)
+    out.frames, out.ticks, out.rows = counts.frames, counts.ticks, table.num_rows
     if not table.num_rows:
         return
     t = table.column("t_s").to_numpy()
-    origin = 0.0 if clock is not None else out.wall_origin_s
+    origin = 0.0 if recording else out.wall_origin_s
     wall_us = np.round((origin + t) * 1e6).astype(np.int64)
     table = table.append_column("wall_time", pa.array(wall_us, pa.timestamp("us", "UTC")))
     job = out.job

@@ -10,7 +10,6 @@ import tempfile
 from collections import Counter
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
@@ -28,16 +27,16 @@ from tiremu.replay.estimate_table import (
     COLUMNS,
     INPUT_COLUMNS,
     Columns,
+    EstimateRows,
+    SentFrames,
     add_log_arguments,
     column_names,
-    estimate_columns,
     is_recording,
     log_config,
-    tick_times_s,
     write_parquet,
 )
 from tiremu.replay.io.frames import FrameArray
-from tiremu.replay.timebase import ClockPairs, WallClock, is_relative, relative_note
+from tiremu.replay.timebase import ClockPairs, is_relative, relative_note
 
 if TYPE_CHECKING:  # the engine (scipy.signal) is imported by a run, not by --help
     from tiremu.replay.offline import OfflineResult
@@ -195,7 +194,7 @@ def _run_core(
     *,
     keep_inputs: bool = False,
     input_columns: bool = False,
-) -> tuple[_Rows, Columns, ServiceConfig, str | None]:
+) -> tuple[EstimateRows, Columns, ServiceConfig, str | None]:
     """Run the core; a damaged log gives the result up to the damage and the error line.
 
     Returns the run's counts (its rows, and its inputs unless ``keep_inputs``, left out:
@@ -209,7 +208,7 @@ def _run_core(
     until the end."""
     config = _config(config_path, log, tmp)
     if is_recording(log):
-        out_rows = _Rows(keep_inputs, input_columns)
+        out_rows = EstimateRows(keep_inputs, input_columns)
         columns, error = _run_recording(log, config, tolerant, truth, progress, out_rows)
         return out_rows, columns, config, error
     from tiremu.replay.io import LogError, iter_log_arrays
@@ -234,7 +233,7 @@ def _run_core(
         except LogError as err:
             failed.append(str(err))
 
-    rows = _Rows(keep_inputs, input_columns)
+    rows = EstimateRows(keep_inputs, input_columns)
     state = None
     with _rare_collections():
         for segment in _segments(parts(), SEGMENT_FRAMES):  # each from the last one's state
@@ -261,7 +260,7 @@ def _run_recording(
     tolerant: bool,
     truth: truth_io.Truth,
     progress: Progress,
-    out: _Rows,
+    out: EstimateRows,
 ) -> tuple[Columns, str | None]:
     """A tiremu recording replayed in one pass over its records into ``out``, a part of
     its ticks at a time (replay.offline.iter_recording; no record kept, only the clock's
@@ -305,69 +304,6 @@ def _segments(parts: Iterable[FrameArray], frames: int) -> Iterator[list[FrameAr
             segment, n = [], 0
     if segment:
         yield segment
-
-
-@dataclass
-class _Sent:
-    """A recording's frames: those the core built against those the service sent (its tx
-    records), compared a part of the run at a time."""
-
-    built: int = 0
-    recorded: int = 0
-    same: bool = True
-
-
-class _Rows:
-    """The output of consecutive runs (or parts of a run) of the core: their counts in one
-    OfflineResult (without rows and sent frames), the sent frames compared (:class:`_Sent`)
-    and their rows as compact columns per wheel (``input_columns``: with the filtered
-    inputs; ``keep_inputs``: the result keeps them as the core gave them, too)."""
-
-    def __init__(self, keep_inputs: bool, input_columns: bool = False) -> None:
-        from tiremu.replay.offline import OfflineResult
-
-        self.result = OfflineResult()
-        self.sent = _Sent()
-        self.keep_inputs = keep_inputs
-        self.input_columns = input_columns
-        self.inputs = keep_inputs or input_columns  # whether the runs must give the inputs
-        self.parts: dict[str, list[dict[str, np.ndarray]]] = {}
-        self.names: dict[str, str] = {}  # one str object per distinct text
-
-    def add(self, result: OfflineResult) -> None:
-        """One run's result (its rows then dropped by the caller), times as the core had
-        them (:meth:`columns` puts them on a recording's wall clock)."""
-        self.result.add_counts(result)
-        if self.keep_inputs:
-            self.result.inputs.extend(result.inputs)
-        for wheel, cols in estimate_columns(result, None, self.input_columns).items():
-            compact = {c: self._compact(v) for c, v in cols.items()}
-            self.parts.setdefault(wheel, []).append(compact)
-
-    def compare_sent(self, result: OfflineResult) -> None:
-        """A part's frames built against those the service sent (a recording's)."""
-        self.sent.built += len(result.sent)
-        self.sent.recorded += len(result.recorded_tx)
-        self.sent.same &= result.sent == result.recorded_tx
-
-    def _compact(self, values: np.ndarray) -> np.ndarray:
-        """Text columns as objects of shared strings (8 bytes a row, not 4 a character)."""
-        if values.dtype.kind != "U":
-            return values
-        names = self.names
-        return np.array([names.setdefault(v, v) for v in values.tolist()], dtype=object)
-
-    def columns(self, clock: WallClock | None = None) -> Columns:
-        """Every run's columns joined, per wheel (in the order the wheels first appear);
-        ``clock``: a recording's, for ``t_s`` (None: the times are wall time already)."""
-        out: Columns = {}
-        for wheel in list(self.parts):
-            parts = self.parts.pop(wheel)
-            cols = {c: np.concatenate([p[c] for p in parts]) for c in parts[0]}
-            if clock is not None:
-                cols["t_s"] = tick_times_s(cols["t_mono_ns"], clock)
-            out[wheel] = cols
-        return out
 
 
 def _frames_by_bus(config: ServiceConfig, part: FrameArray) -> Counter[tuple[str, int, bool]]:
@@ -475,7 +411,7 @@ def _report(
     result: OfflineResult,
     columns: dict[str, dict[str, np.ndarray]],
     truth: truth_io.Truth,
-    sent: _Sent,
+    sent: SentFrames,
 ) -> None:
     err = sys.stderr
     print(f"tiremu estimate: {result.frames} frames, {result.ticks} ticks", file=err)

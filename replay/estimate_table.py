@@ -14,6 +14,7 @@ and docs/excitation.md list them), why a tick is not VALID.
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
@@ -94,6 +95,70 @@ def tick_times_s(mono_ns: np.ndarray, clock: WallClock | None) -> np.ndarray:
     """``t_s`` of ticks at monotonic ``mono_ns``: wall time [s] on a recording's clock
     (None: the log's own times, wall time already; docs/can-interface.md section 1)."""
     return (mono_ns if clock is None else clock.wall_ns(mono_ns)) / NS
+
+
+@dataclass
+class SentFrames:
+    """A recording's frames: those the core built against those the service sent (its tx
+    records), compared a part of the run at a time."""
+
+    built: int = 0
+    recorded: int = 0
+    same: bool = True
+
+
+class EstimateRows:
+    """The output of consecutive runs (or parts of a run) of the core, for ``tiremu
+    estimate`` and ``tiremu batch``: their counts in one
+    OfflineResult (without rows and sent frames), the sent frames compared (:class:`SentFrames`)
+    and their rows as compact columns per wheel (``input_columns``: with the filtered
+    inputs; ``keep_inputs``: the result keeps them as the core gave them, too)."""
+
+    def __init__(self, keep_inputs: bool, input_columns: bool = False) -> None:
+        from tiremu.replay.offline import OfflineResult
+
+        self.result = OfflineResult()
+        self.sent = SentFrames()
+        self.keep_inputs = keep_inputs
+        self.input_columns = input_columns
+        self.inputs = keep_inputs or input_columns  # whether the runs must give the inputs
+        self.parts: dict[str, list[dict[str, np.ndarray]]] = {}
+        self.names: dict[str, str] = {}  # one str object per distinct text
+
+    def add(self, result: OfflineResult) -> None:
+        """One run's result (its rows then dropped by the caller), times as the core had
+        them (:meth:`columns` puts them on a recording's wall clock)."""
+        self.result.add_counts(result)
+        if self.keep_inputs:
+            self.result.inputs.extend(result.inputs)
+        for wheel, cols in estimate_columns(result, None, self.input_columns).items():
+            compact = {c: self._compact(v) for c, v in cols.items()}
+            self.parts.setdefault(wheel, []).append(compact)
+
+    def compare_sent(self, result: OfflineResult) -> None:
+        """A part's frames built against those the service sent (a recording's)."""
+        self.sent.built += len(result.sent)
+        self.sent.recorded += len(result.recorded_tx)
+        self.sent.same &= result.sent == result.recorded_tx
+
+    def _compact(self, values: np.ndarray) -> np.ndarray:
+        """Text columns as objects of shared strings (8 bytes a row, not 4 a character)."""
+        if values.dtype.kind != "U":
+            return values
+        names = self.names
+        return np.array([names.setdefault(v, v) for v in values.tolist()], dtype=object)
+
+    def columns(self, clock: WallClock | None = None) -> Columns:
+        """Every run's columns joined, per wheel (in the order the wheels first appear);
+        ``clock``: a recording's, for ``t_s`` (None: the times are wall time already)."""
+        out: Columns = {}
+        for wheel in list(self.parts):
+            parts = self.parts.pop(wheel)
+            cols = {c: np.concatenate([p[c] for p in parts]) for c in parts[0]}
+            if clock is not None:
+                cols["t_s"] = tick_times_s(cols["t_mono_ns"], clock)
+            out[wheel] = cols
+        return out
 
 
 def arrow_table(columns: Columns) -> Any:
