@@ -19,15 +19,16 @@ import contextlib
 import hashlib
 import io
 import json
+import operator
 import os
 import re
 import struct
 import time
 import zlib
-from collections.abc import Generator, Iterator
+from collections.abc import Callable, Generator, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, Final, NamedTuple
+from typing import IO, Any, Final, NamedTuple, cast
 
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
@@ -50,6 +51,7 @@ __all__ = [
     "ReadStats",
     "Record",
     "RecordReader",
+    "RecordRun",
     "RecordingError",
     "RecoverReport",
     "attachments",
@@ -130,13 +132,38 @@ class _Msg:
 
 
 @dataclass
+class _Run:
+    """Consecutive complete message records of a chunk, their fields as unpacked
+    (opcode, length, channel, sequence, log time, publish time) at ``offsets`` in ``data``;
+    :meth:`messages` parses them."""
+
+    data: bytes
+    heads: list[tuple[int, int, int, int, int, int]]
+    offsets: list[int]
+    chunk_offset: int | None = None
+
+    def spans(self) -> Iterator[tuple[int, int]]:
+        """Where each message's data lies in ``data``."""
+        head = _MESSAGE_HEAD.size
+        return ((at + head, at + 9 + h[1]) for h, at in zip(self.heads, self.offsets, strict=True))
+
+    def messages(self) -> list[Message]:
+        """The messages, as mcap's ``breakup_chunk`` gives them."""
+        data = self.data
+        return [
+            Message(h[2], h[4], data[a:b], h[5], h[3])
+            for h, (a, b) in zip(self.heads, self.spans(), strict=True)
+        ]
+
+
+@dataclass
 class _ChunkLost:
     offset: int
     messages: int
     reason: str = ""
 
 
-_Event = Schema | Channel | _Msg | Attachment | Metadata | _ChunkLost | _DamageError
+_Event = Schema | Channel | _Msg | _Run | Attachment | Metadata | _ChunkLost | _DamageError
 
 
 def _parse(body: bytes, reader: Any) -> Any:
@@ -163,24 +190,29 @@ _MESSAGE_FIELDS: Final = 22  # the bytes of a message record before its data
 
 def _chunk_records(chunk: Chunk) -> list[Any]:
     """The records of a chunk as mcap's ``breakup_chunk(chunk, validate_crc=True)`` gives
-    them. Its complete message records (nearly every record of a recording) are parsed
-    here, one struct each; from the first other record on (a channel, a schema, an
-    unknown, short or truncated record) the rest goes to ``breakup_chunk`` itself, so what
-    it accepts and how it fails stay mcap's."""
+    them, but its leading complete message records (nearly every record of a recording)
+    as one :class:`_Run`, unpacked here one struct each; from the first other record on
+    (a channel, a schema, an unknown, short or truncated record) the rest goes to
+    ``breakup_chunk`` itself, so what it accepts and how it fails stay mcap's."""
     stream, size = get_chunk_data_stream(chunk, validate_crc=True)
     data = stream.read(size)
     records: list[Any] = []
+    heads: list[tuple[int, int, int, int, int, int]] = []
+    offsets: list[int] = []
     at = 0
     head = _MESSAGE_HEAD.size
+    unpack = _MESSAGE_HEAD.unpack_from
+    message = int(Opcode.MESSAGE)
     while at + head <= size:
-        opcode, length, channel, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(
-            data, at
-        )
-        end = at + 9 + length
-        if opcode != Opcode.MESSAGE or length < _MESSAGE_FIELDS or end > size:
+        fields = unpack(data, at)
+        end = at + 9 + fields[1]
+        if fields[0] != message or fields[1] < _MESSAGE_FIELDS or end > size:
             break
-        records.append(Message(channel, log_time, data[at + head : end], publish_time, sequence))
+        heads.append(fields)
+        offsets.append(at)
         at = end
+    if heads:
+        records.append(_Run(data, heads, offsets))
     if at < size:
         rest = Chunk("", data[at:], 0, 0, 0, size - at)
         records.extend(breakup_chunk(rest))
@@ -278,7 +310,9 @@ def _events(path: Path, f: IO[bytes], tolerant: bool, stats: ReadStats) -> Itera
 
 def _chunk_events(records: list[Any], offset: int) -> Iterator[_Event]:
     for r in records:
-        if isinstance(r, Message):
+        if isinstance(r, _Run):
+            yield _Run(r.data, r.heads, r.offsets, offset)
+        elif isinstance(r, Message):
             yield _Msg(r, offset)
         elif isinstance(r, Schema | Channel):
             yield r
@@ -475,6 +509,48 @@ def _open(path: Path) -> IO[bytes]:
         raise RecordingError(path, None, f"cannot open: {exc.strerror}") from None
 
 
+class RecordRun(NamedTuple):
+    """Consecutive records of one chunk (:meth:`RecordReader.runs`): record ``i`` is field
+    ``i`` of each list; each a JSON object of a known JSON channel, in sequence order."""
+
+    topics: list[str]
+    sequences: list[int]
+    log_times: list[int]
+    data: list[dict[str, Any]]
+
+    def records(self) -> Iterator[Record]:
+        """The records one by one."""
+        return map(Record, self.topics, self.sequences, self.log_times, self.data)
+
+
+_SCAN: Final[Callable[[str, int], tuple[Any, int]]] = (
+    json.JSONDecoder().scan_once  # type: ignore[attr-defined]
+)  # what json.loads parses a value with
+
+
+def _json_objects(data: bytes, spans: list[tuple[int, int]]) -> list[dict[str, Any]] | None:
+    """The JSON object of each span of ``data``, as ``json.loads`` gives them, when each
+    is one ASCII JSON object without surrounding space (``None`` for anything else:
+    ``json.loads`` then parses them one by one). The spans are decoded in one piece and
+    each parsed where it starts; ending where the span ends makes it a whole document."""
+    blob = b"".join([data[a:b] for a, b in spans])
+    if not blob.isascii():
+        return None
+    text = blob.decode("ascii")
+    objects: list[dict[str, Any]] = []
+    at = 0
+    try:
+        for a, b in spans:
+            obj, end = _SCAN(text, at)
+            at += b - a
+            if end != at or type(obj) is not dict:
+                return None
+            objects.append(obj)
+    except (StopIteration, ValueError, RecursionError):
+        return None
+    return objects
+
+
 class RecordReader:
     """Iterates the records of one recording; :attr:`stats` tells what it saw."""
 
@@ -486,23 +562,48 @@ class RecordReader:
         self.topic_prefix = topic_prefix
         self.stats = ReadStats()
         self.metadata: dict[str, dict[str, str]] = {}
+        self._last: int | None = None  # the highest sequence read so far
 
     def __iter__(self) -> Iterator[Record]:
+        return cast(Iterator[Record], self._read(runs=False))
+
+    def runs(self) -> Iterator[Record | RecordRun]:
+        """The records as iterating gives them, but a chunk's records that are all usual
+        (JSON objects of known JSON channels of the topics asked for, in sequence order,
+        no 32-bit wrap) as one :class:`RecordRun`, parsed in one pass; ``stats.messages``
+        counts a run's records once it is yielded. Anything else in a chunk: its records
+        one by one, as iterating gives them (the same errors at the same records)."""
+        return self._read(runs=True)
+
+    def _read(self, runs: bool) -> Iterator[Record | RecordRun]:
         self.stats = ReadStats()  # each iteration reads the file anew
-        path, stats, tolerant = self.path, self.stats, self.tolerant
-        tables = _Channels()
-        last: int | None = None
+        self._last = None
+        path, stats, tables = self.path, self.stats, _Channels()
         with _open(path) as f:  # closed also when the caller stops early
             try:
-                for event in _events(path, f, tolerant, stats):
-                    if isinstance(event, Schema | Channel):
+                for event in _events(path, f, self.tolerant, stats):
+                    if isinstance(event, _Run):
+                        run = self._run(event, tables) if runs else None
+                        if run is not None:
+                            stats.messages += len(run.topics)
+                            yield run
+                            continue
+                        for m in event.messages():
+                            record = self._record(_Msg(m, event.chunk_offset), tables)
+                            if record is not None:
+                                yield record
+                    elif isinstance(event, _Msg):
+                        record = self._record(event, tables)
+                        if record is not None:
+                            yield record
+                    elif isinstance(event, Schema | Channel):
                         tables.add(event)
                     elif isinstance(event, Metadata):
                         tables.add(event)
                         self.metadata[event.name] = dict(event.metadata)
-                        if event.name == "tiremu" and last is None:
+                        if event.name == "tiremu" and self._last is None:
                             with contextlib.suppress(KeyError, ValueError):
-                                last = int(event.metadata["first_sequence"]) - 1
+                                self._last = int(event.metadata["first_sequence"]) - 1
                     elif isinstance(event, _ChunkLost):
                         stats.skipped_chunks += 1
                         stats.skipped_messages += event.messages
@@ -514,24 +615,61 @@ class RecordReader:
                         stats.problems.append(
                             f"{event.kind} at byte offset {event.offset}: {event.reason}"
                         )
-                    elif isinstance(event, _Msg):
-                        record = self._decode(event, tables, last)
-                        if record is None:
-                            continue
-                        if last is not None and record.sequence < last:
-                            if not tolerant:
-                                raise RecordingError(
-                                    path,
-                                    event.chunk_offset,
-                                    f"record {record.sequence} on {record.topic} after record "
-                                    f"{last} (chunk{{where}}): not in sequence order",
-                                )
-                            stats.out_of_order += 1
-                        last = record.sequence if last is None else max(last, record.sequence)
-                        stats.messages += 1
-                        yield record
             except _DamageError as damage:
                 raise _error(path, damage, stats.messages) from None
+
+    def _record(self, event: _Msg, tables: _Channels) -> Record | None:
+        """The record of one message, checked for sequence order and counted."""
+        last = self._last
+        record = self._decode(event, tables, last)
+        if record is None:
+            return None
+        if last is not None and record.sequence < last:
+            if not self.tolerant:
+                raise RecordingError(
+                    self.path,
+                    event.chunk_offset,
+                    f"record {record.sequence} on {record.topic} after record "
+                    f"{last} (chunk{{where}}): not in sequence order",
+                )
+            self.stats.out_of_order += 1
+        self._last = record.sequence if last is None else max(last, record.sequence)
+        self.stats.messages += 1
+        return record
+
+    def _run(self, run: _Run, tables: _Channels) -> RecordRun | None:
+        """The records of ``run`` if all are usual (see :meth:`runs`), else ``None``.
+
+        With the highest sequence so far below 2**32 and the run's sequences not
+        decreasing from it, :func:`_unwrap` keeps each as it is and none is out of order.
+        """
+        _opcodes, _lengths, channels, sequences, log_times, _published = zip(
+            *run.heads, strict=True
+        )
+        topic_of: dict[int, str] = {}
+        for channel in set(channels):
+            found = tables.lookup(channel)
+            if (
+                found is None
+                or found[1] != fmt.MESSAGE_ENCODING
+                or not found[0].startswith(self.topic_prefix)
+            ):
+                return None
+            topic_of[channel] = found[0]
+        last = self._last
+        if last is not None and (last >= _SEQ_SPAN or sequences[0] < last):
+            return None
+        if not all(map(operator.le, sequences, sequences[1:])):
+            return None
+        data = _json_objects(run.data, list(run.spans()))
+        if data is None:
+            return None
+        self._last = sequences[-1]
+        if len(topic_of) == 1:
+            topics = [topic_of[channels[0]]] * len(channels)
+        else:
+            topics = [topic_of[c] for c in channels]
+        return RecordRun(topics, list(sequences), list(log_times), data)
 
     def _decode(self, event: _Msg, tables: _Channels, last: int | None) -> Record | None:
         m = event.message
@@ -862,19 +1000,21 @@ def _copy(
                 dropped += event.messages
             elif isinstance(event, _DamageError):
                 stats.problems.append(f"{event.kind} at byte offset {event.offset}: {event.reason}")
-            elif isinstance(event, _Msg):
-                m = event.message
-                topic = out_topic(m.channel_id)
-                if topic is None:
-                    dropped += 1
-                    stats.problems.append(f"message {m.sequence} on unknown channel {m.channel_id}")
-                    continue
-                seq = _unwrap(m.sequence, last_seq)
-                if last_seq is not None and seq > last_seq + 1:
-                    gaps += seq - last_seq - 1
-                last_seq = seq if last_seq is None else max(seq, last_seq)
-                writer.message(topic, m.log_time, m.data, m.sequence, m.publish_time)
-                kept += 1
+            elif isinstance(event, _Msg | _Run):
+                for m in [event.message] if isinstance(event, _Msg) else event.messages():
+                    topic = out_topic(m.channel_id)
+                    if topic is None:
+                        dropped += 1
+                        stats.problems.append(
+                            f"message {m.sequence} on unknown channel {m.channel_id}"
+                        )
+                        continue
+                    seq = _unwrap(m.sequence, last_seq)
+                    if last_seq is not None and seq > last_seq + 1:
+                        gaps += seq - last_seq - 1
+                    last_seq = seq if last_seq is None else max(seq, last_seq)
+                    writer.message(topic, m.log_time, m.data, m.sequence, m.publish_time)
+                    kept += 1
         report = RecoverReport(
             src=s,
             dst=d,

@@ -1,5 +1,6 @@
-"""The records of an MCAP chunk (replay/mcap_reader.py ``_chunk_records``) against mcap's
-own ``breakup_chunk``: the same records, or the same exception, for any chunk content."""
+"""The records of an MCAP chunk (replay/mcap_reader.py ``_chunk_records``, its leading
+run of messages expanded) against mcap's own ``breakup_chunk``: the same records, or the
+same exception, for any chunk content."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Schema
 from mcap.stream_reader import breakup_chunk
 
-from tiremu.replay.mcap_reader import _chunk_records
+from tiremu.replay.mcap_reader import _chunk_records, _Run
 
 
 def _record(opcode: int, body: bytes, length: int | None = None) -> bytes:
@@ -51,6 +52,14 @@ _PIECES = st.one_of(
 )
 
 
+def _expanded(chunk: Chunk) -> list[object]:
+    """``_chunk_records`` with its run of messages as the messages."""
+    out: list[object] = []
+    for r in _chunk_records(chunk):
+        out.extend(r.messages() if isinstance(r, _Run) else [r])
+    return out
+
+
 def _outcome(chunk: Chunk, parse: object) -> object:
     try:
         return [repr(r) for r in parse(chunk)]  # type: ignore[operator]
@@ -67,6 +76,6 @@ def test_chunk_records_are_mcaps(pieces: list[bytes], cut: int, bad_crc: bool) -
     data = data[: len(data) - cut] if cut else data
     crc = zlib.crc32(data) ^ (1 if bad_crc else 0)
     chunk = Chunk("", data, 0, 0, crc, len(data))
-    assert _outcome(chunk, _chunk_records) == _outcome(
+    assert _outcome(chunk, _expanded) == _outcome(
         chunk, lambda c: breakup_chunk(c, validate_crc=True)
     )
