@@ -210,8 +210,8 @@ def main() -> int:
         lines.append(
             "- MCAP (one JSON record per frame): goal at most 2x the candump estimate's CPU "
             "time on the same frames, i.e. reading the records may cost as much as the core "
-            "itself; the reading is record by record in the mcap library and json (about 18 us "
-            f"of CPU a frame, 1.45x faster since 2026-12-18). This run: {ratio:.1f}x, "
+            "itself; a chunk's ordinary records are parsed in one pass into frame arrays "
+            f"(replay.io.mcap.read_arrays). This run: {ratio:.1f}x, "
             + ("met." if ratio <= 2 else "NOT met.")
         )
     if compared is not None:
