@@ -111,8 +111,11 @@ class SignalSpec:
         else:
             val = raw
         scale, offset = self.scale, self.offset
-        if n > 53 and not self.is_float and (scale, offset) != (1, 0):
-            # beyond float64's integers: Python's arithmetic (unscaled: one rounding either way)
+        # beyond float64's integers, cantools' int arithmetic is exact where numpy's rounds:
+        # an int scale other than 1, or 1 with a non-zero int offset (with a float scale,
+        # Python converts the raw value to float first, as numpy does)
+        exact = isinstance(scale, int) and (scale != 1 or (isinstance(offset, int) and offset != 0))
+        if n > 53 and not self.is_float and exact:
             return np.array([float(r * scale + offset) for r in val.tolist()], np.float64)
         out = val.astype(np.float64)
         with np.errstate(invalid="ignore", over="ignore"):

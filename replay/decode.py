@@ -297,7 +297,7 @@ class Decoder:
             sel: NDArray[np.bool_] | None = None
             if s.multiplexer_signal is not None:
                 mux = s.multiplexer_signal
-                sel = np.isin(raws[mux], np.array(s.multiplexer_ids, np.uint64))
+                sel = _selected(raws[mux], s.multiplexer_ids)
                 parent = active.get(mux)
                 if parent is not None:
                     sel &= parent
@@ -332,6 +332,17 @@ class Decoder:
                 s.name: dict(s.choices) for s in plan.signals if s.name in columns and s.choices
             },
         )
+
+
+def _selected(raw: NDArray[np.uint64], ids: tuple[int, ...]) -> NDArray[np.bool_]:
+    """Rows whose multiplexer value is one of ``ids`` (a comparison each for a few ids:
+    cheaper than ``np.isin`` on a small table)."""
+    if len(ids) > 4:
+        return np.isin(raw, np.array(ids, np.uint64))
+    sel: NDArray[np.bool_] = raw == np.uint64(ids[0])
+    for i in ids[1:]:
+        sel |= raw == np.uint64(i)
+    return sel
 
 
 def _group(

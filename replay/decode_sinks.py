@@ -34,7 +34,8 @@ def long_columns(
     ``VAL_`` texts to code the ``label`` column against (-1: none); None: no label column.
     ``t_mono``: the monotonic receive times [ns] of a recording's frames (None: a log).
     """
-    ts, monos, chans, msgs, sigs, vals, labs = [], [], [], [], [], [], []
+    ts, monos, chans, vals, labs = [], [], [], [], []
+    msgs, sigs, sizes = [], [], []  # the codes of every run of rows, and its length
     nulls: list[tuple[int, NDArray[np.bool_]]] = []  # (first row, mask) of columns with nulls
     size = 0
     message_names = list(messages or [])
@@ -56,8 +57,9 @@ def long_columns(
             chans.append(table.channel[keep])
             vals.append(col[keep])
             n = vals[-1].shape[0]
-            msgs.append(np.full(n, mi, np.int32))
-            sigs.append(np.full(n, si, np.int32))
+            msgs.append(mi)
+            sigs.append(si)
+            sizes.append(n)
             null = table.null.get(name)
             if null is not None:
                 nulls.append((size, null[keep]))
@@ -73,8 +75,8 @@ def long_columns(
         "t": cat(ts, np.float64),
         "t_mono": cat(monos, np.int64) if len(monos) == len(ts) else None,
         "channel": cat(chans, np.int32),
-        "message": cat(msgs, np.int32),
-        "signal": cat(sigs, np.int32),
+        "message": np.repeat(np.array(msgs, np.int32), sizes),
+        "signal": np.repeat(np.array(sigs, np.int32), sizes),
         "value": cat(vals, np.float64),
         "null": _mask(nulls, size),
         "label": cat(labs, np.int32) if labels is not None else None,
@@ -122,7 +124,8 @@ class _Sink:
         remap = np.array(
             [self.channels.setdefault(n, len(self.channels)) for n in c["channels"]], np.int32
         )
-        c["channel"] = remap[c["channel"]]
+        if not np.array_equal(remap, np.arange(remap.shape[0])):  # the usual: the same codes
+            c["channel"] = remap[c["channel"]]
         c["channels"] = list(self.channels) or [""]
         return c
 

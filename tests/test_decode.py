@@ -170,6 +170,38 @@ def test_random_layouts_and_payloads(case: tuple[Any, list[bytes]]) -> None:
     assert column.tolist() == expected
 
 
+@pytest.mark.parametrize(
+    ("scale", "offset"),
+    [(1, 0), (1, 7), (1, 2.5), (3, 0), (3, 0.25), (0.5, 1), (1.0, 7), (1e-3, -5)],
+)
+@pytest.mark.parametrize("signed", [False, True])
+def test_signals_beyond_53_bits_round_as_cantools(
+    scale: float, offset: float, signed: bool
+) -> None:
+    """cantools scales with Python numbers: an int scale (other than 1), or 1 with an int
+    offset, is an exact integer rounded once; with a float scale, the raw value is rounded
+    to float first. Raw values just above 2**53 tell the two apart."""
+    sig = Signal("S", 0, 64, "little_endian", signed,
+                 conversion=BaseConversion.factory(scale=scale, offset=offset))  # fmt: skip
+    msg = Message(0x10, "M", 8, [sig], strict=True)
+    rng = np.random.default_rng(5)
+    raws = [2**53 + k for k in range(1, 200, 2)] + rng.integers(0, 2**63, 200).tolist()
+    payloads = [int(r).to_bytes(8, "little") for r in raws]
+    n = len(payloads)
+    frames = FrameArray(
+        t=np.arange(n, dtype=np.float64), id=np.full(n, 0x10, np.uint32),
+        extended=np.zeros(n, np.bool_), dlc=np.full(n, 8, np.uint8),
+        data=np.frombuffer(b"".join(payloads), np.uint8).reshape(n, 8),
+        error=np.zeros(n, np.bool_), remote=np.zeros(n, np.bool_), fd=np.zeros(n, np.bool_),
+        brs=np.zeros(n, np.bool_), esi=np.zeros(n, np.bool_),
+        channel=np.zeros(n, np.uint16), channels=("can0",),
+    )  # fmt: skip
+    db = cantools.database.can.Database(messages=[msg])
+    column = Decoder([db]).decode(frames).tables[0].columns["S"]
+    expected = [float(msg.decode(p, decode_choices=False)["S"]) for p in payloads]
+    assert column.tolist() == expected
+
+
 def test_multiplexed_signals_only_where_selected(dbs: list[Any]) -> None:
     db = dbs[1]
     m = db.get_message_by_name("MUXED")

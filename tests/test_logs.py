@@ -414,6 +414,32 @@ def test_fixed_layout_path_equals_the_general_parser(
     assert np.array_equal(fast.line, slow.line) and np.array_equal(fast.bad, slow.bad)
 
 
+@pytest.mark.parametrize("chunk", [997, 4096])
+def test_candump_chunks_in_one_reused_buffer_keep_every_frame(
+    chunk: int, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Lines cut at chunk ends, the read buffer reused for every chunk: the batches kept
+    until the end equal one parse of the whole file (each batch owns its arrays), damaged
+    lines skipped and counted alike."""
+    from tiremu.replay.io import candump
+
+    data = b"\n".join(_bulk_lines(4000, 4)) + b"\n"
+    path = tmp_path / "c.log"
+    path.write_bytes(data)
+    parsed = candump._parse_candump(data, 0)
+    whole = parsed.frames
+    monkeypatch.setattr(candump, "_CHUNK_BYTES", chunk)
+    stats = ReadStats()
+    batches = list(candump.read_arrays(path, True, stats, None))  # tolerant: damage skipped
+    assert len(batches) > 20 and stats.frames == len(whole) > 3500
+    assert stats.skipped == parsed.bad.size > 100
+    got = FrameArray.concat(batches)
+    for name in ("t", "id", "extended", "dlc", "data", "error", "remote", "fd", "brs", "esi"):
+        assert np.array_equal(getattr(got, name), getattr(whole, name)), name
+    names = np.array(got.channels)[got.channel]
+    assert np.array_equal(names, np.array(whole.channels)[whole.channel])
+
+
 def test_damage_in_a_fixed_layout_line_is_reported_at_its_line(tmp_path: Path) -> None:
     lines = [b"(1700000000.%06d) can0 123#DEADBEEF" % i for i in range(3000)]
     lines[2345] = lines[2345][:30] + b"Z" + lines[2345][31:]

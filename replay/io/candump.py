@@ -8,7 +8,6 @@ MAX_TIMESTAMP_S (replay/io/checks.py), is damage at its line number.
 
 from __future__ import annotations
 
-import functools
 import itertools
 import os
 import re
@@ -70,21 +69,28 @@ def _digits(
     table: NDArray[np.uint8],
     base: int,
     ok: NDArray[np.bool_],
-) -> NDArray[np.float64]:
-    """Value of right-aligned digits (the last ``count`` columns of ``chars``), exact < 2**53."""
+) -> NDArray[np.int64]:
+    """Value of right-aligned digits (the last ``count`` columns of ``chars``; at most 10
+    decimal or 8 hex digits, exact in int64).
+
+    Integer Horner steps, one per column: a matrix product would wake BLAS threads,
+    which then spin for a while, costing more CPU than the product itself.
+    """
     width = chars.shape[1]
     lo, hi = (int(count.min()), int(count.max())) if count.size else (0, 0)
     if lo == hi:  # the usual case: one width for the whole chunk, no masks
         vals = table[chars[:, width - lo :]]
         ok &= ~np.any(vals == 255, axis=1)
-        weights = float(base) ** np.arange(lo - 1, -1, -1, dtype=np.float64)
-        return vals.astype(np.float64) @ weights
-    vals = table[chars]
-    mask = np.arange(width) >= (width - count)[:, None]
-    ok &= ~np.any(mask & (vals == 255), axis=1)
-    vals[~mask] = 0
-    weights = float(base) ** np.arange(width - 1, -1, -1, dtype=np.float64)
-    return vals.astype(np.float64) @ weights
+    else:
+        vals = table[chars]
+        mask = np.arange(width) >= (width - count)[:, None]
+        ok &= ~np.any(mask & (vals == 255), axis=1)
+        vals[~mask] = 0
+    out = np.zeros(chars.shape[0], np.int64)
+    for column in vals.T:
+        out *= base
+        out += column
+    return out
 
 
 @dataclass
@@ -95,8 +101,9 @@ class _Parsed:
     lines: int = 0  # lines parsed
 
 
-def _channel_codes(cbytes: NDArray[np.uint8]) -> tuple[NDArray[np.intp], tuple[str, ...]]:
-    """Codes of the (zero padded, at most 16-byte) channel names and the name table."""
+def _channel_codes(cbytes: NDArray[np.uint8]) -> tuple[NDArray[np.uint16], tuple[str, ...]]:
+    """Codes of the (zero padded, at most 16-byte) channel names and the name table: in
+    the order of first appearance, or sorted for more than 7 names."""
     m, k = cbytes.shape
     if k == 8 and cbytes.flags.c_contiguous:
         keys = [cbytes.view("<u8").ravel()]
@@ -110,22 +117,27 @@ def _channel_codes(cbytes: NDArray[np.uint8]) -> tuple[NDArray[np.intp], tuple[s
         padded[:, :k] = cbytes
         words = padded.view("<u8")
         keys = [words[:, 0], words[:, 1]]
-    codes = np.full(m, -1, np.intp)
+    codes = np.zeros(m, np.uint16)
     names: list[str] = []
-    while len(names) < 8:  # a few channels: one pass each, no sort
-        todo = np.flatnonzero(codes < 0)
-        if not todo.size:
-            return codes, tuple(names)
-        first = todo[0]
+    seen = np.zeros(m, np.bool_)
+    first = 0
+    while m and len(names) < 7:  # up to 7 channels: one pass each, no sort
         same = keys[0] == keys[0][first]
         for w in keys[1:]:
             same &= w == w[first]
-        codes[same] = len(names)
+        if names:
+            codes[same] = len(names)
+        seen |= same
         names.append(cbytes[first].tobytes().rstrip(b"\0").decode("ascii", "replace"))
+        first = int(np.argmin(seen))
+        if seen[first]:
+            return codes, tuple(names)
+    if not m:
+        return codes, ()
     padded = np.zeros((m, 16), np.uint8)
     padded[:, :k] = cbytes
     table, inverse = np.unique(padded.view("S16").ravel(), return_inverse=True)
-    return inverse.reshape(-1), tuple(n.decode("ascii", "replace") for n in table)
+    return inverse.reshape(-1).astype(np.uint16), tuple(n.decode("ascii", "replace") for n in table)
 
 
 def _parse_general(buf: NDArray[np.uint8], line_numbers: NDArray[np.int64]) -> _Parsed:
@@ -169,7 +181,7 @@ def _parse_general(buf: NDArray[np.uint8], line_numbers: NDArray[np.int64]) -> _
     scale = _POW10[nf]
     ok &= whole <= MAX_TIMESTAMP_S  # a later time is damage (replay/io/checks.py); below it
     # whole * 10**9 + frac fits int64 (9.2e18 < 2**63), above it the product would wrap
-    t = (whole.astype(np.int64) * scale + frac.astype(np.int64)).astype(np.float64) / scale
+    t = (whole * scale + frac).astype(np.float64) / scale
     ok &= t <= MAX_TIMESTAMP_S
     # channel name
     clen = sp2 - sp1 - 1
@@ -184,7 +196,7 @@ def _parse_general(buf: NDArray[np.uint8], line_numbers: NDArray[np.int64]) -> _
     ok &= h < tok_end
     idlen = np.clip(h - sp2 - 1, 0, 8)
     ok &= (h - sp2 - 1 >= 1) & (h - sp2 - 1 <= 8)
-    raw_id = _digits(_gather(win, h - 8, 8), idlen, _HEX, 16, ok).astype(np.int64)
+    raw_id = _digits(_gather(win, h - 8, 8), idlen, _HEX, 16, ok)
     extended = idlen > 3
     error = extended & (idlen == 8) & ((raw_id & CAN_ERR_FLAG) != 0)
     arb = np.where(error, raw_id & 0x1FFFFFFF, raw_id)
@@ -230,7 +242,7 @@ def _parse_general(buf: NDArray[np.uint8], line_numbers: NDArray[np.int64]) -> _
         fd=fd[ok],
         brs=brs[ok],
         esi=esi[ok],
-        channel=chan[ok].astype(np.uint16),
+        channel=chan[ok],
         channels=channels,
     )
     return _Parsed(frames, lines[ok], lines[~ok])
@@ -250,7 +262,7 @@ class _Layout:
     hash: int
 
 
-def _layout_of(line: bytes) -> _Layout | None:
+def _layout_of(line: bytes | bytearray) -> _Layout | None:
     """The layout of one line if it is a plain data frame (no FD, remote, direction)."""
     dot, close = line.find(b"."), line.find(b")")
     sp2 = line.find(b" ", close + 2)
@@ -289,6 +301,7 @@ def _bytes(value: int) -> np.uint64:
 
 
 _B80: Final = _bytes(0x80)
+_ZEROS: Final = _bytes(0x30)  # eight "0" characters
 
 
 def _swar_decimal(words: NDArray[np.uint64]) -> tuple[NDArray[np.uint64], NDArray[np.uint64]]:
@@ -308,36 +321,37 @@ def _swar_decimal(words: NDArray[np.uint64]) -> tuple[NDArray[np.uint64], NDArra
     return x, bad
 
 
-def _swar_hex(words: NDArray[np.uint64]) -> tuple[NDArray[np.uint64], NDArray[np.uint64]]:
-    """Nibbles of 8 ASCII hex digits per word, and a word non-zero where one is not hex."""
-    low = words & ~_B80  # bytes below 0x80: the comparisons below cannot carry
-    t = low + _bytes(0x46)
-    np.invert(t, out=t)
-    digit = low + _bytes(0x50)
-    digit &= t  # 0x30-0x39
-    low |= _bytes(0x20)  # lower case
-    np.add(low, _bytes(0x19), out=t)
-    np.invert(t, out=t)
-    low += _bytes(0x1F)
-    low &= t  # 0x61-0x66
-    digit |= low
-    np.invert(digit, out=digit)
-    digit |= words
-    digit &= _B80  # bad
-    nib = words & _bytes(0x0F)
-    np.right_shift(words, _u64(6), out=t)
-    t &= _BYTES_01
-    t *= _u64(9)
-    nib += t
-    return nib, digit
+def _pair_table() -> NDArray[np.uint16]:
+    """Byte value of every two-character pair (a little-endian 16-bit word: the first
+    character in the low byte); 256 where the pair is not two hex digits."""
+    pair = np.arange(65536)
+    first, second = _HEX[pair & 255].astype(np.uint16), _HEX[pair >> 8].astype(np.uint16)
+    ok = (first < 16) & (second < 16)
+    return np.where(ok, (first << 4) | second, 256).astype(np.uint16)
 
 
-def _swar_hex_bytes(nibbles: NDArray[np.uint64]) -> NDArray[np.uint64]:
-    """8 nibbles per word (first in the low byte) to 4 bytes in the low half, in order."""
-    x = ((nibbles & _LANE8) << _u64(4)) | ((nibbles >> _u64(8)) & _LANE8)
-    x = (x | (x >> _u64(8))) & _LANE16
-    out: NDArray[np.uint64] = (x | (x >> _u64(16))) & _LANE32
-    return out
+_PAIRS: Final = _pair_table()
+_PAIR_BAD: Final = _u64(0x0100010001000100)  # the 256 bit of four pair values in a word
+
+
+def _words_at(rows: NDArray[np.uint8], column: int) -> NDArray[np.uint64]:
+    """View: the 8 bytes from ``column`` of every row as a little-endian word (``rows``
+    C-contiguous, ``column + 8`` at most its width); one strided load, no byte copies."""
+    m, width = rows.shape
+    if not m:
+        return np.empty(0, np.uint64)
+    return np.ndarray((m,), "<u8", rows, column, (width,))
+
+
+def _field(rows: NDArray[np.uint8], end: int, length: int, out: NDArray[np.uint64]) -> None:
+    """Into ``out``: the characters ``[end - length, end)`` of every row (length <= 8) right
+    aligned in a word, "0" characters before them."""
+    at = max(end - 8, 0)
+    np.left_shift(_words_at(rows, at), _u64(8 * (at + 8 - end)), out=out)
+    if length < 8:
+        low = _u64((1 << (8 * (8 - length))) - 1)
+        out &= ~low
+        out |= _ZEROS & low
 
 
 def _parse_fixed(
@@ -346,8 +360,8 @@ def _parse_fixed(
     """Frames of the lines (rows: their first bytes) that have layout ``lay``, and which
     rows do; ``nhex``: characters after the "#" of every line.
 
-    The fields are copied into fixed slots (digits right aligned, padded with "0") that
-    SWAR arithmetic on 64-bit words converts, 8 characters at a time.
+    The fields are loaded as 64-bit words at their fixed columns (digits right aligned,
+    padded with "0") that SWAR arithmetic converts, 8 characters at a time.
     """
     m = rows.shape[0]
     ni, nf = lay.dot - 1, lay.close - lay.dot - 1
@@ -355,35 +369,46 @@ def _parse_fixed(
     clen = lay.sp2 - lay.close - 2
     ok = (rows[:, 0] == 40) & (rows[:, lay.dot] == 46) & (rows[:, lay.close] == 41)
     ok &= (rows[:, lay.close + 1] == 32) & (rows[:, lay.sp2] == 32) & (rows[:, lay.hash] == 35)
-    # the time's digits without the ".", right aligned: the integer whole * 10**nf + frac
-    nd = ni + nf
-    width = 8 * ((nd + 7) // 8)
-    dig = np.full((m, width), 48, np.uint8)
-    dig[:, width - nd : width - nf] = rows[:, 1 : lay.dot]
-    dig[:, width - nf :] = rows[:, lay.dot + 1 : lay.close]
-    values, bad = _swar_decimal(dig.view("<u8"))
-    ok &= functools.reduce(np.bitwise_or, bad.T) == 0  # columns: a reduce over rows is slow
-    ticks = values[:, 0]  # unsigned: 19 digits (up to 10**19 - 1) fit, and never wrap negative
-    for k in range(1, values.shape[1]):
-        ticks = ticks * _u64(10**8) + values[:, k]
+    avail = min(16, rows.shape[1] - lay.hash - 1)
+    if avail < 16 or not rows.flags.c_contiguous:  # every word load stays inside a row
+        wide = np.full((m, max(lay.hash + 17, rows.shape[1])), 48, np.uint8)
+        wide[:, : rows.shape[1]] = rows
+        rows = wide
+    # the time: the integer whole * 10**nf + frac from words of at most 8 digits
+    spans = [(lay.dot, ni), (lay.close, nf)]  # (end, length) of the whole and the fraction
+    for i in (1, 0):  # a part of more than 8 digits in two words (the fraction first)
+        end, size = spans[i]
+        if size > 8:
+            spans[i : i + 1] = [(end - 8, size - 8), (end, 8)]
+    dec = np.empty((len(spans), m), np.uint64)
+    for row, (end, size) in zip(dec, spans, strict=True):
+        _field(rows, end, size, row)
+    values, bad = _swar_decimal(dec)
+    ok &= ~bad.any(axis=0)
+    whole = values[0] * _u64(10**8) + values[1] if ni > 8 else values[0]
+    frac = values[-2] * _u64(10**8) + values[-1] if nf > 8 else values[-1]
+    ticks = whole * _u64(10**nf) + frac  # unsigned: up to 10**19 - 1 fits, never negative
     t = ticks.astype(np.float64) / float(10**nf)
     ok &= t <= MAX_TIMESTAMP_S  # a later time is damage (replay/io/checks.py)
-    hx = np.full((m, 24), 48, np.uint8)
-    hx[:, 8 - idlen : 8] = rows[:, lay.sp2 + 1 : lay.hash]
-    avail = min(16, rows.shape[1] - lay.hash - 1)
-    hx[:, 8 : 8 + avail] = rows[:, lay.hash + 1 : lay.hash + 1 + avail]
+    # the ID right aligned in 8 characters, then the payload's 16: 12 pairs, a byte each
+    hexw = np.empty((m, 3), np.uint64)
+    _field(rows, lay.hash, idlen, hexw[:, 0])
+    hexw[:, 1] = _words_at(rows, lay.hash + 1)
+    hexw[:, 2] = _words_at(rows, lay.hash + 9)
     ok &= (nhex >= 0) & (nhex <= avail) & (nhex % 2 == 0)
     n = np.clip(nhex, 0, 16)
-    nib, bad = _swar_hex(hx.view("<u8"))
+    octets = np.take(_PAIRS, hexw.view("<u2"))
+    bad = octets.view("<u8") & _PAIR_BAD  # an even n: the first n // 2 pairs are n bytes
     ok &= (bad[:, 0] | (bad[:, 1] & _KEEP[n + 8]) | (bad[:, 2] & _KEEP[n])) == 0
-    raw_id = _swar_hex_bytes(nib[:, 0]).byteswap().astype(np.int64) >> 32
-    payload = _swar_hex_bytes(nib[:, 1]) | (_swar_hex_bytes(nib[:, 2]) << _u64(32))
+    octet = octets.astype(np.uint8)
+    raw_id = octet[:, :4].view(">u4").ravel().astype(np.int64)
+    payload = np.ascontiguousarray(octet[:, 4:]).view("<u8").ravel()
     payload &= _KEEP[n // 2 + 8]  # the bytes past the line's payload
     if clen <= 8:
-        chan = np.zeros((m, 8), np.uint8)
-        chan[:, :clen] = rows[:, lay.close + 2 : lay.sp2]
-        word = chan.view("<u8").ravel() ^ (_BYTES_01 * _u64(0x20))  # a space becomes 0
-        ok &= ((word - _BYTES_01) & ~word & (_BYTES_01 * _u64(0x80))) == 0
+        word = _words_at(rows, lay.close + 2) & _KEEP[clen + 8]  # zero padded
+        chan = word.view(np.uint8).reshape(m, 8)
+        spaced = word ^ (_BYTES_01 * _u64(0x20))  # a space becomes 0
+        ok &= ((spaced - _BYTES_01) & ~spaced & (_BYTES_01 * _u64(0x80))) == 0
     else:
         chan = np.ascontiguousarray(rows[:, lay.close + 2 : lay.sp2])
         ok &= ~np.any(chan == 32, axis=1)
@@ -409,7 +434,7 @@ def _parse_fixed(
         fd=np.zeros(m, np.bool_),
         brs=np.zeros(m, np.bool_),
         esi=np.zeros(m, np.bool_),
-        channel=codes.astype(np.uint16),
+        channel=codes,
         channels=channels,
     )
     return frames, ok
@@ -428,7 +453,7 @@ def _merge_channels(parts: list[FrameArray]) -> tuple[list[NDArray[np.uint16]], 
 _BLOCK_ROWS: Final = 16384  # lines converted at a time: the temporaries stay in the cache
 
 
-def _parse_candump(data: bytes, line0: int, end: int | None = None) -> _Parsed:
+def _parse_candump(data: bytes | bytearray, line0: int, end: int | None = None) -> _Parsed:
     """Frames of the complete candump lines of ``data[:end]`` (all of it by default; it
     ends with a newline); line0 = lines before.
 
@@ -554,51 +579,52 @@ def read_arrays(
         raise LogError(path, f"cannot open: {exc.strerror}", "byte offset 0") from None
     with f:
         size = os.fstat(f.fileno()).st_size
+        buf = bytearray(MAX_LINE_BYTES + _CHUNK_BYTES)  # an unfinished line, then a chunk
+        view = memoryview(buf)
+        kept = 0  # bytes of the unfinished last line, at the front of buf
         lines_before = 0
-        rest = b""
         done = 0
         while True:
-            block = f.read(_CHUNK_BYTES)
-            data = rest + block
-            if not block:
-                if data.strip():
+            got = f.readinto(view[kept : kept + _CHUNK_BYTES])
+            if not got:
+                rest = bytes(view[:kept])
+                if rest.strip():
                     where = f"line {lines_before + 1}"
-                    text = f"truncated (last line has no newline: {data[:60]!r})"
+                    text = f"truncated (last line has no newline: {rest[:60]!r})"
                     if not tolerant:
                         raise LogError(path, text, where)
                     stats.problem(f"{where}: {text}")
                 return
-            cut = data.rfind(b"\n") + 1
-            rest = data[cut:]
-            if len(rest) > MAX_LINE_BYTES:
-                long_line = lines_before + data.count(b"\n", 0, cut) + 1
+            filled = kept + got
+            cut = buf.rfind(b"\n", 0, filled) + 1
+            if filled - cut > MAX_LINE_BYTES:
+                long_line = lines_before + buf.count(b"\n", 0, cut) + 1
                 what = f"line longer than {MAX_LINE_BYTES} bytes (MAX_LINE_BYTES)"
                 raise LogError(path, what, f"line {long_line}")
-            if not cut:
-                continue
-            parsed = _parse_candump(data, lines_before, cut)  # data[:cut], not copied
-            done += cut
-            if parsed.bad.size:
-                first = int(parsed.bad[0])
-                if not tolerant:
-                    good = parsed.frames.take(parsed.line < first)
-                    stats.frames += len(good)
-                    if len(good):
-                        yield good
-                    line = data[:cut].split(b"\n")[first - lines_before - 1]
-                    raise LogError(path, _damage(line), f"line {first}")
-                for b in parsed.bad:
-                    line = (
-                        data[:cut].split(b"\n")[int(b) - lines_before - 1]
-                        if len(stats.errors) < 5
-                        else b""
-                    )
-                    stats.problem(f"line {int(b)}: {_damage(line)}")
-            lines_before += parsed.lines
-            stats.frames += len(parsed.frames)
-            if progress is not None:
-                progress(done, size)
-            yield parsed.frames
+            if cut:
+                parsed = _parse_candump(buf, lines_before, cut)  # buf[:cut], not copied
+                done += cut
+                if parsed.bad.size:
+                    first = int(parsed.bad[0])
+                    lines = bytes(view[:cut]).split(b"\n")
+                    if not tolerant:
+                        good = parsed.frames.take(parsed.line < first)
+                        stats.frames += len(good)
+                        if len(good):
+                            yield good
+                        raise LogError(
+                            path, _damage(lines[first - lines_before - 1]), f"line {first}"
+                        )
+                    for b in parsed.bad:
+                        line = lines[int(b) - lines_before - 1] if len(stats.errors) < 5 else b""
+                        stats.problem(f"line {int(b)}: {_damage(line)}")
+                lines_before += parsed.lines
+                stats.frames += len(parsed.frames)
+                if progress is not None:
+                    progress(done, size)
+                yield parsed.frames  # owns its arrays: buf is reused below
+            kept = filled - cut
+            view[:kept] = bytes(view[cut:filled])
 
 
 def candump_line(msg: can.Message, t_ns: int, channel: str) -> str:
