@@ -229,7 +229,9 @@ class Core:
 
     def copy(self) -> Core:
         """A deep copy, to repeat ticks from (:class:`BatchError`); what no event changes
-        is shared: the config, the decoders and the received batch with its samples."""
+        is shared: the config, the decoders, the received batch with its samples, and what
+        each input only ever replaces (InputState.unchanging: its flags and values computed
+        ahead)."""
         shared: list[object] = [self.config, self._batch, *self._rows, *self._decoders]
         shared += [x for states in self._states for s in states for x in s.unchanging()]
         memo: dict[int, object] = {id(x): x for x in shared}

@@ -265,6 +265,7 @@ class InputState:
         to the first pending sample), with the filter's outputs there (T, roles): per tick
         whether every role in SETTLING_FLOORS has settled, and what it takes
         (:meth:`take_ahead`)."""
+        # replaced, never changed in place: copies of the state share them (unchanging)
         self._ahead_ends = (ends + self._c).tolist()
         self._ahead_flags = [all([row[k] for k in self._settling_index]) for row in flags.tolist()]
         self._ahead_values = y.tolist()

@@ -271,10 +271,9 @@ def _recording(job: LogJob) -> SegmentOutcome:
         out.wall_origin_s = (starts[0].log_time - int(starts[0].data["t_mono_ns"])) / NS
     columns = rows.columns(pairs.clock())
     mono = [c["t_mono_ns"] for c in columns.values()]
-    times = np.concatenate(mono) / NS if mono else np.zeros(0)
-    out.t_first_s, out.t_last_s = (
-        (float(times.min()), float(times.max())) if times.size else (0.0, 0.0)
-    )
+    ns = np.concatenate(mono) if mono else np.zeros(0, np.int64)
+    if ns.size:  # int / NS: one rounding, as the rows' times had it
+        out.t_first_s, out.t_last_s = int(ns.min()) / NS, int(ns.max()) / NS
     out.date = _date(out.wall_origin_s + out.t_first_s)
     _write_estimates(out, columns, rows.result, recording=True)
     out.status = "done"

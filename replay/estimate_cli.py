@@ -204,8 +204,8 @@ def _run_core(
     ``seen`` gets a log's frames by (bus, ID, extended), as the core takes them; ``notes``
     the lines to print after the progress display. A log runs in segments
     (:data:`SEGMENT_FRAMES`): memory grows with the compact columns only. A recording is
-    read record by record, none kept, but its one replay_recording call keeps its rows
-    until the end."""
+    read record by record, none kept, a part of its ticks at a time (its rows become
+    compact columns as they come)."""
     config = _config(config_path, log, tmp)
     if is_recording(log):
         out_rows = EstimateRows(keep_inputs, input_columns)

@@ -125,8 +125,9 @@ def iter_recording(
     part_ticks: int = RUN_TICKS,
 ) -> Iterator[OfflineResult]:
     """:func:`replay_recording` in parts, so that what a caller keeps of a long recording
-    is bounded: the result of each ``part_ticks`` ticks (their rows, inputs and frames,
-    and the counts of the records up to the last of them), then the rest's."""
+    is bounded: a result of ``part_ticks`` ticks at a time, each holding every record from
+    the end of the one before up to the next part's first tick (its ticks' rows and inputs,
+    the frames sent and the events after them, the counts), then the rest's."""
     result = OfflineResult()
     core: Core | None = None
     pending: list[OutFrame] = []

@@ -10,11 +10,11 @@ from some start, not the epoch).
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from array import array
 from typing import Any, Final
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 EPOCH_MIN_S: Final = 946_684_800.0  # 2000-01-01: earlier log times are relative
 
@@ -41,19 +41,11 @@ class WallClock:
     exactly to its wall time and a wall-clock step takes effect where it was recorded.
     """
 
-    def __init__(self, pairs: Iterable[tuple[int, int]]) -> None:
-        ordered = sorted(dict(pairs).items())
-        self._mono = np.array([m for m, _ in ordered], np.int64)
-        self._offset = np.array([w - m for m, w in ordered], np.int64)
-
-    @classmethod
-    def from_records(cls, records: Iterable[Any]) -> WallClock:
-        """The pairs of a recording's ticks (``replay.mcap_reader.Record``), the instants
-        of the estimates; of its events if it has no tick (:class:`ClockPairs`)."""
-        pairs = ClockPairs()
-        for r in records:
-            pairs.add(r)
-        return pairs.clock()
+    def __init__(self, mono_ns: ArrayLike, wall_ns: ArrayLike) -> None:
+        mono = np.asarray(mono_ns, np.int64)[::-1]  # reversed: the last pair per instant first
+        wall = np.asarray(wall_ns, np.int64)[::-1]
+        self._mono, first = np.unique(mono, return_index=True)
+        self._offset = wall[first] - self._mono
 
     def __bool__(self) -> bool:
         return bool(self._mono.size)
@@ -69,21 +61,33 @@ class WallClock:
 
 class ClockPairs:
     """A recording's (t_mono_ns, log_time) pairs gathered record by record as it is read
-    (only the pairs are kept): its ticks', and its events' for a recording without ticks."""
+    (only the pairs are kept, 16 bytes each): its ticks', and its events' for a recording
+    without ticks (the estimates' instants are the ticks)."""
 
     def __init__(self) -> None:
         from tiremu.daemon import mcap_format as fmt
 
-        self._pairs: dict[str, list[tuple[int, int]]] = {fmt.TICK_TOPIC: [], fmt.EVENTS_TOPIC: []}
-        self._ticks = self._pairs[fmt.TICK_TOPIC]
-        self._events = self._pairs[fmt.EVENTS_TOPIC]
+        self._tick_topic, self._events_topic = fmt.TICK_TOPIC, fmt.EVENTS_TOPIC
+        self._ticks: tuple[array[int], array[int]] = (array("q"), array("q"))
+        self._events: tuple[array[int], array[int]] = (array("q"), array("q"))
 
     def add(self, record: Any) -> None:
-        """A record (``replay.mcap_reader.Record``); only ticks and events count."""
-        pairs = self._pairs.get(record.topic)
-        if pairs is not None and "t_mono_ns" in record.data:
-            pairs.append((int(record.data["t_mono_ns"]), int(record.log_time)))
+        """A record (``replay.mcap_reader.Record``); only ticks and events count, events
+        only until the first tick."""
+        topic = record.topic
+        if topic == self._tick_topic:
+            pairs = self._ticks
+        elif topic == self._events_topic and not self._ticks[0]:
+            pairs = self._events
+        else:
+            return
+        if "t_mono_ns" not in record.data:
+            return
+        if pairs is self._ticks and not pairs[0]:
+            self._events = (array("q"), array("q"))  # a tick: the events' pairs are not used
+        pairs[0].append(int(record.data["t_mono_ns"]))
+        pairs[1].append(int(record.log_time))
 
     def clock(self) -> WallClock:
         """The recording's wall clock from the pairs gathered so far."""
-        return WallClock(self._ticks or self._events)
+        return WallClock(*(self._ticks if self._ticks[0] else self._events))

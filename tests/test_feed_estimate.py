@@ -511,8 +511,8 @@ def test_estimate_inputs_are_the_filtered_inputs_of_each_rows_tick(tmp_path):
     outs = {s: tmp_path / f"est{s}" for s in (".csv", ".parquet", ".mcap")}
     for out in outs.values():
         assert main(["estimate", str(GOLDEN), "-o", str(out), "--inputs", "-q"]) == 0
-    documented = ["in_fx_N", "in_fy_N", "in_fz_N", "in_mz_Nm", "in_alpha_deg", "in_speed_mps"]
-    assert list(INPUT_COLUMNS.values()) == [*documented, "in_pressure_bar"]  # recording-format
+    documented = "in_fx_N in_fy_N in_fz_N in_mz_Nm in_alpha_deg in_speed_mps in_pressure_bar"
+    assert list(INPUT_COLUMNS.values()) == documented.split()  # docs/recording-format.md
     with outs[".csv"].open() as f:
         assert next(csv.reader(f)) == [*COLUMNS, *INPUT_COLUMNS.values()]
     rows = _read_csv(outs[".csv"])

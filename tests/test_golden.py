@@ -71,7 +71,27 @@ def test_the_recording_replayed_in_parts_is_the_whole(tmp_path, part_ticks):
     assert [r for p in parts for r in p.rows] == whole.rows
     assert [i for p in parts for i in p.inputs] == whole.inputs and whole.inputs
     assert [f for p in parts for f in p.sent] == whole.sent == _sent()
+    assert [f for p in parts for f in p.recorded_tx] == whole.recorded_tx == _sent()
     assert sum(p.frames for p in parts) == whole.frames > 0
+    for count in ("dropped_records", "unknown_bus_frames", "skipped_ticks", "gaps"):
+        assert sum(getattr(p, count) for p in parts) == getattr(whole, count), count
+
+
+def test_a_damaged_recording_replayed_in_parts_counts_its_gaps_once(tmp_path):
+    """Records lost inside the recording (a sequence gap) are counted once, in the part
+    they fall in, whatever the part size."""
+    for a in attachments(RECORDING):
+        (tmp_path / Path(a.name).name).write_bytes(a.data)
+    (config_path,) = tmp_path.glob("*.toml")
+    config = load_config(config_path, check_permissions=False)
+    records = list(read_records(RECORDING))
+    kept = records[:200] + records[260:900] + records[905:]  # two gaps: 60 and 5 records
+    whole = replay_recording(iter(kept), config)
+    assert whole.dropped_records == 65
+    for part_ticks in (1, 7, 50):
+        parts = list(iter_recording(iter(kept), config, part_ticks=part_ticks))
+        assert sum(p.dropped_records for p in parts) == 65
+        assert [r for p in parts for r in p.rows] == whole.rows
 
 
 def test_tiremu_estimate_says_the_golden_frames_are_identical(tmp_path, capsys):

@@ -210,7 +210,7 @@ def _only(values: Iterable[object], kind: type) -> bool:
 
 
 def _run_columns(run: RecordRun, channels: _Channels) -> FrameArray | None:
-    """The frames of a run's records as columns, the same as :func:`_frame` and
+    """The frames of a run's records as columns, the same as :meth:`_Channels.frame` and
     ``FrameArray.from_messages`` give them, if every one of them is a usual valid frame
     (exact JSON types as frame_from_record checks them, hex data, the optional fields
     all absent or all present, no frame that message_problem rejects); else ``None``."""
