@@ -151,13 +151,10 @@ def _layouts() -> Any:
     return layout()
 
 
-@settings(max_examples=300, deadline=None)
-@given(_layouts())
-def test_random_layouts_and_payloads(case: tuple[Any, list[bytes]]) -> None:
-    msg, payloads = case
-    db = cantools.database.can.Database(messages=[msg])
+def _frames_of_0x10(payloads: list[bytes]) -> FrameArray:
+    """Classic 8-byte frames of ID 0x10 on can0, one a second."""
     n = len(payloads)
-    frames = FrameArray(
+    return FrameArray(
         t=np.arange(n, dtype=np.float64), id=np.full(n, 0x10, np.uint32),
         extended=np.zeros(n, np.bool_), dlc=np.full(n, 8, np.uint8),
         data=np.frombuffer(b"".join(payloads), np.uint8).reshape(n, 8),
@@ -165,6 +162,14 @@ def test_random_layouts_and_payloads(case: tuple[Any, list[bytes]]) -> None:
         brs=np.zeros(n, np.bool_), esi=np.zeros(n, np.bool_),
         channel=np.zeros(n, np.uint16), channels=("can0",),
     )  # fmt: skip
+
+
+@settings(max_examples=300, deadline=None)
+@given(_layouts())
+def test_random_layouts_and_payloads(case: tuple[Any, list[bytes]]) -> None:
+    msg, payloads = case
+    db = cantools.database.can.Database(messages=[msg])
+    frames = _frames_of_0x10(payloads)
     column = Decoder([db]).decode(frames).tables[0].columns["S"]
     expected = [float(msg.decode(p, decode_choices=False)["S"]) for p in payloads]
     assert column.tolist() == expected
@@ -187,15 +192,7 @@ def test_signals_beyond_53_bits_round_as_cantools(
     rng = np.random.default_rng(5)
     raws = [2**53 + k for k in range(1, 200, 2)] + rng.integers(0, 2**63, 200).tolist()
     payloads = [int(r).to_bytes(8, "little") for r in raws]
-    n = len(payloads)
-    frames = FrameArray(
-        t=np.arange(n, dtype=np.float64), id=np.full(n, 0x10, np.uint32),
-        extended=np.zeros(n, np.bool_), dlc=np.full(n, 8, np.uint8),
-        data=np.frombuffer(b"".join(payloads), np.uint8).reshape(n, 8),
-        error=np.zeros(n, np.bool_), remote=np.zeros(n, np.bool_), fd=np.zeros(n, np.bool_),
-        brs=np.zeros(n, np.bool_), esi=np.zeros(n, np.bool_),
-        channel=np.zeros(n, np.uint16), channels=("can0",),
-    )  # fmt: skip
+    frames = _frames_of_0x10(payloads)
     db = cantools.database.can.Database(messages=[msg])
     column = Decoder([db]).decode(frames).tables[0].columns["S"]
     expected = [float(msg.decode(p, decode_choices=False)["S"]) for p in payloads]
