@@ -427,7 +427,7 @@ def frame_record(bus: str, msg: can.Message, t_mono_ns: int | None) -> dict[str,
     return record
 
 
-_FRAME_FIELDS: Final = (
+FRAME_FIELDS: Final = (
     ("bus", str),
     ("id", int),
     ("extended", bool),
@@ -437,7 +437,7 @@ _FRAME_FIELDS: Final = (
     ("dlc", int),
     ("data", str),
 )  # the required fields of a tiremu.CanFrame and their kinds
-_FRAME_TYPES: Final = tuple(kind for _, kind in _FRAME_FIELDS)
+_FRAME_TYPES: Final = tuple(kind for _, kind in FRAME_FIELDS)
 
 
 def frame_from_record(
@@ -448,10 +448,10 @@ def frame_from_record(
     ``msg.timestamp`` is the wall-clock time ``log_time_ns`` in seconds and ``msg.channel``
     the bus name. Raises ``ValueError`` naming the first bad field.
     """
-    if tuple(type(record.get(key)) for key, _ in _FRAME_FIELDS) != _FRAME_TYPES:
+    if tuple(type(record.get(key)) for key, _ in FRAME_FIELDS) != _FRAME_TYPES:
         # a usual record has exactly these types (one comparison); any other: the first
         # field that is not of its kind raises (a subclass of the kind passes, as before)
-        for key, kind in _FRAME_FIELDS:
+        for key, kind in FRAME_FIELDS:
             value = record.get(key)
             if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
                 raise ValueError(f"CanFrame field {key!r} must be {kind.__name__}, got {value!r}")

@@ -237,12 +237,12 @@ def _run_core(
     state = None
     with _rare_collections():
         for segment in _segments(parts(), SEGMENT_FRAMES):  # each from the last one's state
-            result, state = replay_arrays(segment, config, state, inputs=rows.inputs)
+            result, state = replay_arrays(segment, config, state, inputs=rows.wants_inputs)
             rows.add(result)
             del result  # its rows are columns now
             gc.collect()  # the segment's cyclic garbage, all generations
     result = OfflineResult()
-    finish(result, state, inputs=rows.inputs)
+    finish(result, state, inputs=rows.wants_inputs)
     rows.add(result)
     if log.suffix == ".mcap":
         found, problem = _truth_from_mcap(log)
@@ -283,7 +283,7 @@ def _run_recording(
     progress.phase("estimating", unit="records")
     from tiremu.replay.offline import iter_recording
 
-    for part in iter_recording(progress.count(records()), config, inputs=out.inputs):
+    for part in iter_recording(progress.count(records()), config, inputs=out.wants_inputs):
         out.add(part)  # its times on the recording's wall clock once it is read (columns)
         out.compare_sent(part)
         del part

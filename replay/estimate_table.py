@@ -53,14 +53,11 @@ def column_names(inputs: bool = False) -> tuple[str, ...]:
     return COLUMNS + tuple(INPUT_COLUMNS.values()) if inputs else COLUMNS
 
 
-def estimate_columns(
-    result: OfflineResult, clock: WallClock | None = None, inputs: bool = False
-) -> Columns:
-    """Per wheel: arrays of every output column (NaN where a field has a reserved code).
-
-    ``clock``: a recording's wall clock; None: the ticks' times are the log's own, wall
-    time already. ``inputs``: also the filtered inputs of each row's tick and wheel
-    (``result.inputs``, :data:`INPUT_COLUMNS`)."""
+def estimate_columns(result: OfflineResult, inputs: bool = False) -> Columns:
+    """Per wheel: arrays of every output column (NaN where a field has a reserved code),
+    ``t_s`` the ticks' own times (a recording's go on its wall clock in
+    :meth:`EstimateRows.columns`). ``inputs``: also the filtered inputs of each row's tick
+    and wheel (``result.inputs``, :data:`INPUT_COLUMNS`)."""
     names = column_names(inputs)
     per: dict[str, dict[str, list[Any]]] = {}
     at_tick = dict(result.inputs) if inputs else {}
@@ -86,7 +83,7 @@ def estimate_columns(
         arrays = {c: np.asarray(v) for c, v in cols.items()}
         mono = arrays["t_mono_ns"].astype(np.int64)
         arrays["t_mono_ns"] = mono
-        out[wheel] = {"t_s": tick_times_s(mono, clock), **arrays}
+        out[wheel] = {"t_s": tick_times_s(mono, None), **arrays}
         out[wheel] = {c: out[wheel][c] for c in names}
     return out
 
@@ -109,10 +106,10 @@ class SentFrames:
 
 class EstimateRows:
     """The output of consecutive runs (or parts of a run) of the core, for ``tiremu
-    estimate`` and ``tiremu batch``: their counts in one
-    OfflineResult (without rows and sent frames), the sent frames compared (:class:`SentFrames`)
-    and their rows as compact columns per wheel (``input_columns``: with the filtered
-    inputs; ``keep_inputs``: the result keeps them as the core gave them, too)."""
+    estimate`` and ``tiremu batch``: their counts in one OfflineResult (without rows and
+    sent frames), the sent frames compared (:class:`SentFrames`) and their rows as compact
+    columns per wheel (``input_columns``: with the filtered inputs; ``keep_inputs``: the
+    result keeps them as the core gave them, too)."""
 
     def __init__(self, keep_inputs: bool, input_columns: bool = False) -> None:
         from tiremu.replay.offline import OfflineResult
@@ -121,7 +118,7 @@ class EstimateRows:
         self.sent = SentFrames()
         self.keep_inputs = keep_inputs
         self.input_columns = input_columns
-        self.inputs = keep_inputs or input_columns  # whether the runs must give the inputs
+        self.wants_inputs = keep_inputs or input_columns  # the runs must give the inputs
         self.parts: dict[str, list[dict[str, np.ndarray]]] = {}
         self.names: dict[str, str] = {}  # one str object per distinct text
 
@@ -131,7 +128,7 @@ class EstimateRows:
         self.result.add_counts(result)
         if self.keep_inputs:
             self.result.inputs.extend(result.inputs)
-        for wheel, cols in estimate_columns(result, None, self.input_columns).items():
+        for wheel, cols in estimate_columns(result, self.input_columns).items():
             compact = {c: self._compact(v) for c, v in cols.items()}
             self.parts.setdefault(wheel, []).append(compact)
 

@@ -38,8 +38,8 @@ from tiremu.dbc.e2e import COUNTER_MAX
 from tiremu.replay.io.frames import FrameArray, LogFrame, message_arrays
 from tiremu.replay.mcap_reader import Record
 
-# ticks per call of Core.ticks, and per part of iter_recording (bounds the memory of a run)
-RUN_TICKS = 4096
+RUN_TICKS = 4096  # ticks per call of Core.ticks (bounds the memory of a run)
+PART_TICKS = 4096  # ticks per part of iter_recording (bounds what a caller keeps at a time)
 
 
 @dataclass
@@ -122,7 +122,7 @@ def iter_recording(
     config: ServiceConfig,
     *,
     inputs: bool = False,
-    part_ticks: int = RUN_TICKS,
+    part_ticks: int = PART_TICKS,
 ) -> Iterator[OfflineResult]:
     """:func:`replay_recording` in parts, so that what a caller keeps of a long recording
     is bounded: a result of ``part_ticks`` ticks at a time, each holding every record from

@@ -199,10 +199,6 @@ def _count_damage(rs: RecordStats, tolerant: bool, stats: ReadStats) -> None:
 
 
 _ID_MASK: Final = 0x1FFFFFFF
-_REQUIRED: Final = operator.itemgetter(
-    "bus", "id", "extended", "fd", "remote", "error", "dlc", "data"
-)
-"""The required fields of a ``tiremu.CanFrame`` (daemon/mcap_format.py frame_from_record)."""
 
 
 def _only(values: Iterable[object], kind: type) -> bool:
@@ -224,20 +220,24 @@ def _run_columns(run: RecordRun, channels: _Channels) -> FrameArray | None:
     n = len(records)
     if not n:
         return FrameArray.empty()
+    from tiremu.daemon.mcap_format import FRAME_FIELDS  # the required fields, their kinds
+
+    keys = [key for key, _ in FRAME_FIELDS]
     try:
-        buses, ids, extended, fd, remote, error, dlc, hexes = zip(
-            *map(_REQUIRED, records), strict=True
-        )
+        values = zip(*map(operator.itemgetter(*keys), records), strict=True)
+        field = dict(zip(keys, values, strict=True))
     except KeyError:
         return None
     brs = [r.get("brs", False) for r in records]
     esi = [r.get("esi", False) for r in records]
     mono = [r.get("t_mono_ns") for r in records]
     if not (
-        _only(buses, str) and _only(ids, int) and _only(dlc, int) and _only(hexes, str)
-        and all(_only(v, bool) for v in (extended, fd, remote, error, brs, esi))
+        all(_only(field[key], kind) for key, kind in FRAME_FIELDS)
+        and _only(brs, bool) and _only(esi, bool)
     ):  # fmt: skip
         return None
+    ids, extended, fd, remote = field["id"], field["extended"], field["fd"], field["remote"]
+    error, dlc, hexes = field["error"], field["dlc"], field["data"]
     t_mono: NDArray[np.int64] | None = None
     kinds = set(map(type, mono))
     if kinds == {int}:
