@@ -1,4 +1,4 @@
-"""Streaming low-pass filters with explicit state (scipy.signal second-order sections).
+"""Streaming low-pass filters with explicit state (Butterworth second-order sections).
 
 A :class:`FilterGroup` holds the filters of every input at one sample rate (one design, one
 ``sos``). Once per output tick it is fed the block of samples each member received since the
@@ -9,25 +9,81 @@ A member's state starts at the filter's steady state for its first sample (``sos
 times that sample; docs/can-interface.md section 3), so the output depends neither on how
 the samples are split into blocks nor on which members share a call.
 :class:`StreamingLowPass` is a group of one member, for one signal or one input.
+
+The design and the start state are computed here (docs/can-interface.md section 6: the
+same sections as ``scipy.signal.butter``, to rounding); the recursion is scipy's compiled
+kernel (estimator.sos_kernel), so that filtering does not import ``scipy.signal``.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import signal
+
+from tiremu.estimator.sos_kernel import sosfilt
 
 FloatArray = NDArray[np.float64]
 
 
 def butterworth_sos(cutoff_hz: float, sample_rate_hz: float, order: int = 2) -> FloatArray:
-    """Low-pass Butterworth second-order sections; rejects a cutoff at or above Nyquist."""
+    """Low-pass Butterworth second-order sections; rejects a cutoff at or above Nyquist.
+
+    The bilinear transform of the analog prototype with its cutoff prewarped
+    (docs/can-interface.md section 6): with K = tan(pi fc / fs), the prototype poles
+    s_j = exp(i pi (2j + 1 + N) / (2N)) map to z_j = (1 + K s_j) / (1 - K s_j), every zero
+    to z = -1. One section per conjugate pair, and at odd orders one for the real pole;
+    the section of the pole closest to the unit circle last, each pole with the zeros
+    nearest to it; the gain that makes the DC gain 1 in the first section: the sections of
+    ``scipy.signal.butter(..., output="sos")``, in its order, equal to rounding
+    (tests/test_filters.py).
+    """
     if not (order >= 1 and sample_rate_hz > 0 and 0 < cutoff_hz < sample_rate_hz / 2):
         raise ValueError(
             f"low-pass needs order >= 1 and 0 < cutoff < fs/2; got order {order}, "
             f"cutoff {cutoff_hz} Hz, fs {sample_rate_hz} Hz"
         )
-    return np.asarray(signal.butter(order, cutoff_hz, fs=sample_rate_hz, output="sos"))
+    k = math.tan(math.pi * cutoff_hz / sample_rate_hz)
+    poles = []  # the upper half of each pair, and the real pole at odd orders
+    for j in range(order // 2):
+        angle = math.pi * (2 * j + 1 + order) / (2 * order)
+        s = complex(math.cos(angle), abs(math.sin(angle)))
+        poles.append((1 + k * s) / (1 - k * s))
+    if order % 2:
+        poles.append(complex((1 - k) / (1 + k)))  # the prototype's real pole s = -1
+    # from the pole closest to the unit circle, each with the two zeros nearest to it: at
+    # odd orders there are N zeros at -1 and one at 0 for two first-order halves
+    sections = []
+    origin_left = order % 2 == 1
+    worst_first = sorted(poles, key=lambda z: abs(1 - abs(z)))
+    for n, z in enumerate(worst_first):
+        takes_origin = origin_left and (z.real > -0.5 or n == len(worst_first) - 1)
+        origin_left = origin_left and not takes_origin
+        b = [1.0, 1.0, 0.0] if takes_origin else [1.0, 2.0, 1.0]
+        if z.imag == 0.0:
+            sections.append([*b, 1.0, -z.real, 0.0])
+        else:
+            sections.append([*b, 1.0, -2.0 * z.real, z.real * z.real + z.imag * z.imag])
+    sections.reverse()
+    sos = np.array(sections)
+    sos[0, :3] *= np.prod(sos[:, 3:].sum(axis=1) / sos[:, :3].sum(axis=1))
+    return sos
+
+
+def steady_state(sos: FloatArray) -> FloatArray:
+    """(sections, 2): each section's state when a constant 1 has been filtered for ever
+    (``scipy.signal.sosfilt_zi``, to rounding; docs/can-interface.md section 3: filters
+    start in their steady state). A section (b, a) of the transposed direct form with
+    input u and output y = g u, g = sum(b) / sum(a), holds z1 = y - b0 u and
+    z2 = b2 u - a2 y; its input is the DC gain of the sections before it."""
+    out = np.empty((sos.shape[0], 2))
+    u = 1.0
+    for s, (b0, b1, b2, a0, a1, a2) in enumerate(sos.tolist()):
+        y = u * (b0 + b1 + b2) / (a0 + a1 + a2)
+        out[s] = (y - b0 * u, b2 * u - a2 * y)
+        u = y
+    return out
 
 
 def group_delay_at_dc(sos: ArrayLike, sample_rate_hz: float) -> float:
@@ -53,7 +109,7 @@ class FilterGroup:
     def __init__(self, cutoff_hz: float, sample_rate_hz: float, order: int = 2) -> None:
         self.sos = butterworth_sos(cutoff_hz, sample_rate_hz, order)
         self.group_delay_s = group_delay_at_dc(self.sos, sample_rate_hz)
-        self._zi_unit = signal.sosfilt_zi(self.sos)[:, :, np.newaxis]  # (sections, 2, 1)
+        self._zi_unit = steady_state(self.sos)[:, :, np.newaxis]  # (sections, 2, 1)
         self._zi = np.zeros((self.sos.shape[0], 2, 0))  # (sections, 2, columns of all members)
         self._columns: list[NDArray[np.intp]] = []
         self._started: list[bool] = []
@@ -86,7 +142,7 @@ class FilterGroup:
         for members in by_length.values():
             cols = np.concatenate([self._columns[m] for m in members])
             x = np.concatenate([blocks[m] for m in members], axis=1)
-            y, self._zi[:, :, cols] = signal.sosfilt(self.sos, x, axis=0, zi=self._zi[:, :, cols])
+            y, self._zi[:, :, cols] = sosfilt(self.sos, x, self._zi[:, :, cols])
             start = 0
             for m in members:
                 width = self._columns[m].size

@@ -1,17 +1,23 @@
 """Streaming low-pass filters with explicit state (docs/can-interface.md sections 3 and 6)."""
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import signal
 
+from tiremu.estimator import sos_kernel
 from tiremu.estimator.filters import (
     FilterGroup,
     StreamingLowPass,
     butterworth_sos,
     group_delay_at_dc,
+    steady_state,
 )
+from tiremu.estimator.sos_kernel import sosfilt
 
 FS = 500.0
 
@@ -101,3 +107,84 @@ def test_a_group_filters_each_member_as_it_would_alone(counts):
         for k, m in enumerate(members):
             if m in blocks:
                 np.testing.assert_array_equal(out[m], alone[k].process(blocks[m]))
+
+
+DESIGNS = [
+    (order, fs, ratio)
+    for order in range(1, 9)
+    for fs in (100.0, 500.0, 1000.0)
+    for ratio in (0.005, 0.02, 0.1, 0.24, 0.3, 0.45)
+]
+
+
+@pytest.mark.parametrize(("order", "fs", "ratio"), DESIGNS)
+def test_the_design_is_the_butterworth_magnitude_and_scipys_sections(order, fs, ratio):
+    """The independent reference: the digital Butterworth magnitude after the bilinear
+    transform, |H|^2 = 1 / (1 + (tan(pi f/fs) / tan(pi fc/fs))^(2N)); and the sections of
+    scipy.signal.butter, in its order, to rounding."""
+    cutoff = ratio * fs
+    sos = butterworth_sos(cutoff, fs, order)
+    f = np.linspace(0.0, 0.49 * fs, 200)
+    _, h = signal.sosfreqz(sos, worN=f, fs=fs)
+    ref = 1.0 / np.sqrt(1.0 + (np.tan(np.pi * f / fs) / np.tan(np.pi * ratio)) ** (2 * order))
+    np.testing.assert_allclose(np.abs(h), ref, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(sos, signal.butter(order, cutoff, fs=fs, output="sos"), rtol=1e-12)
+
+
+@pytest.mark.parametrize(("order", "fs", "ratio"), DESIGNS)
+def test_the_start_state_is_the_steady_state(order, fs, ratio):
+    sos = butterworth_sos(ratio * fs, fs, order)
+    zi = steady_state(sos)
+    np.testing.assert_allclose(zi, signal.sosfilt_zi(sos), rtol=1e-9, atol=1e-12)
+    y, zf = signal.sosfilt(sos, np.ones(50), zi=zi)  # a constant stays where it started
+    np.testing.assert_allclose(y, 1.0, rtol=1e-9)
+    np.testing.assert_allclose(zf, zi, rtol=1e-9, atol=1e-12)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    order=st.integers(1, 8),
+    samples=st.integers(1, 300),
+    columns=st.integers(1, 6),
+    seed=st.integers(0, 2**16),
+)
+def test_the_kernel_filters_as_scipy_sosfilt_bit_for_bit(order, samples, columns, seed):
+    rng = np.random.default_rng(seed)
+    sos = butterworth_sos(rng.uniform(0.5, 200.0), 500.0, order)
+    x = rng.normal(size=(samples, columns)) * 100.0 + 4000.0
+    zi = rng.normal(size=(sos.shape[0], 2, columns))
+    x_before, zi_before = x.copy(), zi.copy()
+    y, zf = sosfilt(sos, x, zi)
+    ref_y, ref_zf = signal.sosfilt(sos, x, axis=0, zi=zi)
+    np.testing.assert_array_equal(y, ref_y)
+    np.testing.assert_array_equal(zf, ref_zf)
+    np.testing.assert_array_equal(x, x_before)  # the arguments are not filtered in place
+    np.testing.assert_array_equal(zi, zi_before)
+
+
+def test_without_the_kernel_it_is_scipy_sosfilt(monkeypatch):
+    monkeypatch.setattr(sos_kernel, "load_kernel", lambda: None)
+    sos = butterworth_sos(10.0, FS, 3)
+    x = np.random.default_rng(3).normal(size=(40, 2))
+    zi = np.zeros((sos.shape[0], 2, 2))
+    y, zf = sosfilt(sos, x, zi)
+    ref_y, ref_zf = signal.sosfilt(sos, x, axis=0, zi=zi)
+    np.testing.assert_array_equal(y, ref_y)
+    np.testing.assert_array_equal(zf, ref_zf)
+
+
+def test_filtering_does_not_import_scipy_signal():
+    """The installed scipy takes the fast path (estimator.sos_kernel): a fresh process that
+    filters has not imported scipy.signal, and importing it afterwards uses that kernel."""
+    code = (
+        "import sys, numpy as np\n"
+        "from tiremu.estimator.filters import StreamingLowPass\n"
+        "StreamingLowPass(10.0, 500.0).process(np.arange(20.0))\n"
+        "print('scipy.signal' in sys.modules)\n"
+        "from scipy import signal\n"
+        "from tiremu.estimator import sos_kernel\n"
+        "print(signal.sosfilt(np.array([[1.0, 0, 0, 1, 0, 0]]), [2.0])[0] == 2.0)\n"
+        "print(sos_kernel.load_kernel() is sys.modules['scipy.signal._sosfilt']._sosfilt)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "True", "True"]
