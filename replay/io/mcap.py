@@ -42,7 +42,7 @@ class Frame(NamedTuple):
     sequence: int
 
 
-class _Channels:
+class _FrameTopics:
     """The frames of a file's records: its topics parsed once each."""
 
     def __init__(self, include_tx: bool) -> None:
@@ -83,9 +83,9 @@ class _Channels:
 def _frames(records: Iterable[Record], include_tx: bool) -> Iterator[tuple[Record, Frame | str]]:
     """Every record of a ``/can/<bus>`` topic (``/tx`` too if asked) with its checked frame,
     or why it holds no valid frame."""
-    channels = _Channels(include_tx)
+    topics = _FrameTopics(include_tx)
     for record in records:
-        frame = channels.frame(record)
+        frame = topics.frame(record)
         if frame is not None:
             yield record, frame
 
@@ -143,13 +143,13 @@ def read_arrays(
     from tiremu.replay.mcap_reader import RecordingError, RecordRun, read_records
 
     reader = read_records(path, tolerant=tolerant)
-    channels = _Channels(include_tx)
+    topics = _FrameTopics(include_tx)
     out = _Arrays(size)
     damage: LogError | None = None
     try:
         for item in reader.runs():
             if isinstance(item, RecordRun):
-                columns = _run_columns(item, channels)
+                columns = _run_columns(item, topics)
                 if columns is not None:
                     stats.frames += len(columns)
                     yield from out.columns(columns)
@@ -159,7 +159,7 @@ def read_arrays(
             else:
                 records = ((reader.stats.messages, item),)
             for n, record in records:
-                frame = channels.frame(record)
+                frame = topics.frame(record)
                 if isinstance(frame, str):
                     _bad_frame(path, tolerant, stats, record, frame, n)
                 elif frame is not None:
@@ -205,12 +205,12 @@ def _only(values: Iterable[object], kind: type) -> bool:
     return set(map(type, values)) == {kind}
 
 
-def _run_columns(run: RecordRun, channels: _Channels) -> FrameArray | None:
-    """The frames of a run's records as columns, the same as :meth:`_Channels.frame` and
+def _run_columns(run: RecordRun, topics: _FrameTopics) -> FrameArray | None:
+    """The frames of a run's records as columns, the same as :meth:`_FrameTopics.frame` and
     ``FrameArray.from_messages`` give them, if every one of them is a usual valid frame
     (exact JSON types as frame_from_record checks them, hex data, the optional fields
     all absent or all present, no frame that message_problem rejects); else ``None``."""
-    kept = {t: parsed[0] for t in set(run.topics) if (parsed := channels.topic(t)) is not None}
+    kept = {t: parsed[0] for t in set(run.topics) if (parsed := topics.topic(t)) is not None}
     names, records, log_times = run.topics, run.data, run.log_times
     if len(kept) < len(set(names)):  # records of other topics: passed over
         keep = [t in kept for t in names]
