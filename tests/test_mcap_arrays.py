@@ -273,8 +273,8 @@ def test_valid_frames_take_the_batch_path(
         runs = [item for item in read_records(path).runs() if isinstance(item, RecordRun)]
         framed = [m for m in messages if m is not None]
         assert sum(len(r.topics) for r in runs) == len(framed)  # every record in a run
-        channels = mcap._Channels(include_tx)
-        assert all(mcap._run_columns(r, channels) is not None for r in runs)
+        topics = mcap._FrameTopics(include_tx)
+        assert all(mcap._run_columns(r, topics) is not None for r in runs)
         _same_arrays(path, False, include_tx, size)
 
 
