@@ -2,6 +2,7 @@
 ``tiremu demo``, lazy imports."""
 
 import csv
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -10,6 +11,7 @@ import pytest
 
 from tiremu.cli import SUBCOMMANDS, _build_parser, main, parse
 from tiremu.common import exit_codes
+from tiremu.common.blas import BLAS_THREADS
 from tiremu.common.exit_codes import BUS_UNAVAILABLE, FAILED, NO_MATCH, OK, USAGE
 from tiremu.common.version import __version__
 from tiremu.dbc import reference_dbc_path
@@ -51,6 +53,24 @@ def test_subcommands_import_only_what_they_need():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip().splitlines()[-1] == "[]"
+
+
+@pytest.mark.parametrize(("given", "used"), [(None, "1"), ("", "1"), ("2", "2")])
+def test_the_command_asks_openblas_for_one_thread_unless_told(given, used):
+    """tiremu.common.blas: set before numpy loads OpenBLAS, a user's count kept."""
+    env = {k: v for k, v in os.environ.items() if k != BLAS_THREADS}
+    if given is not None:
+        env[BLAS_THREADS] = given
+    code = (
+        "import os, sys; from tiremu.cli import main; main(['mu', '--fy', '-2000', '--fz', "
+        "'4000', '--mz', '20', '--a', '0.0555']); "
+        f"print('numpy' in sys.modules, os.environ[{BLAS_THREADS!r}])"
+    )
+    r = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=env
+    )
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split()[-2:] == ["True", used]
 
 
 def test_mu_single_point(capsys):

@@ -13,6 +13,7 @@ import sys
 from collections.abc import Sequence
 from typing import NamedTuple
 
+from tiremu.common.blas import one_blas_thread
 from tiremu.common.exit_codes import INTERRUPTED, OK, USAGE, CommandError
 from tiremu.common.python_can import import_can_without_asammdf
 from tiremu.common.version import __version__
@@ -152,6 +153,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``tiremu`` console script; returns the exit status
     (tiremu.common.exit_codes)."""
     args_list = list(sys.argv[1:] if argv is None else argv)
+    one_blas_thread()  # before numpy is imported (tiremu.common.blas)
     named = _named(args_list)
     if named is not None and named.python_can:
         import_can_without_asammdf()  # before the subcommand's module imports it
