@@ -33,11 +33,9 @@ from __future__ import annotations
 
 import argparse
 import collections
-import contextlib
 import os
 import pickle
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -163,32 +161,6 @@ def make_inputs(n: int, sub: int, tiny: int) -> dict[str, dict[str, Any]]:
 
 
 # --------------------------------------------------------------------------- running
-
-
-def run_proc(
-    cmd: list[str],
-    stdin: Path | None = None,
-    stdout: Path | None = None,
-    env: dict[str, str] | None = None,
-) -> dict:
-    """Run one command; wall time, peak RSS (MiB) and CPU time of that process alone.
-
-    Through GNU time (``/usr/bin/time``): Linux carries a process's peak RSS over fork and
-    exec, so a child forked from this (large) process would report at least our RSS.
-    """
-    with contextlib.ExitStack() as stack:
-        fin = stack.enter_context(open(stdin, "rb")) if stdin else subprocess.DEVNULL
-        fout = stack.enter_context(open(stdout, "wb")) if stdout else subprocess.DEVNULL
-        stats = stack.enter_context(tempfile.NamedTemporaryFile("r", suffix=".time"))
-        timed = ["/usr/bin/time", "-o", stats.name, "-f", "%M %U %S", *cmd]
-        t0 = time.perf_counter()
-        proc = subprocess.run(timed, stdin=fin, stdout=fout, stderr=subprocess.PIPE, env=env)
-        wall = time.perf_counter() - t0
-        fields = Path(stats.name).read_text().split()
-    if proc.returncode != 0:
-        raise RuntimeError(f"{' '.join(cmd)} exited {proc.returncode}: {proc.stderr[-2000:]!r}")
-    rss_kib, user, system = int(fields[-3]), float(fields[-2]), float(fields[-1])
-    return {"wall": wall, "rss_mib": rss_kib / 1024, "cpu": user + system}
 
 
 BASE = "tiremu decode, baseline"  # the tool name of --baseline's tree
@@ -518,6 +490,8 @@ def main() -> int:
         kind, src, out, *dbcs = args.worker
         {"pycan": worker_pycan, "asammdf": worker_asammdf}[kind](src, out, dbcs)
         return 0
+    sys.path.insert(0, str(ROOT))
+    from bench.measure import measure_process
 
     n = 20_000 if args.quick else 1_000_000
     sub = 5_000 if args.quick else args.sub
@@ -544,7 +518,7 @@ def main() -> int:
                     for tool in order:
                         c = cmds[tool]
                         c["out"].unlink(missing_ok=True)  # tiremu refuses to overwrite
-                        res = run_proc(
+                        res = measure_process(
                             c["cmd"], c.get("stdin"), c["out"] if "stdin" in c else None,
                             c.get("env"),
                         )  # fmt: skip

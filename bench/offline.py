@@ -9,8 +9,9 @@ The log: one ``tiremu feed --scenario skid_pad --wheels FL,FR,RL,RR`` drive (cac
 bench/.cache), repeated back to back (each copy shifted by the drive's length) up to
 ``--frames`` frames, written as candump ``.log``, ``.blf`` and raw-frame ``.mcap`` (one
 message per frame). Each command is a real subprocess, timed end to end (start-up and
-imports included) with ``os.wait4`` for its CPU time and peak RSS, the tools alternating,
-``--rounds`` rounds, medians. The config has the four wheels (tests/daemon_configs.py).
+imports included) through GNU time for its CPU time and peak RSS (bench.measure), the
+tools alternating, ``--rounds`` rounds, medians. The config has the four wheels
+(tests/daemon_configs.py).
 
 Memory: ``tiremu estimate`` reads the log in batches (replay.io.iter_log_arrays), so the
 frames never are in memory at once; what it keeps grows with the ticks (the rows it
@@ -28,12 +29,12 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bench.measure import measure_process  # noqa: E402
 from bench.report import machine_line, nice_prefix, update_section  # noqa: E402
 
 CACHE = ROOT / "bench" / ".cache"
@@ -84,17 +85,9 @@ def make_logs(
 
 
 def run(cmd: list[str], cwd: Path) -> dict[str, float]:
-    """One subprocess: wall and CPU time [s], peak RSS [MB]."""
-    t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    assert proc.stderr is not None
-    err = proc.stderr.read()
-    _, status, usage = os.wait4(proc.pid, 0)
-    wall = time.perf_counter() - t0
-    if status != 0:
-        raise RuntimeError(f"{' '.join(cmd)} failed: {err.decode(errors='replace')[-2000:]}")
-    cpu = usage.ru_utime + usage.ru_stime
-    return {"wall": wall, "cpu": cpu, "rss_mb": usage.ru_maxrss / 1024}
+    """One subprocess: wall and CPU time [s], peak RSS [MB] (bench.measure)."""
+    r = measure_process(cmd, cwd=cwd)
+    return {"wall": r["wall"], "cpu": r["cpu"], "rss_mb": r["rss_mib"]}
 
 
 def estimate_cmd(log: Path, config: Path, out: Path) -> list[str]:

@@ -52,8 +52,8 @@ def butterworth_sos(cutoff_hz: float, sample_rate_hz: float, order: int = 2) -> 
         poles.append((1 + k * s) / (1 - k * s))
     if order % 2:
         poles.append(complex((1 - k) / (1 + k)))  # the prototype's real pole s = -1
-    # from the pole closest to the unit circle, each with the two zeros nearest to it: at
-    # odd orders there are N zeros at -1 and one at 0 for two first-order halves
+    # from the pole closest to the unit circle, each with the two zeros nearest to it; at
+    # odd orders the real pole's section is padded with a pole at 0 and so one zero is 0
     sections = []
     origin_left = order % 2 == 1
     worst_first = sorted(poles, key=lambda z: abs(1 - abs(z)))

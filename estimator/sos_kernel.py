@@ -40,7 +40,8 @@ def sosfilt(sos: FloatArray, x: FloatArray, zi: FloatArray) -> tuple[FloatArray,
 
         y, zf = signal.sosfilt(sos, x, axis=0, zi=zi)
         return np.asarray(y), np.asarray(zf)
-    if sos.ndim != 2 or sos.shape[1] != 6 or zi.shape != (sos.shape[0], 2, x.shape[1]):
+    fits = sos.ndim == 2 and sos.shape[1] == 6 and x.ndim == 2
+    if not fits or zi.shape != (sos.shape[0], 2, x.shape[1]):
         raise ValueError(f"sos {sos.shape}, x {x.shape} and zi {zi.shape} do not fit")
     # the kernel filters in place along the last axis: copies, one row per column
     out = np.array(x.T, dtype=np.float64, order="C")  # (columns, samples)

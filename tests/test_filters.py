@@ -188,3 +188,9 @@ def test_filtering_does_not_import_scipy_signal():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "True", "True"]
+
+
+def test_the_kernel_refuses_a_state_of_another_shape():
+    sos = butterworth_sos(10.0, FS, 4)
+    with pytest.raises(ValueError, match="do not fit"):
+        sosfilt(sos, np.ones((5, 2)), np.zeros((sos.shape[0], 2, 3)))
