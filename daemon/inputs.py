@@ -141,7 +141,12 @@ class Sample(Enum):
 class InputDecoder:
     """Decodes one input message into internal-convention role values (axis map applied),
     a whole block of payloads at a time (:meth:`decode_array`): one frame, the frames of a
-    tick or a chunk of a log give the same values row by row."""
+    tick or a chunk of a log give the same values row by row.
+
+    The integer fields that lie in the first 8 bytes (the usual case) are decoded together,
+    as columns of one array (:class:`_WordFields`), so that a block of a few frames (the
+    service's tick) costs a few numpy calls, not a few per field; the others (IEEE floats,
+    longer windows) one by one. Both do the same arithmetic element by element."""
 
     def __init__(self, config: InputConfig, message: Message) -> None:
         self.config = config
@@ -150,13 +155,18 @@ class InputDecoder:
             for role, name in config.signals.items()
         )
         self._width = max(config.length, 8) + 8  # the payload columns the bit windows read
+        together = [k for k, s in enumerate(self._specs) if _WordFields.takes(s)]
+        self._together = _WordFields([self._specs[k] for k in together]) if together else None
+        self._together_at = np.array(together, np.intp)
+        self._alone = [(k, s) for k, s in enumerate(self._specs) if not _WordFields.takes(s)]
         # the internal quantities whose source is in this input (axis map, section 2), then
-        # the roles outside the map (speed, pressure, camber)
-        self._mapped = tuple(
-            q for q, (src, _) in config.axes.terms.items() if src in config.signals
-        )
-        self._unmapped = tuple(r for r in config.signals if r not in QUANTITIES)
+        # the roles outside the map (speed, pressure, camber): their columns among the fields
+        fields = tuple(config.signals)
+        self._mapped, source, sign = config.axes.columns(fields)
+        self._unmapped = tuple(r for r in fields if r not in QUANTITIES)
         self.roles = self._mapped + self._unmapped
+        self._source = np.array(source + [fields.index(r) for r in self._unmapped], np.intp)
+        self._sign = np.array(sign + [1] * len(self._unmapped), np.float64)
 
     def decode(self, data: bytes | bytearray) -> tuple[Sample, tuple[float, ...]]:
         """One payload: role values in ``self.roles`` order, or INVALID."""
@@ -171,9 +181,8 @@ class InputDecoder:
         applied. The arithmetic is cantools' ``decode(scaling=False)`` then ``raw * scale +
         offset``, element by element, so a row's values do not depend on the block."""
         n = data.shape[0]
-        values = np.empty((n, len(self.roles)), np.float64)
         if n == 0:
-            return np.ones(0, np.bool_), values
+            return np.ones(0, np.bool_), np.empty((0, len(self.roles)), np.float64)
         if self.config.length <= 8:  # the fields lie in the first 8 bytes
             word = np.ascontiguousarray(data[:, :8])
             padded = word
@@ -185,31 +194,99 @@ class InputDecoder:
         le = word.view("<u8").ravel().astype(np.uint64)
         be = word.view(">u8").ravel().astype(np.uint64)
         ok = np.ones(n, np.bool_)
-        sensor: dict[str, FloatArray] = {}
-        with np.errstate(invalid="ignore", over="ignore"):
-            for spec in self._specs:
-                lay = spec.layout
-                if spec.word is not None:
-                    big, shift, mask = spec.word
-                    raw = ((be if big else le) >> shift) & mask
-                else:
-                    raw = lay.extract(padded, le, be)
-                if spec.reserved_from is not None:
-                    ok &= raw < np.uint64(spec.reserved_from)
-                if lay.is_float:
-                    value = lay.physical(raw)
-                    ok &= np.isfinite(value)
-                else:  # float(raw) * scale + offset, as cantools' raw value is scaled
-                    value = _as_float(raw, lay.signed, lay.length) * lay.scale + lay.offset
-                if not spec.in_range:
-                    ok &= (value >= spec.low) & (value <= spec.high)
-                sensor[spec.role] = value
-        internal = self.config.axes.apply(sensor)  # the axis map, once, at decode time
-        for k, q in enumerate(self._mapped):
-            values[:, k] = internal[q]
-        for k, r in enumerate(self._unmapped, start=len(self._mapped)):
-            values[:, k] = sensor[r]
-        return ok, values
+        sensor = np.empty((n, len(self._specs)), np.float64)  # the fields, in config order
+        if self._together is not None:  # integers of at most 64 bits: finite, no overflow
+            sensor[:, self._together_at] = self._together.decode(le, be, ok)
+        if self._alone:
+            with np.errstate(invalid="ignore", over="ignore"):
+                for k, spec in self._alone:
+                    sensor[:, k] = _decode_alone(spec, padded, le, be, ok)
+        # the axis map (section 2), once, at decode time: a sign of +-1 is exact
+        return ok, sensor[:, self._source] * self._sign
+
+
+class _WordFields:
+    """The integer fields of an input that lie in its first 8 bytes, as columns: each
+    one's bits shifted and masked out of the payload word of its byte order, the reserved
+    codes and the DBC range checked, ``float(raw) * scale + offset`` (cantools' scaling)."""
+
+    @staticmethod
+    def takes(spec: _SignalSpec) -> bool:
+        return spec.word is not None and not spec.layout.is_float
+
+    def __init__(self, specs: list[_SignalSpec]) -> None:
+        words = [s.word for s in specs if s.word is not None]
+        big = np.array([w[0] for w in words], np.bool_)
+        # the payload word per field: all of one byte order (the usual case) or chosen
+        self.order: str | NDArray[np.bool_] = big
+        if big.all() or not big.any():
+            self.order = "big" if big.all() else "little"
+        self.shift = np.array([w[1] for w in words], np.uint64)
+        self.mask = np.array([w[2] for w in words], np.uint64)
+        # the lowest reserved code per field; mask + 1 (which no raw value reaches) for a
+        # field without (a 64-bit field fills the 8 bytes alone, so never needs one)
+        reserved = [s.reserved_from for s in specs]
+        masks = [int(w[2]) for w in words]
+        self.reserved: NDArray[np.uint64] | None = None
+        if any(r is not None for r in reserved):
+            pairs = zip(reserved, masks, strict=True)
+            self.reserved = np.array([m + 1 if r is None else r for r, m in pairs], np.uint64)
+        self.signed = np.flatnonzero([s.layout.signed for s in specs])
+        self.extend = np.array([64 - specs[k].layout.length for k in self.signed], np.uint64)
+        self.scale = np.array([s.layout.scale for s in specs], np.float64)
+        self.offset = np.array([s.layout.offset for s in specs], np.float64)
+        self.checks_range = not all(s.in_range for s in specs)
+        self.low = np.array([-np.inf if s.in_range else s.low for s in specs], np.float64)
+        self.high = np.array([np.inf if s.in_range else s.high for s in specs], np.float64)
+
+    def decode(
+        self, le: NDArray[np.uint64], be: NDArray[np.uint64], ok: NDArray[np.bool_]
+    ) -> FloatArray:
+        """The fields' values (rows, fields); ``ok`` cleared where a row is invalid."""
+        order = self.order
+        if isinstance(order, str):
+            words = (be if order == "big" else le)[:, None]
+        else:
+            words = np.where(order, be[:, None], le[:, None])
+        raw = (words >> self.shift) & self.mask
+        if self.reserved is not None:
+            ok &= ~(raw >= self.reserved).any(axis=1)
+        value = raw.astype(np.float64)
+        if self.signed.size:  # two's complement: the sign bit moved to bit 63 and back
+            extended = (raw[:, self.signed] << self.extend).view(np.int64)
+            value[:, self.signed] = (extended >> self.extend.astype(np.int64)).astype(np.float64)
+        value *= self.scale
+        value += self.offset
+        if self.checks_range:
+            ok &= ((value >= self.low) & (value <= self.high)).all(axis=1)
+        return value
+
+
+def _decode_alone(
+    spec: _SignalSpec,
+    padded: NDArray[np.uint8],
+    le: NDArray[np.uint64],
+    be: NDArray[np.uint64],
+    ok: NDArray[np.bool_],
+) -> FloatArray:
+    """One field that :class:`_WordFields` does not take (an IEEE float, a window beyond
+    the first 8 bytes); ``ok`` cleared where a row is invalid."""
+    lay = spec.layout
+    if spec.word is not None:
+        big, shift, mask = spec.word
+        raw = ((be if big else le) >> shift) & mask
+    else:
+        raw = lay.extract(padded, le, be)
+    if spec.reserved_from is not None:
+        ok &= raw < np.uint64(spec.reserved_from)
+    if lay.is_float:
+        value = lay.physical(raw)
+        ok &= np.isfinite(value)
+    else:  # float(raw) * scale + offset, as cantools' raw value is scaled
+        value = _as_float(raw, lay.signed, lay.length) * lay.scale + lay.offset
+    if not spec.in_range:
+        ok &= (value >= spec.low) & (value <= spec.high)
+    return np.asarray(value, np.float64)
 
 
 def _as_float(raw: NDArray[np.uint64], signed: bool, length: int) -> FloatArray:

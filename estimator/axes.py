@@ -95,3 +95,10 @@ class AxisMap:
         """Internal quantities for every internal quantity whose source is in ``sensor``
         (floats, e.g. one decoded frame, or arrays of samples)."""
         return {q: sign * sensor[src] for q, (src, sign) in self.terms.items() if src in sensor}
+
+    def columns(self, sources: tuple[str, ...]) -> tuple[tuple[str, ...], list[int], list[int]]:
+        """:meth:`apply` for a table whose columns are ``sources``: the internal quantities
+        it gives (in :meth:`apply`'s order), and each one's source column and sign."""
+        terms = self.terms.items()
+        kept = [(q, sources.index(src), sign) for q, (src, sign) in terms if src in sources]
+        return tuple(q for q, _, _ in kept), [k for _, k, _ in kept], [s for _, _, s in kept]

@@ -3,7 +3,14 @@ and reserved codes from dbc.quality.reserved_codes (docs/can-interface.md sectio
 
 from __future__ import annotations
 
+import math
+from typing import Any
+
+import cantools
+import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from tiremu.daemon.config import InputConfig
 from tiremu.daemon.inputs import InputDecoder, Sample
@@ -56,3 +63,90 @@ def test_a_reserved_code_makes_the_sample_invalid(code):
     assert FORCES.decode(frame, scaling=False, decode_choices=False)["Fy"] == raw  # in Fy
     status, _ = _decoder(AxisMap.named("iso")).decode(frame)
     assert status is Sample.INVALID
+
+
+# Every kind of field decode_array takes: little- and big-endian, signed and unsigned,
+# ranges narrower than the raw codes, an IEEE float, roles inside and outside the axis map.
+MIXED_DBC = """VERSION ""
+NS_ :
+BS_:
+BU_: A
+BO_ 100 MIXED: 8 A
+ SG_ Fx : 0|12@1- (0.5,0) [-1000|1000] "N" A
+ SG_ Fy : 23|14@0+ (0.125,-1000) [-1000|1000] "N" A
+ SG_ Fz : 39|10@0- (2,100) [-900|1200] "N" A
+ SG_ SlipAngle : 40|6@1- (0.25,0) [-7|7] "deg" A
+ SG_ Speed : 48|16@1+ (0.01,0) [0|600] "m/s" A
+BO_ 101 FLOATS: 8 A
+ SG_ Mz : 0|32@1- (1,0) [-1000|1000] "Nm" A
+ SG_ My : 32|16@1+ (0.1,-3276.8) [-3276.8|3276.5] "Nm" A
+BO_ 102 WIDE: 8 A
+ SG_ Fz : 0|64@1- (1,0) [-1e19|1e19] "N" A
+BO_ 103 WIDEU: 8 A
+ SG_ Speed : 7|64@0+ (1,0) [0|1.9e19] "m/s" A
+SIG_VALTYPE_ 101 Mz : 1;
+"""
+MIXED_ROLES = {
+    "MIXED": {"fx": "Fx", "speed": "Speed", "fy": "Fy", "fz": "Fz", "alpha": "SlipAngle"},
+    "FLOATS": {"mz": "Mz", "my": "My"},
+    "WIDE": {"fz": "Fz"},
+    "WIDEU": {"speed": "Speed"},
+}
+
+
+def _mixed_decoder(name: str, axes: AxisMap) -> tuple[InputDecoder, Any]:
+    message = cantools.database.load_string(MIXED_DBC, "dbc").get_message_by_name(name)
+    config = InputConfig(
+        name=name.lower(),
+        bus="meas",
+        message=name,
+        frame_id=message.frame_id,
+        extended=False,
+        length=8,
+        fd=False,
+        signals=MIXED_ROLES[name],
+        rate_hz=500.0,
+        timeout_s=0.02,
+        axes=axes,
+        required=True,
+    )
+    return InputDecoder(config, message), message
+
+
+def _cantools_reference(message: Any, roles: dict[str, str], axes: AxisMap, payload: bytes):
+    """(valid, role values) as cantools decodes the payload: raw * scale + offset, invalid
+    for a reserved code of an unsigned field or a value outside the DBC range."""
+    raw = message.decode(payload, scaling=False, decode_choices=False)
+    ok, sensor = True, {}
+    for role, name in roles.items():
+        sig = message.get_signal_by_name(name)
+        value = raw[name] * sig.scale + sig.offset
+        if not sig.is_signed and not sig.is_float and raw[name] >= (1 << sig.length) - 2:
+            ok = False
+        low = sig.minimum - 1e-9 * abs(sig.minimum)
+        high = sig.maximum + 1e-9 * abs(sig.maximum)
+        ok = ok and math.isfinite(value) and low <= value <= high
+        sensor[role] = value
+    internal = axes.apply(sensor)
+    return ok, internal, sensor
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    name=st.sampled_from(sorted(MIXED_ROLES)),
+    convention=st.sampled_from(["iso", "sae", "iso-mirrored"]),
+    payloads=st.lists(st.binary(min_size=8, max_size=8), min_size=1, max_size=40),
+)
+def test_decode_array_is_cantools_row_by_row_in_any_block(name, convention, payloads):
+    axes = AxisMap.named(convention)
+    decoder, message = _mixed_decoder(name, axes)
+    block = np.frombuffer(b"".join(payloads), np.uint8).reshape(len(payloads), 8)
+    ok, values = decoder.decode_array(block)
+    for k, payload in enumerate(payloads):
+        ref_ok, internal, sensor = _cantools_reference(message, MIXED_ROLES[name], axes, payload)
+        assert bool(ok[k]) == ref_ok
+        expected = [internal[r] if r in internal else sensor[r] for r in decoder.roles]
+        np.testing.assert_array_equal(values[k], expected)
+        one_ok, one = decoder.decode_array(block[k : k + 1])  # the same alone
+        assert bool(one_ok[0]) == ref_ok
+        np.testing.assert_array_equal(one[0], values[k])
