@@ -91,8 +91,8 @@ def main() -> int:
             "`tiremu run` with daemon/configs/tiremu.toml on python-can's virtual bus, "
             "started with a NOTIFY_SOCKET; wall time from exec to the READY=1 datagram and "
             "the CPU time (user + system) the process had used by then. Goal: READY within "
-            "1.5 s. The import of scipy.signal (by estimator/filters.py; it imports "
-            "scipy.stats, scipy.interpolate and scipy.optimize) is the largest part left.",
+            "1.5 s. The filters no longer import scipy.signal, which imported scipy.stats, "
+            "scipy.interpolate and scipy.optimize (estimator/sos_kernel.py).",
             "",
             "| command | runs | median wall [s] | max wall [s] | median CPU [s] |",
             "|---|---|---|---|---|",
