@@ -19,15 +19,14 @@ DBC + tests/data/mixed.dbc, and a regular reference-DBC log):
 with ``PYTHONPATH=DIR``, e.g. ``git archive REV | tar -x -C DIR``) in the same interleaved
 rounds, and checks that its Parquet output of every whole log equals this tree's.
 
-Each is a real subprocess (``os.wait4`` gives its peak RSS and CPU time). Per-frame cost =
-(median wall time on a subsample - median wall time on a 1,000-frame head) / (frames
-difference), so interpreter start-up and imports are left out and reported separately.
-The slow tools run on the first ``--sub`` frames only; ``tiremu decode`` also on the whole
-log. Agreement: every tool's decoded values of the subsample are compared value by value
-with the python-can + cantools loop (the cantools command after leaving out the frames it
-handles differently by design, counted: it ignores the IDE bit and rejects frames longer
-than the DBC length).
-"""
+Each is a real subprocess (GNU time gives its peak RSS and CPU time: bench.measure).
+Per-frame cost = (median wall time on a subsample - median wall time on a 1,000-frame
+head) / (frames difference), so interpreter start-up and imports are left out and
+reported separately. The slow tools run on the first ``--sub`` frames only; ``tiremu
+decode`` also on the whole log. Agreement: every tool's decoded values of the subsample
+are compared value by value with the python-can + cantools loop (the cantools command
+after leaving out the frames it handles differently by design, counted: it ignores the
+IDE bit and rejects frames longer than the DBC length)."""
 
 from __future__ import annotations
 

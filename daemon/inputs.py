@@ -195,12 +195,11 @@ class InputDecoder:
         be = word.view(">u8").ravel().astype(np.uint64)
         ok = np.ones(n, np.bool_)
         sensor = np.empty((n, len(self._specs)), np.float64)  # the fields, in config order
-        if self._together is not None:  # integers of at most 64 bits: finite, no overflow
-            sensor[:, self._together_at] = self._together.decode(le, be, ok)
-        if self._alone:
-            with np.errstate(invalid="ignore", over="ignore"):
-                for k, spec in self._alone:
-                    sensor[:, k] = _decode_alone(spec, padded, le, be, ok)
+        with np.errstate(invalid="ignore", over="ignore"):  # a huge scale overflows: invalid
+            if self._together is not None:
+                sensor[:, self._together_at] = self._together.decode(le, be, ok)
+            for k, spec in self._alone:
+                sensor[:, k] = _decode_alone(spec, padded, le, be, ok)
         # the axis map (section 2), once, at decode time: a sign of +-1 is exact
         return ok, sensor[:, self._source] * self._sign
 
@@ -223,14 +222,11 @@ class _WordFields:
             self.order = "big" if big.all() else "little"
         self.shift = np.array([w[1] for w in words], np.uint64)
         self.mask = np.array([w[2] for w in words], np.uint64)
-        # the lowest reserved code per field; mask + 1 (which no raw value reaches) for a
-        # field without (a 64-bit field fills the 8 bytes alone, so never needs one)
-        reserved = [s.reserved_from for s in specs]
-        masks = [int(w[2]) for w in words]
-        self.reserved: NDArray[np.uint64] | None = None
-        if any(r is not None for r in reserved):
-            pairs = zip(reserved, masks, strict=True)
-            self.reserved = np.array([m + 1 if r is None else r for r, m in pairs], np.uint64)
+        # the lowest reserved code of the fields that have them (unsigned, >= 2 bits); None
+        # for the columns: every field has them (the usual case)
+        has = [k for k, s in enumerate(specs) if s.reserved_from is not None]
+        self.reserved_at = None if len(has) == len(specs) else np.array(has, np.intp)
+        self.reserved = np.array([specs[k].reserved_from for k in has], np.uint64)
         self.signed = np.flatnonzero([s.layout.signed for s in specs])
         self.extend = np.array([64 - specs[k].layout.length for k in self.signed], np.uint64)
         self.scale = np.array([s.layout.scale for s in specs], np.float64)
@@ -249,8 +245,9 @@ class _WordFields:
         else:
             words = np.where(order, be[:, None], le[:, None])
         raw = (words >> self.shift) & self.mask
-        if self.reserved is not None:
-            ok &= ~(raw >= self.reserved).any(axis=1)
+        if self.reserved.size:
+            checked = raw if self.reserved_at is None else raw[:, self.reserved_at]
+            ok &= ~(checked >= self.reserved).any(axis=1)
         value = raw.astype(np.float64)
         if self.signed.size:  # two's complement: the sign bit moved to bit 63 and back
             extended = (raw[:, self.signed] << self.extend).view(np.int64)

@@ -36,8 +36,8 @@ def butterworth_sos(cutoff_hz: float, sample_rate_hz: float, order: int = 2) -> 
     to z = -1. One section per conjugate pair, and at odd orders one for the real pole;
     the section of the pole closest to the unit circle last, each pole with the zeros
     nearest to it; the gain that makes the DC gain 1 in the first section: the sections of
-    ``scipy.signal.butter(..., output="sos")``, in its order, equal to rounding
-    (tests/test_filters.py).
+    ``scipy.signal.butter(..., output="sos")``, in its order, equal to rounding (relative
+    to each section's largest coefficient; tests/test_filters.py).
     """
     if not (order >= 1 and sample_rate_hz > 0 and 0 < cutoff_hz < sample_rate_hz / 2):
         raise ValueError(
@@ -53,7 +53,9 @@ def butterworth_sos(cutoff_hz: float, sample_rate_hz: float, order: int = 2) -> 
     if order % 2:
         poles.append(complex((1 - k) / (1 + k)))  # the prototype's real pole s = -1
     # from the pole closest to the unit circle, each with the two zeros nearest to it; at
-    # odd orders the real pole's section is padded with a pole at 0 and so one zero is 0
+    # odd orders the real pole's section is padded with a pole at 0, and one of the zeros
+    # is 0 (scipy's pairing): the first pole here nearer to 0 than to -1 takes it, else
+    # the last
     sections = []
     origin_left = order % 2 == 1
     worst_first = sorted(poles, key=lambda z: abs(1 - abs(z)))

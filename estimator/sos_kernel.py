@@ -73,11 +73,11 @@ def _load_extension() -> ModuleType | None:
     spec = importlib.util.spec_from_file_location(KERNEL_MODULE, path, loader=loader)
     if spec is None:
         return None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[KERNEL_MODULE] = module  # one module: scipy.signal imports this one later
-    try:
+    try:  # creating the module loads the file; running it initialises it
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[KERNEL_MODULE] = module  # one module: scipy.signal imports this one later
         loader.exec_module(module)
-    except (ImportError, OSError, RuntimeError):
-        del sys.modules[KERNEL_MODULE]
+    except (ImportError, OSError, RuntimeError, ValueError):  # ValueError: numpy ABI checks
+        sys.modules.pop(KERNEL_MODULE, None)
         return None
     return module

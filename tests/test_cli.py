@@ -11,7 +11,7 @@ import pytest
 
 from tiremu.cli import SUBCOMMANDS, _build_parser, main, parse
 from tiremu.common import exit_codes
-from tiremu.common.blas import BLAS_THREADS
+from tiremu.common.blas import BLAS_THREADS, COUNT_VARIABLES, one_blas_thread
 from tiremu.common.exit_codes import BUS_UNAVAILABLE, FAILED, NO_MATCH, OK, USAGE
 from tiremu.common.version import __version__
 from tiremu.dbc import reference_dbc_path
@@ -55,22 +55,40 @@ def test_subcommands_import_only_what_they_need():
     assert r.stdout.strip().splitlines()[-1] == "[]"
 
 
-@pytest.mark.parametrize(("given", "used"), [(None, "1"), ("", "1"), ("2", "2")])
+@pytest.mark.parametrize(
+    ("given", "used"),
+    [
+        ({}, "1"),
+        ({BLAS_THREADS: ""}, "1"),
+        ({BLAS_THREADS: "2"}, "2"),
+        ({"OMP_NUM_THREADS": "3"}, None),
+    ],
+)
 def test_the_command_asks_openblas_for_one_thread_unless_told(given, used):
-    """tiremu.common.blas: set before numpy loads OpenBLAS, a user's count kept."""
-    env = {k: v for k, v in os.environ.items() if k != BLAS_THREADS}
-    if given is not None:
-        env[BLAS_THREADS] = given
+    """tiremu.common.blas: set before numpy loads OpenBLAS; a count the user set in any
+    variable OpenBLAS reads is kept."""
+    env = {k: v for k, v in os.environ.items() if k not in COUNT_VARIABLES} | given
     code = (
-        "import os, sys; from tiremu.cli import main; main(['mu', '--fy', '-2000', '--fz', "
-        "'4000', '--mz', '20', '--a', '0.0555']); "
-        f"print('numpy' in sys.modules, os.environ[{BLAS_THREADS!r}])"
+        "import os, sys; from tiremu.cli import main; print('numpy' in sys.modules); "
+        "main(['mu', '--fy', '-2000', '--fz', '4000', '--mz', '20', '--a', '0.0555']); "
+        f"print('numpy' in sys.modules, os.environ.get({BLAS_THREADS!r}))"
     )
     r = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=env
     )
     assert r.returncode == 0, r.stderr
-    assert r.stdout.split()[-2:] == ["True", used]
+    lines = r.stdout.splitlines()
+    assert lines[0] == "False"  # the command has not loaded numpy before it asks
+    assert lines[-1].split() == ["True", str(used)]
+
+
+def test_a_process_with_numpy_loaded_is_left_as_it_is(monkeypatch):
+    """main() called from Python after numpy loaded: setting the variable would change
+    nothing here and leak into every child process."""
+    monkeypatch.delenv(BLAS_THREADS, raising=False)
+    environ: dict[str, str] = {}
+    one_blas_thread(environ)
+    assert environ == {}
 
 
 def test_mu_single_point(capsys):

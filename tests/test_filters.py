@@ -1,5 +1,6 @@
 """Streaming low-pass filters with explicit state (docs/can-interface.md sections 3 and 6)."""
 
+import importlib.machinery
 import subprocess
 import sys
 
@@ -113,7 +114,7 @@ DESIGNS = [
     (order, fs, ratio)
     for order in range(1, 9)
     for fs in (100.0, 500.0, 1000.0)
-    for ratio in (0.005, 0.02, 0.1, 0.24, 0.3, 0.45)
+    for ratio in (0.005, 0.02, 0.1, 0.24, 0.25, 0.3, 0.45)
 ]
 
 
@@ -128,7 +129,11 @@ def test_the_design_is_the_butterworth_magnitude_and_scipys_sections(order, fs, 
     _, h = signal.sosfreqz(sos, worN=f, fs=fs)
     ref = 1.0 / np.sqrt(1.0 + (np.tan(np.pi * f / fs) / np.tan(np.pi * ratio)) ** (2 * order))
     np.testing.assert_allclose(np.abs(h), ref, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(sos, signal.butter(order, cutoff, fs=fs, output="sos"), rtol=1e-12)
+    scipys = signal.butter(order, cutoff, fs=fs, output="sos")
+    for half in (slice(0, 3), slice(3, 6)):  # relative to each section's largest b (a)
+        ours, theirs = sos[:, half], scipys[:, half]
+        scale = np.abs(theirs).max(axis=1, keepdims=True)
+        assert (np.abs(ours - theirs) <= 1e-12 * scale).all()
 
 
 @pytest.mark.parametrize(("order", "fs", "ratio"), DESIGNS)
@@ -194,3 +199,18 @@ def test_the_kernel_refuses_a_state_of_another_shape():
     sos = butterworth_sos(10.0, FS, 4)
     with pytest.raises(ValueError, match="do not fit"):
         sosfilt(sos, np.ones((5, 2)), np.zeros((sos.shape[0], 2, 3)))
+
+
+def test_a_kernel_file_that_does_not_load_falls_back(tmp_path, monkeypatch):
+    """estimator.sos_kernel: a damaged extension file is no kernel (scipy.signal.sosfilt
+    then), and leaves no module behind."""
+    import scipy
+
+    folder = tmp_path / "scipy" / "signal"
+    folder.mkdir(parents=True)
+    suffix = importlib.machinery.EXTENSION_SUFFIXES[0]
+    (folder / f"_sosfilt{suffix}").write_bytes(b"not a shared object")
+    monkeypatch.setattr(scipy, "__file__", str(tmp_path / "scipy" / "__init__.py"))
+    monkeypatch.delitem(sys.modules, sos_kernel.KERNEL_MODULE, raising=False)
+    assert sos_kernel._load_extension() is None
+    assert sos_kernel.KERNEL_MODULE not in sys.modules

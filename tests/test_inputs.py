@@ -77,6 +77,7 @@ BO_ 100 MIXED: 8 A
  SG_ Fz : 39|10@0- (2,100) [-900|1200] "N" A
  SG_ SlipAngle : 40|6@1- (0.25,0) [-7|7] "deg" A
  SG_ Speed : 48|16@1+ (0.01,0) [0|600] "m/s" A
+ SG_ Flag : 12|1@1+ (1,0) [0|1] "" A
 BO_ 101 FLOATS: 8 A
  SG_ Mz : 0|32@1- (1,0) [-1000|1000] "Nm" A
  SG_ My : 32|16@1+ (0.1,-3276.8) [-3276.8|3276.5] "Nm" A
@@ -87,7 +88,14 @@ BO_ 103 WIDEU: 8 A
 SIG_VALTYPE_ 101 Mz : 1;
 """
 MIXED_ROLES = {
-    "MIXED": {"fx": "Fx", "speed": "Speed", "fy": "Fy", "fz": "Fz", "alpha": "SlipAngle"},
+    "MIXED": {
+        "fx": "Fx",
+        "speed": "Speed",
+        "fy": "Fy",
+        "fz": "Fz",
+        "alpha": "SlipAngle",
+        "camber": "Flag",  # 1 bit: no reserved codes
+    },
     "FLOATS": {"mz": "Mz", "my": "My"},
     "WIDE": {"fz": "Fz"},
     "WIDEU": {"speed": "Speed"},
@@ -121,7 +129,8 @@ def _cantools_reference(message: Any, roles: dict[str, str], axes: AxisMap, payl
     for role, name in roles.items():
         sig = message.get_signal_by_name(name)
         value = raw[name] * sig.scale + sig.offset
-        if not sig.is_signed and not sig.is_float and raw[name] >= (1 << sig.length) - 2:
+        reserved = not sig.is_signed and not sig.is_float and sig.length >= 2
+        if reserved and raw[name] >= (1 << sig.length) - 2:
             ok = False
         low = sig.minimum - 1e-9 * abs(sig.minimum)
         high = sig.maximum + 1e-9 * abs(sig.maximum)
@@ -146,7 +155,14 @@ def test_decode_array_is_cantools_row_by_row_in_any_block(name, convention, payl
         ref_ok, internal, sensor = _cantools_reference(message, MIXED_ROLES[name], axes, payload)
         assert bool(ok[k]) == ref_ok
         expected = [internal[r] if r in internal else sensor[r] for r in decoder.roles]
-        np.testing.assert_array_equal(values[k], expected)
+        _assert_same_bits(values[k], np.array(expected, np.float64))
         one_ok, one = decoder.decode_array(block[k : k + 1])  # the same alone
         assert bool(one_ok[0]) == ref_ok
-        np.testing.assert_array_equal(one[0], values[k])
+        _assert_same_bits(one[0], values[k])
+
+
+def _assert_same_bits(got: np.ndarray, expected: np.ndarray) -> None:
+    """Equal bit for bit (-0.0 is not 0.0), NaN where the other has NaN (of any payload)."""
+    nan = np.isnan(expected)
+    np.testing.assert_array_equal(np.isnan(got), nan)
+    np.testing.assert_array_equal(got[~nan].view(np.uint64), expected[~nan].view(np.uint64))
