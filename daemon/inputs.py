@@ -228,7 +228,7 @@ class _WordFields:
         self.reserved_at = None if len(has) == len(specs) else np.array(has, np.intp)
         self.reserved = np.array([specs[k].reserved_from for k in has], np.uint64)
         self.signed = np.flatnonzero([s.layout.signed for s in specs])
-        self.extend = np.array([64 - specs[k].layout.length for k in self.signed], np.uint64)
+        self.signed_length = np.array([specs[k].layout.length for k in self.signed], np.int64)
         self.scale = np.array([s.layout.scale for s in specs], np.float64)
         self.offset = np.array([s.layout.offset for s in specs], np.float64)
         self.checks_range = not all(s.in_range for s in specs)
@@ -249,9 +249,8 @@ class _WordFields:
             checked = raw if self.reserved_at is None else raw[:, self.reserved_at]
             ok &= ~(checked >= self.reserved).any(axis=1)
         value = raw.astype(np.float64)
-        if self.signed.size:  # two's complement: the sign bit moved to bit 63 and back
-            extended = (raw[:, self.signed] << self.extend).view(np.int64)
-            value[:, self.signed] = (extended >> self.extend.astype(np.int64)).astype(np.float64)
+        if self.signed.size:
+            value[:, self.signed] = _as_float(raw[:, self.signed], True, self.signed_length)
         value *= self.scale
         value += self.offset
         if self.checks_range:
@@ -286,11 +285,14 @@ def _decode_alone(
     return np.asarray(value, np.float64)
 
 
-def _as_float(raw: NDArray[np.uint64], signed: bool, length: int) -> FloatArray:
-    """Raw bits of an integer field as the nearest float64 (exact up to 53 bits)."""
+def _as_float(raw: NDArray[np.uint64], signed: bool, length: int | NDArray[np.int64]) -> FloatArray:
+    """Raw bits of integer fields as the nearest float64 (exact up to 53 bits); ``length``
+    per field (a column each) or one for all. Signed: the sign bit moved to bit 63 and
+    back (two's complement)."""
     if signed:
-        shift = np.uint64(64 - length)
-        return ((raw << shift).view(np.int64) >> np.int64(64 - length)).astype(np.float64)
+        shift = np.asarray(64 - length, np.int64)
+        extended = (raw << shift.astype(np.uint64)).view(np.int64)
+        return np.asarray((extended >> shift).astype(np.float64))
     return raw.astype(np.float64)
 
 
