@@ -329,3 +329,18 @@ def test_one_changed_frame_among_valid_ones(
     messages = [*messages[:at], (topic, seq, t, json.dumps(changed).encode()), *messages[at + 1 :]]
     with tempfile.TemporaryDirectory() as tmp:
         _same_arrays(_write(Path(tmp) / "r.mcap", messages), tolerant, include_tx, 3)
+
+
+def test_frames_without_t_mono_leave_the_next_arrays_theirs(tmp_path: Path) -> None:
+    """A frame without t_mono_ns, then a chunk of frames with it across an array bound:
+    only the array holding the first frame lacks t_mono, as message_arrays cuts them."""
+
+    def record(i: int, mono: int | None) -> tuple[str, int, int, bytes]:
+        data = fmt.frame_json("a", 0x10, False, False, False, False, 1, b"\x01", mono)
+        return ("/can/a", i, T0 + i, data)
+
+    messages = [record(0, None), record(1, 1), None, *(record(i, i) for i in range(2, 12))]
+    path = _write(tmp_path / "r.mcap", messages)
+    _same_arrays(path, False, False, 3)
+    parts = _read(path, True, False, False, 3)[0]
+    assert [p.t_mono is None for p in parts] == [True, False, False, False]

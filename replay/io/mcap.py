@@ -301,7 +301,8 @@ class _Arrays:
     """Frames cut into arrays of ``size`` frames, each as
     ``FrameArray.from_messages`` makes it of its frames (channel table in order of first
     appearance, 8 data columns unless a frame is longer, ``t_mono`` only if every frame
-    has one): pieces of uniform ``t_mono`` are joined, cut and normalised."""
+    has one): each piece is cut at the arrays' bounds, so that an array joins only the
+    pieces of its own frames, then normalised."""
 
     def __init__(self, size: int) -> None:
         self.limit = size
@@ -311,14 +312,12 @@ class _Arrays:
 
     def frame(self, frame: LogFrame) -> Iterator[FrameArray]:
         """Add one frame; the arrays it completes."""
-        if self.held and (frame.t_mono_ns is None) != (self.held[-1].t_mono_ns is None):
-            yield from self._add(self._take_held())
         self.held.append(frame)
         if self.size + len(self.held) >= self.limit:
             yield from self._add(self._take_held())
 
     def columns(self, frames: FrameArray) -> Iterator[FrameArray]:
-        """Add frames as columns (uniform ``t_mono``); the arrays they complete."""
+        """Add frames as columns; the arrays they complete."""
         if self.held:
             yield from self._add(self._take_held())
         yield from self._add(frames)
@@ -337,15 +336,14 @@ class _Arrays:
         return piece
 
     def _add(self, piece: FrameArray) -> Iterator[FrameArray]:
-        if not len(piece):
-            return
-        self.pieces.append(piece)
-        self.size += len(piece)
-        while self.size >= self.limit:
-            joined = FrameArray.concat(self.pieces)
-            yield _normal(joined.take(slice(0, self.limit)))
-            rest = joined.take(slice(self.limit, None))
-            self.pieces, self.size = ([rest] if len(rest) else []), len(rest)
+        while len(piece):
+            k = min(len(piece), self.limit - self.size)
+            self.pieces.append(piece if k == len(piece) else piece.take(slice(0, k)))
+            self.size += k
+            piece = piece.take(slice(k, None))
+            if self.size == self.limit:
+                yield _normal(FrameArray.concat(self.pieces))
+                self.pieces, self.size = [], 0
 
 
 def _normal(frames: FrameArray) -> FrameArray:
