@@ -337,7 +337,7 @@ class Decoder:
 def _selected(raw: NDArray[np.uint64], ids: tuple[int, ...]) -> NDArray[np.bool_]:
     """Rows whose multiplexer value is one of ``ids`` (a comparison each for a few ids:
     cheaper than ``np.isin`` on a small table)."""
-    if len(ids) > 4:
+    if not ids or len(ids) > 4:  # none: a DBC range like 5-3 selects no value
         return np.isin(raw, np.array(ids, np.uint64))
     sel: NDArray[np.bool_] = raw == np.uint64(ids[0])
     for i in ids[1:]:

@@ -217,6 +217,30 @@ def test_multiplexed_signals_only_where_selected(dbs: list[Any]) -> None:
     assert m.decode(payloads[5], decode_choices=False)["D0"] == table.columns["D0"][5]
 
 
+def test_a_multiplexed_signal_that_no_value_selects_is_never_decoded() -> None:
+    """SG_MUL_VAL_ with an empty range (5-3, cantools loads it strictly): no row of it."""
+    db = cantools.database.load_string(
+        """VERSION ""
+NS_ :
+BS_:
+BU_: N
+BO_ 16 M: 8 N
+ SG_ Mux M : 0|8@1+ (1,0) [0|255] "" N
+ SG_ A m1M : 8|8@1+ (1,0) [0|255] "" N
+SG_MUL_VAL_ 16 A Mux 5-3;
+""",
+        "dbc",
+    )
+    frames = FrameArray.from_messages(
+        LogFrame(float(i), "can0", can.Message(arbitration_id=16, is_extended_id=False,
+                                               data=bytes([mux, 9, 0, 0, 0, 0, 0, 0])))
+        for i, mux in enumerate((1, 3, 4, 5))
+    )  # fmt: skip
+    table = Decoder([db]).decode(frames).tables[0]
+    assert table.columns["Mux"].tolist() == [1.0, 3.0, 4.0, 5.0]
+    assert np.isnan(table.columns["A"]).all()
+
+
 # ------------------------------------------------------------------ the command
 
 
