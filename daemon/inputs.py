@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 from tiremu.daemon.config import InputConfig
 from tiremu.dbc.quality import BusState, reserved_codes
-from tiremu.dbc.signals import SignalSpec
+from tiremu.dbc.signals import SignalSpec, signed_raw
 from tiremu.estimator.axes import QUANTITIES
 
 FloatArray = NDArray[np.float64]
@@ -287,13 +287,8 @@ def _decode_alone(
 
 def _as_float(raw: NDArray[np.uint64], signed: bool, length: int | NDArray[np.int64]) -> FloatArray:
     """Raw bits of integer fields as the nearest float64 (exact up to 53 bits); ``length``
-    per field (a column each) or one for all. Signed: the sign bit moved to bit 63 and
-    back (two's complement)."""
-    if signed:
-        shift = np.asarray(64 - length, np.int64)
-        extended = (raw << shift.astype(np.uint64)).view(np.int64)
-        return np.asarray((extended >> shift).astype(np.float64))
-    return raw.astype(np.float64)
+    per field (a column each) or one for all."""
+    return (signed_raw(raw, length) if signed else raw).astype(np.float64)
 
 
 REJECTS: tuple[Reject, ...] = tuple(Reject)  # a reason's code in Screen.reasons: its index

@@ -106,8 +106,7 @@ class SignalSpec:
                 else:
                     val = raw.view(np.float64)
         elif self.signed:
-            shift = np.uint64(64 - n)  # two's complement: move the sign bit to bit 63
-            val = (raw << shift).view(np.int64) >> np.int64(64 - n)
+            val = signed_raw(raw, n)
         else:
             val = raw
         scale, offset = self.scale, self.offset
@@ -123,6 +122,13 @@ class SignalSpec:
                 out *= float(scale)
             out += float(offset)  # also for 0: -0.0 becomes 0.0, as before
         return out
+
+
+def signed_raw(raw: NDArray[np.uint64], length: int | NDArray[np.int64]) -> NDArray[np.int64]:
+    """Raw bits of signed fields as integers (two's complement: the sign bit moved to bit
+    63 and back); ``length`` per field (a column each) or one for all."""
+    shift = np.asarray(64 - length, np.int64)
+    return np.asarray((raw << shift.astype(np.uint64)).view(np.int64) >> shift)
 
 
 def _window(data: NDArray[np.uint8], b0: int, big: bool) -> NDArray[np.uint64]:
