@@ -270,10 +270,10 @@ def _recording(job: LogJob) -> SegmentOutcome:
     if starts:
         out.wall_origin_s = (starts[0].log_time - int(starts[0].data["t_mono_ns"])) / NS
     columns = rows.columns(pairs.clock())
-    mono = [c["t_mono_ns"] for c in columns.values()]
-    ns = np.concatenate(mono) if mono else np.zeros(0, np.int64)
-    if ns.size:  # int / NS: one rounding, as the rows' times had it
-        out.t_first_s, out.t_last_s = int(ns.min()) / NS, int(ns.max()) / NS
+    mono = [c["t_mono_ns"] for c in columns.values()]  # a wheel's columns have rows
+    if mono:  # int / NS: one rounding, as the rows' times had it
+        out.t_first_s = min(int(m.min()) for m in mono) / NS
+        out.t_last_s = max(int(m.max()) for m in mono) / NS
     out.date = _date(out.wall_origin_s + out.t_first_s)
     _write_estimates(out, columns, rows.result, recording=True)
     out.status = "done"

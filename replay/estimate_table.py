@@ -32,7 +32,7 @@ from tiremu.daemon.config import (
 from tiremu.daemon.mcap_format import VALUE_FIELDS
 from tiremu.replay.timebase import WallClock
 
-if TYPE_CHECKING:  # the engine (scipy.signal) is imported by a run, not by --help
+if TYPE_CHECKING:  # the engine is imported by a run, not by --help
     from tiremu.replay.offline import OfflineResult
 
 COLUMNS: Final = (
@@ -129,7 +129,8 @@ class EstimateRows:
         if self.keep_inputs:
             self.result.inputs.extend(result.inputs)
         for wheel, cols in estimate_columns(result, self.input_columns).items():
-            compact = {c: self._compact(v) for c, v in cols.items()}
+            # t_s follows from t_mono_ns (columns): not kept
+            compact = {c: self._compact(v) for c, v in cols.items() if c != "t_s"}
             self.parts.setdefault(wheel, []).append(compact)
 
     def compare_sent(self, result: OfflineResult) -> None:
@@ -151,10 +152,8 @@ class EstimateRows:
         out: Columns = {}
         for wheel in list(self.parts):
             parts = self.parts.pop(wheel)
-            cols = {c: np.concatenate([p[c] for p in parts]) for c in parts[0]}
-            if clock is not None:
-                cols["t_s"] = tick_times_s(cols["t_mono_ns"], clock)
-            out[wheel] = cols
+            rest = {c: np.concatenate([p[c] for p in parts]) for c in parts[0]}
+            out[wheel] = {"t_s": tick_times_s(rest["t_mono_ns"], clock), **rest}
         return out
 
 

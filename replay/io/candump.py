@@ -105,6 +105,8 @@ def _channel_codes(cbytes: NDArray[np.uint8]) -> tuple[NDArray[np.uint16], tuple
     """Codes of the (zero padded, at most 16-byte) channel names and the name table: in
     the order of first appearance, or sorted for more than 7 names."""
     m, k = cbytes.shape
+    if not m:
+        return np.zeros(0, np.uint16), ()
     if k == 8 and cbytes.flags.c_contiguous:
         keys = [cbytes.view("<u8").ravel()]
     elif k <= 8:
@@ -121,7 +123,7 @@ def _channel_codes(cbytes: NDArray[np.uint8]) -> tuple[NDArray[np.uint16], tuple
     names: list[str] = []
     seen = np.zeros(m, np.bool_)
     first = 0
-    while m and len(names) < 7:  # up to 7 channels: one pass each, no sort
+    while len(names) < 7:  # up to 7 channels: one pass each, no sort
         same = keys[0] == keys[0][first]
         for w in keys[1:]:
             same &= w == w[first]
@@ -132,8 +134,6 @@ def _channel_codes(cbytes: NDArray[np.uint8]) -> tuple[NDArray[np.uint16], tuple
         first = int(np.argmin(seen))
         if seen[first]:
             return codes, tuple(names)
-    if not m:
-        return codes, ()
     padded = np.zeros((m, 16), np.uint8)
     padded[:, :k] = cbytes
     table, inverse = np.unique(padded.view("S16").ravel(), return_inverse=True)
@@ -606,7 +606,9 @@ def read_arrays(
                 done += cut
                 if parsed.bad.size:
                     first = int(parsed.bad[0])
-                    lines = bytes(view[:cut]).split(b"\n")
+                    # the lines' text only for the errors that quote it (the first 5)
+                    quoted = not tolerant or len(stats.errors) < 5
+                    lines = bytes(view[:cut]).split(b"\n") if quoted else []
                     if not tolerant:
                         good = parsed.frames.take(parsed.line < first)
                         stats.frames += len(good)

@@ -133,13 +133,10 @@ def iter_log_arrays(
     if suffix == ".log":  # chunks of bounded size already
         yield from _limited_arrays(p, candump.read_arrays(p, tolerant, st, progress))
         return
-    if suffix in (".blf", ".mcap"):  # mcap: the arrays message_arrays(read_log(...)) gives
-        arrays = (
-            blf.read_arrays(p, tolerant, st, progress)
-            if suffix == ".blf"
-            else mcap.read_arrays(p, tolerant, st, include_tx)
-        )
-        parts = _limited_arrays(p, arrays)
+    if suffix == ".blf":
+        parts = _limited_arrays(p, blf.read_arrays(p, tolerant, st, progress))
+    elif suffix == ".mcap":  # the arrays message_arrays(read_log(...)) gives
+        parts = _limited_arrays(p, mcap.read_arrays(p, tolerant, st, include_tx))
     else:
         parts = message_arrays(read_log(p, tolerant=tolerant, stats=st, include_tx=include_tx))
     pending: list[FrameArray] = []

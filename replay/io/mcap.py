@@ -210,9 +210,10 @@ def _run_columns(run: RecordRun, topics: _FrameTopics) -> FrameArray | None:
     ``FrameArray.from_messages`` give them, if every one of them is a usual valid frame
     (exact JSON types as frame_from_record checks them, hex data, the optional fields
     all absent or all present, no frame that message_problem rejects); else ``None``."""
-    kept = {t: parsed[0] for t in set(run.topics) if (parsed := topics.topic(t)) is not None}
+    distinct = set(run.topics)
+    kept = {t: parsed[0] for t in distinct if (parsed := topics.topic(t)) is not None}
     names, records, log_times = run.topics, run.data, run.log_times
-    if len(kept) < len(set(names)):  # records of other topics: passed over
+    if len(kept) < len(distinct):  # records of other topics: passed over
         keep = [t in kept for t in names]
         names = list(compress(names, keep))
         records = list(compress(records, keep))
