@@ -35,7 +35,7 @@ import numpy as np
 from tiremu.common.units import NS
 from tiremu.common.version import __version__
 from tiremu.daemon.config import ANALYSED_ROLES, ServiceConfig
-from tiremu.daemon.frames import EstimateFields, StatusFields, encode_estimate, encode_status
+from tiremu.daemon.frames import EstimateFields, StatusFields, encode_estimates, encode_status
 from tiremu.daemon.inputs import (
     REJECTS,
     Frame,
@@ -368,15 +368,27 @@ class Core:
                 self.wheels[w].fail()
                 self.wheels[w].abandon(tick)
                 begun[k][w] = None
+        n_wheels = len(self.wheels)
+        fields: list[list[EstimateFields]] = []  # per tick, per wheel
+        gates: list[list[Gate]] = []
+        statuses: list[OutFrame | None] = []
+        kept_status: list[StatusFields | None] = []
+        for k, t_ns in enumerate(times):
+            fields.append(self._finish(t_ns, begun[k], xs[k], estimates, k))
+            gates.append([w.report.gate for w in self.wheels])
+            statuses.append(self._status_frame(t_ns, status_in[k], all_sent))
+            kept = keep_status and k >= n - 2
+            kept_status.append(self._status_from(status_in[k]) if kept else None)
+        t0 = times[0]
+        frames = [self._estimate_frames(w, t0, fields, gates, all_sent) for w in range(n_wheels)]
         out = []
         for k, t_ns in enumerate(times):
-            frames = self._finish(t_ns, begun[k], xs[k], estimates, k, status_in[k])
-            if all_sent:
-                for f in frames:
-                    self.send_result(t_ns, f.arbitration_id, True)
+            tick_frames = [per_wheel[k] for per_wheel in frames]
+            status_frame = statuses[k]
+            if status_frame is not None:
+                tick_frames.append(status_frame)
             inputs = inputs_at[k] if n > 1 else self.wheel_inputs() if keep_inputs else None
-            status = self._status_from(status_in[k]) if keep_status and k >= n - 2 else None
-            out.append(TickOutput(t_ns, frames, inputs, status))
+            out.append(TickOutput(t_ns, tick_frames, inputs, kept_status[k]))
         return out
 
     def _begin(self, t_ns: int, missed: int) -> list[TickState | None]:
@@ -422,44 +434,69 @@ class Core:
         xs: list[EstimatorInputs | None],
         estimates: dict[tuple[int, int], EstimateAt],
         k: int,
-        status_in: _StatusInputs,
-    ) -> list[OutFrame]:
-        """A tick's last stage: each wheel's rest of the rule, the frames."""
+    ) -> list[EstimateFields]:
+        """A tick's last stage: each wheel's rest of the rule, its estimate frame's fields."""
         out = []
         for w, wheel in enumerate(self.wheels):
-            fid = wheel.config.estimate_id
             tick = begun[w]
             fields = None
             if tick is not None:
                 e = estimates.get((k, w))
                 fields = self._guarded(wheel, t_ns, wheel.finish, tick, xs[w], e)
-            if fields is None:
-                fields = wheel.error_fields()
-            try:
-                data = encode_estimate(fields, self.counters.get(fid, 0), wheel.config.data_id)
-            except Exception:
-                if self._strict:
-                    raise
-                log.exception("wheel %s: encoding failed at t=%d ns", wheel.config.position, t_ns)
-                fields = wheel.error_fields()
-                data = encode_estimate(fields, self.counters.get(fid, 0), wheel.config.data_id)
-            position = wheel.config.position
-            out.append(OutFrame(fid, data, "estimate", position, fields, wheel.report.gate))
-        if t_ns >= self._next_status_ns:
-            cycle = round(self.config.status_cycle_s * NS)
-            self._next_status_ns += cycle
-            if self._next_status_ns <= t_ns:  # after a stall: no burst, the next cycle from now
-                self._next_status_ns = t_ns + cycle
-            fid = self.config.status_id
-            data = encode_status(
-                self._status_from(status_in),
-                self._status_page,
-                self.counters.get(fid, 0),
-                self.config.status_data_id,
-            )
-            self._status_page ^= 1
-            out.append(OutFrame(fid, data, "status"))
+            out.append(wheel.error_fields() if fields is None else fields)
         return out
+
+    def _estimate_frames(
+        self,
+        w: int,
+        t_ns: int,
+        fields: list[list[EstimateFields]],
+        gates: list[list[Gate]],
+        all_sent: bool,
+    ) -> list[OutFrame]:
+        """Wheel ``w``'s estimate frame at each tick of a run from ``t_ns`` (``fields``,
+        ``gates``: per tick, per wheel), encoded in one call; with ``all_sent`` each is sent
+        (its counter advances frame by frame), else each carries the counter as it is."""
+        wheel = self.wheels[w]
+        fid, position = wheel.config.estimate_id, wheel.config.position
+        mine = [per_tick[w] for per_tick in fields]
+        first = self.counters.get(fid, 0)
+        steps = np.arange(len(mine)) if all_sent else np.zeros(len(mine), dtype=np.int64)
+        counters = (first + steps) % (COUNTER_MAX + 1)
+        try:
+            data = encode_estimates(mine, counters, wheel.config.data_id)
+        except Exception:
+            if self._strict:
+                raise
+            log.exception("wheel %s: encoding failed at t=%d ns", position, t_ns)
+            mine = [wheel.error_fields()]
+            data = encode_estimates(mine, counters, wheel.config.data_id)
+        if all_sent:
+            self.counters[fid] = (first + len(mine)) % (COUNTER_MAX + 1)
+        return [
+            OutFrame(fid, d, "estimate", position, f, per_tick[w])
+            for d, f, per_tick in zip(data, mine, gates, strict=True)
+        ]
+
+    def _status_frame(self, t_ns: int, status_in: _StatusInputs, sent: bool) -> OutFrame | None:
+        """The status frame when one is due at ``t_ns`` (``sent``: its counter advances)."""
+        if t_ns < self._next_status_ns:
+            return None
+        cycle = round(self.config.status_cycle_s * NS)
+        self._next_status_ns += cycle
+        if self._next_status_ns <= t_ns:  # after a stall: no burst, the next cycle from now
+            self._next_status_ns = t_ns + cycle
+        fid = self.config.status_id
+        data = encode_status(
+            self._status_from(status_in),
+            self._status_page,
+            self.counters.get(fid, 0),
+            self.config.status_data_id,
+        )
+        self._status_page ^= 1
+        if sent:
+            self.send_result(t_ns, fid, True)
+        return OutFrame(fid, data, "status")
 
     def _guarded(
         self,

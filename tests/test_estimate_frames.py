@@ -1,0 +1,68 @@
+"""The estimate frame's encoding (docs/can-interface.md section 3), checked by decoding
+with cantools and the DBC (an independent reader): every field within half a bit or
+saturated, reserved codes where the fields say so, E2E intact, and a run of frames
+encoded in one call equal to each frame encoded on its own."""
+
+from __future__ import annotations
+
+import math
+from typing import cast
+
+import numpy as np
+from hypothesis import example, given
+from hypothesis import strategies as st
+
+from tests.brush_frames import DB
+from tiremu.daemon.frames import Code, EstimateFields, encode_estimate, encode_estimates
+from tiremu.dbc.e2e import COUNTER_MAX, check
+from tiremu.dbc.quality import Quality
+
+MESSAGE = DB.get_message_by_name("EST_FR")
+NUMBERS = st.floats(allow_nan=True, allow_infinity=True, width=64) | st.floats(-30.0, 30.0)
+FIELD = st.sampled_from([Code.NOT_AVAILABLE, Code.ERROR]) | NUMBERS
+# name in the DBC, (lsb, offset, top, bits), rounded up
+SIGNALS = {
+    "mu": ("Mu", 0.001, 0.0, 2000, 11, False),
+    "mu_std": ("MuStd", 0.002, 0.0, 253, 8, True),
+    "age_s": ("Age", 0.01, 0.0, 253, 8, False),
+    "slip_deg": ("SlipAngle", 0.02, -20.46, 2045, 11, False),
+}
+FIELDS = st.builds(
+    EstimateFields, FIELD, st.sampled_from(list(Quality)), FIELD, FIELD, FIELD, st.booleans()
+)
+
+
+def _expected_raw(value: float | Code, lsb: float, offset: float, top: int, bits: int) -> int:
+    if value is Code.NOT_AVAILABLE:
+        return (1 << bits) - 1
+    if value is Code.ERROR or not math.isfinite(value):
+        return (1 << bits) - 2
+    return -1  # a number: checked by its physical value
+
+
+@given(st.lists(FIELDS, min_size=1, max_size=30), st.integers(0, COUNTER_MAX))
+@example([EstimateFields(0.0005, Quality.VALID, 0.004, 2.535, -20.47, True)], 0)
+def test_estimate_frames_decode_to_their_fields(fields: list[EstimateFields], first: int) -> None:
+    data_id = MESSAGE.frame_id
+    counters = (first + np.arange(len(fields))) % (COUNTER_MAX + 1)
+    frames = encode_estimates(fields, counters, data_id)
+    for f, frame, counter in zip(fields, frames, counters.tolist(), strict=True):
+        assert frame == encode_estimate(f, counter, data_id)
+        assert check(frame, data_id) and frame[1] & 0x0F == counter
+        decoded = MESSAGE.decode(frame, decode_choices=False, scaling=False)
+        raw = {name: int(value) for name, value in cast(dict[str, float], decoded).items()}
+        assert raw["Quality"] == int(f.quality) and raw["MuLowerBound"] == int(f.lower_bound)
+        for name, (signal, lsb, offset, top, bits, up) in SIGNALS.items():
+            value = getattr(f, name)
+            code = _expected_raw(value, lsb, offset, top, bits)
+            if code >= 0:
+                assert raw[signal] == code, (name, value)
+                continue
+            assert 0 <= raw[signal] <= top, (name, value)
+            physical = raw[signal] * lsb + offset
+            low, high = offset + (1 if up else 0) * lsb, offset + top * lsb
+            target = min(max(value, low), high)
+            if up:  # never understated: the bit at or just above
+                assert target - 1e-9 * lsb <= physical + 1e-12 < target + lsb + 1e-9, (name, value)
+            else:
+                assert abs(physical - target) <= lsb / 2 + 1e-9, (name, value)
