@@ -29,11 +29,12 @@ from tiremu.daemon.config import (
     ServiceConfig,
     load_config,
 )
+from tiremu.daemon.frames import Code
 from tiremu.daemon.mcap_format import VALUE_FIELDS
 from tiremu.replay.timebase import WallClock
 
 if TYPE_CHECKING:  # the engine is imported by a run, not by --help
-    from tiremu.replay.offline import OfflineResult
+    from tiremu.replay.offline import EstimateRow, OfflineResult
 
 COLUMNS: Final = (
     "t_s", "t_mono_ns", "wheel", "mu", "quality", "mu_std", "age", "slip_angle",
@@ -59,32 +60,33 @@ def estimate_columns(result: OfflineResult, inputs: bool = False) -> Columns:
     :meth:`EstimateRows.columns`). ``inputs``: also the filtered inputs of each row's tick
     and wheel (``result.inputs``, :data:`INPUT_COLUMNS`)."""
     names = column_names(inputs)
-    per: dict[str, dict[str, list[Any]]] = {}
-    at_tick = dict(result.inputs) if inputs else {}
+    by_wheel: dict[str, list[EstimateRow]] = {}
     for row in result.rows:
-        cols = per.setdefault(row.wheel, {c: [] for c in names if c != "t_s"})
-        if inputs:
-            filtered = at_tick.get(row.t_ns, {}).get(row.wheel, {})
-            for role, name in INPUT_COLUMNS.items():
-                value = filtered.get(role)
-                cols[name].append(np.nan if value is None else value)
-        cols["t_mono_ns"].append(row.t_ns)
-        cols["wheel"].append(row.wheel)
-        cols["gate"].append(row.gate)
-        codes = []
-        for c, v in row.fields.items():
-            if c in VALUE_FIELDS and isinstance(v, str):
-                codes.append(f"{c}={v}")
-                v = np.nan
-            cols[c].append(v)
-        cols["codes"].append(";".join(codes))
+        by_wheel.setdefault(row.wheel, []).append(row)
+    at_tick = dict(result.inputs) if inputs else {}
     out: Columns = {}
-    for wheel, cols in per.items():
-        arrays = {c: np.asarray(v) for c, v in cols.items()}
-        mono = arrays["t_mono_ns"].astype(np.int64)
-        arrays["t_mono_ns"] = mono
-        out[wheel] = {"t_s": tick_times_s(mono, None), **arrays}
-        out[wheel] = {c: out[wheel][c] for c in names}
+    for wheel, rows in by_wheel.items():
+        mono = np.array([r.t_ns for r in rows], dtype=np.int64)
+        mu, quality, mu_std, age, slip, lower = zip(*(r.estimate for r in rows), strict=True)
+        values = {"mu": mu, "mu_std": mu_std, "age": age, "slip_angle": slip}
+        codes: list[list[str]] = [[] for _ in rows]
+        cols: dict[str, np.ndarray] = {}
+        for name in VALUE_FIELDS:  # a reserved code: NaN, and its name in ``codes``
+            column = values[name]
+            for k in [k for k, v in enumerate(column) if v.__class__ is Code]:
+                codes[k].append(f"{name}={column[k].name}")
+            cols[name] = np.array([np.nan if v.__class__ is Code else v for v in column])
+        cols["quality"] = np.array([q.name for q in quality])
+        cols["lower_bound"] = np.array(lower)
+        cols["gate"] = np.array([r.gate for r in rows])
+        cols["codes"] = np.array([";".join(c) for c in codes])
+        cols["wheel"] = np.array([wheel] * len(rows))
+        if inputs:
+            for role, name in INPUT_COLUMNS.items():
+                got = [at_tick.get(r.t_ns, {}).get(wheel, {}).get(role) for r in rows]
+                cols[name] = np.array([np.nan if v is None else v for v in got], dtype=float)
+        cols["t_mono_ns"], cols["t_s"] = mono, tick_times_s(mono, None)
+        out[wheel] = {c: cols[c] for c in names}
     return out
 
 

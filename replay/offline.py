@@ -33,6 +33,7 @@ from tiremu.common.units import NS
 from tiremu.daemon import mcap_format as fmt
 from tiremu.daemon.config import ServiceConfig, load_databases
 from tiremu.daemon.core import SEND_FAULT_S, BatchError, Core, OutFrame, TickOutput
+from tiremu.daemon.frames import EstimateFields
 from tiremu.daemon.samples import FrameBatch
 from tiremu.dbc.e2e import COUNTER_MAX
 from tiremu.replay.io.frames import FrameArray, LogFrame, message_arrays
@@ -48,8 +49,13 @@ class EstimateRow:
 
     t_ns: int
     wheel: str
-    fields: dict[str, Any]
+    estimate: EstimateFields  # what the estimate frame carries
     gate: str  # the first failing gate's name (dbc.quality.Gate), NONE when all pass
+
+    @property
+    def fields(self) -> dict[str, Any]:
+        """The estimate as a record (daemon.mcap_format.estimate_record): codes by name."""
+        return fmt.estimate_record(self.estimate)
 
 
 @dataclass
@@ -101,9 +107,8 @@ def _collect(result: OfflineResult, tick: TickOutput) -> None:
         result.inputs.append((tick.t_ns, tick.inputs))
     for f in tick.frames:
         if f.fields is not None and f.wheel is not None:
-            record = fmt.estimate_record(f.fields)
             assert f.gate is not None  # an estimate frame carries its wheel's gate
-            result.rows.append(EstimateRow(tick.t_ns, f.wheel, record, f.gate.name))
+            result.rows.append(EstimateRow(tick.t_ns, f.wheel, f.fields, f.gate.name))
 
 
 def replay_recording(
