@@ -5,6 +5,7 @@ after the CRC. Saturation happens before encoding, so no value can become a rese
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -29,8 +30,8 @@ Field = float | Code
 
 
 class EstimateFields(NamedTuple):
-    """The content of one estimate frame, in physical units (a named tuple: built at every
-    tick of every wheel, cheaply)."""
+    """The content of one estimate frame, in physical units (a named tuple: built and
+    hashed, for :func:`estimate_payload`'s cache, at every tick of every wheel)."""
 
     mu: Field
     quality: Quality
@@ -73,16 +74,27 @@ def estimate_payloads(fields: Sequence[EstimateFields]) -> NDArray[np.uint64]:
     return word.astype(np.uint64)
 
 
+@functools.lru_cache(maxsize=4096)
 def estimate_payload(fields: EstimateFields) -> int:
-    """Bits 16-63 of one estimate frame (:func:`estimate_payloads`)."""
+    """Bits 16-63 of one estimate frame (:func:`estimate_payloads`); cached: a held or
+    unavailable estimate repeats its frame from tick to tick."""
     return int(estimate_payloads([fields])[0])
+
+
+@functools.lru_cache(maxsize=4096)
+def _protected(payload: int, data_id: int, counter: int) -> bytes:
+    """One payload's bytes protected; cached like :func:`estimate_payload`."""
+    return protect(payload.to_bytes(8, "little"), data_id, counter, E2EMode.NIBBLE)
 
 
 def encode_estimates(
     fields: Sequence[EstimateFields], counters: NDArray[np.integer], data_id: int
 ) -> list[bytes]:
     """The 8 protected bytes of each estimate frame (profile 11, nibble mode), frame k with
-    ``counters[k]``: the payloads and their E2E protection in a few array calls."""
+    ``counters[k]``: the payloads and their E2E protection in a few array calls (one
+    frame, the service's tick: the same, cached)."""
+    if len(fields) == 1:
+        return [_protected(estimate_payload(fields[0]), data_id, int(counters[0]))]
     if not fields:
         return []
     rows = estimate_payloads(fields).astype("<u8").view(np.uint8).reshape(-1, 8)
