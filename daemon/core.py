@@ -321,6 +321,8 @@ class Core:
         keep_status: bool,
     ) -> list[TickOutput]:
         n = len(times)
+        if not n:
+            return []
         begun: list[list[TickState | None]] = []
         status_in: list[_StatusInputs] = []
         inputs_at: list[dict[str, dict[str, float | None]] | None] = []
@@ -368,7 +370,6 @@ class Core:
                 self.wheels[w].fail()
                 self.wheels[w].abandon(tick)
                 begun[k][w] = None
-        n_wheels = len(self.wheels)
         fields: list[list[EstimateFields]] = []  # per tick, per wheel
         gates: list[list[Gate]] = []
         statuses: list[OutFrame | None] = []
@@ -380,7 +381,9 @@ class Core:
             kept = keep_status and k >= n - 2
             kept_status.append(self._status_from(status_in[k]) if kept else None)
         t0 = times[0]
-        frames = [self._estimate_frames(w, t0, fields, gates, all_sent) for w in range(n_wheels)]
+        frames = [
+            self._estimate_frames(w, t0, fields, gates, all_sent) for w in range(len(self.wheels))
+        ]
         out = []
         for k, t_ns in enumerate(times):
             tick_frames = [per_wheel[k] for per_wheel in frames]
@@ -468,6 +471,7 @@ class Core:
         except Exception:
             if self._strict:
                 raise
+            # not strict: a run of one tick (Core.ticks), whose frame becomes ERROR
             log.exception("wheel %s: encoding failed at t=%d ns", position, t_ns)
             mine = [wheel.error_fields()]
             data = encode_estimates(mine, counters, wheel.config.data_id)

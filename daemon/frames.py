@@ -51,8 +51,8 @@ def _raws(
     Rounding is to nearest, ties to even (Python's ``round``)."""
     codes = reserved_codes(bits)
     x = np.array([math.nan if v.__class__ is Code else v for v in values], dtype=np.float64)
-    with np.errstate(over="ignore"):  # beyond float range: saturated like any large value
-        scaled = (x - offset) / lsb
+    # a huge value saturates like any large one (clipped first, so that it stays finite)
+    scaled = (np.clip(x, -1e300, 1e300) - offset) / lsb
     # up: 1e-9 bit of slack, so that an exact multiple of the bit is not pushed up by rounding
     raw = np.maximum(np.ceil(scaled - 1e-9), 1.0) if up else np.rint(scaled)
     finite = np.isfinite(x)

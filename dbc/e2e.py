@@ -86,7 +86,9 @@ def protect_rows(
     """:func:`protect` of every row of ``frames`` (N, length), row k with ``counters[k]``:
     a new array; the CRC runs over all rows at once, byte column by byte column."""
     _check_args(bytes(frames.shape[1]), data_id, mode)
-    counters = np.asarray(counters, dtype=np.int64)
+    counters = np.asarray(counters)
+    if counters.dtype.kind not in "iu":
+        raise TypeError(f"counters must be integers, got {counters.dtype}")
     outside = counters[(counters < 0) | (counters > COUNTER_MAX)]
     if outside.size:
         raise ValueError(f"counter {outside[0]} out of range 0..{COUNTER_MAX}")

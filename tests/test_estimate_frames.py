@@ -32,37 +32,40 @@ FIELDS = st.builds(
 )
 
 
-def _expected_raw(value: float | Code, lsb: float, offset: float, top: int, bits: int) -> int:
+def _expected_raw(
+    value: float | Code, lsb: float, offset: float, top: int, bits: int, up: bool
+) -> int:
+    """The raw code by docs/can-interface.md sections 2 and 3, one value at a time in Python
+    floats: reserved codes, saturation, round half to even (rounded up for mu_std)."""
     if value is Code.NOT_AVAILABLE:
         return (1 << bits) - 1
     if value is Code.ERROR or not math.isfinite(value):
         return (1 << bits) - 2
-    return -1  # a number: checked by its physical value
+    if abs(value) > 1e300:  # beyond any bit: saturated
+        return top if value > 0 else (1 if up else 0)
+    scaled = (value - offset) / lsb
+    raw = max(math.ceil(scaled - 1e-9), 1) if up else round(scaled)
+    return min(max(raw, 0), top)
 
 
 @given(st.lists(FIELDS, min_size=1, max_size=30), st.integers(0, COUNTER_MAX))
 @example([EstimateFields(0.0005, Quality.VALID, 0.004, 2.535, -20.47, True)], 0)
+@example([EstimateFields(1e308, Quality.VALID, -1e308, 1e306, -1e307, False)], 14)
 def test_estimate_frames_decode_to_their_fields(fields: list[EstimateFields], first: int) -> None:
     data_id = MESSAGE.frame_id
     counters = (first + np.arange(len(fields))) % (COUNTER_MAX + 1)
     frames = encode_estimates(fields, counters, data_id)
     for f, frame, counter in zip(fields, frames, counters.tolist(), strict=True):
-        assert frame == encode_estimate(f, counter, data_id)
+        assert frame == encode_estimate(f, counter, data_id)  # the one-frame (cached) path
         assert check(frame, data_id) and frame[1] & 0x0F == counter
         decoded = MESSAGE.decode(frame, decode_choices=False, scaling=False)
         raw = {name: int(value) for name, value in cast(dict[str, float], decoded).items()}
         assert raw["Quality"] == int(f.quality) and raw["MuLowerBound"] == int(f.lower_bound)
         for name, (signal, lsb, offset, top, bits, up) in SIGNALS.items():
             value = getattr(f, name)
-            code = _expected_raw(value, lsb, offset, top, bits)
-            if code >= 0:
-                assert raw[signal] == code, (name, value)
-                continue
-            assert 0 <= raw[signal] <= top, (name, value)
-            physical = raw[signal] * lsb + offset
-            low, high = offset + (1 if up else 0) * lsb, offset + top * lsb
-            target = min(max(value, low), high)
-            if up:  # never understated: the bit at or just above
-                assert target - 1e-9 * lsb <= physical + 1e-12 < target + lsb + 1e-9, (name, value)
-            else:
-                assert abs(physical - target) <= lsb / 2 + 1e-9, (name, value)
+            assert raw[signal] == _expected_raw(value, lsb, offset, top, bits, up), (name, value)
+            if not isinstance(value, Code) and math.isfinite(value):  # within the bit
+                physical = raw[signal] * lsb + offset
+                target = min(max(value, offset + (lsb if up else 0.0)), offset + top * lsb)
+                slack = lsb + 1e-9 if up else lsb / 2 + 1e-9
+                assert -1e-9 <= (physical - target if up else abs(physical - target)) <= slack
