@@ -35,7 +35,7 @@ import numpy as np
 from tiremu.common.units import NS
 from tiremu.common.version import __version__
 from tiremu.daemon.config import ANALYSED_ROLES, ServiceConfig
-from tiremu.daemon.frames import EstimateFields, StatusFields, encode_estimates, encode_status
+from tiremu.daemon.frames import EstimateFields, StatusFields, encode_estimate, encode_status
 from tiremu.daemon.inputs import (
     REJECTS,
     Frame,
@@ -458,25 +458,31 @@ class Core:
         all_sent: bool,
     ) -> list[OutFrame]:
         """Wheel ``w``'s estimate frame at each tick of a run from ``t_ns`` (``fields``,
-        ``gates``: per tick, per wheel), encoded in one call; with ``all_sent`` each is sent
-        (its counter advances frame by frame), else each carries the counter as it is."""
+        ``gates``: per tick, per wheel); with ``all_sent`` each is sent (its counter advances
+        frame by frame), else each carries the counter as it is."""
         wheel = self.wheels[w]
-        fid, position = wheel.config.estimate_id, wheel.config.position
+        fid, position, data_id = (
+            wheel.config.estimate_id,
+            wheel.config.position,
+            wheel.config.data_id,
+        )
         mine = [per_tick[w] for per_tick in fields]
         first = self.counters.get(fid, 0)
-        steps = np.arange(len(mine)) if all_sent else np.zeros(len(mine), dtype=np.int64)
-        counters = (first + steps) % (COUNTER_MAX + 1)
+        cycle = COUNTER_MAX + 1
+        counters = (
+            [(first + k) % cycle for k in range(len(mine))] if all_sent else [first] * len(mine)
+        )
         try:
-            data = encode_estimates(mine, counters, wheel.config.data_id)
+            data = [encode_estimate(f, c, data_id) for f, c in zip(mine, counters, strict=True)]
         except Exception:
             if self._strict:
                 raise
             # not strict: a run of one tick (Core.ticks), whose frame becomes ERROR
             log.exception("wheel %s: encoding failed at t=%d ns", position, t_ns)
             mine = [wheel.error_fields()]
-            data = encode_estimates(mine, counters, wheel.config.data_id)
+            data = [encode_estimate(mine[0], counters[0], data_id)]
         if all_sent:
-            self.counters[fid] = (first + len(mine)) % (COUNTER_MAX + 1)
+            self.counters[fid] = (first + len(mine)) % cycle
         return [
             OutFrame(fid, d, "estimate", position, f, per_tick[w])
             for d, f, per_tick in zip(data, mine, gates, strict=True)

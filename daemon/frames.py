@@ -7,15 +7,11 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import Enum
 from typing import NamedTuple
 
-import numpy as np
-from numpy.typing import NDArray
-
-from tiremu.dbc.e2e import E2EMode, protect, protect_rows
+from tiremu.dbc.e2e import E2EMode, protect
 from tiremu.dbc.quality import BusState, Gate, Quality, RecordingState, ServiceState, reserved_codes
 
 
@@ -41,70 +37,52 @@ class EstimateFields(NamedTuple):
     lower_bound: bool
 
 
-def _raws(
-    values: Sequence[Field], lsb: float, offset: float, top: int, bits: int, *, up: bool = False
-) -> NDArray[np.int64]:
-    """Physical values -> raw, saturated to 0..top; reserved codes from
-    dbc.quality.reserved_codes; a value that is not a number is an error, never a wrap.
+def _raw(value: Field, lsb: float, offset: float, top: int, bits: int, *, up: bool = False) -> int:
+    """Physical value -> raw, saturated to 0..top; reserved codes from dbc.quality.reserved_codes.
 
     ``up``: rounded up, to at least 1 (a standard deviation is never understated, never 0).
-    Rounding is to nearest, ties to even (Python's ``round``)."""
+    """
     codes = reserved_codes(bits)
-    x = np.array([math.nan if v.__class__ is Code else v for v in values], dtype=np.float64)
+    if value is Code.NOT_AVAILABLE:
+        return codes.not_available
+    if value is Code.ERROR:
+        return codes.error
+    if not math.isfinite(value):
+        return codes.error  # a value that is not a number is an error, never a wrap
     # a huge value saturates like any large one (clipped first, so that it stays finite)
-    scaled = (np.clip(x, -1e300, 1e300) - offset) / lsb
+    scaled = (min(max(value, -1e300), 1e300) - offset) / lsb
     # up: 1e-9 bit of slack, so that an exact multiple of the bit is not pushed up by rounding
-    raw = np.maximum(np.ceil(scaled - 1e-9), 1.0) if up else np.rint(scaled)
-    finite = np.isfinite(x)
-    out = np.clip(np.where(finite, raw, 0.0), 0, top).astype(np.int64)  # saturated
-    out[~finite] = codes.error
-    out[[v is Code.NOT_AVAILABLE for v in values]] = codes.not_available
-    return out
-
-
-def estimate_payloads(fields: Sequence[EstimateFields]) -> NDArray[np.uint64]:
-    """Bits 16-63 of each estimate frame (section 3 table), one call for all."""
-    mu, quality, mu_std, age, slip, lower = zip(*fields, strict=True)
-    word = _raws(mu, 0.001, 0.0, 2000, 11) << 16
-    word |= np.array([int(q) for q in quality], dtype=np.int64) << 27
-    word |= _raws(mu_std, 0.002, 0.0, 253, 8, up=True) << 31  # never understated: docs/mu-std.md
-    word |= _raws(age, 0.01, 0.0, 253, 8) << 39
-    word |= _raws(slip, 0.02, -20.46, 2045, 11) << 47
-    word |= np.array(lower, dtype=np.int64) << 58
-    return word.astype(np.uint64)
+    raw = max(math.ceil(scaled - 1e-9), 1) if up else round(scaled)
+    return min(max(raw, 0), top)
 
 
 @functools.lru_cache(maxsize=4096)
 def estimate_payload(fields: EstimateFields) -> int:
-    """Bits 16-63 of one estimate frame (:func:`estimate_payloads`); cached: a held or
-    unavailable estimate repeats its frame from tick to tick."""
-    return int(estimate_payloads([fields])[0])
+    """Bits 16-63 of the estimate frame as an integer (section 3 table)."""
+    mu = _raw(fields.mu, 0.001, 0.0, 2000, 11)
+    std = _raw(fields.mu_std, 0.002, 0.0, 253, 8, up=True)  # never understated: docs/mu-std.md
+    age = _raw(fields.age_s, 0.01, 0.0, 253, 8)
+    slip = _raw(fields.slip_deg, 0.02, -20.46, 2045, 11)
+    return (
+        mu << 16
+        | int(fields.quality) << 27
+        | std << 31
+        | age << 39
+        | slip << 47
+        | int(fields.lower_bound) << 58
+    )
+
+
+def encode_estimate(fields: EstimateFields, counter: int, data_id: int) -> bytes:
+    """The 8 protected bytes of an estimate frame (profile 11, nibble mode)."""
+    return _protected(estimate_payload(fields), data_id, counter)
 
 
 @functools.lru_cache(maxsize=4096)
 def _protected(payload: int, data_id: int, counter: int) -> bytes:
-    """One payload's bytes protected; cached like :func:`estimate_payload`."""
+    """The payload's bytes protected; cached, like :func:`estimate_payload`: a held or
+    unavailable estimate repeats its frame every counter cycle."""
     return protect(payload.to_bytes(8, "little"), data_id, counter, E2EMode.NIBBLE)
-
-
-def encode_estimates(
-    fields: Sequence[EstimateFields], counters: NDArray[np.integer], data_id: int
-) -> list[bytes]:
-    """The 8 protected bytes of each estimate frame (profile 11, nibble mode), frame k with
-    ``counters[k]``: the payloads and their E2E protection in a few array calls (one
-    frame, the service's tick: the same, cached)."""
-    if len(fields) == 1:
-        return [_protected(estimate_payload(fields[0]), data_id, int(counters[0]))]
-    if not fields:
-        return []
-    rows = estimate_payloads(fields).astype("<u8").view(np.uint8).reshape(-1, 8)
-    frames = protect_rows(rows, data_id, counters, E2EMode.NIBBLE)
-    return [bytes(row) for row in frames.tolist()]
-
-
-def encode_estimate(fields: EstimateFields, counter: int, data_id: int) -> bytes:
-    """The 8 protected bytes of one estimate frame (:func:`encode_estimates`)."""
-    return encode_estimates([fields], np.array([counter]), data_id)[0]
 
 
 @dataclass(frozen=True)

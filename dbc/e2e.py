@@ -9,9 +9,6 @@ from __future__ import annotations
 
 from enum import Enum, StrEnum
 
-import numpy as np
-from numpy.typing import NDArray
-
 COUNTER_MAX = 14
 """Highest counter value; 15 is invalid."""
 
@@ -28,7 +25,6 @@ def _crc8_table(poly: int) -> tuple[int, ...]:
 
 
 _TABLE = _crc8_table(0x1D)
-_TABLE_ARRAY = np.array(_TABLE, dtype=np.uint8)
 
 
 def crc8(data: bytes | bytearray, init: int = 0x00, xor_out: int = 0x00) -> int:
@@ -48,15 +44,10 @@ class E2EMode(StrEnum):
     """CRC over both bytes; the high nibble of byte 1 is payload."""
 
 
-def _crc_init(data_id: int, mode: E2EMode) -> int:
-    """The CRC after the Data ID's low and high (nibble mode: 0) bytes."""
-    high = 0 if mode is E2EMode.NIBBLE else data_id >> 8
-    return _TABLE[_TABLE[data_id & 0xFF] ^ high]
-
-
 def _crc(frame: bytes | bytearray, data_id: int, mode: E2EMode) -> int:
     """Effective profile-11 CRC: init 0, xorout 0, over Data ID low, high (or 0), bytes 1..n-1."""
-    return crc8(frame[1:], init=_crc_init(data_id, mode))
+    high = 0 if mode is E2EMode.NIBBLE else data_id >> 8
+    return crc8(frame[1:], init=_TABLE[_TABLE[data_id & 0xFF] ^ high])
 
 
 def _check_args(frame: bytes | bytearray, data_id: int, mode: E2EMode) -> None:
@@ -73,34 +64,13 @@ def protect(
 ) -> bytes:
     """Return ``frame`` with counter, Data ID nibble (nibble mode) and CRC written in."""
     _check_args(frame, data_id, mode)
-    rows = np.frombuffer(bytes(frame), dtype=np.uint8)[None, :]
-    return bytes(protect_rows(rows, data_id, np.array([counter]), mode)[0].tolist())
-
-
-def protect_rows(
-    frames: NDArray[np.uint8],
-    data_id: int,
-    counters: NDArray[np.integer],
-    mode: E2EMode = E2EMode.NIBBLE,
-) -> NDArray[np.uint8]:
-    """:func:`protect` of every row of ``frames`` (N, length), row k with ``counters[k]``:
-    a new array; the CRC runs over all rows at once, byte column by byte column."""
-    _check_args(bytes(frames.shape[1]), data_id, mode)
-    counters = np.asarray(counters)
-    if counters.dtype.kind not in "iu":
-        raise TypeError(f"counters must be integers, got {counters.dtype}")
-    outside = counters[(counters < 0) | (counters > COUNTER_MAX)]
-    if outside.size:
-        raise ValueError(f"counter {outside[0]} out of range 0..{COUNTER_MAX}")
-    out = np.array(frames, dtype=np.uint8)
-    high = (data_id >> 4) & 0xF0 if mode is E2EMode.NIBBLE else out[:, 1] & 0xF0
-    out[:, 1] = high | counters
-    # _crc, row by row: init from the Data ID, then the table over bytes 1..n-1
-    crc = np.full(out.shape[0], _crc_init(data_id, mode), dtype=np.uint8)
-    for column in out[:, 1:].T:
-        crc = _TABLE_ARRAY[crc ^ column]
-    out[:, 0] = crc
-    return out
+    if not 0 <= counter <= COUNTER_MAX:
+        raise ValueError(f"counter {counter} out of range 0..{COUNTER_MAX}")
+    out = bytearray(frame)
+    high = (data_id >> 4) & 0xF0 if mode is E2EMode.NIBBLE else out[1] & 0xF0
+    out[1] = high | counter
+    out[0] = _crc(out, data_id, mode)
+    return bytes(out)
 
 
 def check(frame: bytes | bytearray, data_id: int, mode: E2EMode = E2EMode.NIBBLE) -> bool:

@@ -4,21 +4,11 @@ from __future__ import annotations
 
 from itertools import combinations
 
-import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from tiremu.dbc.e2e import (
-    COUNTER_MAX,
-    E2EMode,
-    E2EReceiver,
-    E2EStatus,
-    check,
-    crc8,
-    protect,
-    protect_rows,
-)
+from tiremu.dbc.e2e import COUNTER_MAX, E2EMode, E2EReceiver, E2EStatus, check, crc8, protect
 
 NIBBLE, BOTH = E2EMode.NIBBLE, E2EMode.BOTH_BYTES
 
@@ -274,28 +264,3 @@ def test_both_bytes_receiver() -> None:
 def test_receiver_rejects_bad_arguments(data_id: int, max_delta: int) -> None:
     with pytest.raises(ValueError):
         E2EReceiver(data_id, NIBBLE, max_delta)
-
-
-@given(
-    st.sampled_from(E2EMode),
-    st.integers(2, 8).flatmap(
-        lambda n: st.lists(st.binary(min_size=n, max_size=n), min_size=1, max_size=12)
-    ),
-    st.data(),
-)
-def test_protect_rows_is_protect_row_by_row(
-    mode: E2EMode, payloads: list[bytes], data: st.DataObject
-) -> None:
-    data_id = data.draw(st.integers(0, 0xFFF if mode is NIBBLE else 0xFFFF))
-    counters = data.draw(st.lists(st.integers(0, COUNTER_MAX), min_size=len(payloads)))
-    counters = counters[: len(payloads)]
-    rows = np.array([list(p) for p in payloads], dtype=np.uint8)
-    got = protect_rows(rows, data_id, np.array(counters), mode)
-    for row, payload, counter in zip(got.tolist(), payloads, counters, strict=True):
-        assert bytes(row) == protect(payload, data_id, counter, mode)
-        assert check(bytes(row), data_id, mode) and row[1] & 0x0F == counter
-
-
-def test_protect_rows_rejects_a_counter_out_of_range() -> None:
-    with pytest.raises(ValueError, match="counter 15 out of range"):
-        protect_rows(np.zeros((2, 8), dtype=np.uint8), 0x300, np.array([3, 15]))

@@ -1,19 +1,18 @@
 """The estimate frame's encoding (docs/can-interface.md section 3), checked by decoding
-with cantools and the DBC (an independent reader): every field within half a bit or
-saturated, reserved codes where the fields say so, E2E intact, and a run of frames
-encoded in one call equal to each frame encoded on its own."""
+with cantools and the DBC (an independent reader): every raw code as an independent
+one-value reference computes it, within half a bit (a bit, rounded up, for mu_std) or
+saturated, reserved codes where the fields say so, and E2E intact."""
 
 from __future__ import annotations
 
 import math
 from typing import cast
 
-import numpy as np
 from hypothesis import example, given
 from hypothesis import strategies as st
 
 from tests.brush_frames import DB
-from tiremu.daemon.frames import Code, EstimateFields, encode_estimate, encode_estimates
+from tiremu.daemon.frames import Code, EstimateFields, encode_estimate
 from tiremu.dbc.e2e import COUNTER_MAX, check
 from tiremu.dbc.quality import Quality
 
@@ -53,10 +52,9 @@ def _expected_raw(
 @example([EstimateFields(1e308, Quality.VALID, -1e308, 1e306, -1e307, False)], 14)
 def test_estimate_frames_decode_to_their_fields(fields: list[EstimateFields], first: int) -> None:
     data_id = MESSAGE.frame_id
-    counters = (first + np.arange(len(fields))) % (COUNTER_MAX + 1)
-    frames = encode_estimates(fields, counters, data_id)
-    for f, frame, counter in zip(fields, frames, counters.tolist(), strict=True):
-        assert frame == encode_estimate(f, counter, data_id)  # the one-frame (cached) path
+    for k, f in enumerate(fields):
+        counter = (first + k) % (COUNTER_MAX + 1)
+        frame = encode_estimate(f, counter, data_id)
         assert check(frame, data_id) and frame[1] & 0x0F == counter
         decoded = MESSAGE.decode(frame, decode_choices=False, scaling=False)
         raw = {name: int(value) for name, value in cast(dict[str, float], decoded).items()}
