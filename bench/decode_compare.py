@@ -42,6 +42,10 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from bench.measure import measure_process  # noqa: E402
+
 CACHE = ROOT / "bench" / ".cache"
 MIXED_DBC = ROOT / "tests" / "data" / "mixed.dbc"
 PY = sys.executable
@@ -489,8 +493,6 @@ def main() -> int:
         kind, src, out, *dbcs = args.worker
         {"pycan": worker_pycan, "asammdf": worker_asammdf}[kind](src, out, dbcs)
         return 0
-    sys.path.insert(0, str(ROOT))
-    from bench.measure import measure_process
 
     n = 20_000 if args.quick else 1_000_000
     sub = 5_000 if args.quick else args.sub

@@ -84,12 +84,6 @@ def make_logs(
     return out
 
 
-def run(cmd: list[str], cwd: Path) -> dict[str, float]:
-    """One subprocess: wall and CPU time [s], peak RSS [MB] (bench.measure)."""
-    r = measure_process(cmd, cwd=cwd)
-    return {"wall": r["wall"], "cpu": r["cpu"], "rss_mb": r["rss_mib"]}
-
-
 def estimate_cmd(log: Path, config: Path, out: Path) -> list[str]:
     return [PY, "-m", "tiremu", "estimate", str(log), "--config", str(config), "-o", str(out)]
 
@@ -114,9 +108,9 @@ def side_by_side(
         for r in range(rounds):
             _log(f"{log.name}: round {r + 1} of {rounds}")
             est = [*estimate_cmd(log, config, d / "est.parquet"), "--quiet", "--force"]
-            runs["estimate"].append(run(est, ROOT))
+            runs["estimate"].append(measure_process(est, cwd=ROOT))
             dec = [*decode_cmd(log, d / "dec.parquet"), "--quiet", "--force"]
-            runs["decode"].append(run(dec, ROOT))
+            runs["decode"].append(measure_process(dec, cwd=ROOT))
         out[suffix] = runs
     return out
 
@@ -156,7 +150,7 @@ def main() -> int:
             compared = {}
             for name, tree in (("baseline", args.baseline), ("this tree", ROOT)):
                 cmd = [*estimate_cmd(sub, config, d / "b.parquet"), "--quiet", "--force"]
-                compared[name] = run(cmd, tree)
+                compared[name] = measure_process(cmd, cwd=tree)
     lines = [
         "## Offline estimation beside decode",
         "",
@@ -175,7 +169,7 @@ def main() -> int:
     result: dict[str, object] = {"frames": frames}
     for suffix, tools in runs.items():
         est, dec = _median(tools["estimate"], "wall"), _median(tools["decode"], "wall")
-        rss = _median(tools["estimate"], "rss_mb")
+        rss = _median(tools["estimate"], "rss_mib")
         cpu = _median(tools["estimate"], "cpu")
         lines.append(
             f"| {suffix} | {est:.1f} | {frames / est:,.0f} | {cpu:.1f} | {frames / cpu:,.0f} | "
@@ -230,9 +224,9 @@ def one_hour() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
         out = d / "est.parquet"
-        r = run([*estimate_cmd(log, _config(d), out), "--quiet"], ROOT)
+        r = measure_process([*estimate_cmd(log, _config(d), out), "--quiet"], cwd=ROOT)
         out_bytes = out.stat().st_size
-    met = "met" if r["rss_mb"] <= 1024 else "NOT met"
+    met = "met" if r["rss_mib"] <= 1024 else "NOT met"
     text = "\n".join(
         [
             "## Offline estimation of a one-hour log",
@@ -244,7 +238,7 @@ def one_hour() -> int:
             f"{HOUR_FRAMES:,} frames ({log.stat().st_size / 1e9:.2f} GB of candump) of the "
             "4-wheel drive repeated, the four-wheel config, to Parquet; one run, a fresh process.",
             "",
-            f"- Peak RSS **{r['rss_mb']:,.0f} MB** (goal at most 1 GB: {met}); "
+            f"- Peak RSS **{r['rss_mib']:,.0f} MB** (goal at most 1 GB: {met}); "
             f"{r['wall']:.0f} s wall, {r['cpu']:.0f} s CPU "
             f"({HOUR_FRAMES / r['cpu']:,.0f} frames per CPU second); "
             f"output {out_bytes / 1e6:.0f} MB.",
