@@ -82,8 +82,9 @@ def estimate_columns(result: OfflineResult, inputs: bool = False) -> Columns:
         cols["codes"] = np.array([";".join(c) for c in codes])
         cols["wheel"] = np.array([wheel] * len(rows))
         if inputs:
+            filtered = [at_tick.get(r.t_ns, {}).get(wheel, {}) for r in rows]
             for role, name in INPUT_COLUMNS.items():
-                got = [at_tick.get(r.t_ns, {}).get(wheel, {}).get(role) for r in rows]
+                got = [f.get(role) for f in filtered]
                 cols[name] = np.array([np.nan if v is None else v for v in got], dtype=float)
         cols["t_mono_ns"], cols["t_s"] = mono, tick_times_s(mono, None)
         out[wheel] = {c: cols[c] for c in names}
