@@ -37,6 +37,7 @@ from mcap.records import (
     Attachment,
     Channel,
     Chunk,
+    ChunkIndex,
     Message,
     Metadata,
     Schema,
@@ -147,12 +148,14 @@ class _Run:
         head = _MESSAGE_HEAD.size
         return ((at + head, at + 9 + h[1]) for h, at in zip(self.heads, self.offsets, strict=True))
 
-    def messages(self) -> list[Message]:
-        """The messages, as mcap's ``breakup_chunk`` gives them."""
+    def messages(self, passed_over: frozenset[int] = frozenset()) -> list[Message]:
+        """The messages, as mcap's ``breakup_chunk`` gives them, but none on the channels
+        ``passed_over``."""
         data = self.data
         return [
             Message(h[2], h[4], data[a:b], h[5], h[3])
             for h, (a, b) in zip(self.heads, self.spans(), strict=True)
+            if h[2] not in passed_over
         ]
 
 
@@ -292,8 +295,16 @@ class _File:
         return summary
 
 
-def _events(path: Path, f: IO[bytes], tolerant: bool, stats: ReadStats) -> Iterator[_Event]:
-    """Schemas, channels, messages, attachments, metadata of a file, in file order."""
+def _events(
+    path: Path,
+    f: IO[bytes],
+    tolerant: bool,
+    stats: ReadStats,
+    passed_over: Callable[[Channel], bool] | None = None,
+) -> Iterator[_Event]:
+    """Schemas, channels, messages, attachments, metadata of a file, in file order; with
+    ``passed_over``, not the chunks whose message index (summary) names only channels it
+    passes over: they are not read at all."""
     raw = _File(path, f)
     f.seek(0)
     if f.read(8) != MAGIC:
@@ -303,7 +314,7 @@ def _events(path: Path, f: IO[bytes], tolerant: bool, stats: ReadStats) -> Itera
         stats.indexed = True
         yield from summary.schemas.values()
         yield from summary.channels.values()
-        yield from _indexed_events(raw, summary, tolerant, stats)
+        yield from _indexed_events(raw, summary, tolerant, stats, passed_over)
     else:
         yield from _sequential_events(raw, tolerant, stats)
 
@@ -318,10 +329,17 @@ def _chunk_events(records: list[Any], offset: int) -> Iterator[_Event]:
             yield r
 
 
-def _indexed_events(raw: _File, summary: Any, tolerant: bool, stats: ReadStats) -> Iterator[_Event]:
-    items: list[tuple[int, str, Any]] = [
-        (c.chunk_start_offset, "chunk", c) for c in summary.chunk_indexes
-    ]
+def _indexed_events(
+    raw: _File,
+    summary: Any,
+    tolerant: bool,
+    stats: ReadStats,
+    passed_over: Callable[[Channel], bool] | None,
+) -> Iterator[_Event]:
+    chunks = summary.chunk_indexes
+    if passed_over is not None:
+        chunks = [c for c in chunks if not _only_passed_over(c, summary.channels, passed_over)]
+    items: list[tuple[int, str, Any]] = [(c.chunk_start_offset, "chunk", c) for c in chunks]
     items += [(a.offset, "attachment", a) for a in summary.attachment_indexes]
     items += [(m.offset, "metadata", m) for m in summary.metadata_indexes]
     limit = raw.summary_start
@@ -365,6 +383,16 @@ def _indexed_events(raw: _File, summary: Any, tolerant: bool, stats: ReadStats) 
             if not tolerant:
                 raise
             yield damage
+
+
+def _only_passed_over(
+    index: ChunkIndex, channels: dict[int, Channel], passed_over: Callable[[Channel], bool]
+) -> bool:
+    """Whether a chunk holds messages only on channels of the summary that are passed over,
+    as its message index offsets name them (MCAP: one per channel with messages in the
+    chunk; none named tells nothing)."""
+    ids = index.message_index_offsets
+    return bool(ids) and all(c in channels and passed_over(channels[c]) for c in ids)
 
 
 def _record_events(opcode: int, body: bytes, offset: int) -> list[_Event] | _ChunkLost | None:
@@ -581,14 +609,15 @@ class RecordReader:
         path, stats, tables = self.path, self.stats, _Channels()
         with _open(path) as f:  # closed also when the caller stops early
             try:
-                for event in _events(path, f, self.tolerant, stats):
+                passed_over = self._passes_over if self.topic_prefix else None
+                for event in _events(path, f, self.tolerant, stats, passed_over):
                     if isinstance(event, _Run):
                         run = self._run(event, tables) if runs else None
                         if run is not None:
                             stats.messages += len(run.topics)
                             yield run
                             continue
-                        for m in event.messages():
+                        for m in event.messages(self._passed_over(event, tables)):
                             record = self._record(_Msg(m, event.chunk_offset), tables)
                             if record is not None:
                                 yield record
@@ -617,6 +646,21 @@ class RecordReader:
                         )
             except _DamageError as damage:
                 raise _error(path, damage, stats.messages) from None
+
+    def _skips(self, topic: str, encoding: str) -> bool:
+        """A channel whose messages are passed over, neither parsed nor counted: a JSON
+        channel whose topic does not start with the prefix asked for."""
+        return encoding == fmt.MESSAGE_ENCODING and not topic.startswith(self.topic_prefix)
+
+    def _passes_over(self, channel: Channel) -> bool:
+        return self._skips(channel.topic, channel.message_encoding)
+
+    def _passed_over(self, run: _Run, tables: _Channels) -> frozenset[int]:
+        """The channels of a run's messages that are passed over (:meth:`_skips`)."""
+        if not self.topic_prefix:
+            return frozenset()
+        found = {c: tables.lookup(c) for c in {h[2] for h in run.heads}}
+        return frozenset(c for c, f in found.items() if f is not None and self._skips(*f))
 
     def _record(self, event: _Msg, tables: _Channels) -> Record | None:
         """The record of one message, checked for sequence order and counted."""
@@ -649,11 +693,7 @@ class RecordReader:
         topic_of: dict[int, str] = {}
         for channel in set(channels):
             found = tables.lookup(channel)
-            if (
-                found is None
-                or found[1] != fmt.MESSAGE_ENCODING
-                or not found[0].startswith(self.topic_prefix)
-            ):
+            if found is None or found[1] != fmt.MESSAGE_ENCODING or self._skips(*found):
                 return None
             topic_of[channel] = found[0]
         last = self._last
@@ -678,11 +718,11 @@ class RecordReader:
         data: Any = None
         if found is None:
             problem = f"message on unknown channel {m.channel_id}"
+        elif self._skips(*found):
+            return None  # not asked for: not even parsed
         elif found[1] != fmt.MESSAGE_ENCODING:
             self.stats.foreign_messages += 1
             return None
-        elif not found[0].startswith(self.topic_prefix):
-            return None  # not asked for: not even parsed
         else:
             try:
                 data = json.loads(m.data)
@@ -721,7 +761,8 @@ def read_records(
     path: str | os.PathLike[str], *, tolerant: bool = False, topic_prefix: str = ""
 ) -> RecordReader:
     """The records of a recording in sequence order (iterate the result); ``topic_prefix``:
-    only those of the topics that start with it (the others are not parsed).
+    only those of the topics that start with it (the others are not parsed, and a chunk
+    whose message index names none of them is not read).
 
     Damage raises :class:`RecordingError` with the byte offset after the records before
     it were yielded; with ``tolerant=True`` damaged parts are skipped and counted in the

@@ -133,6 +133,23 @@ def test_flipped_byte_in_a_chunk_stops_after_the_earlier_records(
     assert kept == intact[:before] + intact[before + lost :]
 
 
+def test_a_prefix_read_skips_the_chunks_that_hold_none_of_its_topics(tmp_path: Path) -> None:
+    """Through the index, the chunks whose message index names only other topics are not
+    read at all: a corrupt one is seen by a read that wants its topics, not by one that
+    wants none of them (replay.mcap_reader ``_only_passed_over``)."""
+    path = _recording(tmp_path)
+    bad_offset, _length, _lost = _chunks(path)[5]
+    _flip_inside_chunk(path, bad_offset)
+    full = read_records(path, tolerant=True)
+    ticks = read_records(path, tolerant=True, topic_prefix=fmt.TICK_TOPIC)
+    none = read_records(path, tolerant=True, topic_prefix="/truth/")
+    every, some = list(full), list(ticks)
+    assert some == [r for r in every if r.topic == fmt.TICK_TOPIC] and some
+    assert full.stats.skipped_chunks == ticks.stats.skipped_chunks == 1  # ticks in every chunk
+    assert list(none) == [] and none.stats.indexed
+    assert none.stats.skipped_chunks == 0 and none.stats.problems == []
+
+
 def test_truncated_file_stops_after_the_complete_records(tmp_path: Path) -> None:
     path = _recording(tmp_path)
     chunks = _chunks(path)
