@@ -10,15 +10,18 @@ Events: :meth:`Core.frame` (a received frame), :meth:`Core.bus_opened`,
 tick (docs/can-interface.md section 3) and the status frame every status cycle (section 4).
 
 Frames are processed in batches, in stages with array interfaces: screening and decoding
-(daemon.samples, daemon.inputs), the filters and transient tests of each rate
-(daemon.wheel.RateGroup), then the per-tick rule. The service's frames since the last
-event are one batch (:meth:`Core.frame` only keeps them); ``tiremu estimate`` hands a
-chunk of a log as one batch (:meth:`Core.batch`) and says, before each event, up to which
-of its rows the frames have arrived (:meth:`Core.receive`). Ticks run the same way:
-:meth:`Core.tick` is :meth:`Core.ticks` of one tick, and ``tiremu estimate`` runs thousands
-in one call, each stage once over all of them (the input chain and the estimator as array
-calls, only the state rule tick by tick). Both call the same functions, and the output
-does not depend on the batch sizes (tests/test_engine_equivalence.py).
+(daemon.samples, daemon.inputs); each input's deadlines, filters, transient tests and
+values at the ticks (daemon.input_state); each wheel's validity, start-up and role values
+(WheelProcessor.begin); the input chain and the noise estimate per wheel; the estimator
+for every wheel and tick in one call; the rest of the state rule (gates, hysteresis,
+plausibility, hold) tick by tick; the estimate frames' encoding per wheel. The service's
+frames since the last event are one batch (:meth:`Core.frame` only keeps them); ``tiremu
+estimate`` hands a chunk of a log as one batch (:meth:`Core.batch`) and says, before each
+event, up to which of its rows the frames have arrived (:meth:`Core.receive`). Ticks run
+the same way: :meth:`Core.tick` is :meth:`Core.ticks` of one tick, and ``tiremu estimate``
+runs thousands in one call, each stage once over all of them. Both call the same
+functions, and the output does not depend on the batch sizes
+(tests/test_engine_equivalence.py).
 """
 
 from __future__ import annotations
@@ -31,11 +34,13 @@ from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, NamedTuple, ParamSpec, TypeVar
 
 import numpy as np
+from numpy.typing import NDArray
 
 from tiremu.common.units import NS
 from tiremu.common.version import __version__
 from tiremu.daemon.config import ANALYSED_ROLES, ServiceConfig
 from tiremu.daemon.frames import EstimateFields, StatusFields, encode_estimate, encode_status
+from tiremu.daemon.input_state import InputState, InputTicks, InputValues, RateGroup
 from tiremu.daemon.inputs import (
     REJECTS,
     Frame,
@@ -48,8 +53,6 @@ from tiremu.daemon.samples import BusRows, FrameBatch, split
 from tiremu.daemon.wheel import (
     EstimateAt,
     EstimatorInputs,
-    InputState,
-    RateGroup,
     TickState,
     WheelProcessor,
     estimate_wheels,
@@ -140,7 +143,6 @@ class Core:
                 self._by_bus[inp.bus][(inp.frame_id, inp.extended)] = state
                 states.append(state)
             self.wheels.append(WheelProcessor(wheel, config, states, start_ns))
-        self._filtered = [s for group in self._groups.values() for s in group.members]
         self.screens = {
             b: Screen({k: s.config for k, s in states.items()}, config.buses[b].fd)
             for b, states in self._by_bus.items()
@@ -178,12 +180,19 @@ class Core:
     def receive(self, row: int) -> None:
         """The batch's frames before ``row`` have arrived (all, up to the next event, which
         sees them as if they had come one by one: error frames in order, counts)."""
-        batch = self._batch
-        if batch is None or not self._received <= row <= len(batch):
-            raise ValueError(f"receive({row}): outside the batch")
+        self._receive_buses(row)
         for states in self._states:
             for state in states:
                 state.receive(row)
+
+    def _receive_buses(self, row: int) -> None:
+        """:meth:`receive` for the buses: error frames in order, rejected frames counted
+        (a run's ticks receive the inputs' samples in their deadlines)."""
+        batch = self._batch
+        if row == self._received:
+            return
+        if batch is None or not self._received <= row <= len(batch):
+            raise ValueError(f"receive({row}): outside the batch")
         for b, rows in enumerate(self._rows):
             err, rej = self._cursor[b]
             err_end = bisect_left(rows.error_rows, row, lo=err)
@@ -230,8 +239,7 @@ class Core:
     def copy(self) -> Core:
         """A deep copy, to repeat ticks from (:class:`BatchError`); what no event changes
         is shared: the config, the decoders, the received batch with its samples, and what
-        each input only ever replaces (InputState.unchanging: its flags and values computed
-        ahead)."""
+        each input only ever replaces (InputState.unchanging)."""
         shared: list[object] = [self.config, self._batch, *self._rows, *self._decoders]
         shared += [x for states in self._states for s in states for x in s.unchanging()]
         memo: dict[int, object] = {id(x): x for x in shared}
@@ -323,23 +331,19 @@ class Core:
         n = len(times)
         if not n:
             return []
-        begun: list[list[TickState | None]] = []
+        self._flush_buffer()
+        received = list(rows) if rows is not None else [self._received] * n
         status_in: list[_StatusInputs] = []
-        inputs_at: list[dict[str, dict[str, float | None]] | None] = []
-        planned = self._filtered if rows is not None and n > 1 else []
-        planned_rows = np.asarray(rows, dtype=np.int64) if planned else None
-        for state in planned:  # the transient tests may run ahead over the run's ticks
-            state.plan(planned_rows)
-        try:
-            for k, t_ns in enumerate(times):
-                if rows is not None:
-                    self.receive(rows[k])
-                begun.append(self._begin(t_ns, 0 if missed is None else missed[k]))
-                status_in.append(self._status_inputs())
-                inputs_at.append(self.wheel_inputs() if keep_inputs and n > 1 else None)
-        finally:
-            for state in planned:
-                state.plan(None)
+        bus_faults: list[list[bool]] = []  # per tick, per wheel
+        for k, t_ns in enumerate(times):
+            self._receive_buses(received[k])
+            self.missed_ticks += 0 if missed is None else missed[k]
+            bus_faults.append(self._bus_faults(t_ns))
+            status_in.append(self._status_inputs())
+        begun = self._begin(list(times), received, bus_faults)
+        inputs_at: list[dict[str, dict[str, float | None]] | None] = [None] * n
+        if keep_inputs:
+            inputs_at = list(self._wheel_inputs(n))
         # per wheel over its ticks: the input chain, the noise estimate (vectorised)
         xs: list[list[EstimatorInputs | None]] = [[None] * len(self.wheels) for _ in times]
         for w, wheel in enumerate(self.wheels):
@@ -390,45 +394,75 @@ class Core:
             status_frame = statuses[k]
             if status_frame is not None:
                 tick_frames.append(status_frame)
-            inputs = inputs_at[k] if n > 1 else self.wheel_inputs() if keep_inputs else None
-            out.append(TickOutput(t_ns, tick_frames, inputs, kept_status[k]))
+            out.append(TickOutput(t_ns, tick_frames, inputs_at[k], kept_status[k]))
         return out
 
-    def _begin(self, t_ns: int, missed: int) -> list[TickState | None]:
-        """A tick's first stage: the inputs' filters, then each wheel's rule up to the
-        estimator (None: the wheel failed)."""
-        self._flush_buffer()
-        self.missed_ticks += missed
+    def _begin(
+        self, times: list[int], rows: list[int], bus_faults: list[list[bool]]
+    ) -> list[list[TickState | None]]:
+        """A run's first stage, per tick and wheel (None: the wheel failed): the inputs'
+        deadlines and values (daemon.input_state), then each wheel's rule up to the
+        estimator."""
+        n = len(times)
+        try:
+            at, upto = np.asarray(times, dtype=np.int64), np.asarray(rows, dtype=np.int64)
+            ticks = [[i.deadlines(upto, at) for i in w.inputs] for w in self.wheels]
+            restarts = [w.restarts(t) for w, t in zip(self.wheels, ticks, strict=True)]
+            values = self._values(ticks, restarts)
+        except Exception:
+            if self._strict:
+                raise
+            log.exception("input filters failed at t=%d ns", times[0])
+            for wheel in self.wheels:
+                wheel.fail()
+            return [[None] * len(self.wheels) for _ in range(n)]
+        per_wheel: list[list[TickState | None]] = []
+        for w, wheel in enumerate(self.wheels):
+            faults = [per_tick[w] for per_tick in bus_faults]
+            got = self._guarded(wheel, times[0], wheel.begin, times, faults, ticks[w], values[w])
+            per_wheel.append(list(got) if got is not None else [None] * n)
+        return [list(tick) for tick in zip(*per_wheel, strict=True)]
+
+    def _values(
+        self, ticks: list[list[InputTicks]], restarts: list[NDArray[np.bool_]]
+    ) -> list[list[InputValues]]:
+        """Per wheel and input, its value at each tick: every rate group's filters and
+        transient tests in one call, restarted where the wheel says."""
+        run = {
+            id(state): (t, restart)
+            for wheel, wheel_ticks, restart in zip(self.wheels, ticks, restarts, strict=True)
+            for state, t in zip(wheel.inputs, wheel_ticks, strict=True)
+        }
+        taken = {}
+        for group in self._groups.values():
+            members = {m: run[id(state)] for m, state in enumerate(group.members)}
+            for m, got in group.advance(members).items():
+                taken[id(group.members[m])] = got
+        for state in self._unfiltered:
+            taken[id(state)] = state.latest(*run[id(state)])
+        return [
+            [
+                state.sampled(t, taken[id(state)], drop)
+                for state, t, drop in zip(
+                    wheel.inputs, wheel_ticks, wheel.dropped(wheel_ticks, restart), strict=True
+                )
+            ]
+            for wheel, wheel_ticks, restart in zip(self.wheels, ticks, restarts, strict=True)
+        ]
+
+    def _bus_faults(self, t_ns: int) -> list[bool]:
+        """Per wheel, BUS_FAULT at ``t_ns``: a bus it needs is closed, bus-off or error
+        passive, or the service's own send failed less than SEND_FAULT_S ago."""
         send_fault = (
             self.last_send_failure_ns is not None
             and t_ns - self.last_send_failure_ns < SEND_FAULT_S * NS
         )
-        try:
-            for group in self._groups.values():
-                group.flush()
-            for state in self._unfiltered:
-                state.flush_unfiltered()
-            filtered = True
-        except Exception:
-            if self._strict:
-                raise
-            log.exception("input filters failed at t=%d ns", t_ns)
-            filtered = False
-        begun: list[TickState | None] = []
-        if not filtered:
-            for wheel in self.wheels:
-                wheel.fail()
-                begun.append(None)
-            return begun
         faulty = {
             b: not self.bus_open[b]
             or self.bus_state[b] in (BusState.BUS_OFF, BusState.ERROR_PASSIVE)
             for b in self._bus_names
         }
-        for wheel, needed in zip(self.wheels, self._needed, strict=True):
-            bus_fault = send_fault or any([faulty[b] for b in needed])
-            begun.append(self._guarded(wheel, t_ns, wheel.begin, t_ns, bus_fault))
-        return begun
+        return [send_fault or any([faulty[b] for b in needed]) for needed in self._needed]
 
     def _finish(
         self,
@@ -529,13 +563,24 @@ class Core:
             return None
 
     def wheel_inputs(self) -> dict[str, dict[str, float | None]]:
-        """Each wheel's filtered inputs at the tick (internal convention), None where an
-        input had none or was not healthy (:meth:`WheelProcessor.used`), for offline
+        """Each wheel's filtered inputs at the last tick (internal convention), None where
+        an input had none or was not healthy (:meth:`WheelProcessor.used`), for offline
         analysis."""
+        return self._wheel_inputs(None)[-1]
+
+    def _wheel_inputs(self, n: int | None) -> list[dict[str, dict[str, float | None]]]:
+        """:meth:`wheel_inputs` at each of the last run's ``n`` ticks (None: all it has)."""
         roles = ANALYSED_ROLES
-        return {
-            w.config.position: dict(zip(roles, w.used(roles), strict=True)) for w in self.wheels
-        }
+        used = {w.config.position: w.used(roles) for w in self.wheels}
+        count = n if n is not None else max(len(rows) for rows in used.values())
+        none = [None] * len(roles)
+        return [
+            {
+                wheel: dict(zip(roles, rows[k] if len(rows) == count else none, strict=True))
+                for wheel, rows in used.items()
+            }
+            for k in range(count)
+        ]
 
     def _status_inputs(self) -> _StatusInputs:
         """What the status takes of the buses and counters (the wheels: their reports)."""

@@ -1,4 +1,4 @@
-"""One wheel's processing at each tick: deadlines, filters, estimate, gates and quality.
+"""One wheel's processing at each tick: health, start-up, estimate, gates and quality.
 
 The rule of docs/can-interface.md section 3, evaluated per wheel at every tick; first match wins:
 ERROR, BUS_FAULT, INITIALISING, HELD_INPUT_INVALID, HELD_INPUT_TIMEOUT, FULL_SLIDING, VALID,
@@ -11,7 +11,6 @@ from __future__ import annotations
 import functools
 import logging
 import math
-from bisect import bisect_left
 from dataclasses import dataclass, replace
 from typing import NamedTuple
 
@@ -19,10 +18,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tiremu.common.units import NS
-from tiremu.daemon.config import NOISE_PRIOR, GateConfig, InputConfig, ServiceConfig, WheelConfig
+from tiremu.daemon.config import NOISE_PRIOR, GateConfig, ServiceConfig, WheelConfig
 from tiremu.daemon.frames import Code, EstimateFields
-from tiremu.daemon.inputs import InputDecoder
-from tiremu.daemon.samples import InputSamples
+from tiremu.daemon.input_state import InputState, InputTicks, InputValues
 from tiremu.dbc.quality import Gate, Quality
 from tiremu.estimator import EstimatorConfig, SensorNoise, Status, estimate
 from tiremu.estimator.chain import InputChain
@@ -30,23 +28,20 @@ from tiremu.estimator.combined_slip import carcass_lateral_stiffness, pure_slip_
 from tiremu.estimator.conditioning import NoisePerSample
 from tiremu.estimator.contact import Wear, contact_half_length
 from tiremu.estimator.contact_load import half_length_at_load
-from tiremu.estimator.filters import FilterGroup
 from tiremu.estimator.noise import NoiseEstimator, lags_for
 from tiremu.estimator.plausibility import Finding, Plausibility, State, TickInputs, judge, message
-from tiremu.estimator.settling import SettlingGroup
 
 log = logging.getLogger("tiremu.core")
-# The transient gate (docs/excitation.md) waits for what the estimate is built from, each
-# with the residual that always passes (N, Nm, deg): below the noise a good sensor has after
-# the filter, so that on real signals their own noise sets the threshold.
-SETTLING_FLOORS = {"fy": 1.0, "fz": 1.0, "mz": 0.01, "alpha": 0.005}
 _CHAIN_ROLES = ("fx", "fy", "fz", "mx", "my", "mz")
 _ESTIMATOR_ROLES = (*_CHAIN_ROLES, "speed", "alpha")  # RawInputs' values, in its order
 FloatArray = NDArray[np.float64]
-# the transient test's ticks computed ahead in a run (Core.ticks): first after a restart,
-# doubling while none drops them
-AHEAD_TICKS = 16
-MAX_AHEAD_TICKS = 4096
+BoolArray = NDArray[np.bool_]
+_SLIP_CODES = {1: Code.NOT_AVAILABLE, 2: Code.ERROR}  # the slip-angle field without a value
+
+
+def _bools(a: object) -> list[bool]:
+    """A boolean array's values as Python bools."""
+    return list(np.asarray(a, dtype=np.bool_).tolist())
 
 
 @functools.lru_cache(maxsize=256)
@@ -54,300 +49,6 @@ def _table1(pressure: float, wear: Wear, extrapolate: bool) -> float:
     """Table 1's half-length (docs/model.md 2.10); the pressure repeats from tick to tick:
     cached."""
     return float(contact_half_length(pressure, wear, extrapolate=extrapolate))
-
-
-def _latest(
-    sources: list[list[tuple[InputState, int]]], healthy: set[int] | None = None
-) -> list[float | None]:
-    """Per role (its inputs in config order, with the role's column): the value of the
-    first input that has one, else None; ``healthy``: the ``id`` of every input that was
-    healthy at the last tick (None: all count), None also when that input is not one."""
-    out: list[float | None] = []
-    for role in sources:
-        found = None
-        for i, column in role:
-            value = i.value
-            if value is not None:
-                if healthy is None or id(i) in healthy:
-                    found = value[column]
-                break
-        out.append(found)
-    return out
-
-
-class RateGroup:
-    """The low-pass filters and transient tests of every filtered input at one rate: a few
-    ``sosfilt`` and numpy calls per tick for all of them (estimator.filters,
-    estimator.settling), each input's state carried on its own.
-
-    A member's samples are filtered ahead, from its first unfiltered sample to the end of
-    its batch (daemon.samples: the frames of one tick in the service, a chunk of a log
-    offline), in one call, and each tick takes the output at its last sample. The filter
-    is a recurrence over samples, so its output at a sample does not depend on how the
-    samples were cut into calls; a restart drops the outputs filtered ahead."""
-
-    def __init__(self, cutoff_hz: float, rate_hz: float, order: int) -> None:
-        self.filter = FilterGroup(cutoff_hz, rate_hz, order)
-        self.group_delay_s = self.filter.group_delay_s
-        self.settling = SettlingGroup(rate_hz, self.group_delay_s)
-        self.members: list[InputState] = []
-
-    def join(self, state: InputState) -> int:
-        """Add an input; returns its member index in the filter and the transient test."""
-        member = self.filter.add(len(state.roles))
-        floor = [SETTLING_FLOORS.get(r, np.inf) for r in state.roles]
-        if self.settling.add(floor) != member:
-            raise AssertionError("filter and transient test members out of step")
-        self.members.append(state)
-        return member
-
-    def flush(self) -> None:
-        """Filter every member's samples since the last tick; each keeps its latest output
-        and whether it has settled. The transient test runs ahead like the filter, over the
-        ticks of the run that the member's samples already reach (InputState.plan), and
-        each tick takes its flags."""
-        members = self.members
-        pending = [m for m, s in enumerate(members) if s.has_pending()]
-        if not pending:
-            return
-        ahead: dict[int, FloatArray] = {}
-        for m in pending:
-            block = members[m].unfiltered()
-            if block is not None:
-                ahead[m] = block
-        if ahead:
-            for m, y in self.filter.process(ahead).items():
-                members[m].filtered(y)
-        due: dict[int, tuple[FloatArray, NDArray[np.intp], FloatArray]] = {}
-        for m in pending:
-            run = members[m].settling_run()
-            if run is not None:
-                due[m] = run
-        if due:
-            for m, flags in self.settling.update(due).items():
-                _, ends, y = due[m]
-                members[m].settled_ahead(ends, flags, y)
-        for m in pending:
-            members[m].take_ahead()
-
-    def restart(self, member: int) -> None:
-        self.filter.reset(member)
-        self.settling.reset(member)
-
-
-class InputState:
-    """Samples since the last tick, the deadline and the filtered value of one input message.
-
-    The samples come in batches (daemon.samples.InputSamples, :meth:`attach`), received up
-    to a batch row at a time (:meth:`receive`); pending are the received valid samples no
-    tick took yet (indexes ``[_c, _e)`` of the batch's arrays), filtered ahead up to
-    ``_y_end`` (outputs ``_y`` from index ``_y_start``). Filtered inputs belong to the
-    :class:`RateGroup` of their rate; slow optional inputs (pressure, camber) have none and
-    use their latest sample, unfiltered.
-    """
-
-    def __init__(self, decoder: InputDecoder, start_ns: int, group: RateGroup | None) -> None:
-        self.decoder = decoder
-        self.config: InputConfig = decoder.config
-        self.roles = decoder.roles
-        self.group = group
-        self.group_delay_s = 0.0 if group is None else group.group_delay_s
-        self.group_delay_ns = round(self.group_delay_s * NS)
-        self._s = InputSamples([], np.empty(0, np.int64), np.empty((0, len(self.roles))), [], [])
-        self._c = self._e = self._bad = 0
-        self._y = np.empty((0, len(self.roles)))
-        self._y_start = self._y_end = 0
-        self.invalid_since_tick = False
-        self.last_ok_ns: int | None = None  # receive time of the last valid sample
-        self.deadline_ref_ns = start_ns
-        self.timeout_ns = round(self.config.timeout_s * NS)
-        self.value: list[float] | None = None  # per role, the value the tick takes
-        self.value_t_ns = 0
-        # the transient gate (docs/excitation.md): whether each filtered role has settled
-        self.settled: bool | None = None  # None: no value
-        # the run's tick ends (Core.ticks: the pending end at each tick, None: one tick) and
-        # the ticks the transient test ran ahead to: their ends (batch indexes), flags and
-        # filtered values, and the next
-        self._plan: NDArray[np.intp] | None = None
-        self._ahead_ends: list[int] = []
-        self._ahead_flags: list[bool] = []
-        self._ahead_values: list[list[float]] = []
-        self._ahead_next = 0
-        self._ahead_ticks = AHEAD_TICKS
-        self._settling_index = [k for k, r in enumerate(self.roles) if r in SETTLING_FLOORS]
-        self._member = -1 if group is None else group.join(self)
-
-    @property
-    def samples(self) -> InputSamples:
-        """The attached batch's samples (never changed once attached)."""
-        return self._s
-
-    def unchanging(self) -> list[object]:
-        """What is only ever replaced, never changed in place: the batch's samples and the
-        run's flags and values computed ahead (thousands of Python numbers). A copy of the
-        state may share them (Core.copy: deep-copying them cost 90 ms per copy)."""
-        return [self._s, self._ahead_ends, self._ahead_flags, self._ahead_values]
-
-    @staticmethod
-    def is_slow(roles: tuple[str, ...]) -> bool:
-        """Slow optional inputs (pressure, camber only) are not filtered."""
-        return set(roles) <= {"pressure", "camber"}
-
-    def attach(self, samples: InputSamples) -> None:
-        """The next batch's samples (the last batch was received to its end); samples still
-        pending, and their outputs filtered ahead, are carried to its front."""
-        old, c = self._s, self._c
-        if self._e != len(old.ok_rows) or self._bad != len(old.bad_rows):
-            raise AssertionError("a batch attached before the last one was received")
-        carried = len(old.ok_rows) - c
-        if carried:
-            t = np.concatenate([old.t_ns[c:], samples.t_ns])
-            samples = InputSamples(
-                [-1] * carried + samples.ok_rows,
-                t,
-                np.concatenate([old.values[c:], samples.values]),
-                np.maximum.accumulate(t).tolist(),
-                samples.bad_rows,
-            )
-        self._y = self._y[c - self._y_start :]
-        self._y_start, self._y_end = 0, max(self._y_end - c, 0)
-        self._s = samples
-        self._c, self._e, self._bad = 0, carried, 0
-        self._ahead_ends, self._ahead_next = [], 0  # indexes of the last batch
-
-    def receive(self, row: int) -> None:
-        """The batch's frames before ``row`` have arrived."""
-        s = self._s
-        e = self._e
-        if e < len(s.ok_rows) and s.ok_rows[e] < row:  # a valid sample has arrived
-            e = bisect_left(s.ok_rows, row, lo=e + 1)
-            # receive instants are clamped per frame (docs/can-interface.md section 1), so
-            # one may precede the frame before it: the deadline counts from the latest
-            t = s.t_max[e - 1]
-            self.last_ok_ns = t if self.last_ok_ns is None else max(self.last_ok_ns, t)
-            self._e = e
-        bad = self._bad
-        if bad < len(s.bad_rows) and s.bad_rows[bad] < row:  # an invalid one
-            self.invalid_since_tick = True
-            self._bad = bisect_left(s.bad_rows, row, lo=bad + 1)
-
-    def has_pending(self) -> bool:
-        return self._e > self._c
-
-    def plan(self, rows: NDArray[np.int64] | None) -> None:
-        """The rows up to which the batch is received at each tick of a run (None: the run
-        is over): the transient test may run ahead to those ticks' ends."""
-        self._plan = None if rows is None else np.searchsorted(self._s.ok_rows, rows)
-
-    def settling_run(self) -> tuple[FloatArray, NDArray[np.intp], FloatArray] | None:
-        """For the transient test (estimator.settling), when this tick's flags are not
-        computed yet: the raw samples from the first pending one, the ends of the ticks
-        from this one on that the plan and the filtered outputs reach (at most
-        ``_ahead_ticks``, doubling while no restart drops them), and the filter's output at
-        each end."""
-        if self._ahead_next < len(self._ahead_ends):
-            if self._ahead_ends[self._ahead_next] != self._e:  # the group moved past _c
-                raise AssertionError("flags computed ahead for other tick ends")
-            return None
-        c, e = self._c, self._e
-        if self._plan is None:  # one tick (the service)
-            y = self._y[e - 1 - self._y_start : e - self._y_start]
-            return self._s.values[c:e], np.array([e - c]), y
-        later = self._plan[(self._plan > e) & (self._plan <= self._y_end)]
-        ends = np.concatenate([np.array([e]), np.unique(later)[: self._ahead_ticks - 1]])
-        self._ahead_ticks = min(2 * self._ahead_ticks, MAX_AHEAD_TICKS)
-        return self._s.values[c : ends[-1]], ends - c, self._y[ends - 1 - self._y_start]
-
-    def settled_ahead(
-        self, ends: NDArray[np.intp], flags: NDArray[np.bool_], y: FloatArray
-    ) -> None:
-        """The transient test's flags (T, roles) at the ticks ending at ``ends`` (relative
-        to the first pending sample), with the filter's outputs there (T, roles): per tick
-        whether every role in SETTLING_FLOORS has settled, and what it takes
-        (:meth:`take_ahead`)."""
-        # replaced, never changed in place: copies of the state share them (unchanging)
-        self._ahead_ends = (ends + self._c).tolist()
-        self._ahead_flags = [all([row[k] for k in self._settling_index]) for row in flags.tolist()]
-        self._ahead_values = y.tolist()
-        self._ahead_next = 0
-
-    def take_ahead(self) -> None:
-        """This tick's filtered value and transient flag (computed ahead) taken."""
-        k = self._ahead_next
-        if k >= len(self._ahead_ends) or self._ahead_ends[k] != self._e:
-            raise AssertionError("the transient test did not reach this tick")
-        self._ahead_next = k + 1
-        e = self._e
-        self.take(self._ahead_values[k], self._ahead_flags[k], int(self._s.t_ns[e - 1]))
-
-    def _drop_ahead(self) -> None:
-        """The flags computed ahead no longer hold (a restart, a dropped tick, a batch)."""
-        self._ahead_ends = []
-        self._ahead_next = 0
-        self._ahead_ticks = AHEAD_TICKS
-        self._ahead_values, self._ahead_flags = [], []
-
-    def unfiltered(self) -> FloatArray | None:
-        """The samples to filter ahead: from the first not filtered to the batch's end,
-        when a pending one is not filtered yet (else None)."""
-        if self._y_end >= self._e:
-            return None
-        return self._s.values[self._y_end :]
-
-    def filtered(self, y: np.ndarray) -> None:
-        """The filter's outputs for :meth:`unfiltered`'s samples."""
-        kept = self._y[self._c - self._y_start :]
-        self._y = y if not kept.shape[0] else np.concatenate([kept, y])
-        self._y_start = self._c
-        self._y_end = self._c + self._y.shape[0]
-
-    def drop_pending(self) -> None:
-        """Forget the pending samples (a failed tick)."""
-        self._c = self._e
-        self._drop_ahead()
-
-    def restart_deadline(self, t_ns: int) -> None:
-        """The bus was (re)created: the deadline counts from now (section 3)."""
-        self.deadline_ref_ns = t_ns
-
-    def timed_out(self, t_ns: int) -> bool:
-        # counted from the last *valid* sample: an input that sends only reserved codes
-        # times out, so its last value is never held (section 3)
-        base = self.deadline_ref_ns
-        if self.last_ok_ns is not None and self.last_ok_ns > base:
-            base = self.last_ok_ns
-        return t_ns - base > self.timeout_ns
-
-    def flush_unfiltered(self) -> None:
-        """An input without a filter: its latest sample since the last tick is its value."""
-        if self.has_pending():
-            e = self._e
-            self.take(self._s.values[e - 1].tolist(), None, int(self._s.t_ns[e - 1]))
-
-    def take(self, value: list[float], settled: bool | None, t_ns: int) -> None:
-        """The (filtered) value at the last pending sample, its receive time: the pending
-        samples are taken."""
-        self.value = value
-        self.settled = settled
-        self.value_t_ns = t_ns
-        self._c = self._e
-
-    def has_settled(self) -> bool:
-        """Its filtered values of the roles in SETTLING_FLOORS are no mixture of two states."""
-        if self.group is None or not self._settling_index:
-            return True
-        return self.settled is True
-
-    def restart(self) -> None:
-        """Forget the value and the filter state: a stale input is never held; the outputs
-        filtered ahead are dropped (the next sample starts the filter again)."""
-        self.value = None
-        self.settled = None
-        self._y = self._y[:0]
-        self._y_start = self._y_end = self._c
-        self._drop_ahead()
-        if self.group is not None:
-            self.group.restart(self._member)
 
 
 class EstimatorInputs(NamedTuple):
@@ -481,7 +182,8 @@ class WheelProcessor:
         self.group_delay_ns = max(i.group_delay_ns for i in self.required)
         self.initialised = False
         self.healthy_since_ns: int | None = None
-        self._healthy = [False] * len(self.inputs)  # per input, at the last tick (begin)
+        # the last run's inputs: healthy (inputs, ticks) and values, for used() (None: failed)
+        self._last_run: tuple[BoolArray, list[InputValues]] | None = None
         self.alpha_passed = False
         self.held: Held | None = None
         # gate 9 (docs/plausibility.md): this tick's finding, set by _estimate, and the state
@@ -499,22 +201,55 @@ class WheelProcessor:
             (k, inputs[k].roles.index("alpha")) for k in self._slip_at if "alpha" in inputs[k].roles
         ]
         self._slip_angle_at = alpha[0] if alpha else None  # (input, column) of the slip angle
-        # role -> the inputs that carry it, in config order, with its column
-        self._sources: dict[str, list[tuple[InputState, int]]] = {}
-        for i in inputs:
+        # role -> the inputs that carry it (their index), in config order, with its column
+        self._sources: dict[str, list[tuple[int, int]]] = {}
+        for k, i in enumerate(inputs):
             for column, role in enumerate(i.roles):
-                self._sources.setdefault(role, []).append((i, column))
-        self._begin_sources = self._sources_of((*_ESTIMATOR_ROLES, "pressure", "camber"))
+                self._sources.setdefault(role, []).append((k, column))
 
-    def _sources_of(self, roles: tuple[str, ...]) -> list[list[tuple[InputState, int]]]:
-        return [self._sources.get(r, []) for r in roles]
+    def _role_values(
+        self, roles: tuple[str, ...], values: list[InputValues], healthy: BoolArray | None
+    ) -> tuple[BoolArray, FloatArray]:
+        """Per role and tick (roles, ticks): the value of the first input in config order
+        that has one, and whether there is one; ``healthy`` (inputs, ticks): none either
+        where that input was not healthy at the tick."""
+        n = values[0].has.size if values else 0
+        found = np.zeros((len(roles), n), np.bool_)
+        out = np.full((len(roles), n), np.nan)
+        for r, role in enumerate(roles):
+            for k, column in reversed(self._sources.get(role, [])):
+                has = values[k].has
+                ok = has if healthy is None else has & healthy[k]
+                found[r] = np.where(has, ok, found[r])
+                out[r] = np.where(has, values[k].values[:, column], out[r])
+        return found, np.where(found, out, np.nan)
 
-    def used(self, roles: tuple[str, ...]) -> list[float | None]:
-        """Each role's filtered value as the last tick had it (:func:`_latest`), None when
-        its input has none or was not healthy at that tick (timed out, or an invalid
-        sample since the tick before): what the tick could use, for offline analysis."""
-        healthy = {id(i) for i, ok in zip(self.inputs, self._healthy, strict=True) if ok}
-        return _latest(self._sources_of(roles), healthy)
+    def used(self, roles: tuple[str, ...]) -> list[list[float | None]]:
+        """Per tick of the last run, each role's filtered value, None when its input has
+        none or was not healthy at that tick (timed out, or an invalid sample since the
+        tick before): what the tick could use, for offline analysis."""
+        if self._last_run is None:
+            return [[None] * len(roles)]
+        healthy, values = self._last_run
+        found, got = self._role_values(roles, values, healthy)
+        return [
+            [v if ok else None for v, ok in zip(row, oks, strict=True)]
+            for row, oks in zip(got.T.tolist(), found.T.tolist(), strict=True)
+        ]
+
+    def restarts(self, ticks: list[InputTicks]) -> BoolArray:
+        """The ticks at which a required input timed out: the wheel's filters restart and
+        its values are dropped (section 3)."""
+        out = np.zeros(ticks[0].timed_out.size, np.bool_)
+        for k in self._required_at:
+            out |= ticks[k].timed_out
+        return out
+
+    def dropped(self, ticks: list[InputTicks], restart: BoolArray) -> list[BoolArray]:
+        """Per input, the ticks at which its value is dropped: a restart, and an optional
+        input's timeout (it falls back to its nominal value)."""
+        optional = set(self._optional_at)
+        return [restart | t.timed_out if k in optional else restart for k, t in enumerate(ticks)]
 
     def fail(self) -> None:
         """This tick's processing failed (section 3): ERROR, the held value dropped and the
@@ -523,6 +258,7 @@ class WheelProcessor:
             i.drop_pending()
             i.restart()
             i.invalid_since_tick = False
+        self._last_run = None
         self.noise.gap()  # the filters restart: no difference spans the restart
         self.held = None
         self.report = WheelReport(Quality.ERROR, Gate.NONE, False, False, False, False)
@@ -530,65 +266,85 @@ class WheelProcessor:
     def error_fields(self) -> EstimateFields:
         return EstimateFields(Code.ERROR, Quality.ERROR, Code.ERROR, Code.ERROR, Code.ERROR, False)
 
-    def begin(self, t_ns: int, bus_fault: bool) -> TickState:
-        """The state rule at ``t_ns`` up to the estimator: deadlines, validity, start-up and
-        the filtered role values; the inputs' samples are already filtered (Core.ticks)."""
-        inputs = self.inputs
-        timed_out = [i.timed_out(t_ns) for i in inputs]
-        invalid = [i.invalid_since_tick for i in inputs]
-        for i in inputs:
-            i.invalid_since_tick = False
+    def begin(
+        self,
+        times: list[int],
+        bus_fault: list[bool],
+        ticks: list[InputTicks],
+        values: list[InputValues],
+    ) -> list[TickState]:
+        """The state rule up to the estimator at each tick of a run: validity, start-up,
+        the filtered role values (the inputs' deadlines and values of the run: ``ticks``,
+        ``values``, in input order)."""
+        timed_out = np.array([t.timed_out for t in ticks])  # (inputs, ticks)
+        invalid = np.array([t.invalid for t in ticks])
         required = self._required_at
-        req_timeout = any([timed_out[k] for k in required])
-        req_invalid = any([invalid[k] for k in required])
-        if req_timeout:
-            # section 3: filters restart (the slip-angle hysteresis resets in finish)
-            for i in inputs:
-                i.restart()
-        for k in self._optional_at:
-            if timed_out[k]:
-                inputs[k].value = None  # optional inputs fall back to their nominal value
-        healthy = [not (late or bad) for late, bad in zip(timed_out, invalid, strict=True)]
-        self._healthy = healthy  # for used(): offline analysis
-        all_healthy = all([healthy[k] for k in required])
-        if not self.initialised:
-            if all_healthy:
-                if self.healthy_since_ns is None:
-                    self.healthy_since_ns = t_ns
-                if t_ns - self.healthy_since_ns >= self.service.startup_window_s * NS:
-                    self.initialised = True
-            else:
-                self.healthy_since_ns = None
-        # this tick's filtered role values (RawInputs' order), None while a role has none
-        *found, pressure, camber = _latest(self._begin_sources)
-        values = [v for v in found if v is not None]
-        raw = None
-        if all_healthy and len(values) == len(found):
-            fx, fy, fz, mx, my, mz, speed, alpha = values
-            raw = RawInputs(fx, fy, fz, mx, my, mz, speed, alpha, pressure, camber)
-        slip: float | Code = Code.NOT_AVAILABLE
+        req_timeout = _bools(timed_out[required].any(axis=0))
+        req_invalid = _bools(invalid[required].any(axis=0))
+        healthy = ~(timed_out | invalid)
+        all_healthy = healthy[required].all(axis=0)
+        self._last_run = (healthy, values)
+        initialised = self._initialised(times, all_healthy.tolist())
+        # the filtered role values (RawInputs' order), pressure and camber None when missing
+        found, got = self._role_values((*_ESTIMATOR_ROLES, "pressure", "camber"), values, None)
+        has_raw: BoolArray = all_healthy & found[: len(_ESTIMATOR_ROLES)].all(axis=0)
+        settled: BoolArray = has_raw & np.array([values[k].settled for k in required]).all(axis=0)
+        t_info = np.min([values[k].t_ns for k in required], axis=0) - self.group_delay_ns
+        slip: list[float | Code] = [Code.NOT_AVAILABLE] * len(times)
         if self._slip_angle_at is not None:
             k, column = self._slip_angle_at
-            value = inputs[k].value
-            if invalid[k]:
-                slip = Code.ERROR
-            elif healthy[k] and value is not None:
-                slip = value[column]
-        return TickState(
-            t_ns,
-            bus_fault,
-            req_timeout,
-            req_invalid,
-            self.initialised,
-            pressure,
-            camber,
-            raw,
-            min([inputs[k].value_t_ns for k in required]) - self.group_delay_ns,
-            raw is not None and self._settled(),
-            slip,
-            all([healthy[k] for k in self._wft_at]),
-            all([healthy[k] for k in self._slip_at]),
-        )
+            ok = healthy[k] & values[k].has
+            angle = values[k].values[:, column].tolist()
+            codes = np.where(invalid[k], 2, np.where(ok, 0, 1)).tolist()
+            slip = [a if c == 0 else _SLIP_CODES[c] for a, c in zip(angle, codes, strict=True)]
+        wft = _bools(healthy[self._wft_at].all(axis=0))
+        slip_ok = _bools(healthy[self._slip_at].all(axis=0))
+        rows = got.T.tolist()
+        pressure_found, camber_found = found[-2].tolist(), found[-1].tolist()
+        out = []
+        for k, t_ns in enumerate(times):
+            row = rows[k]
+            pressure = row[-2] if pressure_found[k] else None
+            camber = row[-1] if camber_found[k] else None
+            fx, fy, fz, mx, my, mz, speed, alpha = row[:-2]
+            raw = None
+            if has_raw[k]:
+                raw = RawInputs(fx, fy, fz, mx, my, mz, speed, alpha, pressure, camber)
+            out.append(
+                TickState(
+                    t_ns,
+                    bus_fault[k],
+                    req_timeout[k],
+                    req_invalid[k],
+                    initialised[k],
+                    pressure,
+                    camber,
+                    raw,
+                    int(t_info[k]),
+                    bool(settled[k]),
+                    slip[k],
+                    wft[k],
+                    slip_ok[k],
+                )
+            )
+        return out
+
+    def _initialised(self, times: list[int], all_healthy: list[bool]) -> list[bool]:
+        """Start-up at each tick: initialised once every required input was healthy for the
+        start-up window (section 3); a tick with one unhealthy starts the window again."""
+        out = []
+        window = self.service.startup_window_s * NS
+        for t_ns, ok in zip(times, all_healthy, strict=True):
+            if not self.initialised:
+                if ok:
+                    if self.healthy_since_ns is None:
+                        self.healthy_since_ns = t_ns
+                    if t_ns - self.healthy_since_ns >= window:
+                        self.initialised = True
+                else:
+                    self.healthy_since_ns = None
+            out.append(self.initialised)
+        return out
 
     def abandon(self, tick: TickState) -> None:
         """A begun tick that is not finished (a later step failed): what :meth:`finish`
@@ -797,10 +553,6 @@ class WheelProcessor:
         if c.load_model.law == "fixed":
             return a_ref
         return half_length_at_load(a_ref, np.maximum(fz, 1.0), c.load_model)
-
-    def _settled(self) -> bool:
-        """Every role the estimate is built from has settled (the transient gate)."""
-        return all([i.has_settled() for i in self.required])
 
     def _first_failing_gate(
         self,

@@ -1,0 +1,386 @@
+"""Each input's part of the tick, over a run of ticks as arrays: deadlines and health from
+the receive times, then the (filtered) values the ticks take (docs/can-interface.md
+section 3).
+
+A run is the ticks between two events: the service's is one tick, ``tiremu estimate``'s
+thousands; the same functions serve both, and what a tick gets does not depend on how the
+ticks were cut into runs (tests/test_engine_equivalence.py). First
+:meth:`InputState.deadlines` finds, per tick, the samples received by it, whether a valid
+one arrived (the tick takes it), whether an invalid one did and whether the input timed
+out; the wheel (daemon.wheel) says at which ticks its filters restart (a required input
+timed out). Then :meth:`RateGroup.advance` filters every member's samples and runs the
+transient test at the ticks that take one, restarting where told, and
+:meth:`InputState.sampled` gives each tick's value: the last one taken, unless a restart
+or (optional inputs) a timeout came after it. Filtered inputs belong to the
+:class:`RateGroup` of their rate; slow optional inputs (pressure, camber) have none and
+take their latest sample, unfiltered. No clock is read here: every time is an argument (ns).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tiremu.common.units import NS
+from tiremu.daemon.config import InputConfig
+from tiremu.daemon.inputs import InputDecoder
+from tiremu.daemon.samples import InputSamples
+from tiremu.estimator.filters import FilterGroup
+from tiremu.estimator.settling import SettlingGroup
+
+# The transient gate (docs/excitation.md) waits for what the estimate is built from, each
+# with the residual that always passes (N, Nm, deg): below the noise a good sensor has after
+# the filter, so that on real signals their own noise sets the threshold.
+SETTLING_FLOORS = {"fy": 1.0, "fz": 1.0, "mz": 0.01, "alpha": 0.005}
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+NEVER = np.iinfo(np.int64).min // 2  # "no valid sample yet" as a receive time
+
+
+class InputTicks(NamedTuple):
+    """One input at each tick of a run (arrays of the run's ticks)."""
+
+    ends: IntArray  # its valid samples received by the tick: indexes below this
+    new: BoolArray  # a valid sample arrived since the tick before: the tick takes it
+    invalid: BoolArray  # an invalid sample arrived since the tick before
+    timed_out: BoolArray  # no valid sample for longer than its timeout (section 3)
+
+
+class Taken(NamedTuple):
+    """What the ticks of a run that take a sample take: their indexes in the run, the
+    (filtered) value of each (rows: the input's roles) and whether it has settled."""
+
+    ticks: IntArray
+    values: FloatArray
+    settled: BoolArray
+
+
+class InputValues(NamedTuple):
+    """One input's value at each tick of a run (T ticks)."""
+
+    has: BoolArray  # (T,) it has one
+    values: FloatArray  # (T, roles), NaN where it has none
+    settled: BoolArray  # (T,) the value's filtered roles in SETTLING_FLOORS have settled
+    t_ns: IntArray  # (T,) receive time of the sample the value is from
+
+
+class RateGroup:
+    """The low-pass filters and transient tests of every filtered input at one rate: a few
+    ``sosfilt`` and numpy calls per run for all of them (estimator.filters,
+    estimator.settling), each input's state carried on its own.
+
+    A member's samples are filtered from its first unfiltered one to the end of its batch
+    (daemon.samples: the frames of one tick in the service, a chunk of a log offline) and
+    each tick takes the output at its last sample. The filter is a recurrence over
+    samples, so its output at a sample does not depend on how the samples were cut into
+    calls; a restart drops the outputs filtered ahead and starts again from the next sample."""
+
+    def __init__(self, cutoff_hz: float, rate_hz: float, order: int) -> None:
+        self.filter = FilterGroup(cutoff_hz, rate_hz, order)
+        self.group_delay_s = self.filter.group_delay_s
+        self.settling = SettlingGroup(rate_hz, self.group_delay_s)
+        self.members: list[InputState] = []
+
+    def join(self, state: InputState) -> int:
+        """Add an input; returns its member index in the filter and the transient test."""
+        member = self.filter.add(len(state.roles))
+        floor = [SETTLING_FLOORS.get(r, np.inf) for r in state.roles]
+        if self.settling.add(floor) != member:
+            raise AssertionError("filter and transient test members out of step")
+        self.members.append(state)
+        return member
+
+    def restart(self, member: int) -> None:
+        self.filter.reset(member)
+        self.settling.reset(member)
+
+    def advance(self, runs: dict[int, tuple[InputTicks, BoolArray]]) -> dict[int, Taken]:
+        """Per member (its :class:`InputTicks` and the ticks at which it restarts): what
+        each tick that takes a sample takes. The ticks between two restarts are a segment;
+        only a restart's last tick in a row starts one (the ticks it restarts at take
+        nothing that lasts). Segment by segment, all members' at once: the filter over
+        the segment's samples, then the transient test at its taking ticks."""
+        plans = {
+            m: self.members[m].segments(ticks, restart) for m, (ticks, restart) in runs.items()
+        }
+        got: dict[int, list[Taken]] = {m: [] for m in runs}
+        for j in range(max((len(p) for p in plans.values()), default=0)):
+            now = {m: p[j] for m, p in plans.items() if j < len(p)}
+            for m, segment in now.items():
+                if segment.restart:
+                    self.members[m].restart_filter(segment.first)
+            blocks = {m: b for m in now if (b := self.members[m].unfiltered(now[m].to)) is not None}
+            if blocks:
+                for m, y in self.filter.process(blocks).items():
+                    self.members[m].filtered(y)
+            due = {m: s.due(self.members[m]) for m, s in now.items() if s.ticks.size}
+            flags = self.settling.update(due) if due else {}
+            for m, segment in now.items():
+                if segment.ticks.size:
+                    got[m].append(self.members[m].took(segment, due[m][2], flags[m]))
+        return {m: _joined(parts, len(self.members[m].roles)) for m, parts in got.items()}
+
+
+class Segment(NamedTuple):
+    """Ticks of a run between two restarts, for :meth:`RateGroup.advance`."""
+
+    restart: bool  # the filter restarts at its first sample
+    first: int  # the first sample the transient test has not seen
+    ticks: IntArray  # the ticks (of the run) that take a sample in it
+    ends: IntArray  # their sample ends
+    to: int  # the samples are filtered up to here
+
+    def due(self, state: InputState) -> tuple[FloatArray, IntArray, FloatArray]:
+        """The transient test's input (estimator.settling): the samples from the first it
+        has not seen to the last tick's end, each tick's end among them, and the filter's
+        output there."""
+        return (
+            state.samples.values[self.first : self.ends[-1]],
+            self.ends - self.first,
+            (state.outputs_at(self.ends - 1)),
+        )
+
+
+def _joined(parts: list[Taken], width: int) -> Taken:
+    if len(parts) == 1:
+        return parts[0]
+    if not parts:
+        return Taken(np.zeros(0, np.int64), np.zeros((0, width)), np.zeros(0, np.bool_))
+    return Taken(*(np.concatenate(column) for column in zip(*parts, strict=True)))
+
+
+class InputState:
+    """The samples, deadline, filter and value of one input message.
+
+    The samples come in batches (daemon.samples.InputSamples, :meth:`attach`), received up
+    to a batch row at a time (:meth:`receive`; a run's ticks receive theirs in
+    :meth:`deadlines`). Indexes ``[_c, _e)`` of the batch's samples are received and not
+    taken by a tick yet; the filter's outputs ``_y`` are those of samples ``[_y_start,
+    _y_end)``. Invariants: ``_y_start <= _c <= _e`` and, once a run is over, every
+    received sample is taken (``_c == _e``) and its filter outputs run to the batch's end.
+    """
+
+    def __init__(self, decoder: InputDecoder, start_ns: int, group: RateGroup | None) -> None:
+        self.decoder = decoder
+        self.config: InputConfig = decoder.config
+        self.roles = decoder.roles
+        self.group = group
+        self.group_delay_s = 0.0 if group is None else group.group_delay_s
+        self.group_delay_ns = round(self.group_delay_s * NS)
+        self._s = InputSamples([], np.empty(0, np.int64), np.empty((0, len(self.roles))), [], [])
+        self._ok = np.empty(0, np.int64)  # the batch's ok_rows, bad_rows and t_max as arrays
+        self._bad_rows = np.empty(0, np.int64)
+        self._t_last = np.array([NEVER])  # [NEVER, *t_max]: at e, the latest of e samples
+        self._c = self._e = self._bad = 0
+        self._y = np.empty((0, len(self.roles)))
+        self._y_start = self._y_end = 0
+        self.invalid_since_tick = False
+        self.last_ok_ns: int | None = None  # receive time of the last valid sample
+        self.deadline_ref_ns = start_ns
+        self.timeout_ns = round(self.config.timeout_s * NS)
+        self.value: list[float] | None = None  # per role, the value the last tick took
+        self.value_t_ns = 0
+        # the transient gate (docs/excitation.md): whether each filtered role has settled
+        self.settled: bool | None = None  # None: no value
+        self._settling_index = [k for k, r in enumerate(self.roles) if r in SETTLING_FLOORS]
+        self._member = -1 if group is None else group.join(self)
+
+    @property
+    def samples(self) -> InputSamples:
+        """The attached batch's samples (never changed once attached)."""
+        return self._s
+
+    def unchanging(self) -> list[object]:
+        """What is only ever replaced, never changed in place: the batch's samples and their
+        arrays. A copy of the state may share them (Core.copy)."""
+        return [self._s, self._ok, self._bad_rows, self._t_last]
+
+    @staticmethod
+    def is_slow(roles: tuple[str, ...]) -> bool:
+        """Slow optional inputs (pressure, camber only) are not filtered."""
+        return set(roles) <= {"pressure", "camber"}
+
+    def attach(self, samples: InputSamples) -> None:
+        """The next batch's samples (the last batch was received to its end); samples still
+        pending, and their filter outputs, are carried to its front."""
+        old, c = self._s, self._c
+        if self._e != len(old.ok_rows) or self._bad != len(old.bad_rows):
+            raise AssertionError("a batch attached before the last one was received")
+        carried = len(old.ok_rows) - c
+        if carried:
+            t = np.concatenate([old.t_ns[c:], samples.t_ns])
+            samples = InputSamples(
+                [-1] * carried + samples.ok_rows,
+                t,
+                np.concatenate([old.values[c:], samples.values]),
+                np.maximum.accumulate(t).tolist(),
+                samples.bad_rows,
+            )
+        self._y = self._y[c - self._y_start :]
+        self._y_start, self._y_end = 0, max(self._y_end - c, 0)
+        self._s = samples
+        self._ok = np.array(samples.ok_rows, dtype=np.int64)
+        self._bad_rows = np.array(samples.bad_rows, dtype=np.int64)
+        self._t_last = np.array([NEVER, *samples.t_max], dtype=np.int64)
+        self._c, self._e, self._bad = 0, carried, 0
+
+    def receive(self, row: int) -> None:
+        """The batch's frames before ``row`` have arrived (between ticks)."""
+        ends, bads = np.searchsorted(self._ok, [row]), np.searchsorted(self._bad_rows, [row])
+        self._received(int(ends[0]), int(bads[0]))
+
+    def _received(self, e: int, bad: int) -> None:
+        if e > self._e:  # a valid sample has arrived
+            # receive instants are clamped per frame (docs/can-interface.md section 1), so
+            # one may precede the frame before it: the deadline counts from the latest
+            t = int(self._t_last[e])
+            self.last_ok_ns = t if self.last_ok_ns is None else max(self.last_ok_ns, t)
+            self._e = e
+        if bad > self._bad:  # an invalid one
+            self.invalid_since_tick = True
+            self._bad = bad
+
+    def has_pending(self) -> bool:
+        return self._e > self._c
+
+    def deadlines(self, rows: IntArray, times: IntArray) -> InputTicks:
+        """At each tick of a run at ``times``, the batch's frames before ``rows`` received:
+        the received samples, what arrived since the tick before, the deadline (counted
+        from the last *valid* sample, or the bus's (re)creation: an input that sends only
+        reserved codes times out, so its last value is never held; section 3). The
+        input is then received to the run's end and its invalid flag consumed."""
+        ends = np.maximum(np.searchsorted(self._ok, rows), self._e)
+        bads = np.maximum(np.searchsorted(self._bad_rows, rows), self._bad)
+        before = np.concatenate([[self._c], ends[:-1]])
+        new = ends > before
+        invalid = bads > np.concatenate([[self._bad], bads[:-1]])
+        invalid[0] |= self.invalid_since_tick
+        last = self.last_ok_ns if self.last_ok_ns is not None else NEVER
+        latest = self._t_last[ends]
+        base = np.maximum(np.maximum(latest, last), self.deadline_ref_ns)
+        timed_out = times - base > self.timeout_ns
+        self._received(int(ends[-1]), int(bads[-1]))
+        self.invalid_since_tick = False
+        return InputTicks(ends, new, invalid, timed_out)
+
+    def segments(self, ticks: InputTicks, restart: BoolArray) -> list[Segment]:
+        """The run's segments (:meth:`RateGroup.advance`): before the first restart, then
+        after the last of each row of restarts; the last filters to the batch's end."""
+        n = ticks.ends.size
+        at = np.flatnonzero(restart)
+        starts = at[~np.isin(at + 1, at)]  # the last restart of each row
+        bounds = [(-1, int(at[0]) if at.size else n)]
+        for s in starts.tolist():
+            later = at[at > s]
+            bounds.append((s, int(later[0]) if later.size else n))
+        takes = ticks.new & ~restart
+        out = []
+        for j, (after, before) in enumerate(bounds):
+            mine = np.flatnonzero(takes[after + 1 : before]) + after + 1
+            ends = ticks.ends[mine]
+            first = self._c if after < 0 else int(ticks.ends[after])
+            last = j == len(bounds) - 1
+            to = len(self._s.ok_rows) if last else int(ends[-1]) if ends.size else first
+            out.append(Segment(after >= 0, first, mine, ends, to))
+        return out
+
+    def unfiltered(self, to: int) -> FloatArray | None:
+        """The samples to filter up to ``to``: from the first not filtered (None: none)."""
+        if self._y_end >= to:
+            return None
+        return self._s.values[self._y_end : to]
+
+    def filtered(self, y: FloatArray) -> None:
+        """The filter's outputs for :meth:`unfiltered`'s samples."""
+        self._y = y if not self._y.shape[0] else np.concatenate([self._y, y])
+        self._y_end = self._y_start + self._y.shape[0]
+
+    def outputs_at(self, samples: IntArray) -> FloatArray:
+        """The filter's outputs at these sample indexes."""
+        return self._y[samples - self._y_start]
+
+    def took(self, segment: Segment, y: FloatArray, flags: BoolArray) -> Taken:
+        """A segment's taking ticks with their outputs ``y`` and the transient test's flags
+        (ticks, roles): per tick whether every role in SETTLING_FLOORS has settled."""
+        settled: BoolArray = np.asarray(flags[:, self._settling_index].all(axis=1))
+        self._c = int(segment.ends[-1])
+        self._y = self._y[self._c - self._y_start :]  # outputs of samples not taken yet
+        self._y_start = self._c
+        return Taken(segment.ticks, y, settled)
+
+    def latest(self, ticks: InputTicks, restart: BoolArray) -> Taken:
+        """An input without a filter: each taking tick takes its latest sample."""
+        mine = np.flatnonzero(ticks.new & ~restart)
+        values = self._s.values[ticks.ends[mine] - 1]
+        return Taken(mine, values, np.ones(mine.size, np.bool_))
+
+    def sampled(self, ticks: InputTicks, taken: Taken, clear: BoolArray) -> InputValues:
+        """Each tick's value: the last one taken at or before it, none when a restart or
+        (``clear``) a timeout came at or after it; the value the run started with while
+        none was taken. Every received sample is taken; the last tick's value is kept."""
+        n = ticks.ends.size
+        index = np.arange(n)
+        cleared = np.maximum.accumulate(np.where(clear, index, -1))
+        if taken.ticks.size:
+            took = np.full(n, -1)
+            took[taken.ticks] = np.arange(taken.ticks.size)
+            last = np.maximum.accumulate(took)  # the take each tick has (its index), -1: none
+            rows = np.maximum(last, 0)
+            at = np.where(last >= 0, taken.ticks[rows], -1)  # the tick it was taken at
+            values = taken.values[rows]
+            settled = taken.settled[rows]
+            t_ns = self._s.t_ns[ticks.ends[taken.ticks[rows]] - 1]
+        else:
+            at = np.full(n, -1)
+            values = np.zeros((n, len(self.roles)))
+            settled = np.ones(n, np.bool_)
+            t_ns = np.zeros(n, np.int64)
+        has = np.where(at >= 0, at > cleared, (cleared < 0) & (self.value is not None))
+        carried = (at < 0) & has
+        if carried.any():
+            values = np.where(carried[:, None], np.array([self.value]), values)
+            settled = np.where(carried, self.has_settled(), settled)
+            t_ns = np.where(carried, self.value_t_ns, t_ns)
+        values = np.where(has[:, None], values, np.nan)
+        self._c = self._e
+        if has[-1]:
+            self.value = values[-1].tolist()
+            self.settled = bool(settled[-1]) if self.group is not None else None
+            self.value_t_ns = int(t_ns[-1])
+        else:
+            self.value = None
+            self.settled = None
+        return InputValues(has, values, settled, t_ns)
+
+    def drop_pending(self) -> None:
+        """Forget the pending samples (a failed tick)."""
+        self._c = self._e
+
+    def restart_deadline(self, t_ns: int) -> None:
+        """The bus was (re)created: the deadline counts from now (section 3)."""
+        self.deadline_ref_ns = t_ns
+
+    def has_settled(self) -> bool:
+        """Its filtered values of the roles in SETTLING_FLOORS are no mixture of two states."""
+        if self.group is None or not self._settling_index:
+            return True
+        return self.settled is True
+
+    def restart(self) -> None:
+        """Forget the value and the filter state: a stale input is never held (a failed
+        tick; in a run, :meth:`sampled` drops the value at a restart)."""
+        self.value = None
+        self.settled = None
+        self.restart_filter(self._c)
+
+    def restart_filter(self, first: int) -> None:
+        """The filter and the transient test start again from sample ``first`` (the first
+        not taken): the outputs filtered ahead are dropped."""
+        self._c = first
+        self._y = self._y[:0]
+        self._y_start = self._y_end = first
+        if self.group is not None:
+            self.group.restart(self._member)
