@@ -252,15 +252,13 @@ class InputState:
         from the last *valid* sample, or the bus's (re)creation: an input that sends only
         reserved codes times out, so its last value is never held; section 3). The
         input is then received to the run's end and its invalid flag consumed."""
-        ends = np.maximum(np.searchsorted(self._ok, rows), self._e)
-        bads = np.maximum(np.searchsorted(self._bad_rows, rows), self._bad)
-        before = np.concatenate([[self._c], ends[:-1]])
-        new = ends > before
-        invalid = bads > np.concatenate([[self._bad], bads[:-1]])
+        ends = np.searchsorted(self._ok, rows)  # rows are at least those received
+        bads = np.searchsorted(self._bad_rows, rows)
+        new = ends > np.concatenate(([self._c], ends[:-1]))
+        invalid = bads > np.concatenate(([self._bad], bads[:-1]))
         invalid[0] |= self.invalid_since_tick
         last = self.last_ok_ns if self.last_ok_ns is not None else NEVER
-        latest = self._t_last[ends]
-        base = np.maximum(np.maximum(latest, last), self.deadline_ref_ns)
+        base = np.maximum(self._t_last[ends], max(last, self.deadline_ref_ns))
         timed_out = times - base > self.timeout_ns
         self._received(int(ends[-1]), int(bads[-1]))
         self.invalid_since_tick = False
@@ -270,12 +268,16 @@ class InputState:
         """The run's segments (:meth:`RateGroup.advance`): before the first restart, then
         after the last of each row of restarts; the last filters to the batch's end."""
         n = ticks.ends.size
+        if not restart.any():  # one segment, the whole run
+            mine = np.flatnonzero(ticks.new)
+            return [Segment(False, self._c, mine, ticks.ends[mine], len(self._s.ok_rows))]
         at = np.flatnonzero(restart)
-        starts = at[~np.isin(at + 1, at)]  # the last restart of each row
-        bounds = [(-1, int(at[0]) if at.size else n)]
-        for s in starts.tolist():
-            later = at[at > s]
-            bounds.append((s, int(later[0]) if later.size else n))
+        bounds = [(-1, int(at[0]))]
+        if at.size:
+            rows = np.flatnonzero(np.diff(at) > 1)  # the last restart of each row of them
+            for s, later in zip(at[rows].tolist(), at[rows + 1].tolist(), strict=True):
+                bounds.append((s, later))
+            bounds.append((int(at[-1]), n))
         takes = ticks.new & ~restart
         out = []
         for j, (after, before) in enumerate(bounds):
@@ -323,28 +325,33 @@ class InputState:
         none was taken. Every received sample is taken; the last tick's value is kept."""
         n = ticks.ends.size
         index = np.arange(n)
-        cleared = np.maximum.accumulate(np.where(clear, index, -1))
-        if taken.ticks.size:
+        dropped = clear.any()
+        cleared = np.maximum.accumulate(np.where(clear, index, -1)) if dropped else index - n
+        width = len(self.roles)
+        if taken.ticks.size == n:  # every tick takes one: its own
+            has = index > cleared if dropped else np.ones(n, np.bool_)
+            values, settled = taken.values, taken.settled
+            t_ns = self._s.t_ns[ticks.ends - 1]
+        else:
             took = np.full(n, -1)
             took[taken.ticks] = np.arange(taken.ticks.size)
             last = np.maximum.accumulate(took)  # the take each tick has (its index), -1: none
-            rows = np.maximum(last, 0)
-            at = np.where(last >= 0, taken.ticks[rows], -1)  # the tick it was taken at
-            values = taken.values[rows]
-            settled = taken.settled[rows]
-            t_ns = self._s.t_ns[ticks.ends[taken.ticks[rows]] - 1]
-        else:
-            at = np.full(n, -1)
-            values = np.zeros((n, len(self.roles)))
-            settled = np.ones(n, np.bool_)
-            t_ns = np.zeros(n, np.int64)
-        has = np.where(at >= 0, at > cleared, (cleared < 0) & (self.value is not None))
-        carried = (at < 0) & has
-        if carried.any():
-            values = np.where(carried[:, None], np.array([self.value]), values)
-            settled = np.where(carried, self.has_settled(), settled)
-            t_ns = np.where(carried, self.value_t_ns, t_ns)
-        values = np.where(has[:, None], values, np.nan)
+            carried = last < 0  # none taken yet in the run: the value it started with
+            has = np.where(carried, (cleared < 0) & (self.value is not None), last > -1)
+            if taken.ticks.size:
+                rows = np.maximum(last, 0)
+                has &= carried | (taken.ticks[rows] > cleared)
+                values, settled = taken.values[rows], taken.settled[rows]
+                t_ns = self._s.t_ns[ticks.ends[taken.ticks[rows]] - 1]
+            else:
+                values, settled = np.zeros((n, width)), np.ones(n, np.bool_)
+                t_ns = np.zeros(n, np.int64)
+            if (carried & has).any():
+                values = np.where(carried[:, None], np.array([self.value]), values)
+                settled = np.where(carried, self.has_settled(), settled)
+                t_ns = np.where(carried, self.value_t_ns, t_ns)
+        if not has.all():
+            values = np.where(has[:, None], values, np.nan)
         self._c = self._e
         if has[-1]:
             self.value = values[-1].tolist()

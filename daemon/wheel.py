@@ -37,6 +37,8 @@ _ESTIMATOR_ROLES = (*_CHAIN_ROLES, "speed", "alpha")  # RawInputs' values, in it
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 _SLIP_CODES = {1: Code.NOT_AVAILABLE, 2: Code.ERROR}  # the slip-angle field without a value
+# per role, its first input and column, and (role, input, column) of its other inputs
+_RolePlan = tuple[list[int], list[int], list[tuple[int, int, int]]]
 
 
 def _bools(a: object) -> list[bool]:
@@ -206,6 +208,7 @@ class WheelProcessor:
         for k, i in enumerate(inputs):
             for column, role in enumerate(i.roles):
                 self._sources.setdefault(role, []).append((k, column))
+        self._plans: dict[tuple[str, ...], _RolePlan] = {}
 
     def _role_values(
         self, roles: tuple[str, ...], values: list[InputValues], healthy: BoolArray | None
@@ -213,16 +216,33 @@ class WheelProcessor:
         """Per role and tick (roles, ticks): the value of the first input in config order
         that has one, and whether there is one; ``healthy`` (inputs, ticks): none either
         where that input was not healthy at the tick."""
-        n = values[0].has.size if values else 0
-        found = np.zeros((len(roles), n), np.bool_)
-        out = np.full((len(roles), n), np.nan)
-        for r, role in enumerate(roles):
-            for k, column in reversed(self._sources.get(role, [])):
-                has = values[k].has
-                ok = has if healthy is None else has & healthy[k]
-                found[r] = np.where(has, ok, found[r])
-                out[r] = np.where(has, values[k].values[:, column], out[r])
+        n = values[0].has.size
+        width = max(v.values.shape[1] for v in values)
+        stacked = np.full((len(values) + 1, n, width), np.nan)  # the last: no input
+        for k, v in enumerate(values):
+            stacked[k, :, : v.values.shape[1]] = v.values
+        has = np.zeros((len(values) + 1, n), np.bool_)
+        has[:-1] = [v.has for v in values]
+        ok = has if healthy is None else has & np.vstack([healthy, has[-1:]])
+        first, column, more = self._plan(roles)
+        found, out, chosen = ok[first], stacked[first, :, column], has[first]
+        for r, k, c in more:  # a role's later inputs, where the earlier have none
+            take = has[k] & ~chosen[r]
+            found[r] = np.where(take, ok[k], found[r])
+            out[r] = np.where(take, stacked[k, :, c], out[r])
+            chosen[r] |= has[k]
         return found, np.where(found, out, np.nan)
+
+    @functools.cache  # noqa: B019 (a wheel lives as long as the service)
+    def _plan(
+        self, roles: tuple[str, ...]
+    ) -> tuple[list[int], list[int], list[tuple[int, int, int]]]:
+        """For :meth:`_role_values`: each role's first input and column (none: the row
+        after the inputs), and (role, input, column) of the others, in config order."""
+        none = (len(self.inputs), 0)
+        first = [self._sources.get(r, [none])[0] for r in roles]
+        more = [(j, k, c) for j, r in enumerate(roles) for k, c in self._sources.get(r, [])[1:]]
+        return [k for k, _ in first], [c for _, c in first], more
 
     def used(self, roles: tuple[str, ...]) -> list[list[float | None]]:
         """Per tick of the last run, each role's filtered value, None when its input has
