@@ -40,7 +40,15 @@ from tiremu.common.units import NS
 from tiremu.common.version import __version__
 from tiremu.daemon.config import ANALYSED_ROLES, ServiceConfig
 from tiremu.daemon.frames import EstimateFields, StatusFields, encode_estimate, encode_status
-from tiremu.daemon.input_state import InputState, InputTicks, InputValues, RateGroup
+from tiremu.daemon.input_state import (
+    InputState,
+    InputTicks,
+    RateGroup,
+    RunValues,
+    Taken,
+    run_deadlines,
+    run_values,
+)
 from tiremu.daemon.inputs import (
     REJECTS,
     Frame,
@@ -57,6 +65,7 @@ from tiremu.daemon.wheel import (
     WheelProcessor,
     estimate_wheels,
 )
+from tiremu.daemon.wheel_table import WheelTable
 from tiremu.dbc import WHEELS
 from tiremu.dbc.e2e import COUNTER_MAX
 from tiremu.dbc.quality import BusState, Gate, Quality, RecordingState, ServiceState
@@ -149,6 +158,8 @@ class Core:
         }
         self._bus_names = list(config.buses)
         self._bus_index = {b: k for k, b in enumerate(self._bus_names)}
+        self._inputs = [i for w in self.wheels for i in w.inputs]  # the wheels' order
+        self._table = WheelTable(self.wheels)
         self._screens = [self.screens[b] for b in self._bus_names]
         self._states = [[self._by_bus[b][k] for k in self.screens[b].keys] for b in self._bus_names]
         self._decoders = [[s.decoder for s in states] for states in self._states]
@@ -400,15 +411,17 @@ class Core:
     def _begin(
         self, times: list[int], rows: list[int], bus_faults: list[list[bool]]
     ) -> list[list[TickState | None]]:
-        """A run's first stage, per tick and wheel (None: the wheel failed): the inputs'
-        deadlines and values (daemon.input_state), then each wheel's rule up to the
-        estimator."""
+        """A run's first stage, per tick and wheel (None: the wheel failed): every input's
+        deadlines and values (daemon.input_state), every wheel's restarts, validity and
+        role values (daemon.wheel_table), then each wheel's start-up and tick states."""
         n = len(times)
         try:
             at, upto = np.asarray(times, dtype=np.int64), np.asarray(rows, dtype=np.int64)
-            ticks = [[i.deadlines(upto, at) for i in w.inputs] for w in self.wheels]
-            restarts = [w.restarts(t) for w, t in zip(self.wheels, ticks, strict=True)]
-            values = self._values(ticks, restarts)
+            ticks = run_deadlines(self._inputs, upto, at)
+            timed_out = np.array([t.timed_out for t in ticks]).reshape(len(ticks), n)
+            restart = self._table.restarts(timed_out)
+            values = self._values(ticks, restart, self._table.dropped(timed_out, restart))
+            runs = self._table.runs(ticks, values)
         except Exception:
             if self._strict:
                 raise
@@ -419,36 +432,28 @@ class Core:
         per_wheel: list[list[TickState | None]] = []
         for w, wheel in enumerate(self.wheels):
             faults = [per_tick[w] for per_tick in bus_faults]
-            got = self._guarded(wheel, times[0], wheel.begin, times, faults, ticks[w], values[w])
+            got = self._guarded(wheel, times[0], wheel.begun, times, faults, runs[w])
             per_wheel.append(list(got) if got is not None else [None] * n)
         return [list(tick) for tick in zip(*per_wheel, strict=True)]
 
     def _values(
-        self, ticks: list[list[InputTicks]], restarts: list[NDArray[np.bool_]]
-    ) -> list[list[InputValues]]:
-        """Per wheel and input, its value at each tick: every rate group's filters and
-        transient tests in one call, restarted where the wheel says."""
-        run = {
-            id(state): (t, restart)
-            for wheel, wheel_ticks, restart in zip(self.wheels, ticks, restarts, strict=True)
-            for state, t in zip(wheel.inputs, wheel_ticks, strict=True)
-        }
-        taken = {}
+        self, ticks: list[InputTicks], restart: NDArray[np.bool_], dropped: NDArray[np.bool_]
+    ) -> RunValues:
+        """Every input's value at each tick: each rate group's filters and transient tests
+        in one call, restarted where its wheel says (``restart``, (inputs, T))."""
+        at = {id(state): k for k, state in enumerate(self._inputs)}
+        taken: list[Taken | None] = [None] * len(self._inputs)
         for group in self._groups.values():
-            members = {m: run[id(state)] for m, state in enumerate(group.members)}
-            for m, got in group.advance(members).items():
-                taken[id(group.members[m])] = got
+            runs = {}
+            for m, state in enumerate(group.members):
+                k = at[id(state)]
+                runs[m] = (ticks[k], restart[k])
+            for m, got in group.advance(runs).items():
+                taken[at[id(group.members[m])]] = got
         for state in self._unfiltered:
-            taken[id(state)] = state.latest(*run[id(state)])
-        return [
-            [
-                state.sampled(t, taken[id(state)], drop)
-                for state, t, drop in zip(
-                    wheel.inputs, wheel_ticks, wheel.dropped(wheel_ticks, restart), strict=True
-                )
-            ]
-            for wheel, wheel_ticks, restart in zip(self.wheels, ticks, restarts, strict=True)
-        ]
+            k = at[id(state)]
+            taken[k] = state.latest(ticks[k], restart[k])
+        return run_values(self._inputs, ticks, [t for t in taken if t is not None], dropped)
 
     def _bus_faults(self, t_ns: int) -> list[bool]:
         """Per wheel, BUS_FAULT at ``t_ns``: a bus it needs is closed, bus-off or error

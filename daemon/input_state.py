@@ -58,13 +58,14 @@ class Taken(NamedTuple):
     settled: BoolArray
 
 
-class InputValues(NamedTuple):
-    """One input's value at each tick of a run (T ticks)."""
+class RunValues(NamedTuple):
+    """Every input's value at each tick of a run (rows: the inputs in the core's order,
+    then one of no input, which never has a value; T ticks)."""
 
-    has: BoolArray  # (T,) it has one
-    values: FloatArray  # (T, roles), NaN where it has none
-    settled: BoolArray  # (T,) the value's filtered roles in SETTLING_FLOORS have settled
-    t_ns: IntArray  # (T,) receive time of the sample the value is from
+    has: BoolArray  # (inputs + 1, T) it has one
+    values: FloatArray  # (inputs + 1, T, columns): its roles' values, NaN where none
+    settled: BoolArray  # (inputs + 1, T) its filtered roles in SETTLING_FLOORS have settled
+    t_ns: IntArray  # (inputs + 1, T) receive time of the sample of its value
 
 
 class RateGroup:
@@ -246,24 +247,6 @@ class InputState:
     def has_pending(self) -> bool:
         return self._e > self._c
 
-    def deadlines(self, rows: IntArray, times: IntArray) -> InputTicks:
-        """At each tick of a run at ``times``, the batch's frames before ``rows`` received:
-        the received samples, what arrived since the tick before, the deadline (counted
-        from the last *valid* sample, or the bus's (re)creation: an input that sends only
-        reserved codes times out, so its last value is never held; section 3). The
-        input is then received to the run's end and its invalid flag consumed."""
-        ends = np.searchsorted(self._ok, rows)  # rows are at least those received
-        bads = np.searchsorted(self._bad_rows, rows)
-        new = ends > np.concatenate(([self._c], ends[:-1]))
-        invalid = bads > np.concatenate(([self._bad], bads[:-1]))
-        invalid[0] |= self.invalid_since_tick
-        last = self.last_ok_ns if self.last_ok_ns is not None else NEVER
-        base = np.maximum(self._t_last[ends], max(last, self.deadline_ref_ns))
-        timed_out = times - base > self.timeout_ns
-        self._received(int(ends[-1]), int(bads[-1]))
-        self.invalid_since_tick = False
-        return InputTicks(ends, new, invalid, timed_out)
-
     def segments(self, ticks: InputTicks, restart: BoolArray) -> list[Segment]:
         """The run's segments (:meth:`RateGroup.advance`): before the first restart, then
         after the last of each row of restarts; the last filters to the batch's end."""
@@ -319,48 +302,16 @@ class InputState:
         values = self._s.values[ticks.ends[mine] - 1]
         return Taken(mine, values, np.ones(mine.size, np.bool_))
 
-    def sampled(self, ticks: InputTicks, taken: Taken, clear: BoolArray) -> InputValues:
-        """Each tick's value: the last one taken at or before it, none when a restart or
-        (``clear``) a timeout came at or after it; the value the run started with while
-        none was taken. Every received sample is taken; the last tick's value is kept."""
-        n = ticks.ends.size
-        index = np.arange(n)
-        dropped = clear.any()
-        cleared = np.maximum.accumulate(np.where(clear, index, -1)) if dropped else index - n
-        width = len(self.roles)
-        if taken.ticks.size == n:  # every tick takes one: its own
-            has = index > cleared if dropped else np.ones(n, np.bool_)
-            values, settled = taken.values, taken.settled
-            t_ns = self._s.t_ns[ticks.ends - 1]
-        else:
-            took = np.full(n, -1)
-            took[taken.ticks] = np.arange(taken.ticks.size)
-            last = np.maximum.accumulate(took)  # the take each tick has (its index), -1: none
-            carried = last < 0  # none taken yet in the run: the value it started with
-            has = np.where(carried, (cleared < 0) & (self.value is not None), last > -1)
-            if taken.ticks.size:
-                rows = np.maximum(last, 0)
-                has &= carried | (taken.ticks[rows] > cleared)
-                values, settled = taken.values[rows], taken.settled[rows]
-                t_ns = self._s.t_ns[ticks.ends[taken.ticks[rows]] - 1]
-            else:
-                values, settled = np.zeros((n, width)), np.ones(n, np.bool_)
-                t_ns = np.zeros(n, np.int64)
-            if (carried & has).any():
-                values = np.where(carried[:, None], np.array([self.value]), values)
-                settled = np.where(carried, self.has_settled(), settled)
-                t_ns = np.where(carried, self.value_t_ns, t_ns)
-        if not has.all():
-            values = np.where(has[:, None], values, np.nan)
+    def kept(self, value: FloatArray | None, settled: bool, t_ns: int) -> None:
+        """The run's last tick's value (None: none), as :func:`run_values` found it: every
+        received sample is taken."""
         self._c = self._e
-        if has[-1]:
-            self.value = values[-1].tolist()
-            self.settled = bool(settled[-1]) if self.group is not None else None
-            self.value_t_ns = int(t_ns[-1])
-        else:
-            self.value = None
-            self.settled = None
-        return InputValues(has, values, settled, t_ns)
+        if value is None:
+            self.value, self.settled = None, None
+            return
+        self.value = value.tolist()
+        self.settled = settled if self.group is not None else None
+        self.value_t_ns = t_ns
 
     def drop_pending(self) -> None:
         """Forget the pending samples (a failed tick)."""
@@ -391,3 +342,72 @@ class InputState:
         self._y_start = self._y_end = first
         if self.group is not None:
             self.group.restart(self._member)
+
+
+def run_deadlines(states: list[InputState], rows: IntArray, times: IntArray) -> list[InputTicks]:
+    """Per input, at each tick of a run at ``times``, the batch's frames before ``rows``
+    received: the received samples, what arrived since the tick before, the deadline
+    (counted from the last *valid* sample, or the bus's (re)creation: an input that sends
+    only reserved codes times out, so its last value is never held; section 3). Every
+    input is computed at once; each is then received to the run's end and its invalid
+    flag consumed."""
+    ends = np.array([np.searchsorted(s._ok, rows) for s in states])  # rows already received
+    bads = np.array([np.searchsorted(s._bad_rows, rows) for s in states])
+    first = np.array([[s._c, s._bad] for s in states]).reshape(-1, 2)
+    new = ends > np.concatenate([first[:, :1], ends[:, :-1]], axis=1)
+    invalid = bads > np.concatenate([first[:, 1:], bads[:, :-1]], axis=1)
+    invalid[:, 0] |= [s.invalid_since_tick for s in states]
+    since = [
+        max(NEVER if s.last_ok_ns is None else s.last_ok_ns, s.deadline_ref_ns) for s in states
+    ]
+    latest = np.array([s._t_last[e] for s, e in zip(states, ends, strict=True)])
+    base = np.maximum(latest, np.array(since)[:, None])
+    timeout = np.array([s.timeout_ns for s in states])
+    timed_out = times[None, :] - base > timeout[:, None]
+    for s, e, bad in zip(states, ends[:, -1].tolist(), bads[:, -1].tolist(), strict=True):
+        s._received(e, bad)
+        s.invalid_since_tick = False
+    return [InputTicks(*rows) for rows in zip(ends, new, invalid, timed_out, strict=True)]
+
+
+def run_values(
+    states: list[InputState], ticks: list[InputTicks], taken: list[Taken], clear: BoolArray
+) -> RunValues:
+    """Each input's value at each tick of a run, every input at once: the last one taken
+    at or before the tick, none when a restart or (``clear``, (inputs, T)) a timeout came
+    at or after it; the value the run started with while none was taken. Each input keeps
+    its last tick's value (:meth:`InputState.kept`)."""
+    count, n = clear.shape
+    width = max([len(s.roles) for s in states], default=1)
+    index = np.arange(n)
+    at = np.full((count + 1, n), -1)  # the tick of the take each tick has, -1: none
+    got = np.full((count + 1, n + 1, width), np.nan)  # per take tick its value; n: carried
+    settled = np.ones((count + 1, n + 1), np.bool_)
+    t_ns = np.zeros((count + 1, n + 1), np.int64)
+    carried = np.zeros(count + 1, np.bool_)
+    for k, (s, t, took) in enumerate(zip(states, ticks, taken, strict=True)):
+        columns = len(s.roles)
+        if took.ticks.size:
+            at[k, took.ticks] = took.ticks
+            got[k, took.ticks, :columns] = took.values
+            settled[k, took.ticks] = took.settled
+            t_ns[k, took.ticks] = s.samples.t_ns[t.ends[took.ticks] - 1]
+        if s.value is not None:
+            carried[k] = True
+            got[k, n, :columns] = s.value
+            settled[k, n] = s.has_settled()
+            t_ns[k, n] = s.value_t_ns
+    at = np.maximum.accumulate(at, axis=1)
+    cleared = np.maximum.accumulate(np.where(clear, index, -1), axis=1)
+    cleared = np.concatenate([cleared, np.full((1, n), -1)])
+    has = np.where(at >= 0, at > cleared, (cleared < 0) & carried[:, None])
+    rows = np.arange(count + 1)[:, None]
+    pick = np.where(at >= 0, at, n)  # the take, else the carried value
+    values = np.where(has[:, :, None], got[rows, pick], np.nan)
+    out = RunValues(has, values, settled[rows, pick], t_ns[rows, pick])
+    last_has, last_settled = has[:, -1].tolist(), out.settled[:, -1].tolist()
+    last_t = out.t_ns[:, -1].tolist()
+    for k, s in enumerate(states):
+        value = values[k, -1, : len(s.roles)] if last_has[k] else None
+        s.kept(value, last_settled[k], last_t[k])
+    return out

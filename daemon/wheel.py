@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from tiremu.common.units import NS
 from tiremu.daemon.config import NOISE_PRIOR, GateConfig, ServiceConfig, WheelConfig
 from tiremu.daemon.frames import Code, EstimateFields
-from tiremu.daemon.input_state import InputState, InputTicks, InputValues
+from tiremu.daemon.input_state import InputState
 from tiremu.dbc.quality import Gate, Quality
 from tiremu.estimator import EstimatorConfig, SensorNoise, Status, estimate
 from tiremu.estimator.chain import InputChain
@@ -34,8 +34,10 @@ from tiremu.estimator.plausibility import Finding, Plausibility, State, TickInpu
 log = logging.getLogger("tiremu.core")
 _CHAIN_ROLES = ("fx", "fy", "fz", "mx", "my", "mz")
 _ESTIMATOR_ROLES = (*_CHAIN_ROLES, "speed", "alpha")  # RawInputs' values, in its order
+BEGIN_ROLES = (*_ESTIMATOR_ROLES, "pressure", "camber")  # the roles a tick begins with
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
+IntArray = NDArray[np.int64]
 _SLIP_CODES = {1: Code.NOT_AVAILABLE, 2: Code.ERROR}  # the slip-angle field without a value
 # per role, its first input and column, and (role, input, column) of its other inputs
 _RolePlan = tuple[list[int], list[int], list[tuple[int, int, int]]]
@@ -89,6 +91,24 @@ class RawInputs(NamedTuple):
     alpha: float
     pressure: float | None
     camber: float | None
+
+
+class WheelRun(NamedTuple):
+    """One wheel's part of a run's first stage (daemon.wheel_table), per tick (T ticks)."""
+
+    inputs: tuple[BoolArray, BoolArray, FloatArray]  # healthy, has, values: its inputs' rows
+    all_healthy: BoolArray  # every required input healthy
+    found: BoolArray  # (roles, T): the role has a value (RawInputs' roles, pressure, camber)
+    roles: FloatArray  # (roles, T): its value, NaN where none
+    has_raw: BoolArray  # every required input healthy and every estimator role found
+    settled: BoolArray  # has_raw and every required input settled (the transient gate)
+    req_timeout: BoolArray
+    req_invalid: BoolArray
+    healthy_wft: BoolArray
+    healthy_slip: BoolArray
+    t_info: IntArray  # the oldest required sample time minus the filter's group delay
+    slip_angle: FloatArray  # the slip-angle field's value where slip_code is 0
+    slip_code: IntArray  # 0: a value, 1: NOT_AVAILABLE, 2: ERROR (an invalid sample)
 
 
 class TickState(NamedTuple):
@@ -184,8 +204,9 @@ class WheelProcessor:
         self.group_delay_ns = max(i.group_delay_ns for i in self.required)
         self.initialised = False
         self.healthy_since_ns: int | None = None
-        # the last run's inputs: healthy (inputs, ticks) and values, for used() (None: failed)
-        self._last_run: tuple[BoolArray, list[InputValues]] | None = None
+        # the last run's inputs: healthy, has, values (rows: its inputs, then no input; for
+        # used(); None: failed)
+        self._last_run: tuple[BoolArray, BoolArray, FloatArray] | None = None
         self.alpha_passed = False
         self.held: Held | None = None
         # gate 9 (docs/plausibility.md): this tick's finding, set by _estimate, and the state
@@ -195,14 +216,12 @@ class WheelProcessor:
         self.finding = Finding.NOT_EVALUABLE
         self.report = WheelReport(Quality.INITIALISING, Gate.NONE, False, False, True, True)
         # the inputs by their index in ``inputs``, for the rule's per-tick flags (begin)
-        self._required_at = [k for k, i in enumerate(inputs) if i.config.required]
-        self._optional_at = [k for k, i in enumerate(inputs) if not i.config.required]
-        self._wft_at = [k for k, i in enumerate(inputs) if set(i.roles) & set(_CHAIN_ROLES)]
-        self._slip_at = [k for k, i in enumerate(inputs) if set(i.roles) & {"alpha", "speed"}]
+        self.wft_at = [k for k, i in enumerate(inputs) if set(i.roles) & set(_CHAIN_ROLES)]
+        self.slip_at = [k for k, i in enumerate(inputs) if set(i.roles) & {"alpha", "speed"}]
         alpha = [
-            (k, inputs[k].roles.index("alpha")) for k in self._slip_at if "alpha" in inputs[k].roles
+            (k, inputs[k].roles.index("alpha")) for k in self.slip_at if "alpha" in inputs[k].roles
         ]
-        self._slip_angle_at = alpha[0] if alpha else None  # (input, column) of the slip angle
+        self.slip_angle_at = alpha[0] if alpha else None  # (input, column) of the slip angle
         # role -> the inputs that carry it (their index), in config order, with its column
         self._sources: dict[str, list[tuple[int, int]]] = {}
         for k, i in enumerate(inputs):
@@ -211,38 +230,30 @@ class WheelProcessor:
         self._plans: dict[tuple[str, ...], _RolePlan] = {}
 
     def _role_values(
-        self, roles: tuple[str, ...], values: list[InputValues], healthy: BoolArray | None
+        self, roles: tuple[str, ...], has: BoolArray, values: FloatArray, ok: BoolArray
     ) -> tuple[BoolArray, FloatArray]:
-        """Per role and tick (roles, ticks): the value of the first input in config order
-        that has one, and whether there is one; ``healthy`` (inputs, ticks): none either
-        where that input was not healthy at the tick."""
-        n = values[0].has.size
-        width = max(v.values.shape[1] for v in values)
-        stacked = np.full((len(values) + 1, n, width), np.nan)  # the last: no input
-        for k, v in enumerate(values):
-            stacked[k, :, : v.values.shape[1]] = v.values
-        has = np.zeros((len(values) + 1, n), np.bool_)
-        has[:-1] = [v.has for v in values]
-        ok = has if healthy is None else has & np.vstack([healthy, has[-1:]])
-        first, column, more = self._plan(roles)
-        found, out, chosen = ok[first], stacked[first, :, column], has[first]
+        """Per role and tick (roles, ticks): the value of the first of this wheel's inputs
+        in config order that has one (``has``, ``values``: its inputs' rows, then one of no
+        input), and whether that one is ``ok``; NaN where not."""
+        first, column, more = self.plan(roles)
+        found, out, chosen = ok[first], values[first, :, column], has[first]
         for r, k, c in more:  # a role's later inputs, where the earlier have none
             take = has[k] & ~chosen[r]
             found[r] = np.where(take, ok[k], found[r])
-            out[r] = np.where(take, stacked[k, :, c], out[r])
+            out[r] = np.where(take, values[k, :, c], out[r])
             chosen[r] |= has[k]
         return found, np.where(found, out, np.nan)
 
-    @functools.cache  # noqa: B019 (a wheel lives as long as the service)
-    def _plan(
-        self, roles: tuple[str, ...]
-    ) -> tuple[list[int], list[int], list[tuple[int, int, int]]]:
+    def plan(self, roles: tuple[str, ...]) -> _RolePlan:
         """For :meth:`_role_values`: each role's first input and column (none: the row
         after the inputs), and (role, input, column) of the others, in config order."""
-        none = (len(self.inputs), 0)
-        first = [self._sources.get(r, [none])[0] for r in roles]
-        more = [(j, k, c) for j, r in enumerate(roles) for k, c in self._sources.get(r, [])[1:]]
-        return [k for k, _ in first], [c for _, c in first], more
+        plan = self._plans.get(roles)
+        if plan is None:
+            none = (len(self.inputs), 0)
+            first = [self._sources.get(r, [none])[0] for r in roles]
+            more = [(j, k, c) for j, r in enumerate(roles) for k, c in self._sources.get(r, [])[1:]]
+            plan = self._plans[roles] = ([k for k, _ in first], [c for _, c in first], more)
+        return plan
 
     def used(self, roles: tuple[str, ...]) -> list[list[float | None]]:
         """Per tick of the last run, each role's filtered value, None when its input has
@@ -250,26 +261,12 @@ class WheelProcessor:
         tick before): what the tick could use, for offline analysis."""
         if self._last_run is None:
             return [[None] * len(roles)]
-        healthy, values = self._last_run
-        found, got = self._role_values(roles, values, healthy)
+        healthy, has, values = self._last_run
+        found, got = self._role_values(roles, has, values, has & healthy)
         return [
             [v if ok else None for v, ok in zip(row, oks, strict=True)]
             for row, oks in zip(got.T.tolist(), found.T.tolist(), strict=True)
         ]
-
-    def restarts(self, ticks: list[InputTicks]) -> BoolArray:
-        """The ticks at which a required input timed out: the wheel's filters restart and
-        its values are dropped (section 3)."""
-        out = np.zeros(ticks[0].timed_out.size, np.bool_)
-        for k in self._required_at:
-            out |= ticks[k].timed_out
-        return out
-
-    def dropped(self, ticks: list[InputTicks], restart: BoolArray) -> list[BoolArray]:
-        """Per input, the ticks at which its value is dropped: a restart, and an optional
-        input's timeout (it falls back to its nominal value)."""
-        optional = set(self._optional_at)
-        return [restart | t.timed_out if k in optional else restart for k, t in enumerate(ticks)]
 
     def fail(self) -> None:
         """This tick's processing failed (section 3): ERROR, the held value dropped and the
@@ -286,50 +283,31 @@ class WheelProcessor:
     def error_fields(self) -> EstimateFields:
         return EstimateFields(Code.ERROR, Quality.ERROR, Code.ERROR, Code.ERROR, Code.ERROR, False)
 
-    def begin(
-        self,
-        times: list[int],
-        bus_fault: list[bool],
-        ticks: list[InputTicks],
-        values: list[InputValues],
-    ) -> list[TickState]:
-        """The state rule up to the estimator at each tick of a run: validity, start-up,
-        the filtered role values (the inputs' deadlines and values of the run: ``ticks``,
-        ``values``, in input order)."""
-        timed_out = np.array([t.timed_out for t in ticks])  # (inputs, ticks)
-        invalid = np.array([t.invalid for t in ticks])
-        required = self._required_at
-        req_timeout = _bools(timed_out[required].any(axis=0))
-        req_invalid = _bools(invalid[required].any(axis=0))
-        healthy = ~(timed_out | invalid)
-        all_healthy = healthy[required].all(axis=0)
-        self._last_run = (healthy, values)
-        initialised = self._initialised(times, all_healthy.tolist())
-        # the filtered role values (RawInputs' order), pressure and camber None when missing
-        found, got = self._role_values((*_ESTIMATOR_ROLES, "pressure", "camber"), values, None)
-        has_raw: BoolArray = all_healthy & found[: len(_ESTIMATOR_ROLES)].all(axis=0)
-        settled: BoolArray = has_raw & np.array([values[k].settled for k in required]).all(axis=0)
-        t_info = np.min([values[k].t_ns for k in required], axis=0) - self.group_delay_ns
-        slip: list[float | Code] = [Code.NOT_AVAILABLE] * len(times)
-        if self._slip_angle_at is not None:
-            k, column = self._slip_angle_at
-            ok = healthy[k] & values[k].has
-            angle = values[k].values[:, column].tolist()
-            codes = np.where(invalid[k], 2, np.where(ok, 0, 1)).tolist()
-            slip = [a if c == 0 else _SLIP_CODES[c] for a, c in zip(angle, codes, strict=True)]
-        wft = _bools(healthy[self._wft_at].all(axis=0))
-        slip_ok = _bools(healthy[self._slip_at].all(axis=0))
-        rows = got.T.tolist()
-        pressure_found, camber_found = found[-2].tolist(), found[-1].tolist()
+    def begun(self, times: list[int], bus_fault: list[bool], run: WheelRun) -> list[TickState]:
+        """The state rule up to the estimator at each tick of a run (:func:`begin_wheels`
+        computed this wheel's part of it): start-up, then each tick's TickState."""
+        self._last_run = run.inputs
+        initialised = self._initialised(times, _bools(run.all_healthy))
+        rows = run.roles.T.tolist()
+        pressure_found, camber_found = _bools(run.found[-2]), _bools(run.found[-1])
+        has_raw, settled = _bools(run.has_raw), _bools(run.settled)
+        req_timeout, req_invalid = _bools(run.req_timeout), _bools(run.req_invalid)
+        wft, slip_ok, t_info = (
+            _bools(run.healthy_wft),
+            _bools(run.healthy_slip),
+            run.t_info.tolist(),
+        )
+        angle, codes = run.slip_angle.tolist(), run.slip_code.tolist()
         out = []
         for k, t_ns in enumerate(times):
             row = rows[k]
             pressure = row[-2] if pressure_found[k] else None
             camber = row[-1] if camber_found[k] else None
-            fx, fy, fz, mx, my, mz, speed, alpha = row[:-2]
             raw = None
             if has_raw[k]:
+                fx, fy, fz, mx, my, mz, speed, alpha = row[:-2]
                 raw = RawInputs(fx, fy, fz, mx, my, mz, speed, alpha, pressure, camber)
+            slip = angle[k] if codes[k] == 0 else _SLIP_CODES[codes[k]]
             out.append(
                 TickState(
                     t_ns,
@@ -340,9 +318,9 @@ class WheelProcessor:
                     pressure,
                     camber,
                     raw,
-                    int(t_info[k]),
-                    bool(settled[k]),
-                    slip[k],
+                    t_info[k],
+                    settled[k],
+                    slip,
                     wft[k],
                     slip_ok[k],
                 )

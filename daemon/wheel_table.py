@@ -1,0 +1,119 @@
+"""The wheels' part of a run's first stage for every wheel at once: which inputs each wheel
+requires, and from the inputs' deadlines and values (daemon.input_state) each wheel's
+restarts, validity, role values, slip angle and ``t_info`` at every tick, as a few numpy
+calls over (wheels, inputs, ticks) whatever the number of wheels and inputs
+(docs/can-interface.md section 3). WheelProcessor.begun takes a wheel's part on from there.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tiremu.daemon.input_state import InputTicks, RunValues
+from tiremu.daemon.wheel import BEGIN_ROLES, WheelProcessor, WheelRun
+
+BoolArray = NDArray[np.bool_]
+_NO_TIME = np.iinfo(np.int64).max
+
+
+class WheelTable:
+    """The wheels' inputs as matrices over the core's inputs (their order: the wheels',
+    each wheel's in config order; one more column: no input, which never has a value)."""
+
+    def __init__(self, wheels: list[WheelProcessor]) -> None:
+        count = sum(len(w.inputs) for w in wheels)
+        self.count = count
+        shape = (len(wheels), count)
+        self.required, self.wft, self.slip = (np.zeros(shape, np.bool_) for _ in range(3))
+        self.optional = np.zeros(count, np.bool_)
+        self.wheel_of = np.zeros(count, np.intp)
+        self.spans: list[tuple[int, int]] = []
+        self.delay = np.array([w.group_delay_ns for w in wheels], dtype=np.int64)
+        self.first = np.full((len(wheels), len(BEGIN_ROLES)), count)
+        self.column = np.zeros((len(wheels), len(BEGIN_ROLES)), np.intp)
+        self.more: list[tuple[int, int, int, int]] = []  # (wheel, role, input, column)
+        self.slip_input = np.full(len(wheels), count)
+        self.slip_column = np.zeros(len(wheels), np.intp)
+        start = 0
+        for w, wheel in enumerate(wheels):
+            stop = start + len(wheel.inputs)
+            self.spans.append((start, stop))
+            self.wheel_of[start:stop] = w
+            for k, i in enumerate(wheel.inputs):
+                self.required[w, start + k] = i.config.required
+                self.optional[start + k] = not i.config.required
+            self.wft[w, [start + k for k in wheel.wft_at]] = True
+            self.slip[w, [start + k for k in wheel.slip_at]] = True
+            first, column, more = wheel.plan(BEGIN_ROLES)
+            none = len(wheel.inputs)
+            self.first[w] = [count if k == none else start + k for k in first]
+            self.column[w] = column
+            self.more += [(w, r, start + k, c) for r, k, c in more]
+            if wheel.slip_angle_at is not None:
+                k, c = wheel.slip_angle_at
+                self.slip_input[w], self.slip_column[w] = start + k, c
+            start = stop
+
+    def restarts(self, timed_out: BoolArray) -> BoolArray:
+        """Per input (inputs, T): the ticks at which a required input of its wheel timed
+        out, where the wheel's filters restart and its values are dropped (section 3)."""
+        per_wheel: BoolArray = np.asarray((self.required[:, :, None] & timed_out[None]).any(axis=1))
+        return np.asarray(per_wheel[self.wheel_of])
+
+    def dropped(self, timed_out: BoolArray, restart: BoolArray) -> BoolArray:
+        """Per input, the ticks at which its value is dropped: a restart, and an optional
+        input's timeout (it falls back to its nominal value)."""
+        return restart | (self.optional[:, None] & timed_out)
+
+    def runs(self, ticks: list[InputTicks], values: RunValues) -> list[WheelRun]:
+        """Each wheel's part of the run's first stage (see the module docstring)."""
+        timed_out = np.array([t.timed_out for t in ticks]).reshape(self.count, -1)
+        invalid = np.array([t.invalid for t in ticks]).reshape(self.count, -1)
+        n = timed_out.shape[1]
+        healthy = ~(timed_out | invalid)
+        required = self.required[:, :, None]
+        req_timeout = (required & timed_out[None]).any(axis=1)
+        req_invalid = (required & invalid[None]).any(axis=1)
+        all_healthy = ~(required & ~healthy[None]).any(axis=1)
+        has = values.has
+        found = has[self.first]  # (wheels, roles, T): the first input of each role
+        got = values.values[self.first, :, self.column]
+        for w, r, k, c in self.more:  # a role's later inputs, where the earlier have none
+            take = has[k] & ~found[w, r]
+            got[w, r] = np.where(take, values.values[k, :, c], got[w, r])
+            found[w, r] |= take
+        roles = np.where(found, got, np.nan)
+        has_raw = all_healthy & found[:, : len(BEGIN_ROLES) - 2].all(axis=1)
+        settled = has_raw & ~(required & ~values.settled[:-1][None]).any(axis=1)
+        times = np.where(required, values.t_ns[:-1][None], _NO_TIME).min(axis=1)
+        t_info = times - self.delay[:, None]
+        none = np.zeros((1, n), np.bool_)
+        healthy_all, invalid_all = np.vstack([healthy, none]), np.vstack([invalid, none])
+        s = self.slip_input
+        code = np.where(invalid_all[s], 2, np.where(has[s] & healthy_all[s], 0, 1))
+        angle = values.values[s, :, self.slip_column]
+        wft = ~(self.wft[:, :, None] & ~healthy[None]).any(axis=1)
+        slip = ~(self.slip[:, :, None] & ~healthy[None]).any(axis=1)
+        out = []
+        for w, (a, b) in enumerate(self.spans):
+            rows = [*range(a, b), self.count]
+            mine = (healthy_all[rows], has[rows], values.values[rows])
+            out.append(
+                WheelRun(
+                    mine,
+                    all_healthy[w],
+                    found[w],
+                    roles[w],
+                    has_raw[w],
+                    settled[w],
+                    req_timeout[w],
+                    req_invalid[w],
+                    wft[w],
+                    slip[w],
+                    t_info[w],
+                    angle[w],
+                    code[w],
+                )
+            )
+        return out
