@@ -190,15 +190,9 @@ class Core:
 
     def receive(self, row: int) -> None:
         """The batch's frames before ``row`` have arrived (all, up to the next event, which
-        sees them as if they had come one by one: error frames in order, counts)."""
-        self._receive_buses(row)
-        for states in self._states:
-            for state in states:
-                state.receive(row)
-
-    def _receive_buses(self, row: int) -> None:
-        """:meth:`receive` for the buses: error frames in order, rejected frames counted
-        (a run's ticks receive the inputs' samples in their deadlines)."""
+        sees them as if they had come one by one: error frames in order, counts). The
+        inputs' samples are received by the ticks' deadlines (daemon.input_state.
+        run_deadlines: what a tick gets does not depend on when they were received)."""
         batch = self._batch
         if row == self._received:
             return
@@ -347,7 +341,7 @@ class Core:
         status_in: list[_StatusInputs] = []
         bus_faults: list[list[bool]] = []  # per tick, per wheel
         for k, t_ns in enumerate(times):
-            self._receive_buses(received[k])
+            self.receive(received[k])
             self.missed_ticks += 0 if missed is None else missed[k]
             bus_faults.append(self._bus_faults(t_ns))
             status_in.append(self._status_inputs())

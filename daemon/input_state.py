@@ -5,12 +5,12 @@ section 3).
 A run is the ticks between two events: the service's is one tick, ``tiremu estimate``'s
 thousands; the same functions serve both, and what a tick gets does not depend on how the
 ticks were cut into runs (tests/test_engine_equivalence.py). First
-:meth:`InputState.deadlines` finds, per tick, the samples received by it, whether a valid
+:func:`run_deadlines` finds, per tick, the samples received by it, whether a valid
 one arrived (the tick takes it), whether an invalid one did and whether the input timed
 out; the wheel (daemon.wheel) says at which ticks its filters restart (a required input
 timed out). Then :meth:`RateGroup.advance` filters every member's samples and runs the
 transient test at the ticks that take one, restarting where told, and
-:meth:`InputState.sampled` gives each tick's value: the last one taken, unless a restart
+:func:`run_values` gives each tick's value: the last one taken, unless a restart
 or (optional inputs) a timeout came after it. Filtered inputs belong to the
 :class:`RateGroup` of their rate; slow optional inputs (pressure, camber) have none and
 take their latest sample, unfiltered. No clock is read here: every time is an argument (ns).
@@ -18,6 +18,7 @@ take their latest sample, unfiltered. No clock is read here: every time is an ar
 
 from __future__ import annotations
 
+from bisect import bisect_left
 from typing import NamedTuple
 
 import numpy as np
@@ -38,6 +39,7 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
 NEVER = np.iinfo(np.int64).min // 2  # "no valid sample yet" as a receive time
+_SHORT_RUN = 8  # ticks: up to this many, a run's per-input counts are taken in Python
 
 
 class InputTicks(NamedTuple):
@@ -156,9 +158,9 @@ def _joined(parts: list[Taken], width: int) -> Taken:
 class InputState:
     """The samples, deadline, filter and value of one input message.
 
-    The samples come in batches (daemon.samples.InputSamples, :meth:`attach`), received up
-    to a batch row at a time (:meth:`receive`; a run's ticks receive theirs in
-    :meth:`deadlines`). Indexes ``[_c, _e)`` of the batch's samples are received and not
+    The samples come in batches (daemon.samples.InputSamples, :meth:`attach`); a run's
+    ticks receive theirs in :func:`run_deadlines`, and attaching the next batch receives
+    the rest of the last. Indexes ``[_c, _e)`` of the batch's samples are received and not
     taken by a tick yet; the filter's outputs ``_y`` are those of samples ``[_y_start,
     _y_end)``. Invariants: ``_y_start <= _c <= _e`` and, once a run is over, every
     received sample is taken (``_c == _e``) and its filter outputs run to the batch's end.
@@ -207,9 +209,9 @@ class InputState:
     def attach(self, samples: InputSamples) -> None:
         """The next batch's samples (the last batch was received to its end); samples still
         pending, and their filter outputs, are carried to its front."""
-        old, c = self._s, self._c
-        if self._e != len(old.ok_rows) or self._bad != len(old.bad_rows):
-            raise AssertionError("a batch attached before the last one was received")
+        old = self._s
+        self._received(len(old.ok_rows), len(old.bad_rows))  # the last batch arrived
+        c = self._c
         carried = len(old.ok_rows) - c
         if carried:
             t = np.concatenate([old.t_ns[c:], samples.t_ns])
@@ -228,11 +230,6 @@ class InputState:
         self._t_last = np.array([NEVER, *samples.t_max], dtype=np.int64)
         self._c, self._e, self._bad = 0, carried, 0
 
-    def receive(self, row: int) -> None:
-        """The batch's frames before ``row`` have arrived (between ticks)."""
-        ends, bads = np.searchsorted(self._ok, [row]), np.searchsorted(self._bad_rows, [row])
-        self._received(int(ends[0]), int(bads[0]))
-
     def _received(self, e: int, bad: int) -> None:
         if e > self._e:  # a valid sample has arrived
             # receive instants are clamped per frame (docs/can-interface.md section 1), so
@@ -243,9 +240,6 @@ class InputState:
         if bad > self._bad:  # an invalid one
             self.invalid_since_tick = True
             self._bad = bad
-
-    def has_pending(self) -> bool:
-        return self._e > self._c
 
     def segments(self, ticks: InputTicks, restart: BoolArray) -> list[Segment]:
         """The run's segments (:meth:`RateGroup.advance`): before the first restart, then
@@ -351,8 +345,21 @@ def run_deadlines(states: list[InputState], rows: IntArray, times: IntArray) -> 
     only reserved codes times out, so its last value is never held; section 3). Every
     input is computed at once; each is then received to the run's end and its invalid
     flag consumed."""
-    ends = np.array([np.searchsorted(s._ok, rows) for s in states])  # rows already received
-    bads = np.array([np.searchsorted(s._bad_rows, rows) for s in states])
+    count = len(states)
+    if rows.size <= _SHORT_RUN:  # the same counts as below, without a numpy call per input
+        at = rows.tolist()
+        ends_at = [[bisect_left(s.samples.ok_rows, r) for r in at] for s in states]
+        bads_at = [[bisect_left(s.samples.bad_rows, r) for r in at] for s in states]
+        latest_at = [
+            [s.samples.t_max[e - 1] if e else NEVER for e in row]
+            for s, row in zip(states, ends_at, strict=True)
+        ]
+        ends, bads = np.array(ends_at).reshape(count, -1), np.array(bads_at).reshape(count, -1)
+        latest = np.array(latest_at, np.int64).reshape(count, -1)
+    else:  # the valid and invalid samples received by each tick; their latest receive time
+        ends = np.array([np.searchsorted(s._ok, rows) for s in states]).reshape(count, -1)
+        bads = np.array([np.searchsorted(s._bad_rows, rows) for s in states]).reshape(count, -1)
+        latest = np.array([s._t_last[e] for s, e in zip(states, ends, strict=True)])
     first = np.array([[s._c, s._bad] for s in states]).reshape(-1, 2)
     new = ends > np.concatenate([first[:, :1], ends[:, :-1]], axis=1)
     invalid = bads > np.concatenate([first[:, 1:], bads[:, :-1]], axis=1)
@@ -360,7 +367,6 @@ def run_deadlines(states: list[InputState], rows: IntArray, times: IntArray) -> 
     since = [
         max(NEVER if s.last_ok_ns is None else s.last_ok_ns, s.deadline_ref_ns) for s in states
     ]
-    latest = np.array([s._t_last[e] for s, e in zip(states, ends, strict=True)])
     base = np.maximum(latest, np.array(since)[:, None])
     timeout = np.array([s.timeout_ns for s in states])
     timed_out = times[None, :] - base > timeout[:, None]

@@ -94,21 +94,24 @@ class RawInputs(NamedTuple):
 
 
 class WheelRun(NamedTuple):
-    """One wheel's part of a run's first stage (daemon.wheel_table), per tick (T ticks)."""
+    """One wheel's part of a run's first stage (daemon.wheel_table), per tick (T ticks), as
+    Python values: what the per-tick rule reads."""
 
-    inputs: tuple[BoolArray, BoolArray, FloatArray]  # healthy, has, values: its inputs' rows
-    all_healthy: BoolArray  # every required input healthy
-    found: BoolArray  # (roles, T): the role has a value (RawInputs' roles, pressure, camber)
-    roles: FloatArray  # (roles, T): its value, NaN where none
-    has_raw: BoolArray  # every required input healthy and every estimator role found
-    settled: BoolArray  # has_raw and every required input settled (the transient gate)
-    req_timeout: BoolArray
-    req_invalid: BoolArray
-    healthy_wft: BoolArray
-    healthy_slip: BoolArray
-    t_info: IntArray  # the oldest required sample time minus the filter's group delay
-    slip_angle: FloatArray  # the slip-angle field's value where slip_code is 0
-    slip_code: IntArray  # 0: a value, 1: NOT_AVAILABLE, 2: ERROR (an invalid sample)
+    # the rows of its inputs (then no input) in the run's healthy, has, values (all inputs)
+    inputs: tuple[NDArray[np.intp], BoolArray, BoolArray, FloatArray]
+    all_healthy: list[bool]  # every required input healthy
+    roles: list[list[float]]  # per tick, per role (BEGIN_ROLES): its value, NaN where none
+    pressure_found: list[bool]
+    camber_found: list[bool]
+    has_raw: list[bool]  # every required input healthy and every estimator role found
+    settled: list[bool]  # has_raw and every required input settled (the transient gate)
+    req_timeout: list[bool]
+    req_invalid: list[bool]
+    healthy_wft: list[bool]
+    healthy_slip: list[bool]
+    t_info: list[int]  # the oldest required sample time minus the filter's group delay
+    slip_angle: list[float]  # the slip-angle field's value where slip_code is 0
+    slip_code: list[int]  # 0: a value, 1: NOT_AVAILABLE, 2: ERROR (an invalid sample)
 
 
 class TickState(NamedTuple):
@@ -204,9 +207,8 @@ class WheelProcessor:
         self.group_delay_ns = max(i.group_delay_ns for i in self.required)
         self.initialised = False
         self.healthy_since_ns: int | None = None
-        # the last run's inputs: healthy, has, values (rows: its inputs, then no input; for
-        # used(); None: failed)
-        self._last_run: tuple[BoolArray, BoolArray, FloatArray] | None = None
+        # the last run's inputs (WheelRun.inputs, for used(); None: failed)
+        self._last_run: tuple[NDArray[np.intp], BoolArray, BoolArray, FloatArray] | None = None
         self.alpha_passed = False
         self.held: Held | None = None
         # gate 9 (docs/plausibility.md): this tick's finding, set by _estimate, and the state
@@ -261,8 +263,9 @@ class WheelProcessor:
         tick before): what the tick could use, for offline analysis."""
         if self._last_run is None:
             return [[None] * len(roles)]
-        healthy, has, values = self._last_run
-        found, got = self._role_values(roles, has, values, has & healthy)
+        rows, healthy, has, values = self._last_run
+        has = has[rows]
+        found, got = self._role_values(roles, has, values[rows], has & healthy[rows])
         return [
             [v if ok else None for v, ok in zip(row, oks, strict=True)]
             for row, oks in zip(got.T.tolist(), found.T.tolist(), strict=True)
@@ -287,17 +290,16 @@ class WheelProcessor:
         """The state rule up to the estimator at each tick of a run (:func:`begin_wheels`
         computed this wheel's part of it): start-up, then each tick's TickState."""
         self._last_run = run.inputs
-        initialised = self._initialised(times, _bools(run.all_healthy))
-        rows = run.roles.T.tolist()
-        pressure_found, camber_found = _bools(run.found[-2]), _bools(run.found[-1])
-        has_raw, settled = _bools(run.has_raw), _bools(run.settled)
-        req_timeout, req_invalid = _bools(run.req_timeout), _bools(run.req_invalid)
-        wft, slip_ok, t_info = (
-            _bools(run.healthy_wft),
-            _bools(run.healthy_slip),
-            run.t_info.tolist(),
+        initialised = self._initialised(times, run.all_healthy)
+        rows, pressure_found, camber_found = run.roles, run.pressure_found, run.camber_found
+        has_raw, settled, req_timeout, req_invalid = (
+            run.has_raw,
+            run.settled,
+            run.req_timeout,
+            run.req_invalid,
         )
-        angle, codes = run.slip_angle.tolist(), run.slip_code.tolist()
+        wft, slip_ok, t_info = run.healthy_wft, run.healthy_slip, run.t_info
+        angle, codes = run.slip_angle, run.slip_code
         out = []
         for k, t_ns in enumerate(times):
             row = rows[k]

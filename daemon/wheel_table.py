@@ -28,7 +28,7 @@ class WheelTable:
         self.required, self.wft, self.slip = (np.zeros(shape, np.bool_) for _ in range(3))
         self.optional = np.zeros(count, np.bool_)
         self.wheel_of = np.zeros(count, np.intp)
-        self.spans: list[tuple[int, int]] = []
+        self.rows: list[NDArray[np.intp]] = []  # per wheel: its inputs' rows, then no input
         self.delay = np.array([w.group_delay_ns for w in wheels], dtype=np.int64)
         self.first = np.full((len(wheels), len(BEGIN_ROLES)), count)
         self.column = np.zeros((len(wheels), len(BEGIN_ROLES)), np.intp)
@@ -38,7 +38,7 @@ class WheelTable:
         start = 0
         for w, wheel in enumerate(wheels):
             stop = start + len(wheel.inputs)
-            self.spans.append((start, stop))
+            self.rows.append(np.array([*range(start, stop), count], np.intp))
             self.wheel_of[start:stop] = w
             for k, i in enumerate(wheel.inputs):
                 self.required[w, start + k] = i.config.required
@@ -95,25 +95,29 @@ class WheelTable:
         angle = values.values[s, :, self.slip_column]
         wft = ~(self.wft[:, :, None] & ~healthy[None]).any(axis=1)
         slip = ~(self.slip[:, :, None] & ~healthy[None]).any(axis=1)
-        out = []
-        for w, (a, b) in enumerate(self.spans):
-            rows = [*range(a, b), self.count]
-            mine = (healthy_all[rows], has[rows], values.values[rows])
-            out.append(
-                WheelRun(
-                    mine,
-                    all_healthy[w],
-                    found[w],
-                    roles[w],
-                    has_raw[w],
-                    settled[w],
-                    req_timeout[w],
-                    req_invalid[w],
-                    wft[w],
-                    slip[w],
-                    t_info[w],
-                    angle[w],
-                    code[w],
-                )
+        each = (all_healthy, found[:, -2], found[:, -1], has_raw, settled, req_timeout)
+        flags = np.stack(
+            [*each, req_invalid, wft, slip]
+        ).tolist()  # (flags, wheels, T): one conversion for every wheel
+        roles_at = roles.transpose(0, 2, 1).tolist()  # (wheels, T, roles)
+        times_at, angles, codes = t_info.tolist(), angle.tolist(), code.tolist()
+        healthy_w, pressure, camber, raw, ok, timeout, invalid_w, wft_w, slip_w = flags
+        return [
+            WheelRun(
+                (rows, healthy_all, has, values.values),
+                healthy_w[w],
+                roles_at[w],
+                pressure[w],
+                camber[w],
+                raw[w],
+                ok[w],
+                timeout[w],
+                invalid_w[w],
+                wft_w[w],
+                slip_w[w],
+                times_at[w],
+                angles[w],
+                codes[w],
             )
-        return out
+            for w, rows in enumerate(self.rows)
+        ]

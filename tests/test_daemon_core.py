@@ -188,7 +188,8 @@ def test_error_frame_is_never_decoded_and_reports_bus_off(make_core):
     ]
     d.core.batch(FrameBatch.of_frames([(d.t + 1, 0, e) for e in errors]))
     d.core.receive(len(errors))
-    assert state.last_ok_ns == before and not state.has_pending()
+    assert state.last_ok_ns == before
+    assert not state.samples.ok_rows and not state.samples.bad_rows  # no sample of the input
     assert d.core.error_frames == 2 and d.core.bus_state["meas"] is BusState.BUS_OFF
     d.run(d.t + TICK, {"FR": Point(4.0, 0.9)})
     assert d.qualities()[-1][1] == "BUS_FAULT"
