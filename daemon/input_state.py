@@ -174,9 +174,7 @@ class InputState:
         self.group_delay_s = 0.0 if group is None else group.group_delay_s
         self.group_delay_ns = round(self.group_delay_s * NS)
         self._s = InputSamples([], np.empty(0, np.int64), np.empty((0, len(self.roles))), [], [])
-        self._ok = np.empty(0, np.int64)  # the batch's ok_rows, bad_rows and t_max as arrays
-        self._bad_rows = np.empty(0, np.int64)
-        self._t_last = np.array([NEVER])  # [NEVER, *t_max]: at e, the latest of e samples
+        self._as_arrays: tuple[IntArray, IntArray, IntArray] | None = None  # arrays()
         self._c = self._e = self._bad = 0
         self._y = np.empty((0, len(self.roles)))
         self._y_start = self._y_end = 0
@@ -199,7 +197,7 @@ class InputState:
     def unchanging(self) -> list[object]:
         """What is only ever replaced, never changed in place: the batch's samples and their
         arrays. A copy of the state may share them (Core.copy)."""
-        return [self._s, self._ok, self._bad_rows, self._t_last]
+        return [self._s, self._as_arrays]
 
     @staticmethod
     def is_slow(roles: tuple[str, ...]) -> bool:
@@ -225,16 +223,26 @@ class InputState:
         self._y = self._y[c - self._y_start :]
         self._y_start, self._y_end = 0, max(self._y_end - c, 0)
         self._s = samples
-        self._ok = np.array(samples.ok_rows, dtype=np.int64)
-        self._bad_rows = np.array(samples.bad_rows, dtype=np.int64)
-        self._t_last = np.array([NEVER, *samples.t_max], dtype=np.int64)
+        self._as_arrays = None
         self._c, self._e, self._bad = 0, carried, 0
+
+    def arrays(self) -> tuple[IntArray, IntArray, IntArray]:
+        """The batch's valid rows, invalid rows and ``[NEVER, *t_max]`` (at e: the latest
+        receive time of e valid samples) as arrays, made when a long run needs them."""
+        if self._as_arrays is None:
+            s = self._s
+            self._as_arrays = (
+                np.array(s.ok_rows, np.int64),
+                np.array(s.bad_rows, np.int64),
+                np.array([NEVER, *s.t_max], np.int64),
+            )
+        return self._as_arrays
 
     def _received(self, e: int, bad: int) -> None:
         if e > self._e:  # a valid sample has arrived
             # receive instants are clamped per frame (docs/can-interface.md section 1), so
             # one may precede the frame before it: the deadline counts from the latest
-            t = int(self._t_last[e])
+            t = self._s.t_max[e - 1]
             self.last_ok_ns = t if self.last_ok_ns is None else max(self.last_ok_ns, t)
             self._e = e
         if bad > self._bad:  # an invalid one
@@ -357,9 +365,10 @@ def run_deadlines(states: list[InputState], rows: IntArray, times: IntArray) -> 
         ends, bads = np.array(ends_at).reshape(count, -1), np.array(bads_at).reshape(count, -1)
         latest = np.array(latest_at, np.int64).reshape(count, -1)
     else:  # the valid and invalid samples received by each tick; their latest receive time
-        ends = np.array([np.searchsorted(s._ok, rows) for s in states]).reshape(count, -1)
-        bads = np.array([np.searchsorted(s._bad_rows, rows) for s in states]).reshape(count, -1)
-        latest = np.array([s._t_last[e] for s, e in zip(states, ends, strict=True)])
+        arrays = [s.arrays() for s in states]
+        ends = np.array([np.searchsorted(a[0], rows) for a in arrays]).reshape(count, -1)
+        bads = np.array([np.searchsorted(a[1], rows) for a in arrays]).reshape(count, -1)
+        latest = np.array([a[2][e] for a, e in zip(arrays, ends, strict=True)])
     first = np.array([[s._c, s._bad] for s in states]).reshape(-1, 2)
     new = ends > np.concatenate([first[:, :1], ends[:, :-1]], axis=1)
     invalid = bads > np.concatenate([first[:, 1:], bads[:, :-1]], axis=1)
