@@ -51,6 +51,7 @@ from tiremu.daemon.input_state import (
 )
 from tiremu.daemon.inputs import (
     REJECTS,
+    BusDecoder,
     Frame,
     InputDecoder,
     Reject,
@@ -162,7 +163,7 @@ class Core:
         self._table = WheelTable(self.wheels)
         self._screens = [self.screens[b] for b in self._bus_names]
         self._states = [[self._by_bus[b][k] for k in self.screens[b].keys] for b in self._bus_names]
-        self._decoders = [[s.decoder for s in states] for states in self._states]
+        self._decoders = [BusDecoder([s.decoder for s in states]) for states in self._states]
         self._buffer: list[tuple[int, int, Frame]] = []  # frames since the last tick (service)
         self._batch: FrameBatch | None = None  # the batch being received
         self._received = 0  # its rows received so far

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import Enum
 from typing import TYPE_CHECKING, Any, Protocol
@@ -156,7 +157,9 @@ class InputDecoder:
         )
         self._width = max(config.length, 8) + 8  # the payload columns the bit windows read
         together = [k for k, s in enumerate(self._specs) if _WordFields.takes(s)]
-        self._together = _WordFields([self._specs[k] for k in together]) if together else None
+        self._together = _WordFields([[self._specs[k] for k in together]]) if together else None
+        # every field decoded together (a BusDecoder may take it with the bus's others)
+        self.whole_word = len(together) == len(self._specs) and config.length <= 8
         self._together_at = np.array(together, np.intp)
         self._alone = [(k, s) for k, s in enumerate(self._specs) if not _WordFields.takes(s)]
         # the internal quantities whose source is in this input (axis map, section 2), then
@@ -205,57 +208,106 @@ class InputDecoder:
 
 
 class _WordFields:
-    """The integer fields of an input that lie in its first 8 bytes, as columns: each
-    one's bits shifted and masked out of the payload word of its byte order, the reserved
-    codes and the DBC range checked, ``float(raw) * scale + offset`` (cantools' scaling)."""
+    """The integer fields that lie in the first 8 bytes of one or more inputs (one: an
+    :class:`InputDecoder`'s; several: a bus's, :class:`BusDecoder`), as columns (rows of the
+    tables: the inputs; an input with fewer fields is padded with fields that decode to 0
+    and pass): each one's bits shifted and masked out of the payload word of its byte
+    order, the reserved codes and the DBC range checked, ``float(raw) * scale + offset``
+    (cantools' scaling), element by element."""
 
     @staticmethod
     def takes(spec: _SignalSpec) -> bool:
         return spec.word is not None and not spec.layout.is_float
 
-    def __init__(self, specs: list[_SignalSpec]) -> None:
-        words = [s.word for s in specs if s.word is not None]
-        big = np.array([w[0] for w in words], np.bool_)
+    def __init__(self, inputs: list[list[_SignalSpec]]) -> None:
+        shape = (len(inputs), max(len(specs) for specs in inputs))
+        self.big = np.zeros(shape, np.bool_)
+        self.shift, self.mask = np.zeros(shape, np.uint64), np.zeros(shape, np.uint64)
+        self.has_reserved = np.zeros(shape, np.bool_)
+        self.reserved = np.zeros(shape, np.uint64)  # the lowest reserved code (>= 2 bits)
+        self.signed, self.length = np.zeros(shape, np.bool_), np.full(shape, 64, np.int64)
+        self.scale, self.offset = np.ones(shape), np.zeros(shape)
+        self.low, self.high = np.full(shape, -np.inf), np.full(shape, np.inf)
+        for k, specs in enumerate(inputs):
+            for f, s in enumerate(specs):
+                assert s.word is not None
+                self.big[k, f], self.shift[k, f], self.mask[k, f] = s.word
+                if s.reserved_from is not None:
+                    self.has_reserved[k, f], self.reserved[k, f] = True, s.reserved_from
+                self.signed[k, f], self.length[k, f] = s.layout.signed, s.layout.length
+                self.scale[k, f], self.offset[k, f] = s.layout.scale, s.layout.offset
+                if not s.in_range:
+                    self.low[k, f], self.high[k, f] = s.low, s.high
         # the payload word per field: all of one byte order (the usual case) or chosen
-        self.order: str | NDArray[np.bool_] = big
-        if big.all() or not big.any():
-            self.order = "big" if big.all() else "little"
-        self.shift = np.array([w[1] for w in words], np.uint64)
-        self.mask = np.array([w[2] for w in words], np.uint64)
-        # the lowest reserved code of the fields that have them (unsigned, >= 2 bits); None
-        # for the columns: every field has them (the usual case)
-        has = [k for k, s in enumerate(specs) if s.reserved_from is not None]
-        self.reserved_at = None if len(has) == len(specs) else np.array(has, np.intp)
-        self.reserved = np.array([specs[k].reserved_from for k in has], np.uint64)
-        self.signed = np.flatnonzero([s.layout.signed for s in specs])
-        self.signed_length = np.array([specs[k].layout.length for k in self.signed], np.int64)
-        self.scale = np.array([s.layout.scale for s in specs], np.float64)
-        self.offset = np.array([s.layout.offset for s in specs], np.float64)
-        self.checks_range = not all(s.in_range for s in specs)
-        self.low = np.array([-np.inf if s.in_range else s.low for s in specs], np.float64)
-        self.high = np.array([np.inf if s.in_range else s.high for s in specs], np.float64)
+        self.order = "big" if self.big.all() else "little" if not self.big.any() else ""
+        self.all_reserved = bool(self.has_reserved.all())
+        self.any_reserved = bool(self.has_reserved.any())
+        self.any_signed = bool(self.signed.any())
+        self.checks_range = bool(np.isfinite(self.low).any() or np.isfinite(self.high).any())
 
     def decode(
-        self, le: NDArray[np.uint64], be: NDArray[np.uint64], ok: NDArray[np.bool_]
+        self,
+        le: NDArray[np.uint64],
+        be: NDArray[np.uint64],
+        ok: NDArray[np.bool_],
+        which: NDArray[np.intp] | int = 0,
     ) -> FloatArray:
-        """The fields' values (rows, fields); ``ok`` cleared where a row is invalid."""
-        order = self.order
-        if isinstance(order, str):
-            words = (be if order == "big" else le)[:, None]
+        """The fields' values (rows, fields) of the rows' inputs (``which``: per row, its
+        row of the tables; one for all); ``ok`` cleared where a row is invalid."""
+        if self.order:
+            words = (be if self.order == "big" else le)[:, None]
         else:
-            words = np.where(order, be[:, None], le[:, None])
-        raw = (words >> self.shift) & self.mask
-        if self.reserved.size:
-            checked = raw if self.reserved_at is None else raw[:, self.reserved_at]
-            ok &= ~(checked >= self.reserved).any(axis=1)
+            words = np.where(self.big[which], be[:, None], le[:, None])
+        raw = (words >> self.shift[which]) & self.mask[which]
+        if self.any_reserved:
+            over = raw >= self.reserved[which]
+            ok &= ~(over if self.all_reserved else over & self.has_reserved[which]).any(axis=1)
         value = raw.astype(np.float64)
-        if self.signed.size:
-            value[:, self.signed] = _as_float(raw[:, self.signed], True, self.signed_length)
-        value *= self.scale
-        value += self.offset
+        if self.any_signed:
+            signed = signed_raw(raw, self.length[which]).astype(np.float64)
+            value = np.where(self.signed[which], signed, value)
+        value *= self.scale[which]
+        value += self.offset[which]
         if self.checks_range:
-            ok &= ((value >= self.low) & (value <= self.high)).all(axis=1)
+            ok &= ((value >= self.low[which]) & (value <= self.high[which])).all(axis=1)
         return value
+
+
+class BusDecoder:
+    """The inputs of one bus decoded together (daemon.samples.split): those whose fields
+    are all integers in their first 8 bytes (the usual case) in one :class:`_WordFields`
+    for all of them, so a tick's frames cost a few numpy calls whatever the number of
+    inputs; row by row the same values as each one's :meth:`InputDecoder.decode_array`
+    (the same element-wise arithmetic, the same axis map)."""
+
+    def __init__(self, decoders: Sequence[InputDecoder]) -> None:
+        self.decoders = list(decoders)
+        self.together = np.array([d.whole_word for d in decoders] + [False], np.bool_)
+        members = [d for d in decoders if d.whole_word]
+        self._slot = np.cumsum(self.together) - 1  # a decoder's row in the tables
+        self._fields = _WordFields([list(d._specs) for d in members]) if members else None
+        shape = (len(members), max([len(d.roles) for d in members], default=0))
+        self.width = shape[1]  # the values' columns: the most roles of an input
+        self._source, self._sign = np.zeros(shape, np.intp), np.ones(shape)
+        for k, d in enumerate(members):
+            self._source[k, : len(d.roles)], self._sign[k, : len(d.roles)] = d._source, d._sign
+
+    def decode(
+        self, data: NDArray[np.uint8], which: NDArray[np.intp]
+    ) -> tuple[NDArray[np.bool_], FloatArray]:
+        """Payloads of inputs decoded together (``which``: each row's index in the bus's
+        decoders, all ``together``) -> (valid, values): a row's input's roles in its first
+        columns (:meth:`InputDecoder.decode_array`)."""
+        assert self._fields is not None
+        word = np.ascontiguousarray(data[:, :8])
+        le = word.view("<u8").ravel().astype(np.uint64)
+        be = word.view(">u8").ravel().astype(np.uint64)
+        ok = np.ones(data.shape[0], np.bool_)
+        slot = self._slot[which]
+        with np.errstate(invalid="ignore", over="ignore"):  # a huge scale overflows: invalid
+            sensor = self._fields.decode(le, be, ok, slot)
+        rows = np.arange(data.shape[0])[:, None]
+        return ok, sensor[rows, self._source[slot]] * self._sign[slot]
 
 
 def _decode_alone(

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from tiremu.daemon.inputs import REJECTS, Frame, InputDecoder, Reject, Screen
+from tiremu.daemon.inputs import REJECTS, BusDecoder, Frame, InputDecoder, Reject, Screen
 
 log = logging.getLogger("tiremu.core")
 IntArray = NDArray[np.int64]
@@ -93,10 +93,10 @@ class BusRows:
 
 
 def split(
-    batch: FrameBatch, screens: Sequence[Screen], decoders: Sequence[Sequence[InputDecoder]]
+    batch: FrameBatch, screens: Sequence[Screen], decoders: Sequence[BusDecoder]
 ) -> tuple[list[list[InputSamples]], list[BusRows]]:
-    """Per bus (config order; ``decoders[b]`` in ``screens[b].keys`` order): the samples of
-    each input and the bus's error and rejected rows."""
+    """Per bus (config order; ``decoders[b]``'s inputs in ``screens[b].keys`` order): the
+    samples of each input and the bus's error and rejected rows."""
     samples: list[list[InputSamples]] = []
     buses: list[BusRows] = []
     for b, screen in enumerate(screens):
@@ -110,21 +110,30 @@ def split(
             batch.fd[rows],
             batch.length[rows],
         )
-        per_input = []
+        bus = decoders[b]
         order = np.argsort(which, kind="stable")  # rows grouped by input, in row order
-        bounds = np.searchsorted(which[order], np.arange(-1, len(decoders[b]) + 1)).tolist()
-        for k, decoder in enumerate(decoders[b]):
-            mine = rows[order[bounds[k + 1] : bounds[k + 2]]]
+        bounds = np.searchsorted(which[order], np.arange(-1, len(bus.decoders) + 1)).tolist()
+        first = bounds[1]  # the rows before are rejected
+        admitted = order[first:]
+        together = _decoded_together(batch, bus, rows[admitted], which[admitted])
+        per_input = []
+        for k, decoder in enumerate(bus.decoders):
+            a, z = bounds[k + 1], bounds[k + 2]
+            mine = rows[order[a:z]]
             if not mine.size:
                 per_input.append(_no_samples(decoder))
                 continue
-            try:
-                ok, values = decoder.decode_array(batch.data[mine])
-            except Exception:  # never expected: the frames are dropped, counted, logged
-                log.exception("bus %d: input %s: decoding failed", b, decoder.config.name)
-                reason[which == k] = REJECTS.index(Reject.UNDECODABLE)
-                per_input.append(_no_samples(decoder))
-                continue
+            if together is not None and bus.together[k]:
+                a, z = a - first, z - first
+                ok, values = together[0][a:z], together[1][a:z, : len(decoder.roles)]
+            else:
+                try:
+                    ok, values = decoder.decode_array(batch.data[mine])
+                except Exception:  # never expected: the frames are dropped, counted, logged
+                    log.exception("bus %d: input %s: decoding failed", b, decoder.config.name)
+                    reason[which == k] = REJECTS.index(Reject.UNDECODABLE)
+                    per_input.append(_no_samples(decoder))
+                    continue
             if ok.all():
                 good, bad = mine, []
             else:
@@ -136,6 +145,26 @@ def split(
         rejected = reason >= 0
         buses.append(BusRows(errors.tolist(), rows[rejected].tolist(), reason[rejected]))
     return samples, buses
+
+
+def _decoded_together(
+    batch: FrameBatch, bus: BusDecoder, rows: IntArray, which: NDArray[np.intp]
+) -> tuple[NDArray[np.bool_], NDArray[np.float64]] | None:
+    """(valid, values) of the rows (grouped by input) whose inputs the bus decodes together
+    (rows of the others: unused); None when there are none, or the decoding failed (each
+    input then decodes alone, a failure dropping only its own frames)."""
+    mine = bus.together[which]
+    try:
+        if mine.all():  # the usual case
+            return bus.decode(batch.data[rows], which)
+        if not mine.any():
+            return None
+        ok, values = np.zeros(rows.size, np.bool_), np.zeros((rows.size, bus.width))
+        ok[mine], values[mine] = bus.decode(batch.data[rows[mine]], which[mine])
+    except Exception:  # never expected
+        log.exception("the inputs decoded together failed: decoding them one by one")
+        return None
+    return ok, values
 
 
 def _no_samples(decoder: InputDecoder) -> InputSamples:

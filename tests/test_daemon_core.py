@@ -17,6 +17,7 @@ from tests.brush_frames import Point, decode_estimate, message, wheel_frames
 from tests.daemon_configs import write_config
 from tiremu.daemon.config import load_config, load_databases
 from tiremu.daemon.core import Core, OutFrame
+from tiremu.daemon.inputs import Reject
 from tiremu.daemon.samples import FrameBatch
 from tiremu.dbc.e2e import E2EReceiver, E2EStatus
 from tiremu.dbc.quality import BusState, Quality
@@ -406,18 +407,23 @@ def test_an_input_sending_only_error_codes_times_out_and_is_never_held(make_core
 
 
 def test_a_frame_the_decoder_cannot_handle_is_counted_not_fatal(make_core, monkeypatch):
+    """The bus's inputs are decoded together (daemon.inputs.BusDecoder); when that fails,
+    each input alone, and only the one whose decoder fails loses its frames (counted)."""
     d = Drive(make_core())
     d.run(300 * MS, {"FR": Point(4.0, 0.9)})
     state = d.core.wheels[0].inputs[0]
+    [bus] = d.core._decoders
 
-    def broken(data):
+    def broken(*args):
         raise KeyError("page")
 
+    monkeypatch.setattr(bus, "decode", broken)
+    d.run(d.t + 20 * MS, {"FR": Point(4.0, 0.9)})
+    assert d.core.rejected[Reject.UNDECODABLE] == 0  # each input decoded alone
+    assert d.qualities()[-1][1] == "VALID"
     monkeypatch.setattr(state.decoder, "decode_array", broken)
     d.run(d.t + 20 * MS, {"FR": Point(4.0, 0.9)})
-    assert (
-        d.core.rejected[__import__("tiremu.daemon.inputs").daemon.inputs.Reject.UNDECODABLE] >= 10
-    )
+    assert d.core.rejected[Reject.UNDECODABLE] >= 10
 
 
 def test_float_signals_are_decoded_exactly(tmp_path):

@@ -9,11 +9,11 @@ from typing import Any
 import cantools
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from tiremu.daemon.config import InputConfig
-from tiremu.daemon.inputs import InputDecoder, Sample
+from tiremu.daemon.inputs import BusDecoder, InputDecoder, Sample
 from tiremu.dbc import load_reference
 from tiremu.dbc.quality import reserved_codes
 from tiremu.estimator.axes import AxisMap
@@ -166,3 +166,32 @@ def _assert_same_bits(got: np.ndarray, expected: np.ndarray) -> None:
     nan = np.isnan(expected)
     np.testing.assert_array_equal(np.isnan(got), nan)
     np.testing.assert_array_equal(got[~nan].view(np.uint64), expected[~nan].view(np.uint64))
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    convention=st.sampled_from(["iso", "sae", "iso-mirrored"]),
+    frames=st.lists(
+        st.tuples(st.sampled_from(["MIXED", "WIDE", "WIDEU"]), st.binary(min_size=8, max_size=8)),
+        min_size=1,
+        max_size=40,
+    ),
+)
+@example("iso", [("WIDEU", b"\xff" * 8), ("MIXED", bytes(8)), ("WIDE", b"\x80" + bytes(7))])
+def test_a_bus_decodes_its_inputs_together_as_cantools_row_by_row(convention, frames):
+    """BusDecoder: the integer-only inputs of a bus in one table, any mix of rows; the
+    float input is left to decode alone."""
+    axes = AxisMap.named(convention)
+    names = ["MIXED", "FLOATS", "WIDE", "WIDEU"]
+    pairs = [_mixed_decoder(name, axes) for name in names]
+    bus = BusDecoder([d for d, _ in pairs])
+    assert bus.together.tolist() == [True, False, True, True, False]
+    which = np.array([names.index(name) for name, _ in frames], np.intp)
+    block = np.frombuffer(b"".join(p for _, p in frames), np.uint8).reshape(len(frames), 8)
+    ok, values = bus.decode(block, which)
+    for k, (name, payload) in enumerate(frames):
+        decoder, message = pairs[names.index(name)]
+        ref_ok, internal, sensor = _cantools_reference(message, MIXED_ROLES[name], axes, payload)
+        assert bool(ok[k]) == ref_ok
+        expected = [internal[r] if r in internal else sensor[r] for r in decoder.roles]
+        _assert_same_bits(values[k, : len(decoder.roles)], np.array(expected, np.float64))
