@@ -42,8 +42,9 @@ from tiremu.daemon.config import ANALYSED_ROLES, ServiceConfig
 from tiremu.daemon.frames import EstimateFields, StatusFields, encode_estimate, encode_status
 from tiremu.daemon.input_state import (
     InputState,
-    InputTicks,
     RateGroup,
+    Restarts,
+    RunTicks,
     RunValues,
     Taken,
     run_deadlines,
@@ -160,6 +161,9 @@ class Core:
         self._bus_names = list(config.buses)
         self._bus_index = {b: k for k, b in enumerate(self._bus_names)}
         self._inputs = [i for w in self.wheels for i in w.inputs]  # the wheels' order
+        row = {id(state): k for k, state in enumerate(self._inputs)}  # in the run's arrays
+        self._group_rows = [(g, [row[id(s)] for s in g.members]) for g in self._groups.values()]
+        self._unfiltered_rows = [(s, row[id(s)]) for s in self._unfiltered]
         self._table = WheelTable(self.wheels)
         self._screens = [self.screens[b] for b in self._bus_names]
         self._states = [[self._by_bus[b][k] for k in self.screens[b].keys] for b in self._bus_names]
@@ -413,9 +417,9 @@ class Core:
         try:
             at, upto = np.asarray(times, dtype=np.int64), np.asarray(rows, dtype=np.int64)
             ticks = run_deadlines(self._inputs, upto, at)
-            timed_out = np.array([t.timed_out for t in ticks]).reshape(len(ticks), n)
-            restart = self._table.restarts(timed_out)
-            values = self._values(ticks, restart, self._table.dropped(timed_out, restart))
+            restart = self._table.restarts(ticks.timed_out)
+            dropped = self._table.dropped(ticks.timed_out, restart)
+            values = self._values(ticks, Restarts.of(ticks, restart), dropped)
             runs = self._table.runs(ticks, values)
         except Exception:
             if self._strict:
@@ -431,23 +435,15 @@ class Core:
             per_wheel.append(list(got) if got is not None else [None] * n)
         return [list(tick) for tick in zip(*per_wheel, strict=True)]
 
-    def _values(
-        self, ticks: list[InputTicks], restart: NDArray[np.bool_], dropped: NDArray[np.bool_]
-    ) -> RunValues:
+    def _values(self, ticks: RunTicks, restarts: Restarts, dropped: NDArray[np.bool_]) -> RunValues:
         """Every input's value at each tick: each rate group's filters and transient tests
-        in one call, restarted where its wheel says (``restart``, (inputs, T))."""
-        at = {id(state): k for k, state in enumerate(self._inputs)}
+        in one call, restarted where its wheel says."""
         taken: list[Taken | None] = [None] * len(self._inputs)
-        for group in self._groups.values():
-            runs = {}
-            for m, state in enumerate(group.members):
-                k = at[id(state)]
-                runs[m] = (ticks[k], restart[k])
-            for m, got in group.advance(runs).items():
-                taken[at[id(group.members[m])]] = got
-        for state in self._unfiltered:
-            k = at[id(state)]
-            taken[k] = state.latest(ticks[k], restart[k])
+        for group, rows in self._group_rows:
+            for k, got in zip(rows, group.advance(ticks, restarts, rows), strict=True):
+                taken[k] = got
+        for state, k in self._unfiltered_rows:
+            taken[k] = state.latest(ticks, restarts, k)
         return run_values(self._inputs, ticks, [t for t in taken if t is not None], dropped)
 
     def _bus_faults(self, t_ns: int) -> list[bool]:

@@ -42,13 +42,38 @@ NEVER = np.iinfo(np.int64).min // 2  # "no valid sample yet" as a receive time
 _SHORT_RUN = 8  # ticks: up to this many, a run's per-input counts are taken in Python
 
 
-class InputTicks(NamedTuple):
-    """One input at each tick of a run (arrays of the run's ticks)."""
+class RunTicks(NamedTuple):
+    """Every input at each tick of a run ((inputs, T) arrays; rows: the core's inputs)."""
 
     ends: IntArray  # its valid samples received by the tick: indexes below this
     new: BoolArray  # a valid sample arrived since the tick before: the tick takes it
     invalid: BoolArray  # an invalid sample arrived since the tick before
     timed_out: BoolArray  # no valid sample for longer than its timeout (section 3)
+
+
+class Restarts(NamedTuple):
+    """Where a run's inputs restart ((inputs, T): their wheel's required input timed out),
+    with what follows from it for every input at once."""
+
+    at: BoolArray
+    takes: BoolArray  # a valid sample arrived and the input does not restart
+    any: list[bool]  # per input: it restarts somewhere in the run
+
+    @classmethod
+    def of(cls, ticks: RunTicks, at: BoolArray) -> Restarts:
+        restarting: list[bool] = np.asarray(at.any(axis=1)).tolist()
+        return cls(at, ticks.new & ~at, restarting)
+
+
+def _where(row: BoolArray) -> IntArray:
+    """``np.flatnonzero(row)``, without a call for a run of one tick (the service's)."""
+    if row.size == 1:
+        return _FIRST if row[0] else _NONE
+    return np.flatnonzero(row)
+
+
+_FIRST, _NONE = np.zeros(1, np.int64), np.zeros(0, np.int64)
+_FIRST.flags.writeable = _NONE.flags.writeable = False
 
 
 class Taken(NamedTuple):
@@ -100,16 +125,14 @@ class RateGroup:
         self.filter.reset(member)
         self.settling.reset(member)
 
-    def advance(self, runs: dict[int, tuple[InputTicks, BoolArray]]) -> dict[int, Taken]:
-        """Per member (its :class:`InputTicks` and the ticks at which it restarts): what
-        each tick that takes a sample takes. The ticks between two restarts are a segment;
-        only a restart's last tick in a row starts one (the ticks it restarts at take
-        nothing that lasts). Segment by segment, all members' at once: the filter over
-        the segment's samples, then the transient test at its taking ticks."""
-        plans = {
-            m: self.members[m].segments(ticks, restart) for m, (ticks, restart) in runs.items()
-        }
-        got: dict[int, list[Taken]] = {m: [] for m in runs}
+    def advance(self, ticks: RunTicks, restarts: Restarts, rows: list[int]) -> list[Taken]:
+        """Per member (``rows``: its row in ``ticks`` and ``restarts``): what each tick
+        that takes a sample takes. The ticks between two restarts are a segment; only a
+        restart's last tick in a row starts one (the ticks it restarts at take nothing
+        that lasts). Segment by segment, all members' at once: the filter over the
+        segment's samples, then the transient test at its taking ticks."""
+        plans = {m: self.members[m].segments(ticks, restarts, k) for m, k in enumerate(rows)}
+        got: dict[int, list[Taken]] = {m: [] for m in plans}
         for j in range(max((len(p) for p in plans.values()), default=0)):
             now = {m: p[j] for m, p in plans.items() if j < len(p)}
             for m, segment in now.items():
@@ -124,7 +147,7 @@ class RateGroup:
             for m, segment in now.items():
                 if segment.ticks.size:
                     got[m].append(self.members[m].took(segment, due[m][2], flags[m]))
-        return {m: _joined(parts, len(self.members[m].roles)) for m, parts in got.items()}
+        return [_joined(parts, len(self.members[m].roles)) for m, parts in got.items()]
 
 
 class Segment(NamedTuple):
@@ -140,10 +163,11 @@ class Segment(NamedTuple):
         """The transient test's input (estimator.settling): the samples from the first it
         has not seen to the last tick's end, each tick's end among them, and the filter's
         output there."""
+        last = int(self.ends[-1])
         return (
-            state.samples.values[self.first : self.ends[-1]],
+            state.samples.values[self.first : last],
             self.ends - self.first,
-            (state.outputs_at(self.ends - 1)),
+            state.outputs_at(self.ends - 1, last),
         )
 
 
@@ -187,6 +211,7 @@ class InputState:
         # the transient gate (docs/excitation.md): whether each filtered role has settled
         self.settled: bool | None = None  # None: no value
         self._settling_index = [k for k, r in enumerate(self.roles) if r in SETTLING_FLOORS]
+        self._settles_all = len(self._settling_index) == len(self.roles)
         self._member = -1 if group is None else group.join(self)
 
     @property
@@ -249,26 +274,28 @@ class InputState:
             self.invalid_since_tick = True
             self._bad = bad
 
-    def segments(self, ticks: InputTicks, restart: BoolArray) -> list[Segment]:
-        """The run's segments (:meth:`RateGroup.advance`): before the first restart, then
-        after the last of each row of restarts; the last filters to the batch's end."""
-        n = ticks.ends.size
-        if not restart.any():  # one segment, the whole run
-            mine = np.flatnonzero(ticks.new)
-            return [Segment(False, self._c, mine, ticks.ends[mine], len(self._s.ok_rows))]
-        at = np.flatnonzero(restart)
+    def segments(self, ticks: RunTicks, restarts: Restarts, k: int) -> list[Segment]:
+        """The run's segments (:meth:`RateGroup.advance`; ``k``: the input's row): before
+        the first restart, then after the last of each row of restarts; the last filters
+        to the batch's end."""
+        ends_at = ticks.ends[k]
+        n = ends_at.size
+        if not restarts.any[k]:  # one segment, the whole run
+            mine = _where(restarts.takes[k])
+            return [Segment(False, self._c, mine, ends_at[mine], len(self._s.ok_rows))]
+        at = np.flatnonzero(restarts.at[k])
         bounds = [(-1, int(at[0]))]
         if at.size:
             rows = np.flatnonzero(np.diff(at) > 1)  # the last restart of each row of them
             for s, later in zip(at[rows].tolist(), at[rows + 1].tolist(), strict=True):
                 bounds.append((s, later))
             bounds.append((int(at[-1]), n))
-        takes = ticks.new & ~restart
+        takes = restarts.takes[k]
         out = []
         for j, (after, before) in enumerate(bounds):
             mine = np.flatnonzero(takes[after + 1 : before]) + after + 1
-            ends = ticks.ends[mine]
-            first = self._c if after < 0 else int(ticks.ends[after])
+            ends = ends_at[mine]
+            first = self._c if after < 0 else int(ends_at[after])
             last = j == len(bounds) - 1
             to = len(self._s.ok_rows) if last else int(ends[-1]) if ends.size else first
             out.append(Segment(after >= 0, first, mine, ends, to))
@@ -285,23 +312,27 @@ class InputState:
         self._y = y if not self._y.shape[0] else np.concatenate([self._y, y])
         self._y_end = self._y_start + self._y.shape[0]
 
-    def outputs_at(self, samples: IntArray) -> FloatArray:
-        """The filter's outputs at these sample indexes."""
+    def outputs_at(self, samples: IntArray, last: int) -> FloatArray:
+        """The filter's outputs at these sample indexes (``last``: the last of them + 1)."""
+        if samples.size == 1:
+            return self._y[last - 1 - self._y_start : last - self._y_start]
         return self._y[samples - self._y_start]
 
     def took(self, segment: Segment, y: FloatArray, flags: BoolArray) -> Taken:
         """A segment's taking ticks with their outputs ``y`` and the transient test's flags
         (ticks, roles): per tick whether every role in SETTLING_FLOORS has settled."""
-        settled: BoolArray = np.asarray(flags[:, self._settling_index].all(axis=1))
+        mine = flags if self._settles_all else flags[:, self._settling_index]
+        settled: BoolArray = np.asarray(mine.all(axis=1))
         self._c = int(segment.ends[-1])
         self._y = self._y[self._c - self._y_start :]  # outputs of samples not taken yet
         self._y_start = self._c
         return Taken(segment.ticks, y, settled)
 
-    def latest(self, ticks: InputTicks, restart: BoolArray) -> Taken:
-        """An input without a filter: each taking tick takes its latest sample."""
-        mine = np.flatnonzero(ticks.new & ~restart)
-        values = self._s.values[ticks.ends[mine] - 1]
+    def latest(self, ticks: RunTicks, restarts: Restarts, k: int) -> Taken:
+        """An input without a filter (``k``: its row): each taking tick takes its latest
+        sample."""
+        mine = _where(restarts.takes[k])
+        values = self._s.values[ticks.ends[k, mine] - 1]
         return Taken(mine, values, np.ones(mine.size, np.bool_))
 
     def kept(self, value: FloatArray | None, settled: bool, t_ns: int) -> None:
@@ -346,7 +377,7 @@ class InputState:
             self.group.restart(self._member)
 
 
-def run_deadlines(states: list[InputState], rows: IntArray, times: IntArray) -> list[InputTicks]:
+def run_deadlines(states: list[InputState], rows: IntArray, times: IntArray) -> RunTicks:
     """Per input, at each tick of a run at ``times``, the batch's frames before ``rows``
     received: the received samples, what arrived since the tick before, the deadline
     (counted from the last *valid* sample, or the bus's (re)creation: an input that sends
@@ -382,11 +413,11 @@ def run_deadlines(states: list[InputState], rows: IntArray, times: IntArray) -> 
     for s, e, bad in zip(states, ends[:, -1].tolist(), bads[:, -1].tolist(), strict=True):
         s._received(e, bad)
         s.invalid_since_tick = False
-    return [InputTicks(*rows) for rows in zip(ends, new, invalid, timed_out, strict=True)]
+    return RunTicks(ends, new, invalid, timed_out)
 
 
 def run_values(
-    states: list[InputState], ticks: list[InputTicks], taken: list[Taken], clear: BoolArray
+    states: list[InputState], ticks: RunTicks, taken: list[Taken], clear: BoolArray
 ) -> RunValues:
     """Each input's value at each tick of a run, every input at once: the last one taken
     at or before the tick, none when a restart or (``clear``, (inputs, T)) a timeout came
@@ -400,13 +431,13 @@ def run_values(
     settled = np.ones((count + 1, n + 1), np.bool_)
     t_ns = np.zeros((count + 1, n + 1), np.int64)
     carried = np.zeros(count + 1, np.bool_)
-    for k, (s, t, took) in enumerate(zip(states, ticks, taken, strict=True)):
+    for k, (s, took) in enumerate(zip(states, taken, strict=True)):
         columns = len(s.roles)
         if took.ticks.size:
             at[k, took.ticks] = took.ticks
             got[k, took.ticks, :columns] = took.values
             settled[k, took.ticks] = took.settled
-            t_ns[k, took.ticks] = s.samples.t_ns[t.ends[took.ticks] - 1]
+            t_ns[k, took.ticks] = s.samples.t_ns[ticks.ends[k, took.ticks] - 1]
         if s.value is not None:
             carried[k] = True
             got[k, n, :columns] = s.value

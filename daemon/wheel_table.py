@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from tiremu.daemon.input_state import InputTicks, RunValues
+from tiremu.daemon.input_state import RunTicks, RunValues
 from tiremu.daemon.wheel import BEGIN_ROLES, WheelProcessor, WheelRun
 
 BoolArray = NDArray[np.bool_]
@@ -66,10 +66,9 @@ class WheelTable:
         input's timeout (it falls back to its nominal value)."""
         return restart | (self.optional[:, None] & timed_out)
 
-    def runs(self, ticks: list[InputTicks], values: RunValues) -> list[WheelRun]:
+    def runs(self, ticks: RunTicks, values: RunValues) -> list[WheelRun]:
         """Each wheel's part of the run's first stage (see the module docstring)."""
-        timed_out = np.array([t.timed_out for t in ticks]).reshape(self.count, -1)
-        invalid = np.array([t.invalid for t in ticks]).reshape(self.count, -1)
+        timed_out, invalid = ticks.timed_out, ticks.invalid
         n = timed_out.shape[1]
         healthy = ~(timed_out | invalid)
         required = self.required[:, :, None]
