@@ -78,11 +78,13 @@ _FIRST.flags.writeable = _NONE.flags.writeable = False
 
 class Taken(NamedTuple):
     """What the ticks of a run that take a sample take: their indexes in the run, the
-    (filtered) value of each (rows: the input's roles) and whether it has settled."""
+    (filtered) value of each (rows: the input's roles), whether it has settled and the
+    receive time of its sample."""
 
     ticks: IntArray
     values: FloatArray
     settled: BoolArray
+    t_ns: IntArray
 
 
 class RunValues(NamedTuple):
@@ -175,7 +177,8 @@ def _joined(parts: list[Taken], width: int) -> Taken:
     if len(parts) == 1:
         return parts[0]
     if not parts:
-        return Taken(np.zeros(0, np.int64), np.zeros((0, width)), np.zeros(0, np.bool_))
+        none = np.zeros(0, np.int64)
+        return Taken(none, np.zeros((0, width)), np.zeros(0, np.bool_), none)
     return Taken(*(np.concatenate(column) for column in zip(*parts, strict=True)))
 
 
@@ -323,26 +326,27 @@ class InputState:
         (ticks, roles): per tick whether every role in SETTLING_FLOORS has settled."""
         mine = flags if self._settles_all else flags[:, self._settling_index]
         settled: BoolArray = np.asarray(mine.all(axis=1))
-        self._c = int(segment.ends[-1])
-        self._y = self._y[self._c - self._y_start :]  # outputs of samples not taken yet
-        self._y_start = self._c
-        return Taken(segment.ticks, y, settled)
+        c = self._c = int(segment.ends[-1])
+        self._y = self._y[c - self._y_start :]  # outputs of samples not taken yet
+        self._y_start = c
+        t = self._s.t_ns[c - 1 : c] if y.shape[0] == 1 else self._s.t_ns[segment.ends - 1]
+        return Taken(segment.ticks, y, settled, t)
 
     def latest(self, ticks: RunTicks, restarts: Restarts, k: int) -> Taken:
         """An input without a filter (``k``: its row): each taking tick takes its latest
         sample."""
         mine = _where(restarts.takes[k])
-        values = self._s.values[ticks.ends[k, mine] - 1]
-        return Taken(mine, values, np.ones(mine.size, np.bool_))
+        last = ticks.ends[k, mine] - 1
+        return Taken(mine, self._s.values[last], np.ones(mine.size, np.bool_), self._s.t_ns[last])
 
-    def kept(self, value: FloatArray | None, settled: bool, t_ns: int) -> None:
+    def kept(self, value: list[float] | None, settled: bool, t_ns: int) -> None:
         """The run's last tick's value (None: none), as :func:`run_values` found it: every
         received sample is taken."""
         self._c = self._e
         if value is None:
             self.value, self.settled = None, None
             return
-        self.value = value.tolist()
+        self.value = value
         self.settled = settled if self.group is not None else None
         self.value_t_ns = t_ns
 
@@ -430,19 +434,24 @@ def run_values(
     got = np.full((count + 1, n + 1, width), np.nan)  # per take tick its value; n: carried
     settled = np.ones((count + 1, n + 1), np.bool_)
     t_ns = np.zeros((count + 1, n + 1), np.int64)
+    sizes = [took.ticks.size for took in taken]
+    if any(sizes):  # every input's takes at once, but the values (of their own widths)
+        row = np.repeat(np.arange(count), sizes)
+        tick = np.concatenate([took.ticks for took in taken])
+        at[row, tick] = tick
+        settled[row, tick] = np.concatenate([took.settled for took in taken])
+        t_ns[row, tick] = np.concatenate([took.t_ns for took in taken])
+        for k, took in enumerate(taken):
+            if sizes[k]:
+                got[k, took.ticks, : took.values.shape[1]] = took.values
     carried = np.zeros(count + 1, np.bool_)
-    for k, (s, took) in enumerate(zip(states, taken, strict=True)):
-        columns = len(s.roles)
-        if took.ticks.size:
-            at[k, took.ticks] = took.ticks
-            got[k, took.ticks, :columns] = took.values
-            settled[k, took.ticks] = took.settled
-            t_ns[k, took.ticks] = s.samples.t_ns[ticks.ends[k, took.ticks] - 1]
-        if s.value is not None:
-            carried[k] = True
-            got[k, n, :columns] = s.value
-            settled[k, n] = s.has_settled()
-            t_ns[k, n] = s.value_t_ns
+    held = [(k, s, s.value) for k, s in enumerate(states) if s.value is not None]
+    if held:  # the values the inputs start the run with
+        start = [k for k, _, _ in held]
+        carried[start] = True
+        got[start, n] = [v + [np.nan] * (width - len(v)) for _, _, v in held]
+        settled[start, n] = [s.has_settled() for _, s, _ in held]
+        t_ns[start, n] = [s.value_t_ns for _, s, _ in held]
     at = np.maximum.accumulate(at, axis=1)
     cleared = np.maximum.accumulate(np.where(clear, index, -1), axis=1)
     cleared = np.concatenate([cleared, np.full((1, n), -1)])
@@ -452,8 +461,8 @@ def run_values(
     values = np.where(has[:, :, None], got[rows, pick], np.nan)
     out = RunValues(has, values, settled[rows, pick], t_ns[rows, pick])
     last_has, last_settled = has[:, -1].tolist(), out.settled[:, -1].tolist()
-    last_t = out.t_ns[:, -1].tolist()
+    last_t, last_values = out.t_ns[:, -1].tolist(), values[:, -1].tolist()
     for k, s in enumerate(states):
-        value = values[k, -1, : len(s.roles)] if last_has[k] else None
+        value = last_values[k][: len(s.roles)] if last_has[k] else None
         s.kept(value, last_settled[k], last_t[k])
     return out
