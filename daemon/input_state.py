@@ -213,8 +213,9 @@ class InputState:
         self.value_t_ns = 0
         # the transient gate (docs/excitation.md): whether each filtered role has settled
         self.settled: bool | None = None  # None: no value
-        self._settling_index = [k for k, r in enumerate(self.roles) if r in SETTLING_FLOORS]
-        self._settles_all = len(self._settling_index) == len(self.roles)
+        settling = [k for k, r in enumerate(self.roles) if r in SETTLING_FLOORS]
+        self._settling_index = np.array(settling, np.intp)
+        self._settles_all = len(settling) == len(self.roles)
         self._member = -1 if group is None else group.join(self)
 
     @property
@@ -360,7 +361,7 @@ class InputState:
 
     def has_settled(self) -> bool:
         """Its filtered values of the roles in SETTLING_FLOORS are no mixture of two states."""
-        if self.group is None or not self._settling_index:
+        if self.group is None or not self._settling_index.size:
             return True
         return self.settled is True
 
@@ -445,8 +446,12 @@ def run_values(
             if sizes[k]:
                 got[k, took.ticks, : took.values.shape[1]] = took.values
     carried = np.zeros(count + 1, np.bool_)
-    held = [(k, s, s.value) for k, s in enumerate(states) if s.value is not None]
-    if held:  # the values the inputs start the run with
+    held = [  # the values the inputs start the run with, where a tick has none taken yet
+        (k, s, s.value)
+        for k, (s, took) in enumerate(zip(states, taken, strict=True))
+        if s.value is not None and (not sizes[k] or took.ticks[0] > 0)
+    ]
+    if held:
         start = [k for k, _, _ in held]
         carried[start] = True
         got[start, n] = [v + [np.nan] * (width - len(v)) for _, _, v in held]
