@@ -422,7 +422,8 @@ class WheelProcessor:
         if not which:
             return out
         raw = [r for r in (ticks[k].raw for k in which) if r is not None]
-        col = {r: np.array([getattr(x, r) for x in raw]) for r in _ESTIMATOR_ROLES}
+        values = np.array([x[: len(_ESTIMATOR_ROLES)] for x in raw], np.float64)
+        col = dict(zip(_ESTIMATOR_ROLES, np.ascontiguousarray(values.T), strict=True))
         fx, fy, fz, mz = col["fx"], col["fy"], col["fz"], col["mz"]
         if self.chain is not None:
             # the input chain (docs/input-chain.md): hub, transducer axes -> contact, road axes

@@ -47,6 +47,7 @@ The result is meant for ``SensorNoise.a_rel`` (docs/model.md 1.5: d ln mu / d ln
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Literal, get_args
 
@@ -158,8 +159,15 @@ def load_exponent(fz: ArrayLike, model: ContactLoadModel) -> FloatArray:
 def half_length_at_load(a_ref: ArrayLike, fz: ArrayLike, model: ContactLoadModel) -> FloatArray:
     """a at load Fz [N] from the half-length a_ref [m] at the model's F_ref: eq (1)."""
     f = np.asarray(fz, dtype=np.float64)
-    g_ref = _shape(np.asarray(model.reference_load_n, dtype=np.float64), model)
-    return np.asarray(np.asarray(a_ref, dtype=np.float64) * _shape(f, model) / g_ref)
+    return np.asarray(np.asarray(a_ref, dtype=np.float64) * _shape(f, model) / _g_ref(model))
+
+
+@functools.lru_cache(maxsize=64)
+def _g_ref(model: ContactLoadModel) -> FloatArray:
+    """g(F_ref) of (1), once per model (a frozen value: never changed in place)."""
+    g = _shape(np.asarray(model.reference_load_n, dtype=np.float64), model)
+    g.flags.writeable = False
+    return g
 
 
 def scale_to_load(a_ref: ArrayLike, fz: ArrayLike, model: ContactLoadModel) -> ContactLength:
