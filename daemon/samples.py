@@ -14,6 +14,7 @@ where the ticks fall).
 
 from __future__ import annotations
 
+import functools
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -47,27 +48,37 @@ class FrameBatch:
     @classmethod
     def of_frames(cls, frames: Sequence[tuple[int, int, Frame]]) -> FrameBatch:
         """(receive time [ns], bus index, frame) of single frames, e.g. those of one tick."""
-        payloads = [bytes(f.data) for _, _, f in frames]
-        width = 64 if any(len(p) > 8 for p in payloads) else 8
         n = len(frames)
-        data = np.frombuffer(b"".join(p.ljust(width, b"\0") for p in payloads), np.uint8)
-        flags = np.array(
+        fields = np.array(
             [
-                (f.is_extended_id, f.is_error_frame, f.is_remote_frame, f.is_fd)
-                for _, _, f in frames
+                (
+                    t,
+                    b,
+                    f.arbitration_id,
+                    f.is_extended_id,
+                    f.is_error_frame,
+                    f.is_remote_frame,
+                    f.is_fd,
+                    len(f.data),
+                )
+                for t, b, f in frames
             ],
-            np.bool_,
-        ).reshape(n, 4)
+            np.int64,
+        ).reshape(n, 8)
+        length = fields[:, 7]
+        width = 64 if n and length.max() > 8 else 8
+        payloads = b"".join(bytes(f.data).ljust(width, b"\0") for _, _, f in frames)
+        flags = fields[:, 3:7].astype(np.bool_)
         return cls(
-            t_ns=np.array([t for t, _, _ in frames], np.int64),
-            bus=np.array([b for _, b, _ in frames], np.intp),
-            id=np.array([f.arbitration_id for _, _, f in frames], np.int64),
+            t_ns=fields[:, 0],
+            bus=fields[:, 1].astype(np.intp),
+            id=fields[:, 2],
             extended=flags[:, 0],
             error=flags[:, 1],
             remote=flags[:, 2],
             fd=flags[:, 3],
-            length=np.array([len(p) for p in payloads], np.int64),
-            data=data.reshape(n, width),
+            length=length,
+            data=np.frombuffer(payloads, np.uint8).reshape(n, width),
         )
 
 
@@ -116,6 +127,8 @@ def split(
         first = bounds[1]  # the rows before are rejected
         admitted = order[first:]
         together = _decoded_together(batch, bus, rows[admitted], which[admitted])
+        # every admitted row decoded together and valid (rows not decoded together: not ok)
+        all_ok = together is not None and bool(together[0].all())
         per_input = []
         for k, decoder in enumerate(bus.decoders):
             a, z = bounds[k + 1], bounds[k + 2]
@@ -134,7 +147,7 @@ def split(
                     reason[which == k] = REJECTS.index(Reject.UNDECODABLE)
                     per_input.append(_no_samples(decoder))
                     continue
-            if ok.all():
+            if all_ok or ok.all():
                 good, bad = mine, []
             else:
                 good, bad, values = mine[ok], mine[~ok].tolist(), values[ok]
@@ -154,6 +167,8 @@ def _decoded_together(
     (rows of the others: unused); None when there are none, or the decoding failed (each
     input then decodes alone, a failure dropping only its own frames)."""
     mine = bus.together[which]
+    if not rows.size:
+        return None
     try:
         if mine.all():  # the usual case
             return bus.decode(batch.data[rows], which)
@@ -168,4 +183,10 @@ def _decoded_together(
 
 
 def _no_samples(decoder: InputDecoder) -> InputSamples:
-    return InputSamples([], np.empty(0, np.int64), np.empty((0, len(decoder.roles))), [], [])
+    return _none_of_width(len(decoder.roles))
+
+
+@functools.cache
+def _none_of_width(roles: int) -> InputSamples:
+    """An input's samples in a batch without its frames (shared: never changed)."""
+    return InputSamples([], np.empty(0, np.int64), np.empty((0, roles)), [], [])
