@@ -107,8 +107,8 @@ class NoisePerSample:
     def stack(cls, noises: Sequence[SensorNoise]) -> NoisePerSample:
         """One sample per entry of ``noises``, in order."""
         names = ("fy", "mz", "fz", "a_rel", "rho_fy_mz", "rho_fy_fz", "rho_mz_fz")
-        columns = (np.array([getattr(n, k) for n in noises], dtype=np.float64) for k in names)
-        return cls(*columns)
+        table = np.array([[getattr(n, k) for k in names] for n in noises], dtype=np.float64)
+        return cls(*np.ascontiguousarray(table.reshape(-1, len(names)).T))
 
     def __getitem__(self, sl: slice) -> NoisePerSample:
         """The samples in ``sl`` (a block of the estimator's work)."""

@@ -13,6 +13,7 @@ so that 10^7 samples need no 10^7-sized temporaries.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -67,7 +68,8 @@ def _as_flat(*arrays: ArrayLike) -> tuple[tuple[int, ...], list[FloatArray]]:
         if v.size == 1:
             flat.append(v.reshape(1))
         else:
-            flat.append(np.ascontiguousarray(np.broadcast_to(v, shape)).reshape(-1))
+            full = v if v.shape == shape else np.broadcast_to(v, shape)
+            flat.append(np.ascontiguousarray(full).reshape(-1))
     return shape, flat
 
 
@@ -92,7 +94,7 @@ def estimate(
     """
     cfg = config or EstimatorConfig()
     shape, (fy_f, fz_f, mz_f, a_f) = _as_flat(fy, fz, mz, a)
-    n = int(np.prod(shape))
+    n = math.prod(shape)
     if noise is not None and noise.fy.shape != (n,):
         raise ValueError(f"noise per sample: {noise.fy.shape[0]} entries for {n} samples")
     outs = [np.empty(n) for _ in range(5)]
