@@ -32,10 +32,10 @@ def carcass_lateral_stiffness(
     Raises ValueError unless the pressure is finite and the stiffness comes out > 0.
     """
     p = np.asarray(pressure_bar, dtype=np.float64)
-    if not np.all(np.isfinite(p)):
+    if not np.isfinite(p).all():
         raise ValueError(f"carcass stiffness: pressure must be finite, got {pressure_bar!r} bar")
     kcl = np.asarray(slope * p + offset, dtype=np.float64)
-    if not np.all(kcl > 0.0):
+    if not (kcl > 0.0).all():
         raise ValueError(
             f"carcass stiffness KCL = {slope:g} P + {offset:g} N/m is not > 0 "
             f"at P = {pressure_bar!r} bar"
@@ -51,7 +51,7 @@ def pure_slip_moment(mz: ArrayLike, fx: ArrayLike, fy: ArrayLike, kcl: ArrayLike
     Raises ValueError for KCL <= 0 or NaN.
     """
     k = np.asarray(kcl, dtype=np.float64)
-    if not np.all(k > 0.0):
+    if not (k > 0.0).all():
         raise ValueError(f"pure_slip_moment: KCL must be > 0 N/m (inf: rigid), got {kcl!r}")
     m, x, y = (np.asarray(v, dtype=np.float64) for v in (mz, fx, fy))
     return np.asarray(m + x * y / k)

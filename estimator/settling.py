@@ -205,7 +205,7 @@ class SettlingGroup:
                 if one_tick
                 else ok[np.concatenate([np.arange(a, a + width) for _, a, width in one])]
             )
-            added = np.repeat([int(blocks[m][1][0]) for m, _, _ in one], [c for *_, c in one])
+            added = np.array([e for m, _, c in one for e in [int(blocks[m][1][0])] * c], np.int64)
             passed = np.where(mine, np.concatenate([self._passed[m] for m, *_ in one]) + added, 0)
             settled = passed >= self.hold
             at = 0
