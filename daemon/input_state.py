@@ -72,8 +72,8 @@ def _where(row: BoolArray) -> IntArray:
     return np.flatnonzero(row)
 
 
-_FIRST, _NONE = np.zeros(1, np.int64), np.zeros(0, np.int64)
-_FIRST.flags.writeable = _NONE.flags.writeable = False
+_FIRST, _NONE, _ALL_SETTLED = np.zeros(1, np.int64), np.zeros(0, np.int64), np.ones(1, np.bool_)
+_FIRST.flags.writeable = _NONE.flags.writeable = _ALL_SETTLED.flags.writeable = False
 
 
 class Taken(NamedTuple):
@@ -338,7 +338,8 @@ class InputState:
         sample."""
         mine = _where(restarts.takes[k])
         last = ticks.ends[k, mine] - 1
-        return Taken(mine, self._s.values[last], np.ones(mine.size, np.bool_), self._s.t_ns[last])
+        settled = _ALL_SETTLED[: mine.size] if mine.size <= 1 else np.ones(mine.size, np.bool_)
+        return Taken(mine, self._s.values[last], settled, self._s.t_ns[last])
 
     def kept(self, value: list[float] | None, settled: bool, t_ns: int) -> None:
         """The run's last tick's value (None: none), as :func:`run_values` found it: every

@@ -88,16 +88,16 @@ class WheelTable:
         times = np.where(required, values.t_ns[:-1][None], _NO_TIME).min(axis=1)
         t_info = times - self.delay[:, None]
         none = np.zeros((1, n), np.bool_)
-        healthy_all, invalid_all = np.vstack([healthy, none]), np.vstack([invalid, none])
+        healthy_all = np.concatenate([healthy, none])
+        invalid_all = np.concatenate([invalid, none])
         s = self.slip_input
         code = np.where(invalid_all[s], 2, np.where(has[s] & healthy_all[s], 0, 1))
         angle = values.values[s, :, self.slip_column]
         wft = ~(self.wft[:, :, None] & ~healthy[None]).any(axis=1)
         slip = ~(self.slip[:, :, None] & ~healthy[None]).any(axis=1)
         each = (all_healthy, found[:, -2], found[:, -1], has_raw, settled, req_timeout)
-        flags = np.stack(
-            [*each, req_invalid, wft, slip]
-        ).tolist()  # (flags, wheels, T): one conversion for every wheel
+        # (flags, wheels, T): one conversion for every wheel
+        flags = np.array([*each, req_invalid, wft, slip]).tolist()
         roles_at = roles.transpose(0, 2, 1).tolist()  # (wheels, T, roles)
         times_at, angles, codes = t_info.tolist(), angle.tolist(), code.tolist()
         healthy_w, pressure, camber, raw, ok, timeout, invalid_w, wft_w, slip_w = flags
