@@ -9,10 +9,11 @@ Events: :meth:`Core.frame` (a received frame), :meth:`Core.bus_opened`,
 :meth:`Core.tick`, which returns the frames to send: one estimate frame per wheel every
 tick (docs/can-interface.md section 3) and the status frame every status cycle (section 4).
 
-Frames are processed in batches, in stages with array interfaces: screening and decoding
-(daemon.samples, daemon.inputs); each input's deadlines, filters, transient tests and
-values at the ticks (daemon.input_state); each wheel's validity, start-up and role values
-(WheelProcessor.begin); the input chain and the noise estimate per wheel; the estimator
+Frames are processed in batches, in stages with array interfaces: screening and decoding,
+a bus's inputs together (daemon.samples, daemon.inputs); every input's deadlines, filters,
+transient tests and values at the ticks, as (inputs, ticks) arrays (daemon.input_state);
+every wheel's restarts, validity and role values (daemon.wheel_table), its start-up
+(WheelProcessor.begun); the input chain and the noise estimate per wheel; the estimator
 for every wheel and tick in one call; the rest of the state rule (gates, hysteresis,
 plausibility, hold) tick by tick; the estimate frames' encoding per wheel. The service's
 frames since the last event are one batch (:meth:`Core.frame` only keeps them); ``tiremu
@@ -308,9 +309,10 @@ class Core:
         """Process consecutive ticks at ``times``, before each the batch's frames up to
         ``rows[k]`` received (:meth:`receive`), ``missed[k]`` ticks skipped before it.
 
-        The stages run once over all the ticks: per tick the inputs' filters and the state
-        rule up to the estimator (deadlines, validity, start-up: :meth:`WheelProcessor.begin`);
-        per wheel over all its ticks the input chain and the noise estimate
+        The stages run once over all the ticks: every input's deadlines, filters and values
+        at the ticks (daemon.input_state), every wheel's validity and role values
+        (daemon.wheel_table), its start-up (:meth:`WheelProcessor.begun`); per wheel over
+        all its ticks the input chain and the noise estimate
         (:meth:`WheelProcessor.estimator_inputs`); the estimator for every wheel and tick in
         one call; then per tick the rest of the rule (gates, hysteresis, plausibility, hold)
         and the frames. One tick is the service's tick (a failing step puts its wheel in

@@ -115,7 +115,7 @@ class WheelRun(NamedTuple):
 
 
 class TickState(NamedTuple):
-    """What :meth:`WheelProcessor.begin` found, for :meth:`WheelProcessor.finish`: what the
+    """What :meth:`WheelProcessor.begun` found, for :meth:`WheelProcessor.finish`: what the
     rest of the rule reads of the inputs is taken here, so that the inputs may move on to
     later ticks before this one is finished (Core.ticks)."""
 
@@ -287,8 +287,9 @@ class WheelProcessor:
         return EstimateFields(Code.ERROR, Quality.ERROR, Code.ERROR, Code.ERROR, Code.ERROR, False)
 
     def begun(self, times: list[int], bus_fault: list[bool], run: WheelRun) -> list[TickState]:
-        """The state rule up to the estimator at each tick of a run (:func:`begin_wheels`
-        computed this wheel's part of it): start-up, then each tick's TickState."""
+        """The state rule up to the estimator at each tick of a run (WheelTable.runs, in
+        daemon.wheel_table, computed this wheel's part of it): start-up, then each tick's
+        TickState."""
         self._last_run = run.inputs
         initialised = self._initialised(times, run.all_healthy)
         rows, pressure_found, camber_found = run.roles, run.pressure_found, run.camber_found
