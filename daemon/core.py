@@ -135,7 +135,7 @@ class Core:
         self._next_status_ns = start_ns
         self._by_bus: dict[str, dict[tuple[int, bool], InputState]] = {b: {} for b in config.buses}
         self.wheels: list[WheelProcessor] = []
-        # the filtered inputs by rate, each rate filtered in one call per tick; the others
+        # the filtered inputs by rate, each rate filtered in one call per run; the others
         self._groups: dict[float, RateGroup] = {}
         self._unfiltered: list[InputState] = []
         for wheel in config.wheels:
@@ -250,9 +250,11 @@ class Core:
     def copy(self) -> Core:
         """A deep copy, to repeat ticks from (:class:`BatchError`); what no event changes
         is shared: the config, the decoders, the received batch with its samples, and what
-        each input only ever replaces (InputState.unchanging)."""
+        each input and wheel only ever replaces (InputState.unchanging,
+        WheelProcessor.unchanging)."""
         shared: list[object] = [self.config, self._batch, *self._rows, *self._decoders]
         shared += [x for states in self._states for s in states for x in s.unchanging()]
+        shared += [x for wheel in self.wheels for x in wheel.unchanging()]
         memo: dict[int, object] = {id(x): x for x in shared}
         return copy.deepcopy(self, memo)
 
@@ -316,10 +318,11 @@ class Core:
         (:meth:`WheelProcessor.estimator_inputs`); the estimator for every wheel and tick in
         one call; then per tick the rest of the rule (gates, hysteresis, plausibility, hold)
         and the frames. One tick is the service's tick (a failing step puts its wheel in
-        ERROR); with several, a failing step raises :class:`BatchError` (the caller repeats
-        them one by one from its state before). ``all_sent``: every frame is sent (the
-        counters advance after each tick; offline). ``inputs``: each output also holds the
-        wheels' inputs; ``status``: the last two the status (offline analysis).
+        ERROR; the input stage, computed for every wheel at once, puts every wheel in
+        ERROR when it fails); with several, a failing step raises :class:`BatchError` (the
+        caller repeats them one by one from its state before). ``all_sent``: every frame is
+        sent (the counters advance after each tick; offline). ``inputs``: each output also
+        holds the wheels' inputs; ``status``: the last two the status (offline analysis).
         """
         self._strict = len(times) > 1
         try:
@@ -354,7 +357,7 @@ class Core:
             status_in.append(self._status_inputs())
         begun = self._begin(list(times), received, bus_faults)
         inputs_at: list[dict[str, dict[str, float | None]] | None] = [None] * n
-        if keep_inputs:
+        if keep_inputs and n > 1:  # one tick: after its steps (a failed wheel has none)
             inputs_at = list(self._wheel_inputs(n))
         # per wheel over its ticks: the input chain, the noise estimate (vectorised)
         xs: list[list[EstimatorInputs | None]] = [[None] * len(self.wheels) for _ in times]
@@ -400,6 +403,8 @@ class Core:
         frames = [
             self._estimate_frames(w, t0, fields, gates, all_sent) for w in range(len(self.wheels))
         ]
+        if keep_inputs and n == 1:
+            inputs_at = [self.wheel_inputs()]
         out = []
         for k, t_ns in enumerate(times):
             tick_frames = [per_wheel[k] for per_wheel in frames]
@@ -427,6 +432,8 @@ class Core:
             if self._strict:
                 raise
             log.exception("input filters failed at t=%d ns", times[0])
+            for state in self._inputs:  # what arrived by the tick is dropped with it
+                state.received_by(rows[-1])
             for wheel in self.wheels:
                 wheel.fail()
             return [[None] * len(self.wheels) for _ in range(n)]
@@ -446,7 +453,7 @@ class Core:
                 taken[k] = got
         for state, k in self._unfiltered_rows:
             taken[k] = state.latest(ticks, restarts, k)
-        return run_values(self._inputs, ticks, [t for t in taken if t is not None], dropped)
+        return run_values(self._inputs, [t for t in taken if t is not None], dropped)
 
     def _bus_faults(self, t_ns: int) -> list[bool]:
         """Per wheel, BUS_FAULT at ``t_ns``: a bus it needs is closed, bus-off or error

@@ -4,14 +4,14 @@ section 3).
 
 A run is the ticks between two events: the service's is one tick, ``tiremu estimate``'s
 thousands; the same functions serve both, and what a tick gets does not depend on how the
-ticks were cut into runs (tests/test_engine_equivalence.py). First
-:func:`run_deadlines` finds, per tick, the samples received by it, whether a valid
-one arrived (the tick takes it), whether an invalid one did and whether the input timed
-out; the wheel (daemon.wheel) says at which ticks its filters restart (a required input
-timed out). Then :meth:`RateGroup.advance` filters every member's samples and runs the
-transient test at the ticks that take one, restarting where told, and
-:func:`run_values` gives each tick's value: the last one taken, unless a restart
-or (optional inputs) a timeout came after it. Filtered inputs belong to the
+ticks were cut into runs (tests/test_engine_equivalence.py). First :func:`run_deadlines`
+finds, per tick, the samples received by it, whether a valid one arrived (the tick takes
+it), whether an invalid one did and whether the input timed out; the wheels' table
+(daemon.wheel_table) says at which ticks its filters restart (a required input of its
+wheel timed out). Then :meth:`RateGroup.advance` filters every member's samples and runs
+the transient test at the ticks that take one, restarting where told, and
+:func:`run_values` gives each tick's value: the last one taken, unless a restart or
+(optional inputs) a timeout came after it. Filtered inputs belong to the
 :class:`RateGroup` of their rate; slow optional inputs (pressure, camber) have none and
 take their latest sample, unfiltered. No clock is read here: every time is an argument (ns).
 """
@@ -267,6 +267,11 @@ class InputState:
             )
         return self._as_arrays
 
+    def received_by(self, row: int) -> None:
+        """The batch's frames before ``row`` have arrived (a failed tick, whose deadlines
+        did not receive them: :meth:`drop_pending` drops them)."""
+        self._received(bisect_left(self._s.ok_rows, row), bisect_left(self._s.bad_rows, row))
+
     def _received(self, e: int, bad: int) -> None:
         if e > self._e:  # a valid sample has arrived
             # receive instants are clamped per frame (docs/can-interface.md section 1), so
@@ -353,7 +358,8 @@ class InputState:
         self.value_t_ns = t_ns
 
     def drop_pending(self) -> None:
-        """Forget the pending samples (a failed tick)."""
+        """Forget the samples received and not taken (a failed tick: received by its
+        deadlines, or by :meth:`received_by` when those failed)."""
         self._c = self._e
 
     def restart_deadline(self, t_ns: int) -> None:
@@ -368,7 +374,7 @@ class InputState:
 
     def restart(self) -> None:
         """Forget the value and the filter state: a stale input is never held (a failed
-        tick; in a run, :meth:`sampled` drops the value at a restart)."""
+        tick; in a run, :func:`run_values` drops the value at a restart)."""
         self.value = None
         self.settled = None
         self.restart_filter(self._c)
@@ -422,9 +428,7 @@ def run_deadlines(states: list[InputState], rows: IntArray, times: IntArray) -> 
     return RunTicks(ends, new, invalid, timed_out)
 
 
-def run_values(
-    states: list[InputState], ticks: RunTicks, taken: list[Taken], clear: BoolArray
-) -> RunValues:
+def run_values(states: list[InputState], taken: list[Taken], clear: BoolArray) -> RunValues:
     """Each input's value at each tick of a run, every input at once: the last one taken
     at or before the tick, none when a restart or (``clear``, (inputs, T)) a timeout came
     at or after it; the value the run started with while none was taken. Each input keeps

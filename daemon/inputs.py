@@ -337,9 +337,8 @@ def _decode_alone(
     return np.asarray(value, np.float64)
 
 
-def _as_float(raw: NDArray[np.uint64], signed: bool, length: int | NDArray[np.int64]) -> FloatArray:
-    """Raw bits of integer fields as the nearest float64 (exact up to 53 bits); ``length``
-    per field (a column each) or one for all."""
+def _as_float(raw: NDArray[np.uint64], signed: bool, length: int) -> FloatArray:
+    """Raw bits of an integer field as the nearest float64 (exact up to 53 bits)."""
     return (signed_raw(raw, length) if signed else raw).astype(np.float64)
 
 

@@ -3,7 +3,8 @@
 A :class:`FrameBatch` holds received frames as columns with their monotonic receive times
 and bus indexes: the frames of one tick (the service, from :meth:`FrameBatch.of_frames`)
 or a chunk of a log (``tiremu estimate``). :func:`split` screens and decodes it
-(daemon.inputs: :meth:`~daemon.inputs.Screen.reasons`,
+(daemon.inputs: :meth:`~daemon.inputs.Screen.reasons`, a bus's inputs together by
+:class:`~daemon.inputs.BusDecoder`, the others by
 :meth:`~daemon.inputs.InputDecoder.decode_array`; docs/can-interface.md sections 2 and 6)
 into :class:`InputSamples` per input and :class:`BusRows` per bus. Invariants: every
 array is in batch row order; a row is in exactly one of an input's ``ok_rows`` or

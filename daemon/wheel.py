@@ -37,15 +37,9 @@ _ESTIMATOR_ROLES = (*_CHAIN_ROLES, "speed", "alpha")  # RawInputs' values, in it
 BEGIN_ROLES = (*_ESTIMATOR_ROLES, "pressure", "camber")  # the roles a tick begins with
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
-IntArray = NDArray[np.int64]
 _SLIP_CODES = {1: Code.NOT_AVAILABLE, 2: Code.ERROR}  # the slip-angle field without a value
 # per role, its first input and column, and (role, input, column) of its other inputs
 _RolePlan = tuple[list[int], list[int], list[tuple[int, int, int]]]
-
-
-def _bools(a: object) -> list[bool]:
-    """A boolean array's values as Python bools."""
-    return list(np.asarray(a, dtype=np.bool_).tolist())
 
 
 @functools.lru_cache(maxsize=256)
@@ -217,7 +211,7 @@ class WheelProcessor:
         )
         self.finding = Finding.NOT_EVALUABLE
         self.report = WheelReport(Quality.INITIALISING, Gate.NONE, False, False, True, True)
-        # the inputs by their index in ``inputs``, for the rule's per-tick flags (begin)
+        # the inputs by their index in ``inputs``, for the wheel's flags (daemon.wheel_table)
         self.wft_at = [k for k, i in enumerate(inputs) if set(i.roles) & set(_CHAIN_ROLES)]
         self.slip_at = [k for k, i in enumerate(inputs) if set(i.roles) & {"alpha", "speed"}]
         alpha = [
@@ -270,6 +264,11 @@ class WheelProcessor:
             [v if ok else None for v, ok in zip(row, oks, strict=True)]
             for row, oks in zip(got.T.tolist(), found.T.tolist(), strict=True)
         ]
+
+    def unchanging(self) -> list[object]:
+        """What is only ever replaced, never changed in place: the last run's inputs. A
+        copy of the wheel may share them (Core.copy)."""
+        return [self._last_run]
 
     def fail(self) -> None:
         """This tick's processing failed (section 3): ERROR, the held value dropped and the

@@ -9,8 +9,10 @@ out in file order, which for tiremu's writer is sequence order (checked).
 
 Damage stops the reading with one :class:`RecordingError` naming the file and the byte
 offset, after everything before it was yielded; ``tolerant=True`` skips damaged chunks
-and records instead, and counts them in :class:`ReadStats`. :func:`recover` rebuilds a
-valid, indexed file from what survives.
+and records instead, and counts them in :class:`ReadStats`. A read of some topics only
+(``topic_prefix``) does not read the chunks whose index names none of them, so it does
+not see their damage either. :func:`recover` rebuilds a valid, indexed file from what
+survives.
 """
 
 from __future__ import annotations

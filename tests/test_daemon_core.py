@@ -19,6 +19,7 @@ from tiremu.daemon.config import load_config, load_databases
 from tiremu.daemon.core import Core, OutFrame
 from tiremu.daemon.inputs import Reject
 from tiremu.daemon.samples import FrameBatch
+from tiremu.daemon.wheel import WheelProcessor
 from tiremu.dbc.e2e import E2EReceiver, E2EStatus
 from tiremu.dbc.quality import BusState, Quality
 
@@ -189,8 +190,9 @@ def test_error_frame_is_never_decoded_and_reports_bus_off(make_core):
     ]
     d.core.batch(FrameBatch.of_frames([(d.t + 1, 0, e) for e in errors]))
     d.core.receive(len(errors))
-    assert state.last_ok_ns == before
     assert not state.samples.ok_rows and not state.samples.bad_rows  # no sample of the input
+    d.core.tick(d.t + 2)  # its deadline receives nothing of the error frames
+    assert state.last_ok_ns == before and not state.invalid_since_tick
     assert d.core.error_frames == 2 and d.core.bus_state["meas"] is BusState.BUS_OFF
     d.run(d.t + TICK, {"FR": Point(4.0, 0.9)})
     assert d.qualities()[-1][1] == "BUS_FAULT"
@@ -490,3 +492,48 @@ def test_config_rejects_two_inputs_on_one_frame(tmp_path):
     (tmp_path / "t.toml").write_text(text)
     with pytest.raises(ConfigError, match=r"is already the input wheels\.FR\.inputs\.pressure"):
         load_config(tmp_path / "t.toml")
+
+
+def test_a_failed_tick_reports_no_inputs_for_its_wheel(make_core, monkeypatch):
+    """One tick whose rule fails after the input stage: its wheel is ERROR, and the inputs
+    the tick reports for it (``Core.ticks(inputs=True)``) are none, as wheel_inputs()."""
+    d = Drive(make_core())
+    d.run(400 * MS, {"FR": Point(4.0, 0.9)})
+    for m in wheel_frames("FR", Point(4.0, 0.9), (d.t + STEP) / 1e9):
+        d.core.frame(d.t + STEP, "meas", m)
+    [good] = d.core.ticks([d.t + TICK], inputs=True)
+    assert good.inputs is not None and good.inputs["FR"]["fy"] is not None
+
+    def broken(*args):
+        raise RuntimeError("planted")
+
+    monkeypatch.setattr(WheelProcessor, "finish", broken)
+    for m in wheel_frames("FR", Point(4.0, 0.9), (d.t + TICK + STEP) / 1e9):
+        d.core.frame(d.t + TICK + STEP, "meas", m)
+    [failed] = d.core.ticks([d.t + 2 * TICK], inputs=True)
+    assert decode_estimate(failed.frames[0].data, "FR")["Quality"] == "ERROR"
+    assert failed.inputs == d.core.wheel_inputs()
+    assert failed.inputs is not None and set(failed.inputs["FR"].values()) == {None}
+
+
+def test_a_failed_input_stage_drops_the_samples_of_its_tick(make_core, monkeypatch):
+    """The input stage fails at a tick (every wheel ERROR): the samples that arrived by
+    it are dropped with it, so an invalid one among them does not hold the next tick."""
+    import tiremu.daemon.core as core_module
+
+    d = Drive(make_core())
+    d.run(1000 * MS, {"FR": Point(4.0, 0.9)})
+    assert d.qualities()[-1][1] == "VALID"
+    real, fail_at = core_module.run_deadlines, d.t + TICK
+
+    def failing(states, rows, times):
+        if int(times[0]) == fail_at:
+            raise RuntimeError("planted")
+        return real(states, rows, times)
+
+    monkeypatch.setattr(core_module, "run_deadlines", failing)
+    forces = message("WFT_F_FR", Fx=0.0, Fy=0.0, Fz=4000.0)
+    bad = can.Message(arbitration_id=forces.arbitration_id, data=b"\xff" * 8, is_extended_id=False)
+    d.core.frame(d.t + 1, "meas", bad)  # reserved codes: an invalid sample
+    d.run(d.t + 2 * TICK, {"FR": Point(4.0, 0.9)})
+    assert [q for _, q in d.qualities()[-2:]] == ["ERROR", "VALID"]
