@@ -227,14 +227,16 @@ def one_hour() -> int:
         r = measure_process([*estimate_cmd(log, _config(d), out), "--quiet"], cwd=ROOT)
         out_bytes = out.stat().st_size
     met = "met" if r["rss_mib"] <= 1024 else "NOT met"
+    ran_as = ""  # the full run measures it too: say which command did
+    if sys.argv[1:] != ["--hour"]:
+        full = " ".join([".venv/bin/python bench/offline.py", *sys.argv[1:]])
+        ran_as = f" (this section alone; measured this time by `{nice_prefix()}{full}`)"
     text = "\n".join(
         [
             "## Offline estimation of a one-hour log",
             "",
-            "Command: `"
-            + nice_prefix()
-            + " ".join([".venv/bin/python bench/offline.py", *sys.argv[1:]])
-            + f"`; machine: {machine_line()}; load average {os.getloadavg()[0]:.1f} at the end. "
+            f"Command: `{nice_prefix()}.venv/bin/python bench/offline.py --hour`{ran_as}; "
+            f"machine: {machine_line()}; load average {os.getloadavg()[0]:.1f} at the end. "
             f"{HOUR_FRAMES:,} frames ({log.stat().st_size / 1e9:.2f} GB of candump) of the "
             "4-wheel drive repeated, the four-wheel config, to Parquet; one run, a fresh process.",
             "",
