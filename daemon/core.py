@@ -447,13 +447,12 @@ class Core:
     def _values(self, ticks: RunTicks, restarts: Restarts, dropped: NDArray[np.bool_]) -> RunValues:
         """Every input's value at each tick: each rate group's filters and transient tests
         in one call, restarted where its wheel says."""
-        taken: list[Taken | None] = [None] * len(self._inputs)
+        taken: dict[int, Taken] = {}  # by the input's row
         for group, rows in self._group_rows:
-            for k, got in zip(rows, group.advance(ticks, restarts, rows), strict=True):
-                taken[k] = got
+            taken.update(zip(rows, group.advance(ticks, restarts, rows), strict=True))
         for state, k in self._unfiltered_rows:
             taken[k] = state.latest(ticks, restarts, k)
-        return run_values(self._inputs, [t for t in taken if t is not None], dropped)
+        return run_values(self._inputs, [taken[k] for k in range(len(self._inputs))], dropped)
 
     def _bus_faults(self, t_ns: int) -> list[bool]:
         """Per wheel, BUS_FAULT at ``t_ns``: a bus it needs is closed, bus-off or error

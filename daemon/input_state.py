@@ -294,11 +294,10 @@ class InputState:
             return [Segment(False, self._c, mine, ends_at[mine], len(self._s.ok_rows))]
         at = np.flatnonzero(restarts.at[k])
         bounds = [(-1, int(at[0]))]
-        if at.size:
-            rows = np.flatnonzero(np.diff(at) > 1)  # the last restart of each row of them
-            for s, later in zip(at[rows].tolist(), at[rows + 1].tolist(), strict=True):
-                bounds.append((s, later))
-            bounds.append((int(at[-1]), n))
+        rows = np.flatnonzero(np.diff(at) > 1)  # the last restart of each row of them
+        for s, later in zip(at[rows].tolist(), at[rows + 1].tolist(), strict=True):
+            bounds.append((s, later))
+        bounds.append((int(at[-1]), n))
         takes = restarts.takes[k]
         out = []
         for j, (after, before) in enumerate(bounds):

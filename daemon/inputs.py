@@ -194,8 +194,7 @@ class InputDecoder:
             cols = min(data.shape[1], self._width)
             padded[:, :cols] = data[:, :cols]
             word = np.ascontiguousarray(padded[:, :8])
-        le = word.view("<u8").ravel().astype(np.uint64)
-        be = word.view(">u8").ravel().astype(np.uint64)
+        le, be = _words(word)
         ok = np.ones(n, np.bool_)
         sensor = np.empty((n, len(self._specs)), np.float64)  # the fields, in config order
         with np.errstate(invalid="ignore", over="ignore"):  # a huge scale overflows: invalid
@@ -205,6 +204,12 @@ class InputDecoder:
                 sensor[:, k] = _decode_alone(spec, padded, le, be, ok)
         # the axis map (section 2), once, at decode time: a sign of +-1 is exact
         return ok, sensor[:, self._source] * self._sign
+
+
+def _words(word: NDArray[np.uint8]) -> tuple[NDArray[np.uint64], NDArray[np.uint64]]:
+    """The first 8 payload bytes of each row (contiguous, (rows, 8)) as one little- and one
+    big-endian word, the bit windows of the fields in them."""
+    return word.view("<u8").ravel().astype(np.uint64), word.view(">u8").ravel().astype(np.uint64)
 
 
 class _WordFields:
@@ -299,9 +304,7 @@ class BusDecoder:
         decoders, all ``together``) -> (valid, values): a row's input's roles in its first
         columns (:meth:`InputDecoder.decode_array`)."""
         assert self._fields is not None
-        word = np.ascontiguousarray(data[:, :8])
-        le = word.view("<u8").ravel().astype(np.uint64)
-        be = word.view(">u8").ravel().astype(np.uint64)
+        le, be = _words(np.ascontiguousarray(data[:, :8]))
         ok = np.ones(data.shape[0], np.bool_)
         slot = self._slot[which]
         with np.errstate(invalid="ignore", over="ignore"):  # a huge scale overflows: invalid

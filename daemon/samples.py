@@ -167,9 +167,9 @@ def _decoded_together(
     """(valid, values) of the rows (grouped by input) whose inputs the bus decodes together
     (rows of the others: unused); None when there are none, or the decoding failed (each
     input then decodes alone, a failure dropping only its own frames)."""
-    mine = bus.together[which]
     if not rows.size:
         return None
+    mine = bus.together[which]
     try:
         if mine.all():  # the usual case
             return bus.decode(batch.data[rows], which)

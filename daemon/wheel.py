@@ -11,8 +11,9 @@ from __future__ import annotations
 import functools
 import logging
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -47,6 +48,28 @@ def _table1(pressure: float, wear: Wear, extrapolate: bool) -> float:
     """Table 1's half-length (docs/model.md 2.10); the pressure repeats from tick to tick:
     cached."""
     return float(contact_half_length(pressure, wear, extrapolate=extrapolate))
+
+
+def role_values(
+    has: BoolArray,
+    values: FloatArray,
+    ok: BoolArray,
+    first: NDArray[np.intp] | list[int],
+    column: NDArray[np.intp] | list[int],
+    more: Sequence[tuple[Any, int, int]],
+) -> tuple[BoolArray, FloatArray]:
+    """Per role and tick: the value of the first of its inputs in config order that has
+    one (``has``, ``values``: the inputs' rows, then one of no input, by ticks), and whether
+    that one is ``ok``; NaN where not. ``first``, ``column``: each role's first input and
+    its column (any shape, e.g. wheels by roles); ``more``: (the role's index in ``first``,
+    input, column) of its later inputs (WheelProcessor.plan)."""
+    found, out, chosen = ok[first], values[first, :, column], has[first]
+    for r, k, c in more:  # a role's later inputs, where the earlier have none
+        take = has[k] & ~chosen[r]
+        found[r] = np.where(take, ok[k], found[r])
+        out[r] = np.where(take, values[k, :, c], out[r])
+        chosen[r] |= has[k]
+    return found, np.where(found, out, np.nan)
 
 
 class EstimatorInputs(NamedTuple):
@@ -214,10 +237,6 @@ class WheelProcessor:
         # the inputs by their index in ``inputs``, for the wheel's flags (daemon.wheel_table)
         self.wft_at = [k for k, i in enumerate(inputs) if set(i.roles) & set(_CHAIN_ROLES)]
         self.slip_at = [k for k, i in enumerate(inputs) if set(i.roles) & {"alpha", "speed"}]
-        alpha = [
-            (k, inputs[k].roles.index("alpha")) for k in self.slip_at if "alpha" in inputs[k].roles
-        ]
-        self.slip_angle_at = alpha[0] if alpha else None  # (input, column) of the slip angle
         # role -> the inputs that carry it (their index), in config order, with its column
         self._sources: dict[str, list[tuple[int, int]]] = {}
         for k, i in enumerate(inputs):
@@ -225,23 +244,8 @@ class WheelProcessor:
                 self._sources.setdefault(role, []).append((k, column))
         self._plans: dict[tuple[str, ...], _RolePlan] = {}
 
-    def _role_values(
-        self, roles: tuple[str, ...], has: BoolArray, values: FloatArray, ok: BoolArray
-    ) -> tuple[BoolArray, FloatArray]:
-        """Per role and tick (roles, ticks): the value of the first of this wheel's inputs
-        in config order that has one (``has``, ``values``: its inputs' rows, then one of no
-        input), and whether that one is ``ok``; NaN where not."""
-        first, column, more = self.plan(roles)
-        found, out, chosen = ok[first], values[first, :, column], has[first]
-        for r, k, c in more:  # a role's later inputs, where the earlier have none
-            take = has[k] & ~chosen[r]
-            found[r] = np.where(take, ok[k], found[r])
-            out[r] = np.where(take, values[k, :, c], out[r])
-            chosen[r] |= has[k]
-        return found, np.where(found, out, np.nan)
-
     def plan(self, roles: tuple[str, ...]) -> _RolePlan:
-        """For :meth:`_role_values`: each role's first input and column (none: the row
+        """For :func:`role_values`: each role's first input and column (none: the row
         after the inputs), and (role, input, column) of the others, in config order."""
         plan = self._plans.get(roles)
         if plan is None:
@@ -259,7 +263,8 @@ class WheelProcessor:
             return [[None] * len(roles)]
         rows, healthy, has, values = self._last_run
         has = has[rows]
-        found, got = self._role_values(roles, has, values[rows], has & healthy[rows])
+        first, column, more = self.plan(roles)
+        found, got = role_values(has, values[rows], has & healthy[rows], first, column, more)
         return [
             [v if ok else None for v, ok in zip(row, oks, strict=True)]
             for row, oks in zip(got.T.tolist(), found.T.tolist(), strict=True)

@@ -11,10 +11,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tiremu.daemon.input_state import RunTicks, RunValues
-from tiremu.daemon.wheel import BEGIN_ROLES, WheelProcessor, WheelRun
+from tiremu.daemon.wheel import BEGIN_ROLES, WheelProcessor, WheelRun, role_values
 
 BoolArray = NDArray[np.bool_]
 _NO_TIME = np.iinfo(np.int64).max
+_ALPHA = BEGIN_ROLES.index("alpha")
 
 
 class WheelTable:
@@ -32,9 +33,7 @@ class WheelTable:
         self.delay = np.array([w.group_delay_ns for w in wheels], dtype=np.int64)
         self.first = np.full((len(wheels), len(BEGIN_ROLES)), count)
         self.column = np.zeros((len(wheels), len(BEGIN_ROLES)), np.intp)
-        self.more: list[tuple[int, int, int, int]] = []  # (wheel, role, input, column)
-        self.slip_input = np.full(len(wheels), count)
-        self.slip_column = np.zeros(len(wheels), np.intp)
+        self.more: list[tuple[tuple[int, int], int, int]] = []  # ((wheel, role), input, column)
         start = 0
         for w, wheel in enumerate(wheels):
             stop = start + len(wheel.inputs)
@@ -49,10 +48,7 @@ class WheelTable:
             none = len(wheel.inputs)
             self.first[w] = [count if k == none else start + k for k in first]
             self.column[w] = column
-            self.more += [(w, r, start + k, c) for r, k, c in more]
-            if wheel.slip_angle_at is not None:
-                k, c = wheel.slip_angle_at
-                self.slip_input[w], self.slip_column[w] = start + k, c
+            self.more += [((w, r), start + k, c) for r, k, c in more]
             start = stop
 
     def restarts(self, timed_out: BoolArray) -> BoolArray:
@@ -76,13 +72,8 @@ class WheelTable:
         req_invalid = (required & invalid[None]).any(axis=1)
         all_healthy = ~(required & ~healthy[None]).any(axis=1)
         has = values.has
-        found = has[self.first]  # (wheels, roles, T): the first input of each role
-        got = values.values[self.first, :, self.column]
-        for w, r, k, c in self.more:  # a role's later inputs, where the earlier have none
-            take = has[k] & ~found[w, r]
-            got[w, r] = np.where(take, values.values[k, :, c], got[w, r])
-            found[w, r] |= take
-        roles = np.where(found, got, np.nan)
+        # (wheels, roles, T): each role's value, from the first of its inputs that has one
+        found, roles = role_values(has, values.values, has, self.first, self.column, self.more)
         has_raw = all_healthy & found[:, : len(BEGIN_ROLES) - 2].all(axis=1)
         settled = has_raw & ~(required & ~values.settled[:-1][None]).any(axis=1)
         times = np.where(required, values.t_ns[:-1][None], _NO_TIME).min(axis=1)
@@ -90,9 +81,10 @@ class WheelTable:
         none = np.zeros((1, n), np.bool_)
         healthy_all = np.concatenate([healthy, none])
         invalid_all = np.concatenate([invalid, none])
-        s = self.slip_input
+        # the slip-angle field: the first input with the slip angle alone, as it is
+        s, c = self.first[:, _ALPHA], self.column[:, _ALPHA]
         code = np.where(invalid_all[s], 2, np.where(has[s] & healthy_all[s], 0, 1))
-        angle = values.values[s, :, self.slip_column]
+        angle = values.values[s, :, c]
         wft = ~(self.wft[:, :, None] & ~healthy[None]).any(axis=1)
         slip = ~(self.slip[:, :, None] & ~healthy[None]).any(axis=1)
         each = (all_healthy, found[:, -2], found[:, -1], has_raw, settled, req_timeout)

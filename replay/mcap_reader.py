@@ -150,14 +150,14 @@ class _Run:
         head = _MESSAGE_HEAD.size
         return ((at + head, at + 9 + h[1]) for h, at in zip(self.heads, self.offsets, strict=True))
 
-    def messages(self, passed_over: frozenset[int] = frozenset()) -> list[Message]:
+    def messages(self, skipped: frozenset[int] = frozenset()) -> list[Message]:
         """The messages, as mcap's ``breakup_chunk`` gives them, but none on the channels
-        ``passed_over``."""
+        ``skipped``."""
         data = self.data
         return [
             Message(h[2], h[4], data[a:b], h[5], h[3])
             for h, (a, b) in zip(self.heads, self.spans(), strict=True)
-            if h[2] not in passed_over
+            if h[2] not in skipped
         ]
 
 
@@ -302,11 +302,11 @@ def _events(
     f: IO[bytes],
     tolerant: bool,
     stats: ReadStats,
-    passed_over: Callable[[Channel], bool] | None = None,
+    skips: Callable[[Channel], bool] | None = None,
 ) -> Iterator[_Event]:
     """Schemas, channels, messages, attachments, metadata of a file, in file order; with
-    ``passed_over``, not the chunks whose message index (summary) names only channels it
-    passes over: they are not read at all."""
+    ``skips``, not the chunks whose message index (summary) names only channels it
+    skips: they are not read at all."""
     raw = _File(path, f)
     f.seek(0)
     if f.read(8) != MAGIC:
@@ -316,7 +316,7 @@ def _events(
         stats.indexed = True
         yield from summary.schemas.values()
         yield from summary.channels.values()
-        yield from _indexed_events(raw, summary, tolerant, stats, passed_over)
+        yield from _indexed_events(raw, summary, tolerant, stats, skips)
     else:
         yield from _sequential_events(raw, tolerant, stats)
 
@@ -336,11 +336,11 @@ def _indexed_events(
     summary: Any,
     tolerant: bool,
     stats: ReadStats,
-    passed_over: Callable[[Channel], bool] | None,
+    skips: Callable[[Channel], bool] | None,
 ) -> Iterator[_Event]:
     chunks = summary.chunk_indexes
-    if passed_over is not None:
-        chunks = [c for c in chunks if not _only_passed_over(c, summary.channels, passed_over)]
+    if skips is not None:
+        chunks = [c for c in chunks if not _only_skipped(c, summary.channels, skips)]
     items: list[tuple[int, str, Any]] = [(c.chunk_start_offset, "chunk", c) for c in chunks]
     items += [(a.offset, "attachment", a) for a in summary.attachment_indexes]
     items += [(m.offset, "metadata", m) for m in summary.metadata_indexes]
@@ -387,14 +387,14 @@ def _indexed_events(
             yield damage
 
 
-def _only_passed_over(
-    index: ChunkIndex, channels: dict[int, Channel], passed_over: Callable[[Channel], bool]
+def _only_skipped(
+    index: ChunkIndex, channels: dict[int, Channel], skips: Callable[[Channel], bool]
 ) -> bool:
-    """Whether a chunk holds messages only on channels of the summary that are passed over,
+    """Whether a chunk holds messages only on channels of the summary that are skipped,
     as its message index offsets name them (MCAP: one per channel with messages in the
     chunk; none named tells nothing)."""
     ids = index.message_index_offsets
-    return bool(ids) and all(c in channels and passed_over(channels[c]) for c in ids)
+    return bool(ids) and all(c in channels and skips(channels[c]) for c in ids)
 
 
 def _record_events(opcode: int, body: bytes, offset: int) -> list[_Event] | _ChunkLost | None:
@@ -611,15 +611,15 @@ class RecordReader:
         path, stats, tables = self.path, self.stats, _Channels()
         with _open(path) as f:  # closed also when the caller stops early
             try:
-                passed_over = self._passes_over if self.topic_prefix else None
-                for event in _events(path, f, self.tolerant, stats, passed_over):
+                skips = self._skips_channel if self.topic_prefix else None
+                for event in _events(path, f, self.tolerant, stats, skips):
                     if isinstance(event, _Run):
                         run = self._run(event, tables) if runs else None
                         if run is not None:
                             stats.messages += len(run.topics)
                             yield run
                             continue
-                        for m in event.messages(self._passed_over(event, tables)):
+                        for m in event.messages(self._skipped_in(event, tables)):
                             record = self._record(_Msg(m, event.chunk_offset), tables)
                             if record is not None:
                                 yield record
@@ -650,15 +650,15 @@ class RecordReader:
                 raise _error(path, damage, stats.messages) from None
 
     def _skips(self, topic: str, encoding: str) -> bool:
-        """A channel whose messages are passed over, neither parsed nor counted: a JSON
+        """A channel whose messages are skipped, neither parsed nor counted: a JSON
         channel whose topic does not start with the prefix asked for."""
         return encoding == fmt.MESSAGE_ENCODING and not topic.startswith(self.topic_prefix)
 
-    def _passes_over(self, channel: Channel) -> bool:
+    def _skips_channel(self, channel: Channel) -> bool:
         return self._skips(channel.topic, channel.message_encoding)
 
-    def _passed_over(self, run: _Run, tables: _Channels) -> frozenset[int]:
-        """The channels of a run's messages that are passed over (:meth:`_skips`)."""
+    def _skipped_in(self, run: _Run, tables: _Channels) -> frozenset[int]:
+        """The channels of a run's messages that are skipped (:meth:`_skips`)."""
         if not self.topic_prefix:
             return frozenset()
         found = {c: tables.lookup(c) for c in {h[2] for h in run.heads}}

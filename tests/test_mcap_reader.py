@@ -136,7 +136,7 @@ def test_flipped_byte_in_a_chunk_stops_after_the_earlier_records(
 def test_a_prefix_read_skips_the_chunks_that_hold_none_of_its_topics(tmp_path: Path) -> None:
     """Through the index, the chunks whose message index names only other topics are not
     read at all: a corrupt one is seen by a read that wants its topics, not by one that
-    wants none of them (replay.mcap_reader ``_only_passed_over``)."""
+    wants none of them (replay.mcap_reader ``_only_skipped``)."""
     path = _recording(tmp_path)
     bad_offset, _length, _lost = _chunks(path)[5]
     _flip_inside_chunk(path, bad_offset)
