@@ -33,6 +33,7 @@ from bisect import bisect_left
 from collections import Counter
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, NamedTuple, ParamSpec, TypeVar
+from itertools import chain
 
 import numpy as np
 from numpy.typing import NDArray
@@ -40,7 +41,12 @@ from numpy.typing import NDArray
 from tiremu.common.units import NS
 from tiremu.common.version import __version__
 from tiremu.daemon.config import ANALYSED_ROLES, ServiceConfig
-from tiremu.daemon.frames import EstimateFields, StatusFields, encode_estimate, encode_status
+from tiremu.daemon.frames import (
+    EstimateFields,
+    StatusFields,
+    encode_estimates,
+    encode_statuses,
+)
 from tiremu.daemon.input_state import (
     InputState,
     RateGroup,
@@ -391,24 +397,29 @@ class Core:
                 begun[k][w] = None
         fields: list[list[EstimateFields]] = []  # per tick, per wheel
         gates: list[list[Gate]] = []
-        statuses: list[OutFrame | None] = []
+        statuses: list[tuple[int, StatusFields, int, int]] = []  # (tick, fields, page, counter)
         kept_status: list[StatusFields | None] = []
         for k, t_ns in enumerate(times):
             fields.append(self._finish(t_ns, begun[k], xs[k], estimates, k))
             gates.append([w.report.gate for w in self.wheels])
-            statuses.append(self._status_frame(t_ns, status_in[k], all_sent))
+            due = self._status_due(t_ns, all_sent)
+            if due is not None:
+                statuses.append((k, self._status_from(status_in[k]), *due))
             kept = keep_status and k >= n - 2
             kept_status.append(self._status_from(status_in[k]) if kept else None)
         t0 = times[0]
-        frames = [
-            self._estimate_frames(w, t0, fields, gates, all_sent) for w in range(len(self.wheels))
-        ]
+        frames = self._estimate_frames(t0, fields, gates, all_sent)
+        fid = self.config.status_id
+        status_data = encode_statuses(
+            [(f, page, counter) for _, f, page, counter in statuses], self.config.status_data_id
+        )
+        status_at = {k: OutFrame(fid, d, "status") for (k, *_), d in zip(statuses, status_data, strict=True)}
         if keep_inputs and n == 1:
             inputs_at = [self.wheel_inputs()]
         out = []
         for k, t_ns in enumerate(times):
             tick_frames = [per_wheel[k] for per_wheel in frames]
-            status_frame = statuses[k]
+            status_frame = status_at.get(k)
             if status_frame is not None:
                 tick_frames.append(status_frame)
             out.append(TickOutput(t_ns, tick_frames, inputs_at[k], kept_status[k]))
@@ -489,45 +500,57 @@ class Core:
 
     def _estimate_frames(
         self,
-        w: int,
         t_ns: int,
         fields: list[list[EstimateFields]],
         gates: list[list[Gate]],
         all_sent: bool,
-    ) -> list[OutFrame]:
-        """Wheel ``w``'s estimate frame at each tick of a run from ``t_ns`` (``fields``,
-        ``gates``: per tick, per wheel); with ``all_sent`` each is sent (its counter advances
-        frame by frame), else each carries the counter as it is."""
-        wheel = self.wheels[w]
-        fid, position, data_id = (
-            wheel.config.estimate_id,
-            wheel.config.position,
-            wheel.config.data_id,
-        )
-        mine = [per_tick[w] for per_tick in fields]
-        first = self.counters.get(fid, 0)
-        cycle = COUNTER_MAX + 1
-        counters = (
-            [(first + k) % cycle for k in range(len(mine))] if all_sent else [first] * len(mine)
-        )
+    ) -> list[list[OutFrame]]:
+        """Each wheel's estimate frame at each tick of a run from ``t_ns`` (``fields``,
+        ``gates``: per tick, per wheel), encoded in one call; with ``all_sent`` each is sent
+        (its counter advances frame by frame), else each carries the counter as it is."""
+        n, cycle = len(fields), COUNTER_MAX + 1
+        mine = [[per_tick[w] for per_tick in fields] for w in range(len(self.wheels))]
+        counters, ids = [], []
+        for wheel in self.wheels:
+            first = self.counters.get(wheel.config.estimate_id, 0)
+            counters.append([(first + k) % cycle for k in range(n)] if all_sent else [first] * n)
+            ids.append([wheel.config.data_id] * n)
         try:
-            data = [encode_estimate(f, c, data_id) for f, c in zip(mine, counters, strict=True)]
+            flat = encode_estimates(list(chain(*mine)), list(chain(*counters)), list(chain(*ids)))
+            data = [flat[w * n : (w + 1) * n] for w in range(len(self.wheels))]
         except Exception:
             if self._strict:
                 raise
-            # not strict: a run of one tick (Core.ticks), whose frame becomes ERROR
-            log.exception("wheel %s: encoding failed at t=%d ns", position, t_ns)
-            mine = [wheel.error_fields()]
-            data = [encode_estimate(mine[0], counters[0], data_id)]
-        if all_sent:
-            self.counters[fid] = (first + len(mine)) % cycle
-        return [
-            OutFrame(fid, d, "estimate", position, f, per_tick[w])
-            for d, f, per_tick in zip(data, mine, gates, strict=True)
-        ]
+            data = [self._encoded(w, t_ns, mine, counters) for w in range(len(self.wheels))]
+        out = []
+        for w, wheel in enumerate(self.wheels):
+            config = wheel.config
+            if all_sent:
+                self.counters[config.estimate_id] = (counters[w][-1] + 1) % cycle
+            out.append(
+                [
+                    OutFrame(config.estimate_id, d, "estimate", config.position, f, per_tick[w])
+                    for d, f, per_tick in zip(data[w], mine[w], gates, strict=True)
+                ]
+            )
+        return out
 
-    def _status_frame(self, t_ns: int, status_in: _StatusInputs, sent: bool) -> OutFrame | None:
-        """The status frame when one is due at ``t_ns`` (``sent``: its counter advances)."""
+    def _encoded(
+        self, w: int, t_ns: int, mine: list[list[EstimateFields]], counters: list[list[int]]
+    ) -> list[bytes]:
+        """Wheel ``w``'s frame of a one-tick run (Core.ticks) encoded alone, after encoding
+        every wheel's failed: ERROR if its own fails (``mine`` set to what it sends)."""
+        config = self.wheels[w].config
+        try:
+            return encode_estimates(mine[w], counters[w], [config.data_id])
+        except Exception:
+            log.exception("wheel %s: encoding failed at t=%d ns", config.position, t_ns)
+            mine[w] = [self.wheels[w].error_fields()]
+            return encode_estimates(mine[w], counters[w], [config.data_id])
+
+    def _status_due(self, t_ns: int, sent: bool) -> tuple[int, int] | None:
+        """The page and counter of the status frame when one is due at ``t_ns`` (``sent``:
+        its counter advances), else None."""
         if t_ns < self._next_status_ns:
             return None
         cycle = round(self.config.status_cycle_s * NS)
@@ -535,16 +558,11 @@ class Core:
         if self._next_status_ns <= t_ns:  # after a stall: no burst, the next cycle from now
             self._next_status_ns = t_ns + cycle
         fid = self.config.status_id
-        data = encode_status(
-            self._status_from(status_in),
-            self._status_page,
-            self.counters.get(fid, 0),
-            self.config.status_data_id,
-        )
+        due = self._status_page, self.counters.get(fid, 0)
         self._status_page ^= 1
         if sent:
             self.send_result(t_ns, fid, True)
-        return OutFrame(fid, data, "status")
+        return due
 
     def _guarded(
         self,

@@ -5,13 +5,16 @@ after the CRC. Saturation happens before encoding, so no value can become a rese
 
 from __future__ import annotations
 
-import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import Enum
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
-from tiremu.dbc.e2e import E2EMode, protect
+import numpy as np
+from numpy.typing import NDArray
+
+from tiremu.dbc.e2e import E2EMode, protect_rows
 from tiremu.dbc.quality import BusState, Gate, Quality, RecordingState, ServiceState, reserved_codes
 
 
@@ -26,8 +29,8 @@ Field = float | Code
 
 
 class EstimateFields(NamedTuple):
-    """The content of one estimate frame, in physical units (a named tuple: built and
-    hashed, for :func:`estimate_payload`'s cache, at every tick of every wheel)."""
+    """The content of one estimate frame, in physical units (a named tuple: built at
+    every tick of every wheel)."""
 
     mu: Field
     quality: Quality
@@ -37,52 +40,93 @@ class EstimateFields(NamedTuple):
     lower_bound: bool
 
 
-def _raw(value: Field, lsb: float, offset: float, top: int, bits: int, *, up: bool = False) -> int:
-    """Physical value -> raw, saturated to 0..top; reserved codes from dbc.quality.reserved_codes.
+class _Scaling(NamedTuple):
+    """The value fields' scalings (section 3 table), one row per field."""
 
-    ``up``: rounded up, to at least 1 (a standard deviation is never understated, never 0).
-    """
-    codes = reserved_codes(bits)
-    if value is Code.NOT_AVAILABLE:
-        return codes.not_available
-    if value is Code.ERROR:
-        return codes.error
-    if not math.isfinite(value):
-        return codes.error  # a value that is not a number is an error, never a wrap
-    # a huge value saturates like any large one (clipped first, so that it stays finite)
-    scaled = (min(max(value, -1e300), 1e300) - offset) / lsb
-    # up: 1e-9 bit of slack, so that an exact multiple of the bit is not pushed up by rounding
-    raw = max(math.ceil(scaled - 1e-9), 1) if up else round(scaled)
-    return min(max(raw, 0), top)
+    lsb: NDArray[np.float64]
+    offset: NDArray[np.float64]
+    top: NDArray[np.float64]  # the largest raw value
+    up: NDArray[np.bool_]  # rounded up, to at least 1: never understated (docs/mu-std.md)
+    not_available: NDArray[np.uint64]  # the reserved codes (dbc.quality.reserved_codes)
+    error: NDArray[np.uint64]
 
 
-@functools.lru_cache(maxsize=4096)
-def estimate_payload(fields: EstimateFields) -> int:
-    """Bits 16-63 of the estimate frame as an integer (section 3 table)."""
-    mu = _raw(fields.mu, 0.001, 0.0, 2000, 11)
-    std = _raw(fields.mu_std, 0.002, 0.0, 253, 8, up=True)  # never understated: docs/mu-std.md
-    age = _raw(fields.age_s, 0.01, 0.0, 253, 8)
-    slip = _raw(fields.slip_deg, 0.02, -20.46, 2045, 11)
-    return (
-        mu << 16
-        | int(fields.quality) << 27
-        | std << 31
-        | age << 39
-        | slip << 47
-        | int(fields.lower_bound) << 58
+def _scaling(*fields: tuple[float, float, int, int, bool]) -> _Scaling:
+    """Rows of (lsb, offset, top, bits, up) as columns of arrays, broadcast over frames."""
+    lsb, offset, top, bits, up = zip(*fields, strict=True)
+    codes = [reserved_codes(b) for b in bits]
+
+    def column(values: Sequence[object], dtype: type) -> NDArray[Any]:
+        return np.array(values, dtype=dtype)[:, None]
+
+    return _Scaling(
+        column(lsb, np.float64),
+        column(offset, np.float64),
+        column(top, np.float64),
+        column(up, np.bool_),
+        column([c.not_available for c in codes], np.uint64),
+        column([c.error for c in codes], np.uint64),
     )
 
 
+# mu, mu_std, age, slip angle: lsb, offset, top, bits, rounded up
+_VALUES = _scaling(
+    (0.001, 0.0, 2000, 11, False),
+    (0.002, 0.0, 253, 8, True),
+    (0.01, 0.0, 253, 8, False),
+    (0.02, -20.46, 2045, 11, False),
+)
+
+
+def _raw(values: Sequence[Field], n: int, s: _Scaling) -> NDArray[np.uint64]:
+    """Physical values (the fields' rows of ``n`` frames, flattened) -> raw, saturated to
+    0..top, a reserved code in place of a Code and of a value that is not a number (an
+    error, never a wrap). Rounded half to even (numpy's rint, as Python's round)."""
+    na = np.array([v is Code.NOT_AVAILABLE for v in values], dtype=np.bool_).reshape(-1, n)
+    x = np.array([math.nan if v.__class__ is Code else v for v in values], dtype=np.float64)
+    x = x.reshape(-1, n)
+    # a huge value saturates like any large one (clipped first, so that it stays finite)
+    scaled = (np.minimum(np.maximum(x, -1e300), 1e300) - s.offset) / s.lsb
+    # up: 1e-9 bit of slack, so that an exact multiple of the bit is not pushed up
+    rounded = np.where(s.up, np.maximum(np.ceil(scaled - 1e-9), 1.0), np.rint(scaled))
+    raw = np.where(np.isfinite(x), np.minimum(np.maximum(rounded, 0.0), s.top), 0.0)
+    codes = np.where(na, s.not_available, s.error)
+    return np.where(np.isfinite(x), raw.astype(np.uint64), codes)
+
+
+def estimate_payloads(fields: Sequence[EstimateFields]) -> NDArray[np.uint64]:
+    """Bits 16-63 of each estimate frame (section 3 table), as integers."""
+    mu, quality, mu_std, age, slip, lower = zip(*fields, strict=True)
+    raw = _raw(mu + mu_std + age + slip, len(fields), _VALUES)
+    return np.asarray(
+        raw[0] << np.uint64(16)
+        | np.array(quality, dtype=np.uint64) << np.uint64(27)
+        | raw[1] << np.uint64(31)
+        | raw[2] << np.uint64(39)
+        | raw[3] << np.uint64(47)
+        | np.array(lower, dtype=np.uint64) << np.uint64(58)
+    )
+
+
+def estimate_payload(fields: EstimateFields) -> int:
+    """Bits 16-63 of one estimate frame (:func:`estimate_payloads`)."""
+    return int(estimate_payloads([fields])[0])
+
+
+def encode_estimates(
+    fields: Sequence[EstimateFields], counters: Sequence[int], data_ids: Sequence[int]
+) -> list[bytes]:
+    """The 8 protected bytes of each estimate frame (profile 11, nibble mode), in one
+    array call over the frames."""
+    if not fields:
+        return []
+    payload = estimate_payloads(fields).astype("<u8").view(np.uint8).reshape(-1, 8)
+    return _protected(payload, np.asarray(data_ids), np.asarray(counters))
+
+
 def encode_estimate(fields: EstimateFields, counter: int, data_id: int) -> bytes:
-    """The 8 protected bytes of an estimate frame (profile 11, nibble mode)."""
-    return _protected(estimate_payload(fields), data_id, counter)
-
-
-@functools.lru_cache(maxsize=4096)
-def _protected(payload: int, data_id: int, counter: int) -> bytes:
-    """The payload's bytes protected; cached, like :func:`estimate_payload`: a held or
-    unavailable estimate repeats its frame every counter cycle."""
-    return protect(payload.to_bytes(8, "little"), data_id, counter, E2EMode.NIBBLE)
+    """The 8 protected bytes of one estimate frame (:func:`encode_estimates`)."""
+    return encode_estimates([fields], [counter], [data_id])[0]
 
 
 @dataclass(frozen=True)
@@ -134,7 +178,23 @@ def status_payload(fields: StatusFields, page: int) -> int:
     )
 
 
+def encode_statuses(pages: Sequence[tuple[StatusFields, int, int]], data_id: int) -> list[bytes]:
+    """The 8 protected bytes of each status page, (fields, page, counter), in one call."""
+    if not pages:
+        return []
+    payload = np.array([status_payload(f, page) for f, page, _ in pages], dtype="<u8")
+    counters = np.array([counter for *_, counter in pages])
+    return _protected(payload.view(np.uint8).reshape(-1, 8), np.full(len(pages), data_id), counters)
+
+
+def _protected(
+    payload: NDArray[np.uint8], data_ids: NDArray[np.int64], counters: NDArray[np.int64]
+) -> list[bytes]:
+    """Each row of ``payload`` (frames by 8 bytes) protected (profile 11, nibble mode)."""
+    data = protect_rows(payload, data_ids, counters, E2EMode.NIBBLE).tobytes()
+    return [data[k : k + 8] for k in range(0, len(data), 8)]
+
+
 def encode_status(fields: StatusFields, page: int, counter: int, data_id: int) -> bytes:
-    """The 8 protected bytes of one status page."""
-    payload = status_payload(fields, page).to_bytes(8, "little")
-    return protect(payload, data_id, counter, E2EMode.NIBBLE)
+    """The 8 protected bytes of one status page (:func:`encode_statuses`)."""
+    return encode_statuses([(fields, page, counter)], data_id)[0]

@@ -8,6 +8,10 @@ high nibble (bits 8-11) of the 12-bit Data ID.
 from __future__ import annotations
 
 from enum import Enum, StrEnum
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
 
 COUNTER_MAX = 14
 """Highest counter value; 15 is invalid."""
@@ -25,6 +29,8 @@ def _crc8_table(poly: int) -> tuple[int, ...]:
 
 
 _TABLE = _crc8_table(0x1D)
+_TABLE_ARRAY = np.array(_TABLE, dtype=np.uint8)
+_SHORT = 16  # protect_rows: up to this many rows, each row's CRC by crc8 (cheaper there)
 
 
 def crc8(data: bytes | bytearray, init: int = 0x00, xor_out: int = 0x00) -> int:
@@ -44,33 +50,72 @@ class E2EMode(StrEnum):
     """CRC over both bytes; the high nibble of byte 1 is payload."""
 
 
+def _crc_init(data_id: int | NDArray[np.int64], mode: E2EMode) -> Any:
+    """The CRC after the Data ID: low byte, then the high byte (both_bytes) or 0 (nibble)."""
+    high = 0 if mode is E2EMode.NIBBLE else data_id >> 8
+    if isinstance(data_id, int):
+        return _TABLE[_TABLE[data_id & 0xFF] ^ high]
+    return _TABLE_ARRAY[_TABLE_ARRAY[data_id & 0xFF] ^ high]
+
+
 def _crc(frame: bytes | bytearray, data_id: int, mode: E2EMode) -> int:
     """Effective profile-11 CRC: init 0, xorout 0, over Data ID low, high (or 0), bytes 1..n-1."""
-    high = 0 if mode is E2EMode.NIBBLE else data_id >> 8
-    return crc8(frame[1:], init=_TABLE[_TABLE[data_id & 0xFF] ^ high])
+    return crc8(frame[1:], init=_crc_init(data_id, mode))
 
 
 def _check_args(frame: bytes | bytearray, data_id: int, mode: E2EMode) -> None:
     """Raise ValueError for a frame too short or too long, or a Data ID out of range."""
-    if not 2 <= len(frame) <= 8:
-        raise ValueError(f"profile 11 protects 2..8 byte frames, got {len(frame)} bytes")
+    _check_rows(len(frame), np.array([data_id]), np.zeros(1, np.int64), mode)
+
+
+def _check_rows(
+    length: int, data_id: NDArray[np.int64], counter: NDArray[np.int64], mode: E2EMode
+) -> None:
+    if not 2 <= length <= 8:
+        raise ValueError(f"profile 11 protects 2..8 byte frames, got {length} bytes")
     limit = 0xFFF if mode is E2EMode.NIBBLE else 0xFFFF
-    if not 0 <= data_id <= limit:
-        raise ValueError(f"Data ID {data_id:#x} out of range 0..{limit:#x} for {mode} mode")
+    ids, counters = data_id.tolist(), counter.tolist()
+    if ids and not 0 <= min(ids) <= max(ids) <= limit:
+        bad = next(i for i in ids if not 0 <= i <= limit)
+        raise ValueError(f"Data ID {bad:#x} out of range 0..{limit:#x} for {mode} mode")
+    if counters and not 0 <= min(counters) <= max(counters) <= COUNTER_MAX:
+        bad = next(c for c in counters if not 0 <= c <= COUNTER_MAX)
+        raise ValueError(f"counter {bad} out of range 0..{COUNTER_MAX}")
 
 
 def protect(
     frame: bytes | bytearray, data_id: int, counter: int, mode: E2EMode = E2EMode.NIBBLE
 ) -> bytes:
-    """Return ``frame`` with counter, Data ID nibble (nibble mode) and CRC written in."""
-    _check_args(frame, data_id, mode)
-    if not 0 <= counter <= COUNTER_MAX:
-        raise ValueError(f"counter {counter} out of range 0..{COUNTER_MAX}")
-    out = bytearray(frame)
-    high = (data_id >> 4) & 0xF0 if mode is E2EMode.NIBBLE else out[1] & 0xF0
-    out[1] = high | counter
-    out[0] = _crc(out, data_id, mode)
-    return bytes(out)
+    """Return ``frame`` with counter, Data ID nibble (nibble mode) and CRC written in
+    (:func:`protect_rows` of one row)."""
+    row = np.frombuffer(bytes(frame), dtype=np.uint8)[None]
+    return protect_rows(row, np.array([data_id]), np.array([counter]), mode).tobytes()
+
+
+def protect_rows(
+    frames: NDArray[np.uint8],
+    data_id: NDArray[np.integer[Any]],
+    counter: NDArray[np.integer[Any]],
+    mode: E2EMode = E2EMode.NIBBLE,
+) -> NDArray[np.uint8]:
+    """Frames (rows of ``frames``, n by length) with each row's counter, Data ID nibble
+    (nibble mode) and CRC written in: a new array; the CRC runs over the rows at once,
+    byte by byte."""
+    ids, counters = data_id.astype(np.int64), counter.astype(np.int64)
+    _check_rows(frames.shape[1], ids, counters, mode)
+    out = np.array(frames, dtype=np.uint8)
+    high = (ids >> 4) & 0xF0 if mode is E2EMode.NIBBLE else out[:, 1] & 0xF0
+    out[:, 1] = high | counters
+    if out.shape[0] <= _SHORT:  # a few frames (the service's tick): row by row
+        inits = _crc_init(ids, mode).tolist()
+        out[:, 0] = [crc8(row[1:].tobytes(), init) for row, init in zip(out, inits, strict=True)]
+        return out
+    columns = out.T  # byte by byte, over the rows
+    crc = _crc_init(ids, mode)
+    for byte in columns[1:]:
+        crc = _TABLE_ARRAY[crc ^ byte]
+    columns[0] = crc
+    return out
 
 
 def check(frame: bytes | bytearray, data_id: int, mode: E2EMode = E2EMode.NIBBLE) -> bool:

@@ -4,11 +4,21 @@ from __future__ import annotations
 
 from itertools import combinations
 
+import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from tiremu.dbc.e2e import COUNTER_MAX, E2EMode, E2EReceiver, E2EStatus, check, crc8, protect
+from tiremu.dbc.e2e import (
+    COUNTER_MAX,
+    E2EMode,
+    E2EReceiver,
+    E2EStatus,
+    check,
+    crc8,
+    protect,
+    protect_rows,
+)
 
 NIBBLE, BOTH = E2EMode.NIBBLE, E2EMode.BOTH_BYTES
 
@@ -85,6 +95,28 @@ def test_protect_then_check(case: tuple[bytes, bytes, int, int, E2EMode]) -> Non
     assert frame[1] & 0x0F == counter
     high = (data_id >> 8) & 0x0F if mode is NIBBLE else payload[1] >> 4
     assert frame[1] >> 4 == high
+
+
+@given(
+    st.sampled_from(E2EMode),
+    st.integers(2, 8).flatmap(
+        lambda n: st.lists(
+            st.tuples(st.binary(min_size=n, max_size=n), st.integers(0, 0xFFF), st.integers(0, 14)),
+            min_size=1,
+            max_size=40,
+        )
+    ),
+)
+def test_protect_rows_is_protect_row_by_row(
+    mode: E2EMode, rows: list[tuple[bytes, int, int]]
+) -> None:
+    """Many rows at once (the CRC over the rows, past 16) as one row at a time (crc8)."""
+    payloads, ids, counters = zip(*rows, strict=True)
+    frames = np.frombuffer(b"".join(payloads), dtype=np.uint8).reshape(len(rows), -1)
+    got = protect_rows(frames, np.array(ids), np.array(counters), mode)
+    for row, (payload, data_id, counter) in zip(got, rows, strict=True):
+        assert row.tobytes() == protect(payload, data_id, counter, mode)
+        assert check(row.tobytes(), data_id, mode)
 
 
 @given(_protected())

@@ -12,7 +12,7 @@ from hypothesis import example, given
 from hypothesis import strategies as st
 
 from tests.brush_frames import DB
-from tiremu.daemon.frames import Code, EstimateFields, encode_estimate
+from tiremu.daemon.frames import Code, EstimateFields, encode_estimate, encode_estimates
 from tiremu.dbc.e2e import COUNTER_MAX, check
 from tiremu.dbc.quality import Quality
 
@@ -47,14 +47,16 @@ def _expected_raw(
     return min(max(raw, 0), top)
 
 
-@given(st.lists(FIELDS, min_size=1, max_size=30), st.integers(0, COUNTER_MAX))
+@given(st.lists(FIELDS, min_size=1, max_size=40), st.integers(0, COUNTER_MAX))
 @example([EstimateFields(0.0005, Quality.VALID, 0.004, 2.535, -20.47, True)], 0)
 @example([EstimateFields(1e308, Quality.VALID, -1e308, 1e306, -1e307, False)], 14)
 def test_estimate_frames_decode_to_their_fields(fields: list[EstimateFields], first: int) -> None:
+    """Encoded together (one array call) and one by one, each frame as its fields say."""
     data_id = MESSAGE.frame_id
-    for k, f in enumerate(fields):
-        counter = (first + k) % (COUNTER_MAX + 1)
-        frame = encode_estimate(f, counter, data_id)
+    counters = [(first + k) % (COUNTER_MAX + 1) for k in range(len(fields))]
+    together = encode_estimates(fields, counters, [data_id] * len(fields))
+    for f, counter, frame in zip(fields, counters, together, strict=True):
+        assert frame == encode_estimate(f, counter, data_id)
         assert check(frame, data_id) and frame[1] & 0x0F == counter
         decoded = MESSAGE.decode(frame, decode_choices=False, scaling=False)
         raw = {name: int(value) for name, value in cast(dict[str, float], decoded).items()}
