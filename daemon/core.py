@@ -32,8 +32,8 @@ import logging
 from bisect import bisect_left
 from collections import Counter
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, NamedTuple, ParamSpec, TypeVar
 from itertools import chain
+from typing import TYPE_CHECKING, NamedTuple, ParamSpec, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -67,13 +67,8 @@ from tiremu.daemon.inputs import (
     bus_state_from_error_frame,
 )
 from tiremu.daemon.samples import BusRows, FrameBatch, split
-from tiremu.daemon.wheel import (
-    EstimateAt,
-    EstimatorInputs,
-    TickState,
-    WheelProcessor,
-    estimate_wheels,
-)
+from tiremu.daemon.verdict import EstimatorInputs, Judged, judge_estimates
+from tiremu.daemon.wheel import TickState, WheelProcessor, WheelReport
 from tiremu.daemon.wheel_table import WheelTable
 from tiremu.dbc import WHEELS
 from tiremu.dbc.e2e import COUNTER_MAX
@@ -379,41 +374,41 @@ class Core:
                 continue
             for (k, _), x in zip(mine, got, strict=True):
                 xs[k][w] = x
-        # the estimator for every wheel and tick with inputs, in one vectorised call
-        ready = [(k, w, x) for k, row in enumerate(xs) for w, x in enumerate(row) if x is not None]
-        estimates: dict[tuple[int, int], EstimateAt] = {}
-        try:
-            results = estimate_wheels(self.wheels[0].estimator, [x for _, _, x in ready])
-            estimates = {(k, w): e for (k, w, _), e in zip(ready, results, strict=True)}
-        except Exception:
-            if self._strict:
-                raise
-            log.exception("the estimator failed at t=%d ns", times[0])
-            for k, w, _ in ready:
-                tick = begun[k][w]
-                assert tick is not None
-                self.wheels[w].fail()
-                self.wheels[w].abandon(tick)
-                begun[k][w] = None
-        fields: list[list[EstimateFields]] = []  # per tick, per wheel
-        gates: list[list[Gate]] = []
+        # the estimator and the gates for every wheel and tick with inputs, in one call
+        judged = self._judged(times[0], begun, xs)
+        # per wheel over its ticks: the rest of the rule (daemon.wheel.WheelProcessor.finish)
+        fields: list[list[EstimateFields]] = [[] for _ in times]  # per tick, per wheel
+        reports: list[list[WheelReport]] = [[] for _ in times]
+        for w, wheel in enumerate(self.wheels):
+            ticks_of = [k for k in range(n) if begun[k][w] is not None]
+            ticks = [tick for tick in (begun[k][w] for k in ticks_of) if tick is not None]
+            finished = self._guarded(
+                wheel, times[0], wheel.finish, ticks, [judged[k][w] for k in ticks_of]
+            )
+            # a tick without its fields (its wheel failed): ERROR
+            by_tick = dict(zip(ticks_of, finished, strict=True)) if finished is not None else {}
+            for k in range(n):
+                f, r = by_tick.get(k) or (wheel.error_fields(), wheel.report)
+                fields[k].append(f)
+                reports[k].append(r)
         statuses: list[tuple[int, StatusFields, int, int]] = []  # (tick, fields, page, counter)
         kept_status: list[StatusFields | None] = []
         for k, t_ns in enumerate(times):
-            fields.append(self._finish(t_ns, begun[k], xs[k], estimates, k))
-            gates.append([w.report.gate for w in self.wheels])
             due = self._status_due(t_ns, all_sent)
             if due is not None:
-                statuses.append((k, self._status_from(status_in[k]), *due))
+                statuses.append((k, self._status_from(status_in[k], reports[k]), *due))
             kept = keep_status and k >= n - 2
-            kept_status.append(self._status_from(status_in[k]) if kept else None)
+            kept_status.append(self._status_from(status_in[k], reports[k]) if kept else None)
+        gates = [[r.gate for r in per_tick] for per_tick in reports]
         t0 = times[0]
         frames = self._estimate_frames(t0, fields, gates, all_sent)
         fid = self.config.status_id
         status_data = encode_statuses(
             [(f, page, counter) for _, f, page, counter in statuses], self.config.status_data_id
         )
-        status_at = {k: OutFrame(fid, d, "status") for (k, *_), d in zip(statuses, status_data, strict=True)}
+        status_at = {
+            k: OutFrame(fid, d, "status") for (k, *_), d in zip(statuses, status_data, strict=True)
+        }
         if keep_inputs and n == 1:
             inputs_at = [self.wheel_inputs()]
         out = []
@@ -479,23 +474,44 @@ class Core:
         }
         return [send_fault or any([faulty[b] for b in needed]) for needed in self._needed]
 
-    def _finish(
+    def _judged(
         self,
         t_ns: int,
-        begun: list[TickState | None],
-        xs: list[EstimatorInputs | None],
-        estimates: dict[tuple[int, int], EstimateAt],
-        k: int,
-    ) -> list[EstimateFields]:
-        """A tick's last stage: each wheel's rest of the rule, its estimate frame's fields."""
-        out = []
-        for w, wheel in enumerate(self.wheels):
-            tick = begun[w]
-            fields = None
-            if tick is not None:
-                e = estimates.get((k, w))
-                fields = self._guarded(wheel, t_ns, wheel.finish, tick, xs[w], e)
-            out.append(wheel.error_fields() if fields is None else fields)
+        begun: list[list[TickState | None]],
+        xs: list[list[EstimatorInputs | None]],
+    ) -> list[list[Judged | None]]:
+        """The estimator and the gates (daemon.verdict) of every wheel and tick with
+        inputs, per tick and wheel (None: no estimate). If it fails in a one-tick run, the
+        wheels with inputs fail (``begun`` set to None for them)."""
+        out: list[list[Judged | None]] = [[None] * len(self.wheels) for _ in xs]
+        ready = [(k, w, x) for k, row in enumerate(xs) for w, x in enumerate(row) if x is not None]
+        try:
+            settled = []
+            for k, w, _ in ready:
+                tick = begun[k][w]
+                assert tick is not None
+                settled.append(tick.settled)
+            rows = judge_estimates(
+                [x for _, _, x in ready],
+                settled,
+                self.wheels[0].estimator,
+                self.config.gates,
+                [wheel.plausibility.config for wheel in self.wheels],
+                [w for _, w, _ in ready],
+            )
+        except Exception:
+            if self._strict:
+                raise
+            log.exception("the estimator failed at t=%d ns", t_ns)
+            for k, w, _ in ready:
+                tick = begun[k][w]
+                assert tick is not None
+                self.wheels[w].fail()
+                self.wheels[w].abandon(tick)
+                begun[k][w] = None
+            return out
+        for (k, w, _), j in zip(ready, rows, strict=True):
+            out[k][w] = j
         return out
 
     def _estimate_frames(
@@ -615,8 +631,9 @@ class Core:
             self.recording,
         )
 
-    def _status_from(self, s: _StatusInputs) -> StatusFields:
-        by_pos = {w.config.position: w.report for w in self.wheels}
+    def _status_from(self, s: _StatusInputs, reports: Sequence[WheelReport]) -> StatusFields:
+        """The status frame's fields from ``s`` and the wheels' reports at the tick."""
+        by_pos = {w.config.position: r for w, r in zip(self.wheels, reports, strict=True)}
 
         def per_wheel(attr: str, default: bool) -> tuple[bool, bool, bool, bool]:
             vals = [getattr(by_pos[w], attr) if w in by_pos else default for w in WHEELS]

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import functools
 import logging
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from enum import Enum
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -22,15 +22,15 @@ from tiremu.common.units import NS
 from tiremu.daemon.config import NOISE_PRIOR, GateConfig, ServiceConfig, WheelConfig
 from tiremu.daemon.frames import Code, EstimateFields
 from tiremu.daemon.input_state import InputState
+from tiremu.daemon.verdict import EstimatorInputs, Judged
 from tiremu.dbc.quality import Gate, Quality
-from tiremu.estimator import EstimatorConfig, SensorNoise, Status, estimate
+from tiremu.estimator import EstimatorConfig, SensorNoise, Status
 from tiremu.estimator.chain import InputChain
 from tiremu.estimator.combined_slip import carcass_lateral_stiffness, pure_slip_moment
-from tiremu.estimator.conditioning import NoisePerSample
 from tiremu.estimator.contact import Wear, contact_half_length
 from tiremu.estimator.contact_load import half_length_at_load
 from tiremu.estimator.noise import NoiseEstimator, lags_for
-from tiremu.estimator.plausibility import Finding, Plausibility, State, TickInputs, judge, message
+from tiremu.estimator.plausibility import Confirmation, Finding, Plausibility, State, message
 
 log = logging.getLogger("tiremu.core")
 _CHAIN_ROLES = ("fx", "fy", "fz", "mx", "my", "mz")
@@ -39,6 +39,20 @@ BEGIN_ROLES = (*_ESTIMATOR_ROLES, "pressure", "camber")  # the roles a tick begi
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 _SLIP_CODES = {1: Code.NOT_AVAILABLE, 2: Code.ERROR}  # the slip-angle field without a value
+_NA = Code.NOT_AVAILABLE
+# the gates a full-sliding estimate may fail and still be reported (section 3)
+_SLIDING_GATES = (Gate.NONE, Gate.CONDITIONING, Gate.MU_STD)
+
+
+class _Kind(Enum):
+    """What a tick's estimate gives, before the quality (WheelProcessor.finish)."""
+
+    LOW = "low"  # a gate fails: held
+    INVALID = "invalid"  # the estimator's inputs were invalid
+    SLIDING = "sliding"  # a full-sliding lower bound
+    VALID = "valid"
+
+
 # per role, its first input and column, and (role, input, column) of its other inputs
 _RolePlan = tuple[list[int], list[int], list[tuple[int, int, int]]]
 
@@ -70,28 +84,6 @@ def role_values(
         out[r] = np.where(take, values[k, :, c], out[r])
         chosen[r] |= has[k]
     return found, np.where(found, out, np.nan)
-
-
-class EstimatorInputs(NamedTuple):
-    """One wheel's estimator inputs at a tick: contact frame, road axes, internal convention."""
-
-    fx: float
-    fy: float
-    fz: float
-    mz: float  # pure-slip Mz when the wheel's combined-slip correction is on
-    speed: float
-    alpha: float
-    a: float  # contact half-length [m]
-    noise: SensorNoise  # of (Fy, Mz, Fz) as the estimator gets them
-
-
-class EstimateAt(NamedTuple):
-    """The estimator's result for one wheel at one tick."""
-
-    mu: float
-    mu_std: float
-    x_pa: float
-    status: Status
 
 
 class RawInputs(NamedTuple):
@@ -151,26 +143,6 @@ class TickState(NamedTuple):
     healthy_slip: bool
 
 
-def estimate_wheels(config: EstimatorConfig, inputs: list[EstimatorInputs]) -> list[EstimateAt]:
-    """The estimator for several wheels in one vectorised call, each with its own noise."""
-    if not inputs:
-        return []
-    e = estimate(
-        np.array([x.fy for x in inputs]),
-        np.array([x.fz for x in inputs]),
-        np.array([x.mz for x in inputs]),
-        np.array([x.a for x in inputs]),
-        config,
-        noise=NoisePerSample.stack([x.noise for x in inputs]),
-    )
-    return [
-        EstimateAt(mu, std, x, Status(s))
-        for mu, std, x, s in zip(
-            e.mu.tolist(), e.mu_std.tolist(), e.x_pa.tolist(), e.status.tolist(), strict=True
-        )
-    ]
-
-
 @dataclass
 class Held:
     mu: float
@@ -228,7 +200,7 @@ class WheelProcessor:
         self._last_run: tuple[NDArray[np.intp], BoolArray, BoolArray, FloatArray] | None = None
         self.alpha_passed = False
         self.held: Held | None = None
-        # gate 9 (docs/plausibility.md): this tick's finding, set by _estimate, and the state
+        # gate 9 (docs/plausibility.md): its state, and the finding of the last tick
         self.plausibility = Plausibility(
             replace(service.plausibility, c_max=config.c_max), round(service.tick_s * NS)
         )
@@ -358,65 +330,106 @@ class WheelProcessor:
             self.alpha_passed = False
 
     def finish(
-        self, tick: TickState, x: EstimatorInputs | None, e: EstimateAt | None
-    ) -> EstimateFields:
-        """The rest of the rule, given this wheel's estimator inputs and estimate (None when
-        it has none)."""
-        t_ns = tick.t_ns
-        self.abandon(tick)
-        self.finding = Finding.NOT_EVALUABLE
-        fresh, gate = (None, Gate.NONE) if x is None or e is None else self._judged(tick, x, e)
-        fresh, gate = self._plausible(t_ns, fresh, gate)
-        confirmed = self.plausibility.state is State.CONFIRMED
-
-        if tick.bus_fault:
-            quality = Quality.BUS_FAULT
-        elif not tick.initialised:
-            quality = Quality.INITIALISING
-        elif tick.req_invalid or confirmed or (fresh is not None and fresh[0] == "invalid"):
-            quality = Quality.HELD_INPUT_INVALID
-        elif tick.req_timeout:
-            quality = Quality.HELD_INPUT_TIMEOUT
-        elif fresh is not None and fresh[0] in ("sliding", "valid"):
-            quality = Quality.FULL_SLIDING if fresh[0] == "sliding" else Quality.VALID
-        else:
-            quality = Quality.HELD_LOW_EXCITATION
-
-        slip = tick.slip
-        self.report = WheelReport(
-            quality,
-            gate,
-            tick.healthy_wft,
-            tick.healthy_slip,
-            tick.pressure is None,
-            tick.camber is None,
-        )
-        if quality in (Quality.VALID, Quality.FULL_SLIDING):
-            assert fresh is not None
-            _, mu, mu_std, t_info = fresh
-            lower = quality is Quality.FULL_SLIDING
-            self.held = Held(mu, mu_std, lower, t_info)
-            age = (t_ns - t_info) / NS
-            return EstimateFields(mu, quality, mu_std, age, slip, lower)
-        if quality is Quality.INITIALISING:
-            return EstimateFields(
-                Code.NOT_AVAILABLE, quality, Code.NOT_AVAILABLE, Code.NOT_AVAILABLE, slip, False
+        self, ticks: list[TickState], judged: list[Judged | None]
+    ) -> list[tuple[EstimateFields, WheelReport]]:
+        """The rest of the rule at each begun tick of a run, given its estimate and what
+        the rule reads of it (daemon.verdict; None when it has none): the slip-angle
+        gate's hysteresis, gate 9's state, the quality, the held value; each tick's
+        estimate frame fields and report, in one loop over the ticks."""
+        findings = [Finding.NOT_EVALUABLE if j is None else j.finding for j in judged]
+        states, confirmations = self.plausibility.advance([t.t_ns for t in ticks], findings)
+        confirmed_at = dict(confirmations)
+        passed = self.alpha_passed
+        out = []
+        for k, (tick, j) in enumerate(zip(ticks, judged, strict=True)):
+            t_ns = tick.t_ns
+            if tick.req_timeout:  # the slip-angle hysteresis restarts (as in abandon)
+                passed = False
+            kind: _Kind | None = _Kind.LOW  # what this tick's estimate gives
+            gate = Gate.NONE
+            if j is None:
+                kind = None
+            elif j.status is Status.INVALID_INPUT:
+                kind = _Kind.INVALID
+            else:
+                passed = j.alpha_low if passed else j.alpha_high
+                if j.before_slip is not Gate.NONE:
+                    gate = j.before_slip
+                elif not passed:
+                    gate = Gate.SLIP_ANGLE
+                else:
+                    gate = j.after_slip
+                    # FULL_SLIDING: every gate but conditioning and mu_std passes (section 3)
+                    if j.status is Status.FULL_SLIDING:
+                        if gate in _SLIDING_GATES and j.mu_reportable:
+                            kind = _Kind.SLIDING
+                    elif j.status is Status.VALID and gate is Gate.NONE:
+                        kind = _Kind.VALID
+            # gate 9 (docs/plausibility.md): a suspicion fails like any gate (last in the
+            # order); a confirmation is reported whatever else fails and is logged once. No
+            # estimate is held while suspected, so a held value always predates the
+            # suspicion and keeps its age and hold time like any other.
+            state = states[k]
+            if state is not State.CLEAR:
+                if k in confirmed_at:
+                    self._log_confirmation(t_ns, confirmed_at[k])
+                if kind is _Kind.SLIDING or kind is _Kind.VALID:
+                    kind = _Kind.LOW
+                if state is State.CONFIRMED or gate is Gate.NONE:
+                    gate = Gate.PLAUSIBILITY
+            if tick.bus_fault:
+                quality = Quality.BUS_FAULT
+            elif not tick.initialised:
+                quality = Quality.INITIALISING
+            elif tick.req_invalid or state is State.CONFIRMED or kind is _Kind.INVALID:
+                quality = Quality.HELD_INPUT_INVALID
+            elif tick.req_timeout:
+                quality = Quality.HELD_INPUT_TIMEOUT
+            elif kind is _Kind.SLIDING:
+                quality = Quality.FULL_SLIDING
+            elif kind is _Kind.VALID:
+                quality = Quality.VALID
+            else:
+                quality = Quality.HELD_LOW_EXCITATION
+            report = WheelReport(
+                quality,
+                gate,
+                tick.healthy_wft,
+                tick.healthy_slip,
+                tick.pressure is None,
+                tick.camber is None,
             )
+            out.append((self._fields(tick, quality, j), report))
+        self.alpha_passed = passed
+        if out:
+            self.report, self.finding = out[-1][1], findings[-1]
+        return out
+
+    def _fields(self, tick: TickState, quality: Quality, j: Judged | None) -> EstimateFields:
+        """A tick's estimate frame fields at its quality: a fresh estimate is held, a held
+        state shows the held value until the hold time is over, else NOT_AVAILABLE."""
+        t_ns, slip = tick.t_ns, tick.slip
+        if quality is Quality.VALID or quality is Quality.FULL_SLIDING:
+            assert j is not None
+            lower = quality is Quality.FULL_SLIDING
+            self.held = Held(j.mu, j.mu_std, lower, tick.t_info_ns)
+            age = (t_ns - tick.t_info_ns) / NS
+            return EstimateFields(j.mu, quality, j.mu_std, age, slip, lower)
+        if quality is Quality.INITIALISING:
+            return EstimateFields(_NA, quality, _NA, _NA, slip, False)
         # held states (4-7)
         held = self.held
         if held is not None and (t_ns - held.t_info_ns) / NS > self.service.hold_time_s:
             self.held = held = None
         if held is None:
-            return EstimateFields(
-                Code.NOT_AVAILABLE,
-                Quality.NOT_AVAILABLE,
-                Code.NOT_AVAILABLE,
-                Code.NOT_AVAILABLE,
-                slip,
-                False,
-            )
+            return EstimateFields(_NA, Quality.NOT_AVAILABLE, _NA, _NA, slip, False)
         age = (t_ns - held.t_info_ns) / NS
         return EstimateFields(held.mu, quality, held.mu_std, age, slip, held.lower_bound)
+
+    def _log_confirmation(self, t_ns: int, confirmation: Confirmation) -> None:
+        position = self.config.position
+        event = (position, confirmation.culprit, t_ns)  # for tiremu check-axes
+        log.warning("%s", message(position, confirmation), extra={"plausibility": event})
 
     def estimator_inputs(self, ticks: list[TickState]) -> list[EstimatorInputs | None]:
         """The contact-frame estimator inputs of each begun tick (None: no estimate), in
@@ -459,49 +472,6 @@ class WheelProcessor:
                 self.estimator.noise if noise is None else noise,
             )
         return out
-
-    def _judged(
-        self, tick: TickState, x: EstimatorInputs, e: EstimateAt
-    ) -> tuple[tuple[str, float, float, int], Gate]:
-        """(kind, mu, mu_std, t_info) of this tick's estimate, and the first failing gate."""
-        self.finding = judge(
-            TickInputs(x.fx, x.fy, x.fz, x.mz, x.alpha, x.a, x.noise.mz), self.plausibility.config
-        )
-        mu, mu_std = e.mu, e.mu_std
-        t_info = tick.t_info_ns
-        if e.status is Status.INVALID_INPUT:
-            return ("invalid", mu, mu_std, t_info), Gate.NONE
-        gate = self._first_failing_gate(
-            x.fx, x.fy, x.fz, x.speed, x.alpha, e.x_pa, mu, mu_std, tick.settled
-        )
-        # FULL_SLIDING: every gate but conditioning and mu_std passes (section 3)
-        sliding_gates_pass = gate in (Gate.NONE, Gate.CONDITIONING, Gate.MU_STD)
-        if e.status is Status.FULL_SLIDING and sliding_gates_pass and mu <= self.gates.mu_max:
-            return ("sliding", mu, mu_std, t_info), gate
-        if e.status is Status.VALID and gate is Gate.NONE:
-            return ("valid", mu, mu_std, t_info), gate
-        return ("low", mu, mu_std, t_info), gate
-
-    def _plausible(
-        self, t_ns: int, fresh: tuple[str, float, float, int] | None, gate: Gate
-    ) -> tuple[tuple[str, float, float, int] | None, Gate]:
-        """Gate 9 (docs/plausibility.md): a suspicion fails like any gate (last in the
-        order); a confirmation is reported whatever else fails and is logged once. No
-        estimate is held while suspected, so a held value always predates the suspicion
-        and keeps its age and hold time like any other."""
-        p = self.plausibility
-        confirmation = p.update(t_ns, self.finding)
-        if p.state is State.CLEAR:
-            return fresh, gate
-        if confirmation is not None:
-            position = self.config.position
-            event = (position, confirmation.culprit, t_ns)  # for tiremu check-axes
-            log.warning("%s", message(position, confirmation), extra={"plausibility": event})
-        if fresh is not None and fresh[0] in ("sliding", "valid"):
-            fresh = ("low", *fresh[1:])
-        if p.state is State.CONFIRMED or gate is Gate.NONE:
-            gate = Gate.PLAUSIBILITY
-        return fresh, gate
 
     def _input_noise(
         self, times: list[int], fy: FloatArray, mz: FloatArray, fz: FloatArray
@@ -559,42 +529,3 @@ class WheelProcessor:
         if c.load_model.law == "fixed":
             return a_ref
         return half_length_at_load(a_ref, np.maximum(fz, 1.0), c.load_model)
-
-    def _first_failing_gate(
-        self,
-        fx: float,
-        fy: float,
-        fz: float,
-        speed: float,
-        alpha: float,
-        x_pa: float,
-        mu: float,
-        mu_std: float,
-        settled: bool,
-    ) -> Gate:
-        """The gates of section 3 in their order; the slip-angle gate has hysteresis."""
-        g = self.gates
-        hysteresis = g.alpha_hysteresis_deg if self.alpha_passed else 0.0
-        self.alpha_passed = passed = abs(alpha) >= max(g.alpha_min_deg - hysteresis, 0.0)
-        # each check as "not ok", so that a NaN fails it
-        if not speed >= g.v_min:
-            return Gate.SPEED
-        if not fz >= g.fz_min:
-            return Gate.FZ
-        # the relative Fx gate: mu_hat is this tick's estimate, or |Fy|/Fz while it has none
-        mu_hat = mu if math.isfinite(mu) else abs(fy) / fz if fz > 0.0 else math.inf
-        if not (abs(fx) <= g.fx_max * fz and abs(fx) <= g.fx_rel * mu_hat * fz):
-            return Gate.FX
-        if not abs(fy) >= g.fy_min * fz:
-            return Gate.FY
-        if not passed:
-            return Gate.SLIP_ANGLE
-        if not settled:
-            return Gate.TRANSIENT
-        if not x_pa <= g.x_max:
-            return Gate.CONDITIONING
-        if not (math.isfinite(mu_std) and mu_std <= g.std_max):
-            return Gate.MU_STD
-        if not (math.isfinite(mu) and mu <= g.mu_max):
-            return Gate.MU_MAX
-        return Gate.NONE

@@ -16,11 +16,17 @@ anything, so a stopped car never clears it.
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import Enum, IntEnum
 from typing import NamedTuple
 
+import numpy as np
+from numpy.typing import NDArray
+
+from tiremu.common.first_true import first_true
 from tiremu.common.units import NS
 
 ALPHA_MIN_DEG = 0.5  # the criterion is judged only above this |slip angle|
@@ -88,41 +94,83 @@ class TickInputs(NamedTuple):
     sigma_mz: float  # 1-sigma noise of the filtered Mz [Nm]
 
 
+class TickRows(NamedTuple):
+    """:class:`TickInputs` of many ticks (or wheels): each field an array of the rows."""
+
+    fx: NDArray[np.float64]
+    fy: NDArray[np.float64]
+    fz: NDArray[np.float64]
+    mz: NDArray[np.float64]
+    alpha_deg: NDArray[np.float64]
+    a: NDArray[np.float64]
+    sigma_mz: NDArray[np.float64]
+
+
+_FINDINGS = list(Finding)  # judge_rows' codes: the index of each finding
+
+
 def judge(x: TickInputs, config: PlausibilityConfig) -> Finding:
-    """The finding of one tick (docs/plausibility.md, "The rule"); never raises."""
+    """The finding of one tick (:func:`judge_rows` of one row); never raises."""
+    rows = TickRows(*(np.array([v], dtype=np.float64) for v in x))
+    return judge_rows(rows, [config], np.zeros(1, dtype=np.intp))[0]
+
+
+def judge_rows(
+    x: TickRows, configs: Sequence[PlausibilityConfig], which: NDArray[np.intp]
+) -> list[Finding]:
+    """The finding of each row of ``x`` (fields: arrays of the rows), row k judged with
+    ``configs[which[k]]`` (docs/plausibility.md, "The rule"): each test in the rule's
+    order, the first that applies decides; never raises."""
     fx, fy, fz, mz, alpha_deg, a, sigma_mz = x
-    isfinite = math.isfinite
-    finite = (
-        isfinite(fx)
-        and isfinite(fy)
-        and isfinite(fz)
-        and isfinite(mz)
-        and isfinite(alpha_deg)
-        and isfinite(a)
-        and isfinite(sigma_mz)
-    )
-    if not finite or fz <= 0 or a <= 0:
-        return Finding.NOT_EVALUABLE
-    mz_floor = 3 * sigma_mz + config.mz_offset_uncertainty_nm
-    mz_floor += config.lever_uncertainty_m * abs(fx)
-    if abs(alpha_deg) < ALPHA_MIN_DEG or abs(fy) < FY_MIN * fz or abs(mz) < mz_floor:
-        return Finding.NOT_EVALUABLE
-    x_pa = -mz / (a * fy)  # paper eq 3, sign-aware whatever the estimator's trail form
-    if not isfinite(x_pa):
-        return Finding.NOT_EVALUABLE
-    if (fy > 0) == (alpha_deg > 0):  # ISO: alpha > 0 gives Fy < 0
-        # Mz agrees with the slip angle (x_pa > 0 needs sign(Mz) = sign(alpha)): Fy is wrong
-        return Finding.FY if x_pa < 0 else Finding.ALPHA
-    if x_pa <= X_CONTRADICTION:
-        return Finding.MZ
-    tan_alpha = math.tan(math.radians(abs(alpha_deg)))
-    if x_pa <= 0 and tan_alpha < SLIDING_MARGIN * abs(fy) / config.c_max:
-        return Finding.MZ  # full sliding at a slip angle no tyre slides at
-    if x_pa >= -X_CONTRADICTION:
-        return Finding.CONSISTENT
-    if x_pa > 0:
-        return Finding.AGREES_NEAR_SLIDING
-    return Finding.NOT_EVALUABLE  # -0.1 < x_pa <= 0: a flipped Mz near sliding looks so
+    c_max, offset, lever = _parameters(tuple(configs))[:, which]
+    with np.errstate(all="ignore"):  # a row with a NaN or a zero fails its tests below
+        finite = np.isfinite(np.array([fx, fy, fz, mz, alpha_deg, a, sigma_mz])).all(axis=0)
+        mz_floor = 3 * sigma_mz + offset + lever * np.abs(fx)
+        weak = (np.abs(alpha_deg) < ALPHA_MIN_DEG) | (np.abs(fy) < FY_MIN * fz)
+        x_pa = -mz / (a * fy)  # paper eq 3, sign-aware whatever the estimator's trail form
+        tan_alpha = np.tan(np.radians(np.abs(alpha_deg)))
+        not_evaluable = (
+            ~finite | (fz <= 0) | (a <= 0) | weak | (np.abs(mz) < mz_floor) | ~np.isfinite(x_pa)
+        )
+        # ISO: alpha > 0 gives Fy < 0; Mz agreeing with the slip angle (x_pa > 0 needs
+        # sign(Mz) = sign(alpha)) then says that Fy is wrong
+        same_sign = (fy > 0) == (alpha_deg > 0)
+        code = first_true(
+            [
+                not_evaluable,
+                same_sign & (x_pa < 0),
+                same_sign,
+                x_pa <= X_CONTRADICTION,
+                # full sliding at a slip angle no tyre slides at
+                (x_pa <= 0) & (tan_alpha < SLIDING_MARGIN * np.abs(fy) / c_max),
+                x_pa >= -X_CONTRADICTION,
+                x_pa > 0,
+            ],
+            _RULE_CODES,
+            # -0.1 < x_pa <= 0: a flipped Mz near sliding looks so
+            _FINDINGS.index(Finding.NOT_EVALUABLE),
+        )
+    return [_FINDINGS[c] for c in code.tolist()]
+
+
+@functools.lru_cache(maxsize=64)
+def _parameters(configs: tuple[PlausibilityConfig, ...]) -> NDArray[np.float64]:
+    """c_max, the Mz offset's and the lever's uncertainty of each config (3, configs)."""
+    names = ("c_max", "mz_offset_uncertainty_nm", "lever_uncertainty_m")
+    return np.array([[getattr(c, name) for c in configs] for name in names], dtype=np.float64)
+
+
+# judge_rows' outcomes in the order of its tests
+_RULE = (
+    Finding.NOT_EVALUABLE,
+    Finding.FY,
+    Finding.ALPHA,
+    Finding.MZ,
+    Finding.MZ,
+    Finding.CONSISTENT,
+    Finding.AGREES_NEAR_SLIDING,
+)
+_RULE_CODES = [_FINDINGS.index(f) for f in _RULE]
 
 
 class Confirmation(NamedTuple):
@@ -148,6 +196,29 @@ class Plausibility:
 
     def __post_init__(self) -> None:
         self._detection_ns = round(self.config.detection_time_s * NS)
+
+    def advance(
+        self, times: Sequence[int], findings: Sequence[Finding]
+    ) -> tuple[list[State], list[tuple[int, Confirmation]]]:
+        """:meth:`update` at each tick of a run: the state after each, and (tick index,
+        confirmation) of those that confirm. A tick that is not evaluable (or agrees near
+        sliding while confirmed) changes nothing but the time of the previous tick: only
+        the others are updated, the state carried between them."""
+        states: list[State] = []
+        confirmed: list[tuple[int, Confirmation]] = []
+        state = self.state
+        for k, (t_ns, finding) in enumerate(zip(times, findings, strict=True)):
+            if finding is Finding.NOT_EVALUABLE or (
+                finding is Finding.AGREES_NEAR_SLIDING and state is State.CONFIRMED
+            ):
+                self._last_ns = t_ns
+            else:
+                confirmation = self.update(t_ns, finding)
+                if confirmation is not None:
+                    confirmed.append((k, confirmation))
+                state = self.state
+            states.append(state)
+        return states, confirmed
 
     def update(self, t_ns: int, finding: Finding) -> Confirmation | None:
         """Advance to this tick; the confirmation, once, at the tick that confirms."""

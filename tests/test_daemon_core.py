@@ -253,12 +253,12 @@ def test_same_events_give_byte_identical_output(make_core):
 def test_processing_error_gives_error_state_and_recovers(make_core, monkeypatch):
     d = Drive(make_core())
     d.run(300 * MS, {"FR": Point(4.0, 0.9)})
-    import tiremu.daemon.wheel
+    import tiremu.daemon.verdict
 
     def boom(*a, **k):
         raise RuntimeError("injected")
 
-    monkeypatch.setattr(tiremu.daemon.wheel, "estimate", boom)
+    monkeypatch.setattr(tiremu.daemon.verdict, "estimate", boom)
     d.run(d.t + TICK, {"FR": Point(4.0, 0.9)})
     last = d.estimates()[-1][1]
     assert last["Quality"] == "ERROR"

@@ -286,10 +286,10 @@ def test_a_step_failing_in_a_run_of_ticks_gives_the_service_frames(tmp_path, mon
     fail_at = round(frames[0].t_s * 1e9) + 40 * round(config.tick_s * 1e9)
     finish = WheelProcessor.finish
 
-    def failing(self: WheelProcessor, tick: TickState, *args: object) -> object:
-        if tick.t_ns == fail_at and self.config.position == "FR":
+    def failing(self: WheelProcessor, ticks: list[TickState], *args: object) -> object:
+        if any(t.t_ns == fail_at for t in ticks) and self.config.position == "FR":
             raise RuntimeError("planted")
-        return finish(self, tick, *args)  # type: ignore[arg-type]
+        return finish(self, ticks, *args)  # type: ignore[arg-type]
 
     monkeypatch.setattr(WheelProcessor, "finish", failing)
     whole = FrameArray.from_messages(frames)
