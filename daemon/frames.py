@@ -78,6 +78,11 @@ _VALUES = _scaling(
 )
 
 
+# where mu, mu_std, age and the slip angle start, and the quality and the lower-bound flag
+_SHIFTS = np.array([16, 31, 39, 47], dtype=np.uint64)[:, None]
+_FLAG_SHIFTS = np.array([27, 58], dtype=np.uint64)[:, None]
+
+
 def _raw(values: Sequence[Field], n: int, s: _Scaling) -> NDArray[np.uint64]:
     """Physical values (the fields' rows of ``n`` frames, flattened) -> raw, saturated to
     0..top, a reserved code in place of a Code and of a value that is not a number (an
@@ -85,27 +90,21 @@ def _raw(values: Sequence[Field], n: int, s: _Scaling) -> NDArray[np.uint64]:
     na = np.array([v is Code.NOT_AVAILABLE for v in values], dtype=np.bool_).reshape(-1, n)
     x = np.array([math.nan if v.__class__ is Code else v for v in values], dtype=np.float64)
     x = x.reshape(-1, n)
+    finite = np.isfinite(x)
     # a huge value saturates like any large one (clipped first, so that it stays finite)
     scaled = (np.minimum(np.maximum(x, -1e300), 1e300) - s.offset) / s.lsb
     # up: 1e-9 bit of slack, so that an exact multiple of the bit is not pushed up
     rounded = np.where(s.up, np.maximum(np.ceil(scaled - 1e-9), 1.0), np.rint(scaled))
-    raw = np.where(np.isfinite(x), np.minimum(np.maximum(rounded, 0.0), s.top), 0.0)
-    codes = np.where(na, s.not_available, s.error)
-    return np.where(np.isfinite(x), raw.astype(np.uint64), codes)
+    raw = np.minimum(np.maximum(rounded, 0.0), s.top, where=finite, out=np.zeros_like(x))
+    return np.where(finite, raw.astype(np.uint64), np.where(na, s.not_available, s.error))
 
 
 def estimate_payloads(fields: Sequence[EstimateFields]) -> NDArray[np.uint64]:
     """Bits 16-63 of each estimate frame (section 3 table), as integers."""
     mu, quality, mu_std, age, slip, lower = zip(*fields, strict=True)
-    raw = _raw(mu + mu_std + age + slip, len(fields), _VALUES)
-    return np.asarray(
-        raw[0] << np.uint64(16)
-        | np.array(quality, dtype=np.uint64) << np.uint64(27)
-        | raw[1] << np.uint64(31)
-        | raw[2] << np.uint64(39)
-        | raw[3] << np.uint64(47)
-        | np.array(lower, dtype=np.uint64) << np.uint64(58)
-    )
+    raw = _raw(mu + mu_std + age + slip, len(fields), _VALUES) << _SHIFTS
+    flags = np.array([quality, lower], dtype=np.uint64) << _FLAG_SHIFTS
+    return np.asarray(np.bitwise_or.reduce(np.concatenate([raw, flags]), axis=0))
 
 
 def estimate_payload(fields: EstimateFields) -> int:

@@ -106,9 +106,11 @@ def protect_rows(
     out = np.array(frames, dtype=np.uint8)
     high = (ids >> 4) & 0xF0 if mode is E2EMode.NIBBLE else out[:, 1] & 0xF0
     out[:, 1] = high | counters
-    if out.shape[0] <= _SHORT:  # a few frames (the service's tick): row by row
-        inits = _crc_init(ids, mode).tolist()
-        out[:, 0] = [crc8(row[1:].tobytes(), init) for row, init in zip(out, inits, strict=True)]
+    n, length = out.shape
+    if n <= _SHORT:  # a few frames (the service's tick): row by row
+        data = out.tobytes()
+        inits = [_crc_init(i, mode) for i in ids.tolist()]
+        out[:, 0] = [crc8(data[k * length + 1 : (k + 1) * length], inits[k]) for k in range(n)]
         return out
     columns = out.T  # byte by byte, over the rows
     crc = _crc_init(ids, mode)
