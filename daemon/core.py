@@ -316,9 +316,11 @@ class Core:
         at the ticks (daemon.input_state), every wheel's validity and role values
         (daemon.wheel_table), its start-up (:meth:`WheelProcessor.begun`); per wheel over
         all its ticks the input chain and the noise estimate
-        (:meth:`WheelProcessor.estimator_inputs`); the estimator for every wheel and tick in
-        one call; then per tick the rest of the rule (gates, hysteresis, plausibility, hold)
-        and the frames. One tick is the service's tick (a failing step puts its wheel in
+        (:meth:`WheelProcessor.estimator_inputs`); the estimator, gate 9's findings and the
+        gates but the slip angle's for every wheel and tick in one call (daemon.verdict);
+        per wheel one loop over its ticks for the rest of the rule (the slip-angle
+        hysteresis, gate 9's state, quality, hold: :meth:`WheelProcessor.finish`); every
+        frame encoded in one call. One tick is the service's tick (a failing step puts its wheel in
         ERROR; the input stage, computed for every wheel at once, puts every wheel in
         ERROR when it fails); with several, a failing step raises :class:`BatchError` (the
         caller repeats them one by one from its state before). ``all_sent``: every frame is

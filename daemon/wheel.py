@@ -1,6 +1,7 @@
 """One wheel's processing at each tick: health, start-up, estimate, gates and quality.
 
-The rule of docs/can-interface.md section 3, evaluated per wheel at every tick; first match wins:
+The rule of docs/can-interface.md section 3, evaluated per wheel at every tick (over the
+ticks of a run; what needs no state of the wheel, in daemon.verdict); first match wins:
 ERROR, BUS_FAULT, INITIALISING, HELD_INPUT_INVALID, HELD_INPUT_TIMEOUT, FULL_SLIDING, VALID,
 HELD_LOW_EXCITATION. A held state shows NOT_AVAILABLE when there is no held value or its
 age exceeds the hold time. No clock is read here: every time is an argument (ns).

@@ -62,7 +62,9 @@ class Estimate:
 def _as_flat(*arrays: ArrayLike) -> tuple[tuple[int, ...], list[FloatArray]]:
     """Flatten to the common shape; single values stay single (broadcast inside a block)."""
     values = [np.asarray(v, dtype=np.float64) for v in arrays]
-    shape = np.broadcast_shapes(*(v.shape for v in values))
+    shapes = [v.shape for v in values]
+    same = all(s == shapes[0] for s in shapes)
+    shape = shapes[0] if same else np.broadcast_shapes(*shapes)
     flat = []
     for v in values:
         if v.size == 1:
@@ -99,20 +101,28 @@ def estimate(
         raise ValueError(f"noise per sample: {noise.fy.shape[0]} entries for {n} samples")
     outs = [np.empty(n) for _ in range(5)]
     status = np.empty(n, dtype=np.uint8)
-    for start in range(0, n, BLOCK):
-        sl = slice(start, min(start + BLOCK, n))
+    if n <= BLOCK:  # one block: the arrays themselves
         _estimate_block(
-            _block(fy_f, sl),
-            _block(fz_f, sl),
-            _block(mz_f, sl),
-            _block(a_f, sl),
-            cfg,
-            cfg.noise if noise is None else noise[sl],
-            [o[sl] for o in outs],
-            status[sl],
+            fy_f, fz_f, mz_f, a_f, cfg, cfg.noise if noise is None else noise, outs, status
         )
-    mu, lam, x_pa, mu_std, kap = (o.reshape(shape) for o in outs)
-    return Estimate(mu, lam, x_pa, status.reshape(shape), mu_std, kap)
+    else:
+        for start in range(0, n, BLOCK):
+            sl = slice(start, min(start + BLOCK, n))
+            _estimate_block(
+                _block(fy_f, sl),
+                _block(fz_f, sl),
+                _block(mz_f, sl),
+                _block(a_f, sl),
+                cfg,
+                cfg.noise if noise is None else noise[sl],
+                [o[sl] for o in outs],
+                status[sl],
+            )
+    if shape != (n,):
+        outs = [o.reshape(shape) for o in outs]
+        status = status.reshape(shape)
+    mu, lam, x_pa, mu_std, kap = outs
+    return Estimate(mu, lam, x_pa, status, mu_std, kap)
 
 
 def _estimate_block(
