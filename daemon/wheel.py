@@ -54,6 +54,18 @@ class _Kind(Enum):
     VALID = "valid"
 
 
+# the members WheelProcessor.finish compares with at every tick, as module names (an enum
+# member looked up on its class costs about ten times a global name)
+_LOW, _INVALID, _SLIDING, _VALID = _Kind
+_NONE, _SLIP_ANGLE, _PLAUSIBILITY = Gate.NONE, Gate.SLIP_ANGLE, Gate.PLAUSIBILITY
+_INVALID_INPUT, _FULL_SLIDING_STATUS, _VALID_STATUS = (
+    Status.INVALID_INPUT,
+    Status.FULL_SLIDING,
+    Status.VALID,
+)
+_CLEAR, _CONFIRMED = State.CLEAR, State.CONFIRMED
+
+
 # per role, its first input and column, and (role, input, column) of its other inputs
 _RolePlan = tuple[list[int], list[int], list[tuple[int, int, int]]]
 
@@ -346,49 +358,49 @@ class WheelProcessor:
             t_ns = tick.t_ns
             if tick.req_timeout:  # the slip-angle hysteresis restarts (as in abandon)
                 passed = False
-            kind: _Kind | None = _Kind.LOW  # what this tick's estimate gives
-            gate = Gate.NONE
+            kind: _Kind | None = _LOW  # what this tick's estimate gives
+            gate = _NONE
             if j is None:
                 kind = None
-            elif j.status is Status.INVALID_INPUT:
-                kind = _Kind.INVALID
+            elif j.status is _INVALID_INPUT:
+                kind = _INVALID
             else:
                 passed = j.alpha_low if passed else j.alpha_high
-                if j.before_slip is not Gate.NONE:
+                if j.before_slip is not _NONE:
                     gate = j.before_slip
                 elif not passed:
-                    gate = Gate.SLIP_ANGLE
+                    gate = _SLIP_ANGLE
                 else:
                     gate = j.after_slip
                     # FULL_SLIDING: every gate but conditioning and mu_std passes (section 3)
-                    if j.status is Status.FULL_SLIDING:
+                    if j.status is _FULL_SLIDING_STATUS:
                         if gate in _SLIDING_GATES and j.mu_reportable:
-                            kind = _Kind.SLIDING
-                    elif j.status is Status.VALID and gate is Gate.NONE:
-                        kind = _Kind.VALID
+                            kind = _SLIDING
+                    elif j.status is _VALID_STATUS and gate is _NONE:
+                        kind = _VALID
             # gate 9 (docs/plausibility.md): a suspicion fails like any gate (last in the
             # order); a confirmation is reported whatever else fails and is logged once. No
             # estimate is held while suspected, so a held value always predates the
             # suspicion and keeps its age and hold time like any other.
             state = states[k]
-            if state is not State.CLEAR:
+            if state is not _CLEAR:
                 if k in confirmed_at:
                     self._log_confirmation(t_ns, confirmed_at[k])
-                if kind is _Kind.SLIDING or kind is _Kind.VALID:
-                    kind = _Kind.LOW
-                if state is State.CONFIRMED or gate is Gate.NONE:
-                    gate = Gate.PLAUSIBILITY
+                if kind is _SLIDING or kind is _VALID:
+                    kind = _LOW
+                if state is _CONFIRMED or gate is _NONE:
+                    gate = _PLAUSIBILITY
             if tick.bus_fault:
                 quality = Quality.BUS_FAULT
             elif not tick.initialised:
                 quality = Quality.INITIALISING
-            elif tick.req_invalid or state is State.CONFIRMED or kind is _Kind.INVALID:
+            elif tick.req_invalid or state is _CONFIRMED or kind is _INVALID:
                 quality = Quality.HELD_INPUT_INVALID
             elif tick.req_timeout:
                 quality = Quality.HELD_INPUT_TIMEOUT
-            elif kind is _Kind.SLIDING:
+            elif kind is _SLIDING:
                 quality = Quality.FULL_SLIDING
-            elif kind is _Kind.VALID:
+            elif kind is _VALID:
                 quality = Quality.VALID
             else:
                 quality = Quality.HELD_LOW_EXCITATION

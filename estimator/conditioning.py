@@ -12,6 +12,7 @@ Logarithmic sensitivities (docs/model.md 1.5): d ln mu / d ln|Mz| = kappa_x, d l
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
@@ -90,6 +91,10 @@ class Noise(Protocol):
     def rho_mz_fz(self) -> float | FloatArray: ...
 
 
+# SensorNoise's fields in NoisePerSample's order
+_FIELDS = operator.attrgetter("fy", "mz", "fz", "a_rel", "rho_fy_mz", "rho_fy_fz", "rho_mz_fz")
+
+
 @dataclass(frozen=True)
 class NoisePerSample:
     """A SensorNoise per sample, field by field as arrays (e.g. one wheel per sample, each
@@ -106,9 +111,8 @@ class NoisePerSample:
     @classmethod
     def stack(cls, noises: Sequence[SensorNoise]) -> NoisePerSample:
         """One sample per entry of ``noises``, in order."""
-        names = ("fy", "mz", "fz", "a_rel", "rho_fy_mz", "rho_fy_fz", "rho_mz_fz")
-        table = np.array([[getattr(n, k) for k in names] for n in noises], dtype=np.float64)
-        return cls(*np.ascontiguousarray(table.reshape(-1, len(names)).T))
+        table = np.array([_FIELDS(n) for n in noises], dtype=np.float64)
+        return cls(*np.ascontiguousarray(table.reshape(-1, 7).T))
 
     def __getitem__(self, sl: slice) -> NoisePerSample:
         """The samples in ``sl`` (a block of the estimator's work)."""

@@ -31,6 +31,7 @@ from tiremu.daemon.config import (
 )
 from tiremu.daemon.frames import Code
 from tiremu.daemon.mcap_format import VALUE_FIELDS
+from tiremu.dbc.quality import Quality
 from tiremu.replay.timebase import WallClock
 
 if TYPE_CHECKING:  # the engine is imported by a run, not by --help
@@ -47,6 +48,9 @@ INPUT_COLUMNS: Final = {
     role: f"in_{role}_{ROLES[role].replace('/', 'p')}" for role in ANALYSED_ROLES
 }  # in_fx_N ... in_speed_mps, in_pressure_bar: the role and its unit (daemon.config.ROLES)
 Columns = dict[str, dict[str, np.ndarray]]  # wheel -> column -> values
+# names by member (an enum's .name is a property: a lookup per row costs more)
+_QUALITY_NAMES: Final = {q: q.name for q in Quality}
+_CODE_NAMES: Final = {c: c.name for c in Code}
 
 
 def column_names(inputs: bool = False) -> tuple[str, ...]:
@@ -74,9 +78,9 @@ def estimate_columns(result: OfflineResult, inputs: bool = False) -> Columns:
         for name in VALUE_FIELDS:  # a reserved code: NaN, and its name in ``codes``
             column = values[name]
             for k in [k for k, v in enumerate(column) if v.__class__ is Code]:
-                codes[k].append(f"{name}={column[k].name}")
+                codes[k].append(f"{name}={_CODE_NAMES[column[k]]}")
             cols[name] = np.array([np.nan if v.__class__ is Code else v for v in column])
-        cols["quality"] = np.array([q.name for q in quality])
+        cols["quality"] = np.array([_QUALITY_NAMES[q] for q in quality])
         cols["lower_bound"] = np.array(lower)
         cols["gate"] = np.array([r.gate for r in rows])
         cols["codes"] = np.array([";".join(c) for c in codes])

@@ -36,9 +36,11 @@ from tiremu.daemon.core import SEND_FAULT_S, BatchError, Core, OutFrame, TickOut
 from tiremu.daemon.frames import EstimateFields
 from tiremu.daemon.samples import FrameBatch
 from tiremu.dbc.e2e import COUNTER_MAX
+from tiremu.dbc.quality import Gate
 from tiremu.replay.io.frames import FrameArray, LogFrame, message_arrays
 from tiremu.replay.mcap_reader import Record
 
+_GATE_NAMES = {g: g.name for g in Gate}  # (an enum's .name is a property: slower per row)
 RUN_TICKS = 4096  # ticks per call of Core.ticks (bounds the memory of a run)
 PART_TICKS = 4096  # ticks per part of iter_recording (bounds what a caller keeps at a time)
 
@@ -108,7 +110,7 @@ def _collect(result: OfflineResult, tick: TickOutput) -> None:
     for f in tick.frames:
         if f.fields is not None and f.wheel is not None:
             assert f.gate is not None  # an estimate frame carries its wheel's gate
-            result.rows.append(EstimateRow(tick.t_ns, f.wheel, f.fields, f.gate.name))
+            result.rows.append(EstimateRow(tick.t_ns, f.wheel, f.fields, _GATE_NAMES[f.gate]))
 
 
 def replay_recording(
