@@ -107,11 +107,6 @@ def estimate_payloads(fields: Sequence[EstimateFields]) -> NDArray[np.uint64]:
     return np.asarray(np.bitwise_or.reduce(np.concatenate([raw, flags]), axis=0))
 
 
-def estimate_payload(fields: EstimateFields) -> int:
-    """Bits 16-63 of one estimate frame (:func:`estimate_payloads`)."""
-    return int(estimate_payloads([fields])[0])
-
-
 def encode_estimates(
     fields: Sequence[EstimateFields], counters: Sequence[int], data_ids: Sequence[int]
 ) -> list[bytes]:
@@ -121,11 +116,6 @@ def encode_estimates(
         return []
     payload = estimate_payloads(fields).astype("<u8").view(np.uint8).reshape(-1, 8)
     return _protected(payload, np.asarray(data_ids), np.asarray(counters))
-
-
-def encode_estimate(fields: EstimateFields, counter: int, data_id: int) -> bytes:
-    """The 8 protected bytes of one estimate frame (:func:`encode_estimates`)."""
-    return encode_estimates([fields], [counter], [data_id])[0]
 
 
 @dataclass(frozen=True)
@@ -192,8 +182,3 @@ def _protected(
     """Each row of ``payload`` (frames by 8 bytes) protected (profile 11, nibble mode)."""
     data = protect_rows(payload, data_ids, counters, E2EMode.NIBBLE).tobytes()
     return [data[k : k + 8] for k in range(0, len(data), 8)]
-
-
-def encode_status(fields: StatusFields, page: int, counter: int, data_id: int) -> bytes:
-    """The 8 protected bytes of one status page (:func:`encode_statuses`)."""
-    return encode_statuses([(fields, page, counter)], data_id)[0]

@@ -12,7 +12,7 @@ from hypothesis import example, given
 from hypothesis import strategies as st
 
 from tests.brush_frames import DB
-from tiremu.daemon.frames import Code, EstimateFields, encode_estimate, encode_estimates
+from tiremu.daemon.frames import Code, EstimateFields, encode_estimates
 from tiremu.dbc.e2e import COUNTER_MAX, check
 from tiremu.dbc.quality import Quality
 
@@ -56,7 +56,7 @@ def test_estimate_frames_decode_to_their_fields(fields: list[EstimateFields], fi
     counters = [(first + k) % (COUNTER_MAX + 1) for k in range(len(fields))]
     together = encode_estimates(fields, counters, [data_id] * len(fields))
     for f, counter, frame in zip(fields, counters, together, strict=True):
-        assert frame == encode_estimate(f, counter, data_id)
+        assert frame == encode_estimates([f], [counter], [data_id])[0]  # alone
         assert check(frame, data_id) and frame[1] & 0x0F == counter
         decoded = MESSAGE.decode(frame, decode_choices=False, scaling=False)
         raw = {name: int(value) for name, value in cast(dict[str, float], decoded).items()}

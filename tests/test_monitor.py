@@ -19,8 +19,8 @@ from tiremu.daemon.frames import (
     Code,
     EstimateFields,
     StatusFields,
-    encode_estimate,
-    encode_status,
+    encode_estimates,
+    encode_statuses,
 )
 from tiremu.daemon.notify import Notifier
 from tiremu.daemon.service import Service
@@ -32,7 +32,7 @@ from tiremu.replay.monitor_cli import plain_line
 
 def _est(mu: float | Code, quality: Quality, counter: int, data_id: int = 0x301) -> can.Message:
     fields = EstimateFields(mu, quality, 0.012, 0.05, 3.2, False)
-    data = encode_estimate(fields, counter, data_id)
+    data = encode_estimates([fields], [counter], [data_id])[0]
     return can.Message(arbitration_id=0x301, data=data, is_extended_id=False)
 
 
@@ -50,7 +50,7 @@ def _status(page: int, counter: int) -> can.Message:
         rejected_frames=17,
         missed_ticks=4,
     )
-    data = encode_status(fields, page, counter, 0x310)
+    data = encode_statuses([(fields, page, counter)], 0x310)[0]
     return can.Message(arbitration_id=0x310, data=data, is_extended_id=False)
 
 

@@ -15,7 +15,7 @@ import pytest
 from scipy import signal
 
 from tiremu.daemon.config import DEFAULT_CONFIG, NOISE_FLOOR, load_config
-from tiremu.daemon.frames import EstimateFields, estimate_payload
+from tiremu.daemon.frames import EstimateFields, estimate_payloads
 from tiremu.dbc import WHEELS, load_reference
 from tiremu.dbc.quality import Quality
 from tiremu.estimator import EstimatorConfig, SensorNoise, brush_forces, estimate
@@ -288,7 +288,7 @@ def test_from_covariance_keeps_correlation_and_applies_the_floor():
 )
 def test_mu_std_is_rounded_up_never_to_zero(value, raw):
     fields = EstimateFields(0.9, Quality.VALID, value, 0.1, 3.0, False)
-    assert (estimate_payload(fields) >> 31) & 0xFF == raw
+    assert (int(estimate_payloads([fields])[0]) >> 31) & 0xFF == raw
 
 
 def test_shipped_floor_is_below_a_good_transducer_after_the_filter():
