@@ -35,6 +35,7 @@ runs.
 
 from __future__ import annotations
 
+import itertools
 from typing import Any
 
 import numpy as np
@@ -56,6 +57,10 @@ class SettlingGroup:
     there. Like the filter (which starts in its steady state for the first sample), the
     test takes the past before a member's first sample to equal it: a steady start is
     settled at once. :meth:`reset` forgets a member's past (its filter restarted).
+
+    The state is kept as the group's columns (a member's: ``_cols[m]``): the last
+    ``window`` samples and the last ``history`` residuals as rings, the sample (residual)
+    counted n in row n mod the ring's length, so that a tick writes its rows in place.
     """
 
     def __init__(
@@ -75,43 +80,46 @@ class SettlingGroup:
         self.k, self.rel = k, rel
         self._history = history
         self._refresh = refresh  # residuals between two computations of the robust scale
-        self._rows = np.arange(self.window)[:, None]  # the ring's rows
-        # for one tick ending at the sample counted N: ring row r of the last `window`
-        # samples (time order) is their row (r - N) mod window, _rotations[N % window][r]
-        self._rotations = (np.arange(self.window) - self._rows) % self.window
+        self._rows = np.arange(self.window)[:, None]  # the window ring's rows
+        self._cols: list[slice] = []  # per member: its columns
+        self._widths: list[int] = []
         self._floor: list[FloatArray] = []
         self._floors: dict[tuple[int, ...], FloatArray] = {}  # members' floors, side by side
-        # per member: its last `window` samples in time order (None: not started) and the
-        # count of samples since its start; the window is a ring (the sample counted n in
-        # row n % window) whose mean adds the rows in ring order
-        self._past: list[FloatArray | None] = []
+        self._columns: dict[tuple[int, ...], slice | NDArray[np.intp]] = {}  # members' columns
+        # per member: the count of samples since its start (0: not started); its ring's mean
+        # adds the rows in ring order
+        self._ring = np.zeros((self.window, 0))
         self._n_raw: list[int] = []
-        self._residuals: list[FloatArray] = []  # its last `history` residuals, in time order
+        self._residuals = np.zeros((history, 0))  # ring of the last `history` residuals
         self._n_res: list[int] = []  # residuals since its start
-        self._passed: list[NDArray[np.int64]] = []  # samples since the last failure
-        self._scale: list[FloatArray] = []  # 0: no history yet, the relative bound alone
+        self._passed = np.zeros(0, np.int64)  # per column: samples since the last failure
+        self._scale = np.zeros(0)  # per column; 0: no history yet, the relative bound alone
 
     def add(self, floor: ArrayLike) -> int:
         """A new member, one column per entry of ``floor`` (the residual that always passes,
         in the signal's unit; 0: a noise-free signal must match its window to rounding)."""
         self._floor.append(np.asarray(floor, dtype=np.float64).reshape(-1))
-        self._past.append(None)
+        width = self._floor[-1].size
+        start = self._passed.size
+        self._cols.append(slice(start, start + width))
+        self._widths.append(width)
+        self._ring = np.concatenate([self._ring, np.zeros((self.window, width))], axis=1)
         self._n_raw.append(0)
-        self._residuals.append(np.zeros((0, self._floor[-1].size)))
+        self._residuals = np.concatenate(
+            [self._residuals, np.zeros((self._history, width))], axis=1
+        )
         self._n_res.append(0)
-        self._passed.append(np.zeros(self._floor[-1].size, dtype=np.int64))
-        self._scale.append(np.zeros(self._floor[-1].size))
+        self._passed = np.concatenate([self._passed, np.zeros(width, np.int64)])
+        self._scale = np.concatenate([self._scale, np.zeros(width)])
+        self._columns.clear()
         return len(self._floor) - 1
 
     def reset(self, member: int) -> None:
         """Forget a member's past: its next sample is a new start."""
-        width = self._floor[member].size
-        self._past[member] = None
         self._n_raw[member] = 0
-        self._residuals[member] = np.zeros((0, width))
         self._n_res[member] = 0
-        self._passed[member] = np.zeros(width, dtype=np.int64)
-        self._scale[member] = np.zeros(width)
+        self._passed[self._cols[member]] = 0
+        self._scale[self._cols[member]] = 0.0
 
     def update(
         self, blocks: dict[int, tuple[FloatArray, NDArray[np.intp], FloatArray]]
@@ -121,25 +129,28 @@ class SettlingGroup:
         signal whether it has settled there, (T, C)."""
         w = self.window
         members = list(blocks)
+        one_tick = all(blocks[m][1].size == 1 for m in members)
         windows: list[FloatArray] = []  # per member (w, T * C): each tick's ring, row by row
         for m in members:
             raw, ends, _ = blocks[m]
-            past, n0 = self._past[m], self._n_raw[m]
-            if past is None:  # the filter's start: the past equals the first sample
-                past, n0 = np.repeat(raw[:1], w, axis=0), w
-                self._passed[m] = np.full(raw.shape[1], self.hold, dtype=np.int64)
-            x = np.concatenate([past, raw])  # x[j]: the sample counted n0 - w + j
-            last = x[-w:]
-            # tick t (N_t = n0 + ends[t] samples counted): ring row r holds the sample
-            # counted N_t - w + ((r - N_t) mod w), which is x's row ends[t] + ((r - N_t) mod w)
-            if ends.size == 1:  # one tick: its ring is the last w samples, rotated
-                windows.append(last[self._rotations[(n0 + int(ends[0])) % w]])
-            else:
-                rows = (self._rows - (n0 + ends)) % w + ends
-                windows.append(x[rows].reshape(w, -1))
-            self._past[m], self._n_raw[m] = last, n0 + raw.shape[0]
-        window = windows[0] if len(windows) == 1 else np.concatenate(windows, axis=1)
-        one_tick = all(len(blocks[m][1]) == 1 for m in members)
+            cols, n0 = self._cols[m], self._n_raw[m]
+            if not n0:  # the filter's start: the past equals the first sample
+                self._ring[:, cols] = raw[:1]
+                n0 = w
+                self._passed[cols] = self.hold
+            if ends.size == 1:  # one tick: its ring is the window ring after its samples
+                _write(self._ring, n0, raw, cols)
+                if not one_tick:
+                    windows.append(self._ring[:, cols])
+            else:  # x[j]: the sample counted n0 - w + j
+                x = np.concatenate([self._ring[(n0 + self._rows[:, 0]) % w, cols], raw])
+                # tick t (N_t = n0 + ends[t] samples counted): ring row r holds the sample
+                # counted N_t - w + ((r - N_t) mod w), x's row ends[t] + ((r - N_t) mod w)
+                windows.append(x[(self._rows - (n0 + ends)) % w + ends].reshape(w, -1))
+                _write(self._ring, n0, raw, cols)
+            self._n_raw[m] = n0 + raw.shape[0]
+        columns = self._columns_of(tuple(members)) if one_tick else None
+        window = self._ring[:, columns] if columns is not None else np.concatenate(windows, 1)
         y = (
             np.concatenate([blocks[m][2] for m in members], axis=1)[0]
             if one_tick
@@ -148,29 +159,32 @@ class SettlingGroup:
         # the ring's rows added in order (a cumulative sum is sequential), as numpy's mean of
         # a ring of several columns does, whatever the number of columns
         r = y - np.cumsum(window, axis=0)[-1] / w  # every member's and tick's residual
-        scale: list[FloatArray] = []
+        scales: dict[int, FloatArray] = {}  # members with several ticks: per tick
+        single: dict[int, list[int]] = {}  # one tick due: by history size
+        starts: list[int] = []  # per member: its first residual in r
         start = 0
-        single: dict[int, list[tuple[int, FloatArray]]] = {}  # one tick due: by history size
         for m in members:
             shape = blocks[m][2].shape
-            size = shape[0] * shape[1]
-            mine = r[None, start : start + size] if shape[0] == 1 else r[start : start + size]
-            start += size
-            n0, past = self._n_res[m], self._residuals[m]
+            starts.append(start)
             if shape[0] == 1:  # one tick: if due, computed below with the others due
-                if self._due(n0):
-                    single.setdefault(past.shape[0], []).append((len(scale), past))
-                self._residuals[m] = np.concatenate([past, mine])[-self._history :]
-                self._n_res[m] = n0 + 1
-                scale.append(self._scale[m])
+                if self._due(self._n_res[m]):
+                    single.setdefault(min(self._n_res[m], self._history), []).append(m)
             else:
-                scale.append(self._scales(m, mine.reshape(shape)))
-        for group in single.values():  # one call per history size (the service's tick)
-            scales = _robust_scale(np.concatenate([past for _, past in group], axis=1), axis=0)
-            at = 0
-            for j, past in group:
-                scale[j] = self._scale[members[j]] = scales[at : at + past.shape[1]]
-                at += past.shape[1]
+                scales[m] = self._scales(m, r[start : start + shape[0] * shape[1]].reshape(shape))
+            start += shape[0] * shape[1]
+        for size, due in single.items():  # one call per history size (the service's tick)
+            due_cols = self._columns_of(tuple(due))
+            self._scale[due_cols] = _robust_scale(self._residuals[:size, due_cols], axis=0)
+        h = self._history
+        for m, a in zip(members, starts, strict=True):  # the tick's residual, after the scale
+            if blocks[m][2].shape[0] == 1:
+                self._residuals[self._n_res[m] % h, self._cols[m]] = r[a : a + self._widths[m]]
+                self._n_res[m] += 1
+        scale = (
+            self._scale[columns]
+            if columns is not None
+            else np.concatenate([scales.get(m, self._scale[self._cols[m]]) for m in members])
+        )
         floor = self._floors.get(tuple(members)) if one_tick else None
         if floor is None:  # the members of a one-tick update repeat from tick to tick: cached
             floor = np.concatenate(
@@ -185,35 +199,48 @@ class SettlingGroup:
                 self._floors[tuple(members)] = floor
         magnitude = np.abs(y)
         floor = np.maximum(floor, 1e-9 * (1.0 + magnitude))  # and rounding
-        bound = np.maximum(self.k * np.concatenate(scale), self.rel * magnitude)
+        bound = np.maximum(self.k * scale, self.rel * magnitude)
         ok = np.abs(r) <= np.maximum(bound, floor)
-        out, start = {}, 0
-        one: list[tuple[int, int, int]] = []  # members with one tick: (member, start, width)
-        for m in members:
+        out = {}
+        one: list[tuple[int, int]] = []  # members with one tick: (member, start in r)
+        for m, a in zip(members, starts, strict=True):
             ends, shape = blocks[m][1], blocks[m][2].shape
             if ends.size == 1:
-                one.append((m, start, shape[1]))
+                one.append((m, a))
             else:
-                passed = self._passed_run(
-                    m, ok[start : start + ends.size * shape[1]].reshape(shape), ends
-                )
+                passed = self._passed_run(m, ok[a : a + ends.size * shape[1]].reshape(shape), ends)
                 out[m] = passed >= self.hold
-            start += ends.size * shape[1]
         if one:  # a tick's samples add to the count when its residual passes, else 0
             mine = (
                 ok
                 if one_tick
-                else ok[np.concatenate([np.arange(a, a + width) for _, a, width in one])]
+                else ok[np.concatenate([np.arange(a, a + self._widths[m]) for m, a in one])]
             )
-            added = np.array([e for m, _, c in one for e in [int(blocks[m][1][0])] * c], np.int64)
-            passed = np.where(mine, np.concatenate([self._passed[m] for m, *_ in one]) + added, 0)
+            one_cols = self._columns_of(tuple(m for m, _ in one))
+            added = np.repeat(
+                [int(blocks[m][1][0]) for m, _ in one], [self._widths[m] for m, _ in one]
+            )
+            passed = np.where(mine, self._passed[one_cols] + added, 0)
+            self._passed[one_cols] = passed
             settled = passed >= self.hold
-            at = 0
-            for m, _, width in one:
-                self._passed[m] = passed[at : at + width]
-                out[m] = settled[None, at : at + width]
-                at += width
+            start = 0
+            for m, _ in one:
+                out[m] = settled[None, start : start + self._widths[m]]
+                start += self._widths[m]
         return out
+
+    def _columns_of(self, members: tuple[int, ...]) -> slice | NDArray[np.intp]:
+        """The members' columns side by side (cached: a one-tick update's members repeat):
+        a slice when they are adjacent in order."""
+        got = self._columns.get(members)
+        if got is None:
+            cols = [self._cols[m] for m in members]
+            if all(a.stop == b.start for a, b in itertools.pairwise(cols)):
+                got = slice(cols[0].start, cols[-1].stop)
+            else:
+                got = np.concatenate([np.arange(c.start, c.stop) for c in cols])
+            self._columns[members] = got
+        return got
 
     def _due(self, count: Any) -> Any:
         """Whether the robust scale is recomputed with ``count`` residuals since the start
@@ -228,14 +255,21 @@ class SettlingGroup:
         ``2 refresh``-th residual since the start and then at every ``refresh``-th; the
         run's residuals ``r`` (T, C) are appended to its history."""
         ticks, history = r.shape[0], self._history
-        n0, past, before = self._n_res[m], self._residuals[m], self._scale[m]
+        cols, n0 = self._cols[m], self._n_res[m]
+        before = self._scale[cols].copy()
         count = n0 + np.arange(ticks)  # residuals before each tick
         due = np.flatnonzero(self._due(count))
         self._n_res[m] = n0 + ticks
         if not due.size:
-            self._residuals[m] = past if ticks == 0 else np.concatenate([past, r])[-history:]
-            return np.broadcast_to(self._scale[m], r.shape).ravel()
+            _write(self._residuals, n0, r, cols)
+            return np.broadcast_to(before, r.shape).ravel()
+        if n0 <= history:  # the past residuals in time order
+            past = self._residuals[:n0, cols]
+        else:
+            p = n0 % history
+            past = np.concatenate([self._residuals[p:, cols], self._residuals[:p, cols]])
         res = np.concatenate([past, r])  # res[past rows + t]: tick t's residual
+        _write(self._residuals, n0, r, cols)
         ends = past.shape[0] + due  # each due tick's history: res[end - size : end]
         sizes = np.minimum(count[due], history)
         scales = np.empty((due.size, r.shape[1]))
@@ -245,8 +279,7 @@ class SettlingGroup:
             scales[full] = _robust_scale(views, axis=2)
         for j in np.flatnonzero(~full).tolist():
             scales[j] = _robust_scale(res[ends[j] - sizes[j] : ends[j]], axis=0)
-        self._residuals[m] = res[-history:]
-        self._scale[m] = scales[-1]
+        self._scale[cols] = scales[-1]
         # each tick's scale: the last computed at or before it, else the one carried in
         last = np.searchsorted(due, np.arange(ticks), side="right") - 1
         return np.where(last[:, None] >= 0, scales[np.maximum(last, 0)], before).ravel()
@@ -263,11 +296,24 @@ class SettlingGroup:
         since = np.where(
             failed >= 0,
             total[:, None] - total[np.maximum(failed, 0)],
-            self._passed[m] + total[:, None],
+            self._passed[self._cols[m]] + total[:, None],
         )
         passed = np.where(ok, since, 0)
-        self._passed[m] = passed[-1]
+        self._passed[self._cols[m]] = passed[-1]
         return passed
+
+
+def _write(ring: FloatArray, n: int, x: FloatArray, cols: slice) -> None:
+    """Rows ``x``, counted from ``n``, into the ring's columns ``cols``: the row counted i
+    in ring row i mod its length (only the last ring length of them land)."""
+    size = ring.shape[0]
+    skip = max(x.shape[0] - size, 0)
+    x, n = x[skip:], n + skip
+    start = n % size
+    k = min(size - start, x.shape[0])
+    ring[start : start + k, cols] = x[:k]
+    if k < x.shape[0]:
+        ring[: x.shape[0] - k, cols] = x[k:]
 
 
 def _robust_scale(x: FloatArray, axis: int) -> FloatArray:

@@ -174,5 +174,6 @@ def test_runs_of_ticks_give_the_tick_by_tick_flags_and_the_rule(sizes, cuts, noi
     assert got == by_tick
     flags, scale = reference(one, 0.05, ticks, y[ends - 1].tolist())
     assert by_tick == flags
-    # the scale carried to the next tick (a median of the same residuals, however summed)
-    assert one._scale[m][0] == runs._scale[m2][0] == pytest.approx(scale, rel=1e-12)
+    # the scale carried to the next tick (a median of the same residuals, however summed;
+    # the only member: column 0)
+    assert one._scale[0] == runs._scale[0] == pytest.approx(scale, rel=1e-12)
