@@ -73,7 +73,9 @@ def _where(row: BoolArray) -> IntArray:
 
 
 _FIRST, _NONE, _ALL_SETTLED = np.zeros(1, np.int64), np.zeros(0, np.int64), np.ones(1, np.bool_)
-_FIRST.flags.writeable = _NONE.flags.writeable = _ALL_SETTLED.flags.writeable = False
+_NOT_SETTLED = np.zeros(1, np.bool_)
+for _constant in (_FIRST, _NONE, _ALL_SETTLED, _NOT_SETTLED):
+    _constant.flags.writeable = False
 
 
 class Taken(NamedTuple):
@@ -213,9 +215,9 @@ class InputState:
         self.value_t_ns = 0
         # the transient gate (docs/excitation.md): whether each filtered role has settled
         self.settled: bool | None = None  # None: no value
-        settling = [k for k, r in enumerate(self.roles) if r in SETTLING_FLOORS]
-        self._settling_index = np.array(settling, np.intp)
-        self._settles_all = len(settling) == len(self.roles)
+        self._settling = [k for k, r in enumerate(self.roles) if r in SETTLING_FLOORS]
+        self._settling_index = np.array(self._settling, np.intp)
+        self._settles_all = len(self._settling) == len(self.roles)
         self._member = -1 if group is None else group.join(self)
 
     @property
@@ -329,8 +331,12 @@ class InputState:
     def took(self, segment: Segment, y: FloatArray, flags: BoolArray) -> Taken:
         """A segment's taking ticks with their outputs ``y`` and the transient test's flags
         (ticks, roles): per tick whether every role in SETTLING_FLOORS has settled."""
-        mine = flags if self._settles_all else flags[:, self._settling_index]
-        settled: BoolArray = np.asarray(mine.all(axis=1))
+        if flags.shape[0] == 1:  # one tick: its few roles in Python
+            row = flags[0].tolist()
+            settled = _ALL_SETTLED if all([row[k] for k in self._settling]) else _NOT_SETTLED
+        else:
+            mine = flags if self._settles_all else flags[:, self._settling_index]
+            settled = np.asarray(mine.all(axis=1))
         c = self._c = int(segment.ends[-1])
         self._y = self._y[c - self._y_start :]  # outputs of samples not taken yet
         self._y_start = c

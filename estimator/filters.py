@@ -17,7 +17,9 @@ kernel (estimator.sos_kernel), so that filtering does not import ``scipy.signal`
 
 from __future__ import annotations
 
+import itertools
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -101,6 +103,14 @@ def group_delay_at_dc(sos: ArrayLike, sample_rate_hz: float) -> float:
     return float(samples.sum() / sample_rate_hz)
 
 
+def side_by_side(columns: Sequence[slice]) -> slice | NDArray[np.intp]:
+    """Several members' columns (slices) side by side: one slice when each follows the one
+    before, else their indexes."""
+    if all(a.stop == b.start for a, b in itertools.pairwise(columns)):
+        return slice(columns[0].start, columns[-1].stop)
+    return np.concatenate([np.arange(c.start, c.stop) for c in columns])
+
+
 class FilterGroup:
     """The low-pass filters of several members (inputs) at one rate; state carried per member.
 
@@ -113,14 +123,16 @@ class FilterGroup:
         self.group_delay_s = group_delay_at_dc(self.sos, sample_rate_hz)
         self._zi_unit = steady_state(self.sos)[:, :, np.newaxis]  # (sections, 2, 1)
         self._zi = np.zeros((self.sos.shape[0], 2, 0))  # (sections, 2, columns of all members)
-        self._columns: list[NDArray[np.intp]] = []
+        self._columns: list[slice] = []
+        self._side_by_side: dict[tuple[int, ...], slice | NDArray[np.intp]] = {}  # cached
         self._started: list[bool] = []
 
     def add(self, n_signals: int) -> int:
         """A new member with ``n_signals`` columns; returns its index."""
         start = self._zi.shape[2]
         self._zi = np.concatenate([self._zi, np.zeros((self._zi.shape[0], 2, n_signals))], axis=2)
-        self._columns.append(np.arange(start, start + n_signals))
+        self._columns.append(slice(start, start + n_signals))
+        self._side_by_side.clear()
         self._started.append(False)
         return len(self._columns) - 1
 
@@ -142,12 +154,16 @@ class FilterGroup:
             by_length.setdefault(block.shape[0], []).append(member)
         out: dict[int, FloatArray] = {}
         for members in by_length.values():
-            cols = np.concatenate([self._columns[m] for m in members])
+            cols = self._side_by_side.get(tuple(members))
+            if cols is None:  # the members filtered together repeat from tick to tick
+                cols = self._side_by_side[tuple(members)] = side_by_side(
+                    [self._columns[m] for m in members]
+                )
             x = np.concatenate([blocks[m] for m in members], axis=1)
             y, self._zi[:, :, cols] = sosfilt(self.sos, x, self._zi[:, :, cols])
             start = 0
             for m in members:
-                width = self._columns[m].size
+                width = blocks[m].shape[1]
                 out[m] = y[:, start : start + width]
                 start += width
         return out

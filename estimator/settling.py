@@ -35,13 +35,13 @@ runs.
 
 from __future__ import annotations
 
-import itertools
 from typing import Any
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import ArrayLike, NDArray
 
+from tiremu.estimator.filters import side_by_side
 from tiremu.estimator.noise import MAD_TO_SIGMA, median_in_place
 
 FloatArray = NDArray[np.float64]
@@ -234,12 +234,7 @@ class SettlingGroup:
         a slice when they are adjacent in order."""
         got = self._columns.get(members)
         if got is None:
-            cols = [self._cols[m] for m in members]
-            if all(a.stop == b.start for a, b in itertools.pairwise(cols)):
-                got = slice(cols[0].start, cols[-1].stop)
-            else:
-                got = np.concatenate([np.arange(c.start, c.stop) for c in cols])
-            self._columns[members] = got
+            got = self._columns[members] = side_by_side([self._cols[m] for m in members])
         return got
 
     def _due(self, count: Any) -> Any:
