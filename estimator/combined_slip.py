@@ -15,6 +15,8 @@ transfer (estimator.chain, step 4). KCL = inf leaves Mz unchanged. Pure numpy, b
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -22,6 +24,21 @@ FloatArray = NDArray[np.float64]
 
 KCL_SLOPE = 28500.0  # N/m per bar (paper eq 5)
 KCL_OFFSET = 71850.0  # N/m (paper eq 5)
+_FEW = 8  # up to this many values (the service's tick) a check is a Python loop
+
+
+def _all_finite(x: FloatArray) -> bool:
+    """Every value finite."""
+    if x.size <= _FEW:
+        return all(map(math.isfinite, x.ravel().tolist()))
+    return bool(np.isfinite(x).all())
+
+
+def _all_positive(x: FloatArray) -> bool:
+    """Every value > 0 (NaN is not)."""
+    if x.size <= _FEW:
+        return all(v > 0.0 for v in x.ravel().tolist())
+    return bool((x > 0.0).all())
 
 
 def carcass_lateral_stiffness(
@@ -32,10 +49,10 @@ def carcass_lateral_stiffness(
     Raises ValueError unless the pressure is finite and the stiffness comes out > 0.
     """
     p = np.asarray(pressure_bar, dtype=np.float64)
-    if not np.isfinite(p).all():
+    if not _all_finite(p):
         raise ValueError(f"carcass stiffness: pressure must be finite, got {pressure_bar!r} bar")
     kcl = np.asarray(slope * p + offset, dtype=np.float64)
-    if not (kcl > 0.0).all():
+    if not _all_positive(kcl):
         raise ValueError(
             f"carcass stiffness KCL = {slope:g} P + {offset:g} N/m is not > 0 "
             f"at P = {pressure_bar!r} bar"
@@ -51,7 +68,7 @@ def pure_slip_moment(mz: ArrayLike, fx: ArrayLike, fy: ArrayLike, kcl: ArrayLike
     Raises ValueError for KCL <= 0 or NaN.
     """
     k = np.asarray(kcl, dtype=np.float64)
-    if not (k > 0.0).all():
+    if not _all_positive(k):
         raise ValueError(f"pure_slip_moment: KCL must be > 0 N/m (inf: rigid), got {kcl!r}")
     m, x, y = (np.asarray(v, dtype=np.float64) for v in (mz, fx, fy))
     return np.asarray(m + x * y / k)
