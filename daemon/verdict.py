@@ -28,6 +28,7 @@ from tiremu.estimator.plausibility import Finding, PlausibilityConfig, TickRows,
 BEFORE_SLIP = (Gate.SPEED, Gate.FZ, Gate.FX, Gate.FY)
 AFTER_SLIP = (Gate.TRANSIENT, Gate.CONDITIONING, Gate.MU_STD, Gate.MU_MAX)
 _GATES = list(Gate)
+_STATUSES = {int(s): s for s in Status}  # by the estimator's status codes
 _BEFORE, _AFTER = ([_GATES.index(x) for x in g] for g in (BEFORE_SLIP, AFTER_SLIP))
 
 
@@ -83,21 +84,23 @@ def judge_estimates(
     high, low = _slip_angle(gates, alpha)
     with np.errstate(invalid="ignore"):
         reportable = e.mu <= gates.mu_max
-    return [
-        Judged(Status(s), *row)
-        for s, *row in zip(
-            e.status.tolist(),
-            e.mu.tolist(),
-            e.mu_std.tolist(),
-            findings,
-            [_GATES[g] for g in before.tolist()],
-            [_GATES[g] for g in after.tolist()],
-            high.tolist(),
-            low.tolist(),
-            reportable.tolist(),
-            strict=True,
+    return list(
+        map(
+            Judged._make,
+            zip(
+                [_STATUSES[s] for s in e.status.tolist()],
+                e.mu.tolist(),
+                e.mu_std.tolist(),
+                findings,
+                [_GATES[g] for g in before.tolist()],
+                [_GATES[g] for g in after.tolist()],
+                high.tolist(),
+                low.tolist(),
+                reportable.tolist(),
+                strict=True,
+            ),
         )
-    ]
+    )
 
 
 def _gates(
