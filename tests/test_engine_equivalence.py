@@ -5,7 +5,10 @@ The events are random drives of 1 or 4 wheels on the reference schedule with gap
 time out, filters restart), invalid samples (reserved codes, values out of range), frames
 screened out (unknown ID, other ID type, wrong length, remote, CAN FD), receive times that
 step back, error frames (bus-off, error passive, restarted), the bus closing and reopening,
-stalled ticks and failed sends. Every estimate and status frame, every field and every
+stalled ticks and failed sends; per wheel, stretches of small slip angles (0.05-0.65 deg,
+in and out of the slip-angle gate's hysteresis band) and of a flipped Mz sign (gate 9
+suspected, confirmed, cleared), so that the state the rule carries from tick to tick is
+carried across chunks. Every estimate and status frame, every field and every
 filtered input must be equal, byte for byte and bit for bit.
 """
 
@@ -22,7 +25,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tests.brush_frames import Point, wheel_frames
+from tests.brush_frames import DB, Point, wheel_frames
 from tests.daemon_configs import config_text, write_config
 from tests.test_daemon_chain import CALIBRATION
 from tiremu.common.units import NS
@@ -49,7 +52,11 @@ class Event:
 
 
 def _config(tmp: Path, wheels: tuple[str, ...]) -> ServiceConfig:
-    return load_config(write_config(tmp, wheels=wheels, timeouts_ms=(20.0, 20.0, 40.0, 500.0)))
+    """The drives are short (1.4 s at most): gate 9 confirms after 50 ms of contradiction."""
+    extra = "[plausibility]\ndetection_time_s = 0.05\n"
+    return load_config(
+        write_config(tmp, wheels=wheels, timeouts_ms=(20.0, 20.0, 40.0, 500.0), extra=extra)
+    )
 
 
 def _odd_frame(rnd: random.Random, frame: can.Message) -> can.Message:
@@ -79,6 +86,18 @@ def _error_frame(rnd: random.Random) -> can.Message:
     return can.Message(arbitration_id=fid, data=data, is_error_frame=True)
 
 
+def _flipped_mz(frame: can.Message) -> can.Message:
+    """A moment frame with its Mz negated (a sign error: gate 9), any other as it is."""
+    m = DB.get_message_by_frame_id(frame.arbitration_id)
+    if not m.name.startswith("WFT_M_"):
+        return frame
+    signals = dict(m.decode(frame.data, decode_choices=False))
+    signals["Mz"] = -signals["Mz"]
+    return can.Message(
+        arbitration_id=frame.arbitration_id, data=m.encode(signals), is_extended_id=False
+    )
+
+
 def events(seed: int, wheels: tuple[str, ...]) -> list[Event]:
     """A random drive (see the module docstring), in the order the service sees it."""
     rnd = random.Random(seed)
@@ -88,6 +107,7 @@ def events(seed: int, wheels: tuple[str, ...]) -> list[Event]:
     quiet_until = -1  # all frames lost (a gap in the log)
     closed_until: int | None = None
     mu = {w: rnd.uniform(0.3, 1.1) for w in wheels}
+    mode = dict.fromkeys(wheels, "usual")  # or "small" slip angles, or a "flipped" Mz
     skip_ticks = 0
     for k in range(1, steps + 1):
         t = k * STEP
@@ -96,15 +116,23 @@ def events(seed: int, wheels: tuple[str, ...]) -> list[Event]:
                 mu[w] = rnd.uniform(0.3, 1.1)  # a change of surface: the transient gate
             if rnd.random() < 0.002:
                 gaps[w] = k + rnd.randint(5, 60)
+            if rnd.random() < 0.004:
+                mode[w] = rnd.choice(["usual", "usual", "small", "flipped"])
         if rnd.random() < 0.002:
             quiet_until = k + rnd.randint(50, 400)
         if k > quiet_until:
             for w in wheels:
                 if gaps.get(w, 0) >= k:
                     continue
-                alpha = 2.5 + 1.5 * math.sin(0.003 * k + wheels.index(w))
+                phase = wheels.index(w)
+                alpha = 2.5 + 1.5 * math.sin(0.003 * k + phase)
+                if mode[w] == "small":
+                    alpha = 0.35 + 0.3 * math.sin(0.05 * k + phase)
                 p = Point(alpha, mu[w], fz=4000.0 + 50.0 * rnd.random(), speed=15.0)
-                for frame in wheel_frames(w, p, t / 1e9):
+                frames = wheel_frames(w, p, t / 1e9)
+                if mode[w] == "flipped":
+                    frames = [_flipped_mz(f) for f in frames]
+                for frame in frames:
                     if rnd.random() < 0.002:
                         frame = _odd_frame(rnd, frame)
                     jitter = rnd.choice([0] * 20 + [-1, 1, -STEP // 2, STEP // 2, -TICK])
