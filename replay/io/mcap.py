@@ -229,9 +229,13 @@ def _run_columns(run: RecordRun, topics: _FrameTopics) -> FrameArray | None:
         field = dict(zip(keys, values, strict=True))
     except KeyError:
         return None
-    brs = [r.get("brs", False) for r in records]
-    esi = [r.get("esi", False) for r in records]
-    mono = [r.get("t_mono_ns") for r in records]
+    if sum(map(len, records)) == n * len(keys):  # the required fields alone, every record
+        brs = esi = [False]  # (broadcast over the frames below)
+        mono: list[object] = [None]
+    else:
+        brs = [r.get("brs", False) for r in records]
+        esi = [r.get("esi", False) for r in records]
+        mono = [r.get("t_mono_ns") for r in records]
     if not (
         all(_only(field[key], kind) for key, kind in FRAME_FIELDS)
         and _only(brs, bool) and _only(esi, bool)
