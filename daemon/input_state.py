@@ -404,33 +404,49 @@ def run_deadlines(states: list[InputState], rows: IntArray, times: IntArray) -> 
     count = len(states)
     if rows.size <= _SHORT_RUN:  # the same counts as below, without a numpy call per input
         at = rows.tolist()
-        ends_at = [[bisect_left(s.samples.ok_rows, r) for r in at] for s in states]
-        bads_at = [[bisect_left(s.samples.bad_rows, r) for r in at] for s in states]
-        latest_at = [
-            [s.samples.t_max[e - 1] if e else NEVER for e in row]
-            for s, row in zip(states, ends_at, strict=True)
-        ]
-        ends, bads = np.array(ends_at).reshape(count, -1), np.array(bads_at).reshape(count, -1)
+        ends_at, bads_at, latest_at = [], [], []
+        for s in states:
+            ends_k = [bisect_left(s._s.ok_rows, r) for r in at]
+            ends_at.append(ends_k)
+            bads_at.append([bisect_left(s._s.bad_rows, r) for r in at])
+            latest_at.append([s._s.t_max[e - 1] if e else NEVER for e in ends_k])
+        counts = np.array([ends_at, bads_at], np.int64).reshape(2, count, -1)
         latest = np.array(latest_at, np.int64).reshape(count, -1)
     else:  # the valid and invalid samples received by each tick; their latest receive time
         arrays = [s.arrays() for s in states]
-        ends = np.array([np.searchsorted(a[0], rows) for a in arrays]).reshape(count, -1)
-        bads = np.array([np.searchsorted(a[1], rows) for a in arrays]).reshape(count, -1)
-        latest = np.array([a[2][e] for a, e in zip(arrays, ends, strict=True)])
-    first = np.array([[s._c, s._bad] for s in states]).reshape(-1, 2)
-    new = ends > np.concatenate([first[:, :1], ends[:, :-1]], axis=1)
-    invalid = bads > np.concatenate([first[:, 1:], bads[:, :-1]], axis=1)
+        counts = np.array(
+            [[np.searchsorted(a[j], rows) for a in arrays] for j in (0, 1)], np.int64
+        ).reshape(2, count, -1)
+        latest = np.array([a[2][e] for a, e in zip(arrays, counts[0], strict=True)])
+    # per input: the samples counted before the run (valid, invalid), the deadline's start
+    # and the timeout
+    fixed = np.array(
+        [
+            [
+                s._c,
+                s._bad,
+                max(NEVER if s.last_ok_ns is None else s.last_ok_ns, s.deadline_ref_ns),
+                s.timeout_ns,
+            ]
+            for s in states
+        ],
+        np.int64,
+    ).reshape(count, 4)
+    before = np.concatenate([fixed[:, :2].T[:, :, None], counts[:, :, :-1]], axis=2)
+    new, invalid = counts > before  # (inputs, T) each: a sample arrived since the tick before
     invalid[:, 0] |= [s.invalid_since_tick for s in states]
-    since = [
-        max(NEVER if s.last_ok_ns is None else s.last_ok_ns, s.deadline_ref_ns) for s in states
-    ]
-    base = np.maximum(latest, np.array(since)[:, None])
-    timeout = np.array([s.timeout_ns for s in states])
-    timed_out = times[None, :] - base > timeout[:, None]
-    for s, e, bad in zip(states, ends[:, -1].tolist(), bads[:, -1].tolist(), strict=True):
+    base = np.maximum(latest, fixed[:, 2:3])
+    timed_out = times[None, :] - base > fixed[:, 3:]
+    last_ends, last_bads = counts[:, :, -1].tolist()
+    for s, e, bad in zip(states, last_ends, last_bads, strict=True):
         s._received(e, bad)
         s.invalid_since_tick = False
-    return RunTicks(ends, new, invalid, timed_out)
+    return RunTicks(counts[0], new, invalid, timed_out)
+
+
+def _running_max(x: IntArray) -> IntArray:
+    """``np.maximum.accumulate(x, axis=1)``; a run of one tick is its own (no call)."""
+    return x if x.shape[1] == 1 else np.maximum.accumulate(x, axis=1)
 
 
 def run_values(states: list[InputState], taken: list[Taken], clear: BoolArray) -> RunValues:
@@ -440,26 +456,27 @@ def run_values(states: list[InputState], taken: list[Taken], clear: BoolArray) -
     its last tick's value (:meth:`InputState.kept`)."""
     count, n = clear.shape
     width = max([len(s.roles) for s in states], default=1)
-    index = np.arange(n)
     at = np.full((count + 1, n), -1)  # the tick of the take each tick has, -1: none
     got = np.full((count + 1, n + 1, width), np.nan)  # per take tick its value; n: carried
     settled = np.ones((count + 1, n + 1), np.bool_)
     t_ns = np.zeros((count + 1, n + 1), np.int64)
-    sizes = [took.ticks.size for took in taken]
-    if any(sizes):  # every input's takes at once, but the values (of their own widths)
-        row = np.repeat(np.arange(count), sizes)
-        tick = np.concatenate([took.ticks for took in taken])
+    takes = [k for k, took in enumerate(taken) if took.ticks.size]  # inputs that take one
+    if takes:  # every input's takes at once, but the values (of their own widths)
+        mine = [taken[k] for k in takes]
+        # one tick: each of them takes one, at tick 0 (a row each, no index arrays)
+        row = takes if n == 1 else np.repeat(takes, [took.ticks.size for took in mine])
+        tick = 0 if n == 1 else np.concatenate([took.ticks for took in mine])
         at[row, tick] = tick
-        settled[row, tick] = np.concatenate([took.settled for took in taken])
-        t_ns[row, tick] = np.concatenate([took.t_ns for took in taken])
-        for k, took in enumerate(taken):
-            if sizes[k]:
-                got[k, took.ticks, : took.values.shape[1]] = took.values
+        settled[row, tick] = np.concatenate([took.settled for took in mine])
+        t_ns[row, tick] = np.concatenate([took.t_ns for took in mine])
+        for k, took in zip(takes, mine, strict=True):
+            ticks = slice(0, 1) if n == 1 else took.ticks
+            got[k, ticks, : took.values.shape[1]] = took.values
     carried = np.zeros(count + 1, np.bool_)
     held = [  # the values the inputs start the run with, where a tick has none taken yet
         (k, s, s.value)
         for k, (s, took) in enumerate(zip(states, taken, strict=True))
-        if s.value is not None and (not sizes[k] or took.ticks[0] > 0)
+        if s.value is not None and (not took.ticks.size or took.ticks[0] > 0)
     ]
     if held:
         start = [k for k, _, _ in held]
@@ -467,17 +484,24 @@ def run_values(states: list[InputState], taken: list[Taken], clear: BoolArray) -
         got[start, n] = [v + [np.nan] * (width - len(v)) for _, _, v in held]
         settled[start, n] = [s.has_settled() for _, s, _ in held]
         t_ns[start, n] = [s.value_t_ns for _, s, _ in held]
-    at = np.maximum.accumulate(at, axis=1)
-    cleared = np.maximum.accumulate(np.where(clear, index, -1), axis=1)
-    cleared = np.concatenate([cleared, np.full((1, n), -1)])
-    has = np.where(at >= 0, at > cleared, (cleared < 0) & carried[:, None])
+    at = _running_max(at)
+    cleared = np.full((count + 1, n), -1)  # the last clearing tick at or before, -1: none
+    np.copyto(cleared[:count], np.arange(n), where=clear)
+    cleared = _running_max(cleared)
+    took_at = at >= 0
+    has = np.where(took_at, at > cleared, (cleared < 0) & carried[:, None])
     rows = np.arange(count + 1)[:, None]
-    pick = np.where(at >= 0, at, n)  # the take, else the carried value
+    pick = np.where(took_at, at, n)  # the take, else the carried value
     values = np.where(has[:, :, None], got[rows, pick], np.nan)
     out = RunValues(has, values, settled[rows, pick], t_ns[rows, pick])
-    last_has, last_settled = has[:, -1].tolist(), out.settled[:, -1].tolist()
-    last_t, last_values = out.t_ns[:, -1].tolist(), values[:, -1].tolist()
-    for k, s in enumerate(states):
-        value = last_values[k][: len(s.roles)] if last_has[k] else None
-        s.kept(value, last_settled[k], last_t[k])
+    last = zip(  # the last tick's, the row of no input left out
+        states,
+        has[:-1, -1].tolist(),
+        values[:-1, -1].tolist(),
+        out.settled[:-1, -1].tolist(),
+        out.t_ns[:-1, -1].tolist(),
+        strict=True,
+    )
+    for s, last_has, value, last_settled, last_t in last:
+        s.kept(value[: len(s.roles)] if last_has else None, last_settled, last_t)
     return out
