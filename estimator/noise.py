@@ -96,7 +96,7 @@ class NoiseEstimator:
         self._gain = float(math.comb(2 * order, order))  # Var(D) / Var(y), independent terms
         self._span = order * max(lags)
         self._offsets = np.array([[j * lag for j in range(order + 1)] for lag in lags])
-        self._back = -self._offsets[None]  # one row's terms: its index plus these
+        self._last = -1 - self._offsets[None]  # the last row's terms (negative indexes)
         self._history = np.empty((0, n))  # the last order * max(lags) rows since the last gap
         self._ring = np.zeros((window, len(lags), n))  # differences, oldest overwritten
         self._count = 0  # difference rows seen (the ring holds min(count, window))
@@ -114,17 +114,17 @@ class NoiseEstimator:
 
     def _differences(self, run: FloatArray, first: int) -> FloatArray:
         """D_n(L) for the rows n >= ``first`` of ``run`` (a series with no gap) and each lag:
-        the terms gathered, weighted and summed in the order j = 0..k (one gather for every
-        lag and term); (rows, lags, n)."""
+        the terms gathered, weighted and summed in the order j = 0..k (one ``take`` for
+        every lag and term); (rows, lags, n)."""
         first = max(first, self._span)
         if run.shape[0] <= first:
             return np.zeros((0, len(self.lags), self.n))
         at = (
-            first + self._back
+            self._last  # the last row alone (first >= span: every term in the run)
             if run.shape[0] - first == 1
             else np.arange(first, run.shape[0])[:, None, None] - self._offsets
         )
-        return np.asarray((run[at] * self._weights).sum(axis=2))
+        return np.asarray(np.add.reduce(run.take(at, axis=0) * self._weights, axis=2))
 
     def _covariance_of(self, d: FloatArray) -> FloatArray:
         """The noise covariance from the differences ``d`` (..., rows, lags, n) of a ring
