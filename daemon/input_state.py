@@ -490,10 +490,10 @@ def run_values(states: list[InputState], taken: list[Taken], clear: BoolArray) -
     cleared = _running_max(cleared)
     took_at = at >= 0
     has = np.where(took_at, at > cleared, (cleared < 0) & carried[:, None])
-    rows = np.arange(count + 1)[:, None]
     pick = np.where(took_at, at, n)  # the take, else the carried value
-    values = np.where(has[:, :, None], got[rows, pick], np.nan)
-    out = RunValues(has, values, settled[rows, pick], t_ns[rows, pick])
+    pick += np.arange(0, (count + 1) * (n + 1), n + 1)[:, None]  # in the flattened rows
+    values = np.where(has[:, :, None], got.reshape(-1, width).take(pick, axis=0), np.nan)
+    out = RunValues(has, values, settled.take(pick), t_ns.take(pick))
     last = zip(  # the last tick's, the row of no input left out
         states,
         has[:-1, -1].tolist(),
