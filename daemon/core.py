@@ -73,6 +73,7 @@ from tiremu.daemon.wheel_table import WheelTable
 from tiremu.dbc import WHEELS
 from tiremu.dbc.e2e import COUNTER_MAX
 from tiremu.dbc.quality import BusState, Gate, Quality, RecordingState, ServiceState
+from tiremu.estimator.plausibility import Confirmation
 
 if TYPE_CHECKING:
     from cantools.database.can import Database
@@ -319,13 +320,16 @@ class Core:
         (:meth:`WheelProcessor.estimator_inputs`); the estimator, gate 9's findings and the
         gates but the slip angle's for every wheel and tick in one call (daemon.verdict);
         per wheel one loop over its ticks for the rest of the rule (the slip-angle
-        hysteresis, gate 9's state, quality, hold: :meth:`WheelProcessor.finish`); every
-        frame encoded in one call. One tick is the service's tick (a failing step puts its wheel in
-        ERROR; the input stage, computed for every wheel at once, puts every wheel in
-        ERROR when it fails); with several, a failing step raises :class:`BatchError` (the
-        caller repeats them one by one from its state before). ``all_sent``: every frame is
-        sent (the counters advance after each tick; offline). ``inputs``: each output also
-        holds the wheels' inputs; ``status``: the last two the status (offline analysis).
+        hysteresis, gate 9's state, quality, hold: :meth:`WheelProcessor.finish`); the
+        estimate frames encoded in one call, the status pages in another; gate 9's
+        confirmations logged once the run succeeded. One tick is the service's tick (a
+        failing step puts its wheel in ERROR; the input stage and the estimator with the
+        gates, each computed for every wheel at once, put every wheel (with inputs) in
+        ERROR when they fail); with several, a failing step raises :class:`BatchError`
+        (the caller repeats them one by one from its state before). ``all_sent``: every
+        frame is sent (the counters advance after each tick; offline). ``inputs``: each
+        output also holds the wheels' inputs; ``status``: the last two the status (offline
+        analysis).
         """
         self._strict = len(times) > 1
         try:
@@ -381,15 +385,21 @@ class Core:
         # per wheel over its ticks: the rest of the rule (daemon.wheel.WheelProcessor.finish)
         fields: list[list[EstimateFields]] = [[] for _ in times]  # per tick, per wheel
         reports: list[list[WheelReport]] = [[] for _ in times]
+        confirmed: list[tuple[WheelProcessor, list[tuple[int, Confirmation]]]] = []
         for w, wheel in enumerate(self.wheels):
             ticks_of = [k for k in range(n) if begun[k][w] is not None]
             ticks = [tick for tick in (begun[k][w] for k in ticks_of) if tick is not None]
             finished = self._guarded(
                 wheel, times[0], wheel.finish, ticks, [judged[k][w] for k in ticks_of]
             )
-            # a tick without its fields (its wheel failed): ERROR
-            by_tick = dict(zip(ticks_of, finished, strict=True)) if finished is not None else {}
-            for k in range(n):
+            by_tick: dict[int, tuple[EstimateFields, WheelReport]] = {}
+            if finished is None:  # one tick (the service): the wheel failed
+                for tick in ticks:
+                    wheel.abandon(tick)
+            else:
+                by_tick = dict(zip(ticks_of, finished[0], strict=True))
+                confirmed.append((wheel, finished[1]))
+            for k in range(n):  # a tick without its fields (its wheel failed): ERROR
                 f, r = by_tick.get(k) or (wheel.error_fields(), wheel.report)
                 fields[k].append(f)
                 reports[k].append(r)
@@ -420,6 +430,8 @@ class Core:
             if status_frame is not None:
                 tick_frames.append(status_frame)
             out.append(TickOutput(t_ns, tick_frames, inputs_at[k], kept_status[k]))
+        for wheel, confirmations in confirmed:  # once the run succeeded (a failed one repeats)
+            wheel.log_confirmations(confirmations)
         return out
 
     def _begin(
@@ -504,7 +516,7 @@ class Core:
         except Exception:
             if self._strict:
                 raise
-            log.exception("the estimator failed at t=%d ns", t_ns)
+            log.exception("the estimator or the gates failed at t=%d ns", t_ns)
             for k, w, _ in ready:
                 tick = begun[k][w]
                 assert tick is not None

@@ -9,7 +9,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import Enum
-from typing import Any, NamedTuple
+from typing import Any, Final, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -83,10 +83,16 @@ _SHIFTS = np.array([16, 31, 39, 47], dtype=np.uint64)[:, None]
 _FLAG_SHIFTS = np.array([27, 58], dtype=np.uint64)[:, None]
 
 
+_FIELD_TYPES: Final = frozenset({float, int, np.float64, Code})
+
+
 def _raw(values: Sequence[Field], n: int, s: _Scaling) -> NDArray[np.uint64]:
     """Physical values (the fields' rows of ``n`` frames, flattened) -> raw, saturated to
     0..top, a reserved code in place of a Code and of a value that is not a number (an
     error, never a wrap). Rounded half to even (numpy's rint, as Python's round)."""
+    if not set(map(type, values)) <= _FIELD_TYPES:  # a bug upstream: fails loudly, as before
+        odd = next(v for v in values if type(v) not in _FIELD_TYPES)
+        raise TypeError(f"an estimate field is {odd!r}, not a number or a Code")
     na = np.array([v is Code.NOT_AVAILABLE for v in values], dtype=np.bool_).reshape(-1, n)
     x = np.array([math.nan if v.__class__ is Code else v for v in values], dtype=np.float64)
     x = x.reshape(-1, n)

@@ -45,6 +45,12 @@ _NA = Code.NOT_AVAILABLE
 _SLIDING_GATES = (Gate.NONE, Gate.CONDITIONING, Gate.MU_STD)
 
 
+def _restarts_hysteresis(tick: TickState) -> bool:
+    """Whether the slip-angle gate's hysteresis restarts at ``tick``: a required input
+    timed out (section 3)."""
+    return tick.req_timeout
+
+
 class _Kind(Enum):
     """What a tick's estimate gives, before the quality (WheelProcessor.finish)."""
 
@@ -339,24 +345,24 @@ class WheelProcessor:
     def abandon(self, tick: TickState) -> None:
         """A begun tick that is not finished (a later step failed): what :meth:`finish`
         would have taken of it, the slip-angle hysteresis reset on a timeout."""
-        if tick.req_timeout:
+        if _restarts_hysteresis(tick):
             self.alpha_passed = False
 
     def finish(
         self, ticks: list[TickState], judged: list[Judged | None]
-    ) -> list[tuple[EstimateFields, WheelReport]]:
+    ) -> tuple[list[tuple[EstimateFields, WheelReport]], list[tuple[int, Confirmation]]]:
         """The rest of the rule at each begun tick of a run, given its estimate and what
         the rule reads of it (daemon.verdict; None when it has none): the slip-angle
         gate's hysteresis, gate 9's state, the quality, the held value; each tick's
-        estimate frame fields and report, in one loop over the ticks."""
+        estimate frame fields and report, in one loop over the ticks, and gate 9's
+        confirmations (tick time, confirmation) for the caller to log once the whole
+        run has succeeded (:meth:`log_confirmations`: a run that fails is repeated)."""
         findings = [Finding.NOT_EVALUABLE if j is None else j.finding for j in judged]
         states, confirmations = self.plausibility.advance([t.t_ns for t in ticks], findings)
-        confirmed_at = dict(confirmations)
         passed = self.alpha_passed
         out = []
         for k, (tick, j) in enumerate(zip(ticks, judged, strict=True)):
-            t_ns = tick.t_ns
-            if tick.req_timeout:  # the slip-angle hysteresis restarts (as in abandon)
+            if _restarts_hysteresis(tick):
                 passed = False
             kind: _Kind | None = _LOW  # what this tick's estimate gives
             gate = _NONE
@@ -384,8 +390,6 @@ class WheelProcessor:
             # suspicion and keeps its age and hold time like any other.
             state = states[k]
             if state is not _CLEAR:
-                if k in confirmed_at:
-                    self._log_confirmation(t_ns, confirmed_at[k])
                 if kind is _SLIDING or kind is _VALID:
                     kind = _LOW
                 if state is _CONFIRMED or gate is _NONE:
@@ -416,7 +420,7 @@ class WheelProcessor:
         self.alpha_passed = passed
         if out:
             self.report, self.finding = out[-1][1], findings[-1]
-        return out
+        return out, [(ticks[k].t_ns, c) for k, c in confirmations]
 
     def _fields(self, tick: TickState, quality: Quality, j: Judged | None) -> EstimateFields:
         """A tick's estimate frame fields at its quality: a fresh estimate is held, a held
@@ -439,10 +443,12 @@ class WheelProcessor:
         age = (t_ns - held.t_info_ns) / NS
         return EstimateFields(held.mu, quality, held.mu_std, age, slip, held.lower_bound)
 
-    def _log_confirmation(self, t_ns: int, confirmation: Confirmation) -> None:
+    def log_confirmations(self, confirmations: list[tuple[int, Confirmation]]) -> None:
+        """Gate 9's confirmations of a run (:meth:`finish`), each logged once."""
         position = self.config.position
-        event = (position, confirmation.culprit, t_ns)  # for tiremu check-axes
-        log.warning("%s", message(position, confirmation), extra={"plausibility": event})
+        for t_ns, confirmation in confirmations:
+            event = (position, confirmation.culprit, t_ns)  # for tiremu check-axes
+            log.warning("%s", message(position, confirmation), extra={"plausibility": event})
 
     def estimator_inputs(self, ticks: list[TickState]) -> list[EstimatorInputs | None]:
         """The contact-frame estimator inputs of each begun tick (None: no estimate), in

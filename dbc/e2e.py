@@ -68,9 +68,7 @@ def _check_args(frame: bytes | bytearray, data_id: int, mode: E2EMode) -> None:
     _check_rows(len(frame), np.array([data_id]), np.zeros(1, np.int64), mode)
 
 
-def _check_rows(
-    length: int, data_id: NDArray[np.int64], counter: NDArray[np.int64], mode: E2EMode
-) -> None:
+def _check_rows(length: int, data_id: NDArray[Any], counter: NDArray[Any], mode: E2EMode) -> None:
     if not 2 <= length <= 8:
         raise ValueError(f"profile 11 protects 2..8 byte frames, got {length} bytes")
     limit = 0xFFF if mode is E2EMode.NIBBLE else 0xFFFF
@@ -101,8 +99,8 @@ def protect_rows(
     """Frames (rows of ``frames``, n by length) with each row's counter, Data ID nibble
     (nibble mode) and CRC written in: a new array; the CRC runs over the rows at once,
     byte by byte."""
+    _check_rows(frames.shape[1], data_id, counter, mode)  # as given: before any cast
     ids, counters = data_id.astype(np.int64), counter.astype(np.int64)
-    _check_rows(frames.shape[1], ids, counters, mode)
     out = np.array(frames, dtype=np.uint8)
     high = (ids >> 4) & 0xF0 if mode is E2EMode.NIBBLE else out[:, 1] & 0xF0
     out[:, 1] = high | counters

@@ -1,9 +1,10 @@
 """Plausibility of the input signs: gate 9 (docs/plausibility.md).
 
 A wrong axis map or sign makes the brush model's inputs contradict each other. Per tick,
-:func:`judge` looks at the filtered inputs in the internal ISO convention (section
-"The rule" of docs/plausibility.md) and :class:`Plausibility` turns the findings into a
-state with a detection time. Pure: every time is an argument (ns), the state is explicit.
+:func:`judge_rows` (many ticks at once; :func:`judge`: one) looks at the filtered inputs
+in the internal ISO convention (section "The rule" of docs/plausibility.md) and
+:class:`Plausibility` turns the findings into a state with a detection time. Pure: every
+time is an argument (ns), the state is explicit.
 
 Invariants: the state leaves CLEAR only on a contradicting tick; it is confirmed after
 contradicting ticks worth the detection time with no consistent one in between, and it
@@ -128,7 +129,6 @@ def judge_rows(
         mz_floor = 3 * sigma_mz + offset + lever * np.abs(fx)
         weak = (np.abs(alpha_deg) < ALPHA_MIN_DEG) | (np.abs(fy) < FY_MIN * fz)
         x_pa = -mz / (a * fy)  # paper eq 3, sign-aware whatever the estimator's trail form
-        tan_alpha = np.tan(np.radians(np.abs(alpha_deg)))
         not_evaluable = (
             ~finite | (fz <= 0) | (a <= 0) | weak | (np.abs(mz) < mz_floor) | ~np.isfinite(x_pa)
         )
@@ -141,8 +141,13 @@ def judge_rows(
                 same_sign & (x_pa < 0),
                 same_sign,
                 x_pa <= X_CONTRADICTION,
-                # full sliding at a slip angle no tyre slides at
-                (x_pa <= 0) & (tan_alpha < SLIDING_MARGIN * np.abs(fy) / c_max),
+                # -0.1 < x_pa <= 0 (the rows the tests before leave): sliding too early
+                _slides_too_early(
+                    ~(not_evaluable | same_sign) & (x_pa > X_CONTRADICTION) & (x_pa <= 0),
+                    alpha_deg,
+                    fy,
+                    c_max,
+                ),
                 x_pa >= -X_CONTRADICTION,
                 x_pa > 0,
             ],
@@ -151,6 +156,26 @@ def judge_rows(
             _FINDINGS.index(Finding.NOT_EVALUABLE),
         )
     return [_FINDINGS[c] for c in code.tolist()]
+
+
+def _slides_too_early(
+    rows: NDArray[np.bool_],
+    alpha_deg: NDArray[np.float64],
+    fy: NDArray[np.float64],
+    c_max: NDArray[np.float64],
+) -> NDArray[np.bool_]:
+    """Where ``rows``: full sliding at a slip angle no tyre slides at, tan|alpha| < 1.5
+    |Fy| / C_max. tan by math.tan, row by row (few rows get here): numpy's may differ in
+    the last bit from one CPU to another, and the test sits on a boundary."""
+    out = np.zeros(rows.shape, dtype=np.bool_)
+    at = np.flatnonzero(rows)
+    if at.size:
+        alphas, forces, stiff = alpha_deg[at].tolist(), fy[at].tolist(), c_max[at].tolist()
+        out[at] = [
+            math.tan(math.radians(abs(al))) < SLIDING_MARGIN * abs(f) / c
+            for al, f, c in zip(alphas, forces, stiff, strict=True)
+        ]
+    return out
 
 
 @functools.lru_cache(maxsize=64)
@@ -208,9 +233,7 @@ class Plausibility:
         confirmed: list[tuple[int, Confirmation]] = []
         state = self.state
         for k, (t_ns, finding) in enumerate(zip(times, findings, strict=True)):
-            if finding is Finding.NOT_EVALUABLE or (
-                finding is Finding.AGREES_NEAR_SLIDING and state is State.CONFIRMED
-            ):
+            if self._inert(finding):
                 self._last_ns = t_ns
             else:
                 confirmation = self.update(t_ns, finding)
@@ -220,10 +243,20 @@ class Plausibility:
             states.append(state)
         return states, confirmed
 
+    def _inert(self, finding: Finding) -> bool:
+        """Whether a tick with ``finding`` changes nothing but the previous tick's time: not
+        evaluable, or agreeing near sliding while confirmed (the invariants: the state
+        moves only on the ticks whose finding counts for or against)."""
+        return finding is Finding.NOT_EVALUABLE or (
+            finding is Finding.AGREES_NEAR_SLIDING and self.state is State.CONFIRMED
+        )
+
     def update(self, t_ns: int, finding: Finding) -> Confirmation | None:
         """Advance to this tick; the confirmation, once, at the tick that confirms."""
         dt = self.tick_ns if self._last_ns is None else min(t_ns - self._last_ns, self.tick_ns)
         self._last_ns = t_ns
+        if self._inert(finding):
+            return None
         if finding.contradiction:
             self._for_ns = 0
             self._against_ns += dt

@@ -323,6 +323,29 @@ def test_slip_angle_floor_has_hysteresis_at_the_default(make_core):
     assert d.core.wheels[0].report.gate.name == "SLIP_ANGLE"
 
 
+def test_a_failed_tick_with_a_timeout_restarts_the_slip_angle_hysteresis(make_core, monkeypatch):
+    """A tick whose required input timed out restarts the hysteresis even when the rest of
+    its rule fails (the wheel in ERROR): back in the band, the gate must pass 0.5 again."""
+    d = Drive(make_core(extra="[gates]\nfy_min = 0.0\n"))
+    d.run(400 * MS, {"FR": Point(1.0, 0.3)})
+    wheel = d.core.wheels[0]
+    assert d.qualities()[-1][1] == "VALID" and wheel.alpha_passed
+    finish = WheelProcessor.finish
+
+    def failing(self: WheelProcessor, ticks: list, judged: list) -> object:
+        if any(t.req_timeout for t in ticks):
+            raise RuntimeError("planted")
+        return finish(self, ticks, judged)
+
+    monkeypatch.setattr(WheelProcessor, "finish", failing)
+    moments = message("WFT_M_FR", Mx=0.0, My=0.0, Mz=0.0).arbitration_id
+    d.run(d.t + 40 * MS, {"FR": Point(1.0, 0.3)}, drop=lambda m, t: m.arbitration_id == moments)
+    assert d.qualities()[-1][1] == "ERROR" and not wheel.alpha_passed
+    monkeypatch.undo()
+    d.run(d.t + 300 * MS, {"FR": Point(0.25, 0.3)})  # above 0.5 - 0.3, below 0.5
+    assert wheel.report.gate.name == "SLIP_ANGLE"
+
+
 def test_relative_fx_gate_scales_with_the_estimate(make_core):
     """|Fx| <= fx_rel mu_hat Fz (0.3 * 0.3 * 4 kN = 360 N) bites before fx_max (0.2: 800 N)."""
     d = Drive(make_core(extra="[gates]\nfx_max = 0.2\n"))

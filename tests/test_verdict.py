@@ -111,6 +111,8 @@ def _reference_finding(row: tuple[float, ...], c: PlausibilityConfig) -> Finding
     floor = 3 * sigma_mz + c.mz_offset_uncertainty_nm + c.lever_uncertainty_m * abs(fx)
     if abs(alpha) < ALPHA_MIN_DEG or abs(fy) < FY_MIN * fz or abs(mz) < floor:
         return Finding.NOT_EVALUABLE
+    if a * fy == 0.0:  # Fy within FY_MIN Fz of 0 only when Fz underflows it
+        return Finding.NOT_EVALUABLE
     x_pa = -mz / (a * fy)
     if not math.isfinite(x_pa):
         return Finding.NOT_EVALUABLE
