@@ -13,9 +13,11 @@ Frames are processed in batches, in stages with array interfaces: screening and 
 a bus's inputs together (daemon.samples, daemon.inputs); every input's deadlines, filters,
 transient tests and values at the ticks, as (inputs, ticks) arrays (daemon.input_state);
 every wheel's restarts, validity and role values (daemon.wheel_table), its start-up
-(WheelProcessor.begun); the input chain and the noise estimate per wheel; the estimator
-for every wheel and tick in one call; the rest of the state rule (gates, hysteresis,
-plausibility, hold) tick by tick; the estimate frames' encoding per wheel. The service's
+(WheelProcessor.begun); the input chain and the noise estimate per wheel; the estimator,
+gate 9's findings and the gates but the slip angle's for every wheel and tick in one call
+(daemon.verdict); per wheel one loop over its ticks for the rest of the state rule
+(hysteresis, gate 9's state, quality, hold); every wheel's estimate frames encoded in one
+call, the status pages in another. The service's
 frames since the last event are one batch (:meth:`Core.frame` only keeps them); ``tiremu
 estimate`` hands a chunk of a log as one batch (:meth:`Core.batch`) and says, before each
 event, up to which of its rows the frames have arrived (:meth:`Core.receive`). Ticks run
@@ -73,7 +75,7 @@ from tiremu.daemon.wheel_table import WheelTable
 from tiremu.dbc import WHEELS
 from tiremu.dbc.e2e import COUNTER_MAX
 from tiremu.dbc.quality import BusState, Gate, Quality, RecordingState, ServiceState
-from tiremu.estimator.plausibility import Confirmation
+from tiremu.estimator.plausibility import Confirmation, config_table
 
 if TYPE_CHECKING:
     from cantools.database.can import Database
@@ -168,6 +170,7 @@ class Core:
         self._group_rows = [(g, [row[id(s)] for s in g.members]) for g in self._groups.values()]
         self._unfiltered_rows = [(s, row[id(s)]) for s in self._unfiltered]
         self._table = WheelTable(self.wheels)
+        self._plausibility = config_table([w.plausibility.config for w in self.wheels])
         self._screens = [self.screens[b] for b in self._bus_names]
         self._states = [[self._by_bus[b][k] for k in self.screens[b].keys] for b in self._bus_names]
         self._decoders = [BusDecoder([s.decoder for s in states]) for states in self._states]
@@ -510,7 +513,7 @@ class Core:
                 settled,
                 self.wheels[0].estimator,
                 self.config.gates,
-                [wheel.plausibility.config for wheel in self.wheels],
+                self._plausibility,
                 [w for _, w, _ in ready],
             )
         except Exception:

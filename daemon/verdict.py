@@ -22,7 +22,7 @@ from tiremu.daemon.config import GateConfig
 from tiremu.dbc.quality import Gate
 from tiremu.estimator import EstimatorConfig, Status, estimate
 from tiremu.estimator.conditioning import NoisePerSample, SensorNoise
-from tiremu.estimator.plausibility import Finding, PlausibilityConfig, TickRows, judge_rows
+from tiremu.estimator.plausibility import Finding, TickRows, judge_rows
 
 # the gates before the slip-angle gate and after it, each in the order of section 3
 BEFORE_SLIP = (Gate.SPEED, Gate.FZ, Gate.FX, Gate.FY)
@@ -64,12 +64,12 @@ def judge_estimates(
     settled: Sequence[bool],
     estimator: EstimatorConfig,
     gates: GateConfig,
-    plausibility: Sequence[PlausibilityConfig],
+    plausibility: NDArray[np.float64],
     which: Sequence[int],
 ) -> list[Judged]:
     """Each row's estimate and verdicts (``settled``: each row's inputs settled, the
-    transient gate's input), row k's gate 9 judged by ``plausibility[which[k]]`` (its
-    wheel's)."""
+    transient gate's input), row k's gate 9 judged by config ``which[k]`` of
+    ``plausibility`` (its wheel's; estimator.plausibility.config_table)."""
     if not rows:
         return []
     values = np.array([r[:7] for r in rows], dtype=np.float64).T

@@ -17,7 +17,6 @@ anything, so a stopped car never clears it.
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -113,17 +112,15 @@ _FINDINGS = list(Finding)  # judge_rows' codes: the index of each finding
 def judge(x: TickInputs, config: PlausibilityConfig) -> Finding:
     """The finding of one tick (:func:`judge_rows` of one row); never raises."""
     rows = TickRows(*(np.array([v], dtype=np.float64) for v in x))
-    return judge_rows(rows, [config], np.zeros(1, dtype=np.intp))[0]
+    return judge_rows(rows, config_table([config]), np.zeros(1, dtype=np.intp))[0]
 
 
-def judge_rows(
-    x: TickRows, configs: Sequence[PlausibilityConfig], which: NDArray[np.intp]
-) -> list[Finding]:
+def judge_rows(x: TickRows, table: NDArray[np.float64], which: NDArray[np.intp]) -> list[Finding]:
     """The finding of each row of ``x`` (fields: arrays of the rows), row k judged with
-    ``configs[which[k]]`` (docs/plausibility.md, "The rule"): each test in the rule's
-    order, the first that applies decides; never raises."""
+    config ``which[k]`` of ``table`` (:func:`config_table`; docs/plausibility.md, "The
+    rule"): each test in the rule's order, the first that applies decides; never raises."""
     fx, fy, fz, mz, alpha_deg, a, sigma_mz = x
-    c_max, offset, lever = _parameters(tuple(configs))[:, which]
+    c_max, offset, lever = table[:, which]
     with np.errstate(all="ignore"):  # a row with a NaN or a zero fails its tests below
         finite = np.isfinite(np.array([fx, fy, fz, mz, alpha_deg, a, sigma_mz])).all(axis=0)
         mz_floor = 3 * sigma_mz + offset + lever * np.abs(fx)
@@ -178,9 +175,9 @@ def _slides_too_early(
     return out
 
 
-@functools.lru_cache(maxsize=64)
-def _parameters(configs: tuple[PlausibilityConfig, ...]) -> NDArray[np.float64]:
-    """c_max, the Mz offset's and the lever's uncertainty of each config (3, configs)."""
+def config_table(configs: Sequence[PlausibilityConfig]) -> NDArray[np.float64]:
+    """What :func:`judge_rows` reads of each config: c_max, the Mz offset's and the
+    lever's uncertainty, (3, configs)."""
     names = ("c_max", "mz_offset_uncertainty_nm", "lever_uncertainty_m")
     return np.array([[getattr(c, name) for c in configs] for name in names], dtype=np.float64)
 

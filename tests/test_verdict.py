@@ -25,6 +25,7 @@ from tiremu.estimator.plausibility import (
     Plausibility,
     PlausibilityConfig,
     TickRows,
+    config_table,
     judge_rows,
 )
 
@@ -159,7 +160,7 @@ def test_the_findings_of_many_rows_are_each_rows_finding(rows: list[tuple[float,
     """Each row judged with its own config (the wheels' c_max differ)."""
     cols = [np.array([r[k] for r in rows], dtype=np.float64) for k in range(7)]
     which = np.array([int(r[7]) for r in rows], dtype=np.intp)
-    got = judge_rows(TickRows(*cols), CONFIGS, which)
+    got = judge_rows(TickRows(*cols), config_table(CONFIGS), which)
     assert got == [_reference_finding(r[:7], CONFIGS[int(r[7])]) for r in rows]
 
 
