@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tiremu.common.units import NS
-from tiremu.daemon.config import NOISE_PRIOR, GateConfig, ServiceConfig, WheelConfig
+from tiremu.daemon.config import NOISE_PRIOR, ServiceConfig, WheelConfig
 from tiremu.daemon.frames import Code, EstimateFields
 from tiremu.daemon.input_state import InputState
 from tiremu.daemon.verdict import EstimatorInputs, Judged
@@ -190,7 +190,6 @@ class WheelProcessor:
         self.config = config
         self.service = service
         self.inputs = inputs
-        self.gates: GateConfig = service.gates
         self.estimator = EstimatorConfig(
             trail_form=service.trail_form,  # type: ignore[arg-type]
             x_max=service.gates.x_max,

@@ -65,14 +65,15 @@ def _crc(frame: bytes | bytearray, data_id: int, mode: E2EMode) -> int:
 
 def _check_args(frame: bytes | bytearray, data_id: int, mode: E2EMode) -> None:
     """Raise ValueError for a frame too short or too long, or a Data ID out of range."""
-    _check_rows(len(frame), np.array([data_id]), np.zeros(1, np.int64), mode)
+    _check_rows(len(frame), [data_id], [0], mode)
 
 
-def _check_rows(length: int, data_id: NDArray[Any], counter: NDArray[Any], mode: E2EMode) -> None:
+def _check_rows(length: int, ids: list[int], counters: list[int], mode: E2EMode) -> None:
+    """Raise ValueError for frames too short or too long, or a Data ID or counter out of
+    range (Python ints: as given, before any cast)."""
     if not 2 <= length <= 8:
         raise ValueError(f"profile 11 protects 2..8 byte frames, got {length} bytes")
     limit = 0xFFF if mode is E2EMode.NIBBLE else 0xFFFF
-    ids, counters = data_id.tolist(), counter.tolist()
     if ids and not 0 <= min(ids) <= max(ids) <= limit:
         bad = next(i for i in ids if not 0 <= i <= limit)
         raise ValueError(f"Data ID {bad:#x} out of range 0..{limit:#x} for {mode} mode")
@@ -99,7 +100,7 @@ def protect_rows(
     """Frames (rows of ``frames``, n by length) with each row's counter, Data ID nibble
     (nibble mode) and CRC written in: a new array; the CRC runs over the rows at once,
     byte by byte."""
-    _check_rows(frames.shape[1], data_id, counter, mode)  # as given: before any cast
+    _check_rows(frames.shape[1], data_id.tolist(), counter.tolist(), mode)
     ids, counters = data_id.astype(np.int64), counter.astype(np.int64)
     out = np.array(frames, dtype=np.uint8)
     high = (ids >> 4) & 0xF0 if mode is E2EMode.NIBBLE else out[:, 1] & 0xF0

@@ -82,7 +82,6 @@ class SettlingGroup:
         self._refresh = refresh  # residuals between two computations of the robust scale
         self._rows = np.arange(self.window)[:, None]  # the window ring's rows
         self._cols: list[slice] = []  # per member: its columns
-        self._widths: list[int] = []
         self._floor: list[FloatArray] = []
         self._floors: dict[tuple[int, ...], FloatArray] = {}  # members' floors, side by side
         self._columns: dict[tuple[int, ...], slice | NDArray[np.intp]] = {}  # members' columns
@@ -102,7 +101,6 @@ class SettlingGroup:
         width = self._floor[-1].size
         start = self._passed.size
         self._cols.append(slice(start, start + width))
-        self._widths.append(width)
         self._ring = np.concatenate([self._ring, np.zeros((self.window, width))], axis=1)
         self._n_raw.append(0)
         self._residuals = np.concatenate(
@@ -178,7 +176,7 @@ class SettlingGroup:
         h = self._history
         for m, a in zip(members, starts, strict=True):  # the tick's residual, after the scale
             if blocks[m][2].shape[0] == 1:
-                self._residuals[self._n_res[m] % h, self._cols[m]] = r[a : a + self._widths[m]]
+                self._residuals[self._n_res[m] % h, self._cols[m]] = r[a : a + self._floor[m].size]
                 self._n_res[m] += 1
         scale = (
             self._scale[columns]
@@ -214,19 +212,19 @@ class SettlingGroup:
             mine = (
                 ok
                 if one_tick
-                else ok[np.concatenate([np.arange(a, a + self._widths[m]) for m, a in one])]
+                else ok[np.concatenate([np.arange(a, a + self._floor[m].size) for m, a in one])]
             )
             one_cols = self._columns_of(tuple(m for m, _ in one))
             added = np.repeat(
-                [int(blocks[m][1][0]) for m, _ in one], [self._widths[m] for m, _ in one]
+                [int(blocks[m][1][0]) for m, _ in one], [self._floor[m].size for m, _ in one]
             )
             passed = np.where(mine, self._passed[one_cols] + added, 0)
             self._passed[one_cols] = passed
             settled = passed >= self.hold
             start = 0
             for m, _ in one:
-                out[m] = settled[None, start : start + self._widths[m]]
-                start += self._widths[m]
+                out[m] = settled[None, start : start + self._floor[m].size]
+                start += self._floor[m].size
         return out
 
     def _columns_of(self, members: tuple[int, ...]) -> slice | NDArray[np.intp]:
